@@ -1,0 +1,307 @@
+"""Typed scenario configuration, mirrored one to one in TOML.
+
+A :class:`Scenario` is a tree of frozen dataclasses. :func:`from_dict` builds one from a parsed
+TOML table and rejects unknown keys and wrong types, naming the key; :func:`to_dict` is its
+inverse. Sizes that depend on the robot (one entry per joint) are checked when the scenario is
+built into a simulation (:func:`ism_robot.simulate.build`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import InputError
+
+Vector = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Which robot. Empty strings mean the bundled SMART3-S2."""
+
+    urdf: str = ""
+    data: str = ""
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial plant state (Section V of the paper)."""
+
+    q: Vector = (math.pi / 15, 0.0, math.pi / 2)
+    dq: Vector = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Per-joint trapezoidal velocity profile (Section V)."""
+
+    q_start: Vector = (0.0, 0.0, math.pi / 2)
+    q_end: Vector = (math.pi / 8, math.pi / 8, math.pi / 4)
+    t_end: Vector = (6.7, 6.7, 5.0)
+    cruise_speed: Vector = (0.0648, 0.0648, 0.1728)
+    t_start: float = 0.0
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """White Gaussian measurement noise (standard deviations). The paper gives no figures."""
+
+    q_std: float = 1e-6
+    dq_std: float = 1e-5
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Simulated plant. Coulomb friction uses tanh(dq / coulomb_velocity)."""
+
+    coulomb_velocity: float = 1e-3
+    substeps: int = 1
+
+
+@dataclass(frozen=True)
+class MismatchConfig:
+    """What the controller model gets wrong about the plant.
+
+    ``friction_scale`` multiplies the plant's friction in the controller model; ``mass_scale``
+    multiplies every link's mass and inertia in it; ``payload_kg`` is a point mass at the tool
+    that the plant carries and the controller model does not.
+    """
+
+    friction_scale: float = 0.95
+    mass_scale: float = 1.0
+    payload_kg: float = 0.0
+
+
+@dataclass(frozen=True)
+class IsmConfig:
+    """One integral sliding mode loop: nominal PD, manifold, sign law, estimator filter."""
+
+    kp: float
+    kd: float
+    K: Vector
+    m: float = 1.0
+    mu_s: float = 0.01
+
+
+@dataclass(frozen=True)
+class SwitchingConfig:
+    """Switching block (Section III-C): index, thresholds, hysteresis by mode, dwell.
+
+    ``mode1_index`` is ``"rms"`` (the paper's) or ``"rms_minus_gravity"`` (the RMS of
+    h_dec minus the static load that the nominal gravity explains). ``window_s`` > 0 smooths the
+    index with an exponential window.
+    """
+
+    t_max: float = 150.0
+    a_min: float = 0.08
+    dwell_s: float = 0.05
+    window_s: float = 0.0
+    initial_mode: int = 1
+    mode1_index: str = "rms_minus_gravity"
+
+
+@dataclass(frozen=True)
+class SaturationConfig:
+    """Optional torque saturation at the robot's torque limits (off in the paper)."""
+
+    enabled: bool = False
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines one run. Travels with its result."""
+
+    name: str = "paper"
+    horizon_s: float = 10.0
+    sample_time_s: float = 5e-5
+    seed: int = 0
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    mismatch: MismatchConfig = field(default_factory=MismatchConfig)
+    mode1: IsmConfig = field(
+        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 500.0, 500.0), mu_s=0.01)
+    )
+    mode2: IsmConfig = field(default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.01))
+    switching: SwitchingConfig = field(default_factory=SwitchingConfig)
+    saturation: SaturationConfig = field(default_factory=SaturationConfig)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with top-level fields changed (``horizon_s=1.0``, ``seed=3``, ...)."""
+        return dataclasses.replace(self, **changes)
+
+
+_POSITIVE = {
+    "horizon_s",
+    "sample_time_s",
+    "mu_s",
+    "coulomb_velocity",
+    "substeps",
+    "kp",
+    "kd",
+    "m",
+}
+_NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "dwell_s", "window_s", "t_max", "a_min"}
+
+
+def _validate(scenario: Scenario) -> None:
+    def walk(node, prefix: str) -> None:
+        for f in dataclasses.fields(node):
+            value = getattr(node, f.name)
+            key = f"{prefix}{f.name}"
+            if dataclasses.is_dataclass(value):
+                walk(value, key + ".")
+                continue
+            numbers = value if isinstance(value, tuple) else (value,)
+            if any(isinstance(x, float) and not math.isfinite(x) for x in numbers):
+                raise InputError(f"scenario key '{key}' must be finite, got {value!r}")
+            if f.name in _POSITIVE and not value > 0:
+                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+            if f.name in _NON_NEGATIVE and not value >= 0:
+                raise InputError(f"scenario key '{key}' must be non-negative, got {value!r}")
+            if f.name == "K" and not all(x > 0 for x in value):
+                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+            if f.name in ("friction_scale", "mass_scale") and not value > 0:
+                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+
+    walk(scenario, "")
+    if scenario.switching.initial_mode not in (1, 2):
+        raise InputError(f"scenario key 'switching.initial_mode' must be 1 or 2, got {scenario.switching.initial_mode}")
+    if scenario.switching.mode1_index not in ("rms", "rms_minus_gravity"):
+        raise InputError(
+            "scenario key 'switching.mode1_index' must be 'rms' or 'rms_minus_gravity', "
+            f"got {scenario.switching.mode1_index!r}"
+        )
+    if scenario.sample_time_s > scenario.horizon_s:
+        raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
+    for mode in ("mode1", "mode2"):
+        if getattr(scenario, mode).mu_s < scenario.sample_time_s:
+            raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
+
+
+def _coerce(value, hint, key: str):
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise InputError(f"scenario key '{key}' must be a table, got {type(value).__name__}")
+        return _build(hint, value, key + ".")
+    if origin is tuple:
+        if not isinstance(value, list) or not value:
+            raise InputError(f"scenario key '{key}' must be a non-empty array of numbers, got {value!r}")
+        return tuple(_coerce(x, float, f"{key}[{i}]") for i, x in enumerate(value))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"scenario key '{key}' must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"scenario key '{key}' must be an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"scenario key '{key}' must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise InputError(f"scenario key '{key}' must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {hint} for {key}")  # a bug here, not user input
+
+
+def _build(cls, table: dict, prefix: str):
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise InputError(f"unknown scenario key(s) {[prefix + k for k in unknown]}; known in this table: {sorted(names)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name in table:
+            kwargs[f.name] = _coerce(table[f.name], hints[f.name], prefix + f.name)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise InputError(f"scenario key '{prefix}{f.name}' is required")
+    return cls(**kwargs)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def from_dict(table: dict, *, base: Scenario | None = None) -> Scenario:
+    """Build a scenario from a TOML-like table; missing keys keep the values of ``base``.
+
+    Raises
+    ------
+    InputError
+        On an unknown key, a wrong type or an out-of-range value, naming the key.
+    """
+    start = to_dict(base if base is not None else Scenario())
+    return _build(Scenario, _merge(start, table), "")
+
+
+def to_dict(scenario: Scenario) -> dict:
+    """The scenario as a plain, TOML-ready table (tuples become lists)."""
+
+    def convert(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: convert(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, tuple):
+            return [convert(x) for x in value]
+        return value
+
+    return convert(scenario)
+
+
+def load(path: str | Path, *, base: Scenario | None = None) -> Scenario:
+    """Read a scenario TOML file (keys it omits keep the values of ``base``, the paper's by default)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"scenario file does not exist: {path}")
+    try:
+        with path.open("rb") as handle:
+            table = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"scenario file {path} is not valid TOML: {exc}") from exc
+    try:
+        return from_dict(table, base=base)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from exc
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(x) for x in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dumps(scenario: Scenario) -> str:
+    """The scenario as TOML text (one table per section, arrays on one line)."""
+    table = to_dict(scenario)
+    lines = [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    for section, body in table.items():
+        if isinstance(body, dict):
+            lines += ["", f"[{section}]"] + [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+    return "\n".join(lines) + "\n"

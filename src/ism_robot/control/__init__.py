@@ -1,0 +1,39 @@
+"""Controllers as strategy classes: ISM pieces, the two modes, the switched scheme, wrappers."""
+
+from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, make, register, strategy_class
+from .ism import (
+    EquivalentControlFilter,
+    IntegralManifold,
+    IntegralSlidingMode,
+    IsmState,
+    NominalPD,
+    SignLaw,
+)
+from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
+from .switched import RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock
+from .wrappers import TorqueSaturation
+
+__all__ = [
+    "MODE_CEN",
+    "MODE_DEC",
+    "CentralizedISM",
+    "DecentralizedISM",
+    "EquivalentControlFilter",
+    "IntegralManifold",
+    "IntegralSlidingMode",
+    "IsmModeStrategy",
+    "IsmState",
+    "NominalPD",
+    "RmsIndex",
+    "RmsMinusGravityIndex",
+    "SignLaw",
+    "StepInfo",
+    "Strategy",
+    "SwitchedISM",
+    "SwitchingBlock",
+    "TorqueSaturation",
+    "available",
+    "make",
+    "register",
+    "strategy_class",
+]

@@ -1,0 +1,43 @@
+"""Cross-cutting effects as wrappers around any strategy (Gymnasium ``ClipAction`` style)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Strategy
+
+
+class TorqueSaturation(Strategy):
+    """Clip the wrapped strategy's torque to +-limit per joint.
+
+    The ISM loops do not know about the clipping: when it is active the lost torque appears in
+    their perturbation h and can break the sliding condition K > |h|; the run's metrics report
+    the time share saturated and max |Sigma|.
+
+    Parameters
+    ----------
+    inner
+        Any strategy.
+    limit
+        Link-side torque limits, shape (n,), N m.
+    """
+
+    def __init__(self, inner: Strategy, limit: np.ndarray) -> None:
+        self.inner = inner
+        self.limit = np.asarray(limit, dtype=float)
+        self.name = inner.name
+        self.modes = inner.modes
+
+    @classmethod
+    def from_setup(cls, setup):  # built by the simulator around a registered strategy
+        raise TypeError("TorqueSaturation wraps a strategy; it is not built from a setup by itself")
+
+    def new_state(self):
+        return self.inner.new_state()
+
+    def start(self, state, t, q, dq, q_ref, dq_ref) -> None:
+        self.inner.start(state, t, q, dq, q_ref, dq_ref)
+
+    def compute(self, state, t, q, dq, q_ref, dq_ref) -> np.ndarray:
+        tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref)
+        return np.clip(tau, -self.limit, self.limit)

@@ -1,0 +1,135 @@
+"""The simulated robot: true dynamics with friction, model mismatch, and noisy sensors.
+
+The plant is B(q) ddq + C(q, dq) dq + g(q) + Fv dq + Fs tanh(dq / v_s) = tau, integrated with
+semi-implicit Euler under a torque held over each sample interval (ZOH), optionally in
+substeps. Pinocchio's ABA gives ddq (it includes ``model.armature``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .robot import Robot
+
+
+def with_payload(model: pin.Model, frame_id: int, mass: float) -> pin.Model:
+    """A copy of ``model`` carrying a point mass at frame ``frame_id`` (no change if mass is 0)."""
+    out = pin.Model(model)
+    if mass > 0:
+        frame = out.frames[frame_id]
+        joint = frame.parentJoint
+        point = pin.Inertia(mass, frame.placement.translation, np.zeros((3, 3)))
+        out.appendBodyToJoint(joint, point, pin.SE3.Identity())
+    return out
+
+
+def with_mass_scale(model: pin.Model, scale: float) -> pin.Model:
+    """A copy of ``model`` with every link's mass and rotational inertia multiplied by ``scale``."""
+    out = pin.Model(model)
+    if scale != 1.0:
+        for i in range(1, out.njoints):
+            inertia = out.inertias[i]
+            out.inertias[i] = pin.Inertia(inertia.mass * scale, inertia.lever, inertia.inertia * scale)
+    return out
+
+
+def friction_torque(dq: np.ndarray, viscous: np.ndarray, coulomb: np.ndarray, coulomb_velocity: float) -> np.ndarray:
+    """Fv dq + Fs tanh(dq / v_s): viscous plus smoothed Coulomb friction, shape (n,)."""
+    return viscous * dq + coulomb * np.tanh(dq / coulomb_velocity)
+
+
+@dataclass
+class PlantState:
+    """True joint positions and velocities, shape (n,)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+
+
+class Plant:
+    """The true robot.
+
+    Parameters
+    ----------
+    robot
+        The robot (model and friction).
+    dt
+        Sample time T, s (the torque is held over it).
+    payload_kg
+        Point mass at the tool frame that the plant carries.
+    coulomb_velocity
+        Smoothing velocity v_s of tanh(dq / v_s), rad/s.
+    substeps
+        Integration substeps per sample.
+    """
+
+    def __init__(self, robot: Robot, *, dt: float, payload_kg: float = 0.0, coulomb_velocity: float = 1e-3, substeps: int = 1):
+        self.robot = robot
+        self.model = with_payload(robot.model, robot.tool_frame_id, payload_kg)
+        self.data = self.model.createData()
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.viscous = robot.viscous_friction
+        self.coulomb = robot.coulomb_friction
+        self.coulomb_velocity = float(coulomb_velocity)
+
+    def acceleration(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ddq of the true dynamics, shape (n,)."""
+        friction = friction_torque(dq, self.viscous, self.coulomb, self.coulomb_velocity)
+        return pin.aba(self.model, self.data, q, dq, tau - friction).copy()
+
+    def step(self, state: PlantState, tau: np.ndarray) -> np.ndarray:
+        """Advance ``state`` by one sample interval under the held torque ``tau``.
+
+        Returns
+        -------
+        numpy.ndarray
+            The acceleration at the start of the interval, shape (n,) (the plant's true ddq at
+            the sample instant, which defines the true perturbation h).
+        """
+        h = self.dt / self.substeps
+        first = None
+        for _ in range(self.substeps):
+            ddq = self.acceleration(state.q, state.dq, tau)
+            if first is None:
+                first = ddq
+            state.dq = state.dq + h * ddq
+            state.q = state.q + h * state.dq
+        return first
+
+
+class Sensor:
+    """Joint position and velocity measurements with white Gaussian noise.
+
+    Parameters
+    ----------
+    q_std, dq_std
+        Standard deviations, rad and rad/s.
+    rng
+        The run's random generator (seeded from the scenario's seed).
+    n
+        Number of joints.
+    block
+        Number of samples of noise drawn at once (consecutive variates: the sequence depends
+        only on the generator).
+    """
+
+    def __init__(self, *, q_std: float, dq_std: float, rng: np.random.Generator, n: int, block: int = 4096):
+        self.std = np.array([q_std, dq_std])[:, None]
+        self.rng = rng
+        self.n = n
+        self.block = block
+        self._buffer = np.empty((0, 2, n))
+        self._next = 0
+
+    def measure(self, state: PlantState) -> tuple[np.ndarray, np.ndarray]:
+        """Noisy (q, dq), each shape (n,)."""
+        if self._next >= self._buffer.shape[0]:
+            self._buffer = self.std * self.rng.standard_normal((self.block, 2, self.n))
+            self._next = 0
+        noise = self._buffer[self._next]
+        self._next += 1
+        return state.q + noise[0], state.dq + noise[1]

@@ -1,0 +1,133 @@
+"""Reference trajectories: the per-joint trapezoidal velocity profile (TVP) of the paper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class TrapezoidalProfile:
+    """Per-joint trapezoidal velocity profile: blend, cruise, blend, then hold.
+
+    Joint j leaves ``q_start[j]`` at ``t_start``, accelerates with constant acceleration for the
+    blend time ``t_b``, cruises at ``cruise_speed[j]``, decelerates for ``t_b`` and arrives at
+    ``q_end[j]`` at ``t_end[j]``. Before ``t_start`` and after ``t_end`` it holds still.
+
+    Parameters
+    ----------
+    q_start, q_end
+        Shape (n,), rad.
+    t_end
+        Arrival times, shape (n,), s, after ``t_start``.
+    cruise_speed
+        Cruise speeds, shape (n,), rad/s: magnitudes (the sign comes from ``q_end - q_start``), or
+        signed as the paper prints them, in which case a negative one must point the way. It
+        must lie in ``(|dq| / T, 2 |dq| / T]`` with ``T = t_end - t_start`` (a feasible TVP).
+    t_start
+        Start time, s.
+
+    Notes
+    -----
+    The blend time is ``t_b = T - |dq| / v_c`` and the blend acceleration ``v_c / t_b``.
+    """
+
+    q_start: np.ndarray
+    q_end: np.ndarray
+    t_end: np.ndarray
+    cruise_speed: np.ndarray
+    t_start: float = 0.0
+
+    def __post_init__(self) -> None:
+        arrays = {}
+        for key in ("q_start", "q_end", "t_end", "cruise_speed"):
+            arrays[key] = np.asarray(getattr(self, key), dtype=float)
+            object.__setattr__(self, key, arrays[key])
+        n = arrays["q_start"].shape
+        for key, value in arrays.items():
+            if value.ndim != 1 or value.shape != n:
+                raise InputError(f"reference: '{key}' must have shape {n}, got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise InputError(f"reference: '{key}' must be finite")
+        duration = self.t_end - self.t_start
+        if np.any(duration <= 0):
+            raise InputError("reference: every 't_end' must be later than 't_start'")
+        distance = np.abs(self.q_end - self.q_start)
+        speed = np.abs(self.cruise_speed)
+        moving = distance > 0
+        low, high = distance / duration, 2.0 * distance / duration
+        bad = moving & ((speed <= low) | (speed > high * (1 + 1e-12)))
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"reference: cruise_speed[{j}] = {self.cruise_speed[j]} is infeasible for a TVP from "
+                f"{self.q_start[j]} to {self.q_end[j]} in {duration[j]} s; it must lie in "
+                f"({low[j]:.6g}, {high[j]:.6g}]"
+            )
+        # A magnitude, or a signed speed as the paper prints it; a negative one must point the way.
+        wrong_way = moving & (self.cruise_speed < 0) & (self.q_end > self.q_start)
+        if np.any(wrong_way):
+            j = int(np.flatnonzero(wrong_way)[0])
+            raise InputError(f"reference: cruise_speed[{j}] has the sign opposite to q_end - q_start")
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q_start.shape[0]
+
+    @property
+    def blend_time(self) -> np.ndarray:
+        """Blend (acceleration) time per joint, shape (n,), s; zero for a joint that stays."""
+        distance = np.abs(self.q_end - self.q_start)
+        speed = np.abs(self.cruise_speed)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tb = (self.t_end - self.t_start) - np.where(distance > 0, distance / speed, 0.0)
+        return np.where(distance > 0, tb, 0.0)
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """Signed blend acceleration per joint, shape (n,), rad/s^2."""
+        tb = self.blend_time
+        direction = np.sign(self.q_end - self.q_start)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(tb > 0, direction * np.abs(self.cruise_speed) / tb, 0.0)
+
+    def sample(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at time(s) ``t``.
+
+        Parameters
+        ----------
+        t
+            Scalar or shape (N,), s.
+
+        Returns
+        -------
+        q, dq, ddq
+            Each shape (n,) for scalar ``t``, else (N, n).
+        """
+        t_arr = np.asarray(t, dtype=float)
+        tau = np.atleast_1d(t_arr)[:, None] - self.t_start  # (N, 1)
+        duration = (self.t_end - self.t_start)[None, :]
+        tb = self.blend_time[None, :]
+        a = self.acceleration[None, :]
+        q0, q1 = self.q_start[None, :], self.q_end[None, :]
+        tau = np.clip(tau, 0.0, duration)
+        in_first = tau < tb
+        in_last = tau > duration - tb
+        t_left = duration - tau
+        q = np.where(
+            in_first,
+            q0 + 0.5 * a * tau**2,
+            np.where(in_last, q1 - 0.5 * a * t_left**2, q0 + a * tb * (tau - 0.5 * tb)),
+        )
+        dq = np.where(in_first, a * tau, np.where(in_last, a * t_left, a * tb))
+        ddq = np.where(in_first, a, np.where(in_last, -a, 0.0))
+        # Hold still outside [t_start, t_end): the clipped time already zeroes dq there.
+        raw = np.atleast_1d(t_arr)[:, None] - self.t_start
+        ddq = np.where((raw < 0.0) | (raw >= duration), 0.0, ddq)
+        if t_arr.ndim == 0:
+            return q[0], dq[0], ddq[0]
+        return q, dq, ddq

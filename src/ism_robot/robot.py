@@ -1,0 +1,260 @@
+"""Robots: a URDF and its data file turned into a Pinocchio model plus transmission data.
+
+The bundled robot is the COMAU SMART3-S2 restricted to vertical planar motion
+(``urdf/smart3s2.urdf`` and ``urdf/smart3s2.toml``). What a URDF can hold (viscous and Coulomb
+friction in ``<dynamics>``, effort limits in ``<limit>``) is read from the URDF; the data file
+holds the rest (gear ratios, rotor inertia as ``model.armature``) and may override friction or
+limits of a URDF that has none.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError
+
+DEFAULT_ROBOT = "smart3s2"
+_DATA_KEYS = {
+    "urdf",
+    "tool_frame",
+    "gear_ratio",
+    "armature",
+    "viscous_friction",
+    "coulomb_friction",
+    "torque_limit",
+    "provenance",
+}
+
+
+def bundled_urdf_dir() -> Path:
+    """Folder of the bundled robot descriptions (inside the wheel, or the source tree's ``urdf/``)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "urdf", here.parents[1] / "urdf"):
+        if (candidate / f"{DEFAULT_ROBOT}.urdf").is_file():
+            return candidate
+    raise FileNotFoundError("the bundled urdf/ folder is missing from this installation")
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A fixed-base serial arm: Pinocchio model plus the data a URDF does not carry.
+
+    Attributes
+    ----------
+    name
+        Robot name (the URDF's).
+    model
+        ``pinocchio.Model`` with ``armature`` set (joint-side rotor inertia).
+    urdf_path
+        The URDF it was built from.
+    gear_ratio
+        Kr, shape (n,): motor angle = Kr * joint angle.
+    viscous_friction
+        Fv diagonal, shape (n,), N m s/rad, joint side.
+    coulomb_friction
+        Fs diagonal, shape (n,), N m, joint side.
+    torque_limit
+        Link-side peak torques, shape (n,), N m (used only by optional saturation).
+    tool_frame
+        Name of the tool-point frame.
+    """
+
+    name: str
+    model: pin.Model
+    urdf_path: Path
+    gear_ratio: np.ndarray
+    viscous_friction: np.ndarray
+    coulomb_friction: np.ndarray
+    torque_limit: np.ndarray
+    tool_frame: str
+    data_path: Path | None = None
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return self.model.nv
+
+    @property
+    def tool_frame_id(self) -> int:
+        """Pinocchio frame index of the tool point."""
+        return self.model.getFrameId(self.tool_frame)
+
+    def mean_inertia_diagonal(self) -> np.ndarray:
+        """Constant part of diag B(q): its mean over a full turn of every joint.
+
+        For a revolute chain each B_jj is a trigonometric polynomial of degree at most 2 in each
+        joint angle, so a 4-point grid per joint gives the mean exactly. For the SMART3-S2 this
+        is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n,), kg m^2, joint side.
+        """
+        data = self.model.createData()
+        n = self.nv
+        grid = np.arange(4) * (np.pi / 2)
+        total = np.zeros(n)
+        count = 0
+        # B(q) does not depend on the first joint of a fixed-base chain.
+        for angles in itertools.product(grid, repeat=n - 1):
+            q = np.concatenate(([0.0], angles))
+            total += np.diag(pin.crba(self.model, data, q))
+            count += 1
+        return total / count
+
+    def tool_position(self, q: np.ndarray) -> np.ndarray:
+        """Tool-point position(s) in the world frame.
+
+        Parameters
+        ----------
+        q
+            Joint angles, shape (n,) or (N, n).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (3,) or (N, 3), metres.
+        """
+        q = np.asarray(q, dtype=float)
+        data = self.model.createData()
+        fid = self.tool_frame_id
+        rows = np.atleast_2d(q)
+        out = np.empty((rows.shape[0], 3))
+        for i, qi in enumerate(rows):
+            pin.framesForwardKinematics(self.model, data, qi)
+            out[i] = data.oMf[fid].translation
+        return out[0] if q.ndim == 1 else out
+
+
+def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
+    if key not in data:
+        return None
+    value = np.asarray(data[key], dtype=float)
+    if value.shape != (n,):
+        raise InputError(f"{source}: '{key}' must have {n} entries (one per joint), got shape {value.shape}")
+    if not np.all(np.isfinite(value)):
+        raise InputError(f"{source}: '{key}' must be finite")
+    return value
+
+
+def _read_data_file(path: Path) -> dict:
+    if not path.is_file():
+        raise InputError(f"robot data file does not exist: {path}")
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"robot data file {path} is not valid TOML: {exc}") from exc
+    unknown = sorted(set(data) - _DATA_KEYS)
+    if unknown:
+        raise InputError(f"robot data file {path}: unknown key(s) {unknown}; known: {sorted(_DATA_KEYS)}")
+    return data
+
+
+def _build_model(urdf: Path) -> pin.Model:
+    if not urdf.is_file():
+        raise InputError(f"URDF does not exist: {urdf}")
+    try:
+        model = pin.buildModelFromUrdf(str(urdf))
+    except (RuntimeError, ValueError) as exc:
+        raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
+    if model.nv == 0:
+        raise InputError(f"URDF {urdf} has no actuated joint")
+    if model.nq != model.nv:
+        raise InputError(
+            f"URDF {urdf} has joints with nq != nv (floating base or continuous joints); "
+            "only fixed-base arms of revolute or prismatic joints are supported"
+        )
+    for joint in model.joints[1:]:
+        if joint.nv != 1:
+            raise InputError(f"URDF {urdf}: joint '{model.names[joint.id]}' is not a 1-dof joint")
+    return model
+
+
+def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | None = None) -> Robot:
+    """Load a robot: the bundled SMART3-S2 by default, or a URDF file.
+
+    Parameters
+    ----------
+    name_or_path
+        ``None`` or ``"smart3s2"`` for the bundled robot; otherwise a path to a ``.urdf`` file or
+        to a robot data file (``.toml``) that names its URDF.
+    data
+        Optional data file (TOML) with ``gear_ratio``, ``armature``, ``tool_frame`` and optional
+        friction and limit overrides. For a bare URDF without one: direct drive (Kr = 1), no
+        armature, friction and limits from the URDF, the last frame as tool point.
+
+    Returns
+    -------
+    Robot
+
+    Raises
+    ------
+    InputError
+        If a file does not exist or does not parse, a key is unknown or an array has the wrong
+        size.
+    """
+    if name_or_path is None or str(name_or_path) == DEFAULT_ROBOT:
+        data_path = bundled_urdf_dir() / f"{DEFAULT_ROBOT}.toml"
+        urdf_path = None
+    else:
+        path = Path(name_or_path)
+        if path.suffix == ".toml":
+            data_path, urdf_path = path, None
+        else:
+            urdf_path = path
+            data_path = Path(data) if data is not None else None
+            if urdf_path.suffix != ".urdf" and not urdf_path.exists():
+                raise InputError(f"unknown robot '{name_or_path}': not '{DEFAULT_ROBOT}' and not an existing URDF file")
+    if data is not None:
+        data_path = Path(data)
+
+    values: dict = {}
+    if data_path is not None:
+        values = _read_data_file(data_path)
+        if urdf_path is None:
+            if "urdf" not in values:
+                raise InputError(f"robot data file {data_path} names no 'urdf'")
+            urdf_path = (data_path.parent / values["urdf"]).resolve()
+    assert urdf_path is not None
+
+    model = _build_model(urdf_path)
+    n = model.nv
+    source = data_path if data_path is not None else urdf_path
+
+    armature = _vector(values, "armature", n, source)
+    if armature is not None:
+        if np.any(armature < 0):
+            raise InputError(f"{source}: 'armature' must be non-negative")
+        model.armature = armature
+    gear = _vector(values, "gear_ratio", n, source)
+    if gear is None:
+        gear = np.ones(n)
+    if np.any(gear <= 0):
+        raise InputError(f"{source}: 'gear_ratio' must be positive")
+    viscous = _vector(values, "viscous_friction", n, source)
+    coulomb = _vector(values, "coulomb_friction", n, source)
+    limit = _vector(values, "torque_limit", n, source)
+    tool_frame = values.get("tool_frame", model.frames[len(model.frames) - 1].name)
+    if not model.existFrame(tool_frame):
+        raise InputError(f"{source}: tool_frame '{tool_frame}' is not a frame of {urdf_path}")
+    return Robot(
+        name=model.name,
+        model=model,
+        urdf_path=urdf_path,
+        gear_ratio=gear,
+        viscous_friction=np.array(model.damping) if viscous is None else viscous,
+        coulomb_friction=np.array(model.friction) if coulomb is None else coulomb,
+        torque_limit=np.array(model.effortLimit) if limit is None else limit,
+        tool_frame=tool_frame,
+        data_path=data_path,
+        provenance=dict(values.get("provenance", {})),
+    )

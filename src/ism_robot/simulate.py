@@ -1,0 +1,268 @@
+"""The fixed-step sampled-data loop: scenario -> setup -> (plant, sensor, strategy) -> Result.
+
+At each sample t_k = k T: the sensor measures the plant, the strategy computes the torque, the
+plant integrates over [t_k, t_k + T) with that torque held (ZOH). The true perturbation of the
+active mode follows from the plant's acceleration: scale * (ddq_ref - ddq) - v, the definition
+of h in de2/dt = v + h, which only a simulator can know; it measures the estimator.
+
+Progress and logging beyond the result go through observers, called once per chunk of samples,
+so the hot loop carries nothing it does not need.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from . import config as config_mod
+from .config import Scenario
+from .control import MODE_DEC, Strategy, TorqueSaturation, make
+from .errors import InputError
+from .plant import Plant, PlantState, Sensor, with_mass_scale
+from .reference import TrapezoidalProfile
+from .results import Result, library_versions
+from .robot import Robot, load_robot
+
+
+class SimulationError(RuntimeError):
+    """The simulation left the finite numbers (gains or step too large for the plant)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """A scenario made concrete: robot, reference, controller model and sizes.
+
+    Attributes
+    ----------
+    scenario
+        The scenario it was built from.
+    robot
+        The robot (the plant's, before the payload).
+    reference
+        The reference trajectory.
+    controller_model
+        The controllers' model (``pinocchio.Model``) with the scenario's mismatch.
+    controller_viscous_friction, controller_coulomb_friction
+        The controllers' friction model, shape (n,).
+    nominal_inertia
+        B-bar of the decentralized loop, shape (n,): the constant part of diag B.
+    dt
+        Sample time T, s.
+    n_steps
+        Number of samples N = round(horizon / T).
+    """
+
+    scenario: Scenario
+    robot: Robot
+    reference: TrapezoidalProfile
+    controller_model: pin.Model
+    controller_viscous_friction: np.ndarray
+    controller_coulomb_friction: np.ndarray
+    nominal_inertia: np.ndarray
+    dt: float
+    n_steps: int
+
+    def new_plant(self) -> Plant:
+        """A fresh plant (the true robot, with the scenario's payload)."""
+        s = self.scenario
+        return Plant(
+            self.robot,
+            dt=self.dt,
+            payload_kg=s.mismatch.payload_kg,
+            coulomb_velocity=s.plant.coulomb_velocity,
+            substeps=s.plant.substeps,
+        )
+
+    def new_sensor(self, rng: np.random.Generator) -> Sensor:
+        """A sensor drawing its noise from ``rng``."""
+        return Sensor(q_std=self.scenario.noise.q_std, dq_std=self.scenario.noise.dq_std, rng=rng, n=self.robot.nv)
+
+    def new_strategy(self, name: str) -> Strategy:
+        """The registered strategy ``name``, wrapped in torque saturation if the scenario asks."""
+        strategy = make(name, self)
+        if self.scenario.saturation.enabled:
+            strategy = TorqueSaturation(strategy, self.robot.torque_limit)
+        return strategy
+
+
+def _check_length(key: str, value: Sequence[float], n: int) -> None:
+    if len(value) != n:
+        raise InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
+
+
+def build(scenario: Scenario) -> Setup:
+    """Make a scenario concrete (loads the robot, checks every per-joint size).
+
+    Raises
+    ------
+    InputError
+        On a missing or bad robot file or an array of the wrong size.
+    """
+    rc = scenario.robot
+    if rc.urdf:
+        robot = load_robot(rc.urdf, data=rc.data or None)
+    elif rc.data:
+        robot = load_robot(rc.data)
+    else:
+        robot = load_robot()
+    n = robot.nv
+    ref_cfg = scenario.reference
+    for key in ("q_start", "q_end", "t_end", "cruise_speed"):
+        _check_length(f"reference.{key}", getattr(ref_cfg, key), n)
+    _check_length("initial.q", scenario.initial.q, n)
+    _check_length("initial.dq", scenario.initial.dq, n)
+    _check_length("mode1.K", scenario.mode1.K, n)
+    _check_length("mode2.K", scenario.mode2.K, n)
+    reference = TrapezoidalProfile(
+        q_start=ref_cfg.q_start,
+        q_end=ref_cfg.q_end,
+        t_end=ref_cfg.t_end,
+        cruise_speed=ref_cfg.cruise_speed,
+        t_start=ref_cfg.t_start,
+    )
+    mismatch = scenario.mismatch
+    dt = scenario.sample_time_s
+    return Setup(
+        scenario=scenario,
+        robot=robot,
+        reference=reference,
+        controller_model=with_mass_scale(robot.model, mismatch.mass_scale),
+        controller_viscous_friction=mismatch.friction_scale * robot.viscous_friction,
+        controller_coulomb_friction=mismatch.friction_scale * robot.coulomb_friction,
+        nominal_inertia=robot.mean_inertia_diagonal(),
+        dt=dt,
+        n_steps=int(round(scenario.horizon_s / dt)),
+    )
+
+
+class Observer(Protocol):
+    """Progress and logging hooks, called by :func:`simulate` once per chunk of samples."""
+
+    def on_start(self, strategy: str, n_steps: int) -> None: ...
+
+    def on_progress(self, steps_done: int) -> None: ...
+
+    def on_end(self) -> None: ...
+
+
+def simulate(
+    setup: Setup | Scenario,
+    strategy: str,
+    *,
+    observers: Sequence[Observer] = (),
+    chunk: int = 2000,
+) -> Result:
+    """Run one strategy on one scenario and return the full result.
+
+    Parameters
+    ----------
+    setup
+        A :class:`Setup`, or a :class:`~ism_robot.config.Scenario` to build one from.
+    strategy
+        Registry name (``"sw"``, ``"dec"``, ``"cen"``, ...).
+    observers
+        Progress/logging observers.
+    chunk
+        Samples between observer calls and finiteness checks.
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    SimulationError
+        If the state stops being finite.
+    """
+    if isinstance(setup, Scenario):
+        setup = build(setup)
+    scenario = setup.scenario
+    ctrl = setup.new_strategy(strategy)
+    plant = setup.new_plant()
+    rng = np.random.default_rng(np.random.SeedSequence(scenario.seed))
+    sensor = setup.new_sensor(rng)
+    n, N, dt = setup.robot.nv, setup.n_steps, setup.dt
+
+    t = np.arange(N) * dt
+    q_ref, dq_ref, ddq_ref = setup.reference.sample(t)
+    out = {name: np.empty((N, n)) for name in ("q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true")}
+    p_sw, threshold = np.empty(N), np.empty(N)
+    mode_flag = np.empty(N, dtype=np.int8)
+    controller_ns = np.empty(N, dtype=np.int64)
+
+    state = PlantState(q=np.array(scenario.initial.q, dtype=float), dq=np.array(scenario.initial.dq, dtype=float))
+    cstate = ctrl.new_state()
+    info = cstate.info
+    for obs in observers:
+        obs.on_start(ctrl.name, N)
+    wall0 = time.perf_counter()
+    clock = time.perf_counter_ns
+    for k in range(N):
+        q_meas, dq_meas = sensor.measure(state)
+        if k == 0:
+            ctrl.start(cstate, t[0], q_meas, dq_meas, q_ref[0], dq_ref[0])
+        c0 = clock()
+        tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
+        controller_ns[k] = clock() - c0
+        out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
+        ddq = plant.step(state, tau)
+        out["ddq"][k] = ddq
+        out["h_true"][k] = info.scale * (ddq_ref[k] - ddq) - info.v
+        out["sigma"][k], out["Sigma"][k], out["h_hat"][k] = info.sigma, info.Sigma, info.h_hat
+        p_sw[k], threshold[k] = info.p_sw, info.threshold
+        mode_flag[k] = 1 if info.mode == MODE_DEC else -1
+        if (k + 1) % chunk == 0 or k + 1 == N:
+            if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
+                raise SimulationError(f"strategy '{ctrl.name}': the state is not finite at t = {t[k]:.6g} s")
+            for obs in observers:
+                obs.on_progress(k + 1)
+    wall = time.perf_counter() - wall0
+    for obs in observers:
+        obs.on_end()
+
+    tool = setup.robot.tool_position(out["q"])
+    series = dict(out)
+    series.update(
+        t=t,
+        q_ref=q_ref,
+        dq_ref=dq_ref,
+        ddq_ref=ddq_ref,
+        e=q_ref - out["q"],
+        de=dq_ref - out["dq"],
+        p_sw=p_sw,
+        threshold=threshold,
+        mode_flag=mode_flag,
+        tool_xz=tool[:, [0, 2]],
+        controller_ns=controller_ns,
+    )
+    facts = {
+        "wall_s": wall,
+        "switch_times_s": [float(x) for x in getattr(cstate, "switch_times", None) or []],
+        "joint_names": list(setup.robot.model.names[1:]),
+        "robot": setup.robot.name,
+        "urdf": str(setup.robot.urdf_path),
+        "nominal_inertia": setup.nominal_inertia.tolist(),
+        "gear_ratio": setup.robot.gear_ratio.tolist(),
+        "torque_limit": setup.robot.torque_limit.tolist(),
+    }
+    return Result(
+        strategy=ctrl.name,
+        series=series,
+        scenario=config_mod.to_dict(scenario),
+        seed=scenario.seed,
+        versions=library_versions(),
+        facts=facts,
+    )
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """The paper's scenario, or one read from a TOML file (relative robot paths resolve
+    against the file's folder)."""
+    if path is None:
+        return Scenario()
+    return config_mod.load(path)
