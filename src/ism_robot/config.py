@@ -94,13 +94,15 @@ class SwitchingConfig:
     """Switching block (Section III-C): index, thresholds, hysteresis by mode, dwell.
 
     ``mode1_index`` is ``"rms"`` (the paper's) or ``"rms_minus_gravity"`` (the RMS of
-    h_dec minus the static load that the nominal gravity explains). ``window_s`` > 0 smooths the
-    index with an exponential window.
+    h_dec minus the static load that the nominal gravity explains). The block evaluates the index
+    every ``index_period_s`` (a supervisory rate, rounded to whole samples, at least one);
+    ``window_s`` > 0 smooths it with an exponential window.
     """
 
     t_max: float = 150.0
     a_min: float = 0.08
     dwell_s: float = 0.05
+    index_period_s: float = 1e-3
     window_s: float = 0.0
     initial_mode: int = 1
     mode1_index: str = "rms_minus_gravity"
@@ -128,9 +130,9 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     mode1: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 500.0, 500.0), mu_s=0.01)
+        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 650.0, 1000.0), mu_s=0.01)
     )
-    mode2: IsmConfig = field(default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.01))
+    mode2: IsmConfig = field(default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 3.0), mu_s=0.01))
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
     saturation: SaturationConfig = field(default_factory=SaturationConfig)
 
@@ -151,6 +153,7 @@ _POSITIVE = {
     "kp",
     "kd",
     "m",
+    "index_period_s",
 }
 _NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "dwell_s", "window_s", "t_max", "a_min"}
 
@@ -270,7 +273,10 @@ def to_dict(scenario: Scenario) -> dict:
 
 
 def load(path: str | Path, *, base: Scenario | None = None) -> Scenario:
-    """Read a scenario TOML file (keys it omits keep the values of ``base``, the paper's by default)."""
+    """Read a scenario TOML file (keys it omits keep the values of ``base``, the paper's by default).
+
+    Relative robot paths (``robot.urdf``, ``robot.data``) are taken relative to the file.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"scenario file does not exist: {path}")
@@ -279,6 +285,13 @@ def load(path: str | Path, *, base: Scenario | None = None) -> Scenario:
             table = tomllib.load(handle)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"scenario file {path} is not valid TOML: {exc}") from exc
+    robot = table.get("robot")
+    if isinstance(robot, dict):
+        # Robot files named in a scenario file are relative to that file.
+        for key in ("urdf", "data"):
+            value = robot.get(key)
+            if isinstance(value, str) and value and not Path(value).is_absolute():
+                robot[key] = str((path.parent / value).resolve())
     try:
         return from_dict(table, base=base)
     except InputError as exc:

@@ -3,8 +3,12 @@
 All metrics are computed from a :class:`~ism_robot.results.Result` only.
 
 - ``e_rms``, ``tau_rms``: RMS over the whole run, per joint (joint side).
-- ``h_dec_rms``, ``h_cen_rms``: RMS of the *true* perturbation (from the plant) over the samples
-  spent in that mode, per joint; ``None`` for a mode the strategy never used.
+  ``tau_rms_after_10ms`` leaves out the first 10 ms, where the nominal PD meets the initial error.
+- ``h_dec_rms``, ``h_cen_rms``: RMS over the samples spent in that mode of the *true*
+  perturbation (from the plant) as the estimator's filter sees it, F[h] (below); ``None`` for a
+  mode the strategy never used. The raw true h carries, at the sample rate, the coupling of the
+  switching control itself through B(q), so its RMS (``*_raw_rms``) measures the chattering more
+  than the perturbation; ``*_hat_rms`` is the RMS of the estimate h_hat, the scheme's own view.
 - ``estimator_rel_error``: RMS(h_hat - F[h]) / RMS(F[h]) per mode, where F is the estimator's
   own first-order filter (time constant mu, restarted at t0 and at each switch) applied to the
   true h: what the filter can see. The first 5 mu after t0 and after each switch are skipped.
@@ -82,17 +86,35 @@ def summarize(result: Result) -> dict:
     n = result["q"].shape[1]
     in_mode = {1: mode_flag == 1, 2: mode_flag == -1}
     h_true = result["h_true"]
-    h_rms = {m: (_rms(h_true[mask]).tolist() if mask.any() else [None] * n) for m, mask in in_mode.items()}
+    filtered = filtered_true_h(result)
+
+    def per_mode_rms(values: np.ndarray) -> dict[int, list]:
+        return {m: (_rms(values[mask]).tolist() if mask.any() else [None] * n) for m, mask in in_mode.items()}
+
+    h_rms, h_raw, h_hat_rms = per_mode_rms(filtered), per_mode_rms(h_true), per_mode_rms(result["h_hat"])
     e_rms, tau_rms = _rms(result["e"]), _rms(result["tau"])
+    tau_late = _rms(result["tau"][result["t"] >= result["t"][0] + 0.01])
     joints = [
-        {"e_rms": float(e_rms[j]), "tau_rms": float(tau_rms[j]), "h_dec_rms": h_rms[1][j], "h_cen_rms": h_rms[2][j]}
+        {
+            "e_rms": float(e_rms[j]),
+            "tau_rms": float(tau_rms[j]),
+            "h_dec_rms": h_rms[1][j],
+            "h_cen_rms": h_rms[2][j],
+            "tau_rms_after_10ms": float(tau_late[j]),
+            "h_dec_raw_rms": h_raw[1][j],
+            "h_cen_raw_rms": h_raw[2][j],
+            "h_dec_hat_rms": h_hat_rms[1][j],
+            "h_cen_hat_rms": h_hat_rms[2][j],
+        }
         for j in range(n)
     ]
 
-    filtered = filtered_true_h(result)
     est, est_raw, est_joint = {}, {}, {}
     for m, label in ((1, "mode1"), (2, "mode2")):
         mask = _mode_mask(result, 1 if m == 1 else -1, settle=True)
+        mu = result.scenario[label]["mu_s"]
+        if mask.sum() * result.sample_time < mu:
+            mask[:] = False  # less than one filter time constant of settled samples: no estimate
         h_hat = result["h_hat"][mask]
         est[label] = _relative_error(h_hat, filtered[mask])
         est_raw[label] = _relative_error(h_hat, h_true[mask])

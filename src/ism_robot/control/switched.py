@@ -84,6 +84,8 @@ class SwitchingBlock:
         Time constant of the exponential smoothing of the index, s (0: instantaneous).
     dt
         Sample time, s.
+    every
+        The index is evaluated (and the rule applied) every ``every`` samples.
     mode1_index, mode2_index
         Index callables for each mode.
     """
@@ -95,11 +97,12 @@ class SwitchingBlock:
     dt: float
     mode1_index: RmsIndex
     mode2_index: RmsIndex
+    every: int = 1
 
     @property
     def smoothing(self) -> float:
-        """Exponential-window gain per sample (1 when the index is instantaneous)."""
-        return 1.0 if self.window <= 0 else float(-np.expm1(-self.dt / self.window))
+        """Exponential-window gain per evaluation (1 when the index is instantaneous)."""
+        return 1.0 if self.window <= 0 else float(-np.expm1(-self.every * self.dt / self.window))
 
     def threshold(self, mode: int) -> float:
         """The threshold of eq. (15) for the active mode."""
@@ -121,6 +124,7 @@ class SwitchedState:
     last_switch_t: float
     index_filtered: float
     workspaces: tuple
+    samples_to_index: int = 0
     pending_switch: bool = False
     switch_times: list | None = None
 
@@ -164,6 +168,7 @@ class SwitchedISM(Strategy):
             dt=setup.dt,
             mode1_index=index1,
             mode2_index=RmsIndex(),
+            every=max(1, int(round(cfg.index_period_s / setup.dt))),
         )
         return cls(dec, cen, block, initial_mode=cfg.initial_mode)
 
@@ -176,35 +181,40 @@ class SwitchedISM(Strategy):
     def _sub(self, state: SwitchedState, mode: int) -> ModeState:
         return state.dec if mode == MODE_DEC else state.cen
 
-    def start(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> None:
-        state.mode = self.initial_mode
+    def _enter(self, state: SwitchedState, mode: int, t, q, dq, q_ref, dq_ref) -> None:
+        """Make ``mode`` active at t: its loop restarts (Sigma = 0, fresh filter), so does the index."""
+        state.mode = mode
         state.last_switch_t = t
         state.index_filtered = float("nan")
+        state.samples_to_index = 0
         state.pending_switch = False
+        self._loops[mode].start(self._sub(state, mode), t, q, dq, q_ref, dq_ref)
+
+    def start(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> None:
         state.switch_times = []
-        self._loops[state.mode].start(self._sub(state, state.mode), t, q, dq, q_ref, dq_ref)
+        self._enter(state, self.initial_mode, t, q, dq, q_ref, dq_ref)
 
     def compute(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
         if state.pending_switch:
-            # The incoming loop starts here: Sigma = 0 at the switch instant, fresh filter.
-            state.mode = MODE_CEN if state.mode == MODE_DEC else MODE_DEC
-            state.last_switch_t = t
-            state.index_filtered = float("nan")
-            state.pending_switch = False
+            incoming = MODE_CEN if state.mode == MODE_DEC else MODE_DEC
+            self._enter(state, incoming, t, q, dq, q_ref, dq_ref)
             state.switch_times.append(t)
-            self._loops[state.mode].start(self._sub(state, state.mode), t, q, dq, q_ref, dq_ref)
         loop, sub = self._loops[state.mode], self._sub(state, state.mode)
         tau = loop.compute(sub, t, q, dq, q_ref, dq_ref)
 
         block = self.block
-        index_fn = block.mode1_index if state.mode == MODE_DEC else block.mode2_index
-        raw = index_fn(state.workspaces[state.mode - 1], sub.info.h_hat, q)
-        if np.isnan(state.index_filtered):
-            state.index_filtered = raw
-        else:
-            state.index_filtered += block.smoothing * (raw - state.index_filtered)
-        if t - state.last_switch_t >= block.dwell - 1e-12 and block.wants_switch(state.mode, state.index_filtered):
-            state.pending_switch = True
+        if state.samples_to_index == 0:
+            state.samples_to_index = block.every
+            index_fn = block.mode1_index if state.mode == MODE_DEC else block.mode2_index
+            raw = index_fn(state.workspaces[state.mode - 1], sub.info.h_hat, q)
+            if np.isnan(state.index_filtered):
+                state.index_filtered = raw
+            else:
+                state.index_filtered += block.smoothing * (raw - state.index_filtered)
+            dwelt = t - state.last_switch_t >= block.dwell - 1e-12
+            if dwelt and block.wants_switch(state.mode, state.index_filtered):
+                state.pending_switch = True
+        state.samples_to_index -= 1
 
         info = state.info
         info.mode = state.mode

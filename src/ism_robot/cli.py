@@ -1,0 +1,246 @@
+"""Command line: ``ism-robot compare | run | scenario | strategies``.
+
+Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
+culprit; nothing is written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import config as config_mod
+from . import paper
+from ._io import atomic_open
+from .config import Scenario
+from .control import available, strategy_class
+from .errors import InputError
+from .metrics import summarize
+from .results import library_versions
+from .simulate import SimulationError, build, simulate
+
+EXIT_DIVERGED = 1
+EXIT_BAD_INPUT = 2
+
+
+class TqdmProgress:
+    """Observer: one tqdm bar per run (silent when stderr is not a terminal, or when disabled)."""
+
+    def __init__(self, *, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._bar = None
+        self._done = 0
+
+    def on_start(self, strategy: str, n_steps: int) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=n_steps, desc=strategy, unit="step", unit_scale=True, leave=False,
+                         disable=None if self.enabled else True, file=sys.stderr)
+        self._done = 0
+
+    def on_progress(self, steps_done: int) -> None:
+        self._bar.update(steps_done - self._done)
+        self._done = steps_done
+
+    def on_end(self) -> None:
+        self._bar.close()
+
+
+def _scenario_from_args(args) -> Scenario:
+    scenario = config_mod.load(args.config) if args.config else Scenario()
+    changes = {}
+    if args.horizon is not None:
+        changes["horizon_s"] = args.horizon
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.sample_time is not None:
+        changes["sample_time_s"] = args.sample_time
+    return config_mod.from_dict(changes, base=scenario) if changes else scenario
+
+
+def _check_output(path: str | None, suffix: str) -> Path | None:
+    if path is None:
+        return None
+    out = Path(path)
+    if out.suffix != suffix:
+        raise InputError(f"output file must end in {suffix}: {out}")
+    if not out.parent.is_dir():
+        raise InputError(f"output folder does not exist: {out.parent}")
+    return out
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _pair(ours, theirs, spec: str) -> str:
+    return f"{_fmt(ours, spec):>10} | {_fmt(theirs, spec):<9}"
+
+
+def format_comparison(report: dict) -> str:
+    """Table II side by side with the paper, then the per-strategy facts."""
+    lines = [
+        f"Scenario '{report['scenario']}': horizon {report['horizon_s']} s, T = {report['sample_time_s']} s, "
+        f"seed {report['seed']}",
+        "",
+        "Table II: RMS per joint over the run, ours | paper",
+        f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
+    ]
+    specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
+    for label, entry in report["strategies"].items():
+        theirs = paper.TABLE_II.get(label)
+        for j, row in enumerate(entry["joints"]):
+            ref = theirs[j] if theirs and j < len(theirs) else {}
+            cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
+            lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    lines.append("")
+    for label, entry in report["strategies"].items():
+        switches = entry["switch_times_s"]
+        when = ", ".join(f"{t:.3f}" for t in switches) if switches else "none"
+        est, us = entry["estimator_rel_error"], entry["controller_us_per_step"]
+        lines += [
+            f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * entry['mode1_share']:.1f} %; "
+            f"wall {entry['wall_s']:.2f} s",
+            "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in entry["peak_abs_tau"]),
+            "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
+            "    estimator error vs filtered h:   "
+            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
+            "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
+        ]
+    return "\n".join(lines)
+
+
+def _labels(names: list[str]) -> dict[str, str]:
+    by_name = {v: k for k, v in paper.LABELS.items()}
+    return {name: by_name.get(name, name) for name in names}
+
+
+def run_comparison(scenario: Scenario, strategies: list[str], *, progress: bool = True) -> dict:
+    """Run each strategy on the scenario; the report that ``compare`` prints and writes."""
+    setup = build(scenario)
+    report = {
+        "scenario": scenario.name,
+        "horizon_s": scenario.horizon_s,
+        "sample_time_s": scenario.sample_time_s,
+        "seed": scenario.seed,
+        "versions": library_versions(),
+        "config": config_mod.to_dict(scenario),
+        "strategies": {},
+        "paper": {"source": paper.SOURCE, "table_ii": paper.TABLE_II},
+    }
+    for name, label in _labels(strategies).items():
+        result = simulate(setup, name, observers=[TqdmProgress(enabled=progress)])
+        report["strategies"][label] = summarize(result)
+    return report
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    with atomic_open(path, "w") as handle:
+        json.dump(payload, handle, indent=2)
+        handle.write("\n")
+
+
+def cmd_compare(args) -> int:
+    scenario = _scenario_from_args(args)
+    out = _check_output(args.json, ".json")
+    names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
+    for name in names:
+        strategy_class(name)
+    report = run_comparison(scenario, names, progress=not args.no_progress)
+    print(format_comparison(report))
+    if out is not None:
+        _write_json(out, report)
+        print(f"\nwrote {out}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    scenario = _scenario_from_args(args)
+    strategy_class(args.strategy)
+    out = _check_output(args.out, ".npz")
+    result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)])
+    result.save(out)
+    summary = summarize(result)
+    print(f"{result.strategy}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
+          f"switches {summary['switch_times_s']}")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_scenario(args) -> int:
+    scenario = config_mod.load(args.config) if args.config else Scenario()
+    if args.check_gains:
+        from .design import gain_check
+
+        check = gain_check(build(scenario), margin=args.margin)
+        for mode, entry in check.items():
+            print(f"{mode}: sup|h| along the reference = {[round(x, 4) for x in entry['sup_abs_h']]}")
+            print(f"       K = {entry['K']}  K > sup|h|: {entry['ok']}")
+            print(f"       (1 + {args.margin}) sup|h| = {[round(x, 4) for x in entry['K_suggested']]}")
+        return 0
+    sys.stdout.write(config_mod.dumps(scenario))
+    return 0
+
+
+def cmd_strategies(args) -> int:
+    for name in available():
+        doc = (strategy_class(name).__doc__ or "").strip().splitlines()[0]
+        print(f"{name:6} {doc}")
+    return 0
+
+
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE.toml", help="scenario file (keys it omits keep the paper's values)")
+    p.add_argument("--horizon", type=float, metavar="S", help="override horizon_s")
+    p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
+    p.add_argument("--seed", type=int, help="override seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``ism-robot``."""
+    parser = argparse.ArgumentParser(prog="ism-robot", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("compare", help="the paper's comparison: Sw, Dec, Cen and Table II side by side")
+    _add_scenario_options(p)
+    p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
+    p.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
+    _add_scenario_options(p)
+    p.add_argument("--strategy", required=True, help=f"registry name ({', '.join(available())})")
+    p.add_argument("--out", required=True, metavar="PATH.npz", help="result file to write")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("scenario", help="print the default (or a given) scenario as TOML, or check its gains")
+    p.add_argument("--dump", action="store_true", help="print the scenario as TOML (the default action)")
+    p.add_argument("--config", metavar="FILE.toml", help="scenario file to start from")
+    p.add_argument("--check-gains", action="store_true", help="sup|h| along the reference against K, per mode")
+    p.add_argument("--margin", type=float, default=0.3, help="margin of the suggested K (default 0.3)")
+    p.set_defaults(func=cmd_scenario)
+
+    p = sub.add_parser("strategies", help="list the registered strategies")
+    p.set_defaults(func=cmd_strategies)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"ism-robot: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SimulationError as exc:
+        print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Each ISM piece on a perturbed double integrator de1 = e2, de2 = v + h(t) with known h.
+
+The plant is integrated exactly over each hold interval (v + h held), so the only errors are
+those of the sampled sliding mode itself. With sample time T, gain K and H = sup|h|:
+
+- sliding band: |Sigma[k+1] - Sigma[k]| = T |u_ISM + h| + m T^2 / 2 |v + h| per step, so once
+  Sigma has crossed zero it stays within T (K + H) + m T^2 (V + H) / 2, V = sup|v|;
+- estimator: h_hat - F[h] = F[dSigma / T] with F the filter, bounded by 2 sup|Sigma| / mu (Abel
+  summation), and |F[h] - h| <= mu sup|dh/dt| + T sup|dh/dt| after the start-up term
+  exp(-t / mu) H has decayed.
+"""
+
+import numpy as np
+import pytest
+
+from ism_robot.control import (
+    EquivalentControlFilter,
+    IntegralManifold,
+    IntegralSlidingMode,
+    NominalPD,
+    SignLaw,
+)
+
+T = 5e-5
+MU = 0.01
+
+
+def run_double_integrator(ism, h_of_t, *, e0, horizon):
+    n_steps = int(round(horizon / T))
+    state = ism.new_state()
+    e1, e2 = np.array(e0[0], dtype=float), np.array(e0[1], dtype=float)
+    ism.start(state, e1, e2)
+    log = {k: np.empty((n_steps, e1.size)) for k in ("Sigma", "h_hat", "h", "v", "e1")}
+    for k in range(n_steps):
+        h = h_of_t(k * T)
+        v = ism.step(state, e1, e2)
+        log["Sigma"][k], log["h_hat"][k], log["h"][k], log["v"][k], log["e1"][k] = state.Sigma, state.h_hat, h, v, e1
+        a = v + h
+        e1, e2 = e1 + T * e2 + 0.5 * T**2 * a, e2 + T * a
+    log["t"] = np.arange(n_steps) * T
+    return log
+
+
+def make_ism(K, kp=20.0, kd=9.0, m=1.0):
+    return IntegralSlidingMode.from_gains(kp=kp, kd=kd, K=np.atleast_1d(K), m=m, mu=MU, dt=T)
+
+
+def smooth_h(t):
+    return np.array([1.0 + 0.5 * np.sin(2.0 * t)])  # H = 1.5, sup|dh/dt| = 1
+
+
+def test_pieces_compute_their_formulas():
+    pd = NominalPD(kp=3.0, kd=2.0)
+    np.testing.assert_allclose(pd(np.array([1.0]), np.array([-2.0])), [-3.0 + 4.0])
+    manifold = IntegralManifold(m=2.0)
+    np.testing.assert_allclose(manifold.sigma(np.array([1.0]), np.array([0.5])), [2.5])
+    np.testing.assert_allclose(manifold.phi_rate(np.array([0.5]), np.array([1.0])), [-2.0])
+    np.testing.assert_allclose(SignLaw(np.array([4.0, 4.0]))(np.array([-0.1, 0.2])), [4.0, -4.0])
+    filt = EquivalentControlFilter(mu=0.01, dt=T)
+    assert filt.gain == pytest.approx(1 - np.exp(-T / 0.01))
+    # The filter is exact for a held input: after one mu it is at 1 - 1/e of a step.
+    y = np.zeros(1)
+    for _ in range(int(round(0.01 / T))):
+        y = filt.update(y, np.ones(1))
+    assert y[0] == pytest.approx(1 - np.exp(-1), rel=1e-9)
+
+
+def test_sigma_is_zero_at_t0_and_sliding_is_kept_while_K_exceeds_sup_h():
+    K, H = 2.0, 1.5
+    ism = make_ism(K)
+    log = run_double_integrator(ism, smooth_h, e0=([0.3], [-0.2]), horizon=2.0)
+    assert log["Sigma"][0, 0] == 0.0
+    V = np.max(np.abs(log["v"]))
+    band = T * (K + H) + 0.5 * ism.manifold.m * T**2 * (V + H)
+    assert np.max(np.abs(log["Sigma"])) <= band * (1 + 1e-9)
+    # In sliding the error follows the nominal closed loop: it decays.
+    assert abs(log["e1"][-1, 0]) < 0.05 * 0.3
+
+
+def test_sliding_is_lost_when_K_is_below_sup_h():
+    """The same check fails when the existence condition K > |h| is violated."""
+    ism = make_ism(1.0)  # h reaches 1.5
+    log = run_double_integrator(ism, smooth_h, e0=([0.3], [-0.2]), horizon=2.0)
+    band = T * (1.0 + 1.5) + T**2 * 10
+    assert np.max(np.abs(log["Sigma"])) > 100 * band
+
+
+def test_estimator_recovers_h_once_the_filter_has_settled():
+    K, H, dh = 2.0, 1.5, 1.0
+    ism = make_ism(K)
+    log = run_double_integrator(ism, smooth_h, e0=([0.3], [-0.2]), horizon=2.0)
+    settled = log["t"] >= 5 * MU
+    sup_sigma = np.max(np.abs(log["Sigma"]))
+    tolerance = 2 * sup_sigma / MU + (MU + T) * dh + np.exp(-5) * H
+    error = np.max(np.abs(log["h_hat"][settled] - log["h"][settled]))
+    assert error <= tolerance
+    assert tolerance < 0.05 * H  # the bound is informative: under 5 % of H
+    # Against h passed through the same filter the only error left is the ripple term.
+    filtered = np.zeros_like(log["h"])
+    alpha = ism.estimator.gain
+    for k in range(1, len(filtered)):
+        filtered[k] = filtered[k - 1] + alpha * (log["h"][k - 1] - filtered[k - 1])
+    assert np.max(np.abs(log["h_hat"][settled] - filtered[settled])) <= 2 * sup_sigma / MU
+
+
+def test_constant_disturbance_is_estimated_to_the_ripple_bound():
+    ism = make_ism(np.array([3.0, 3.0]))
+    h = np.array([2.0, -1.0])
+    log = run_double_integrator(ism, lambda t: h, e0=([0.1, -0.1], [0.0, 0.0]), horizon=1.0)
+    settled = log["t"] >= 10 * MU  # start-up term exp(-10) * 2 < 1e-4
+    sup_sigma = np.max(np.abs(log["Sigma"]), axis=0)
+    assert np.all(np.abs(log["h_hat"][settled] - h) <= 2 * sup_sigma / MU + 1e-4)
+
+
+def test_loops_do_not_share_state():
+    ism = make_ism(2.0)
+    a, b = ism.new_state(), ism.new_state()
+    ism.start(a, np.array([1.0]), np.array([0.0]))
+    ism.start(b, np.array([-1.0]), np.array([0.0]))
+    assert a.phi[0] == -1.0 and b.phi[0] == 1.0

@@ -1,0 +1,126 @@
+"""The switching block: hysteresis by mode, dwell time, phi reset at a switch."""
+
+import numpy as np
+import pytest
+
+from ism_robot.control import (
+    MODE_CEN,
+    MODE_DEC,
+    CentralizedISM,
+    DecentralizedISM,
+    RmsIndex,
+    RmsMinusGravityIndex,
+    SwitchedISM,
+    SwitchingBlock,
+)
+
+
+class ScriptedIndex(RmsIndex):
+    """An index that reads a fixed value, to drive the rule."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __call__(self, workspace, h_hat, q):
+        return self.value
+
+
+def make_block(index1, index2, *, dwell=0.01, dt=5e-5, every=1, window=0.0):
+    return SwitchingBlock(t_max=150.0, a_min=0.08, dwell=dwell, window=window, dt=dt,
+                          mode1_index=index1, mode2_index=index2, every=every)
+
+
+def test_hysteresis_each_mode_has_its_own_threshold():
+    block = make_block(RmsIndex(), RmsIndex())
+    assert block.wants_switch(MODE_DEC, 151.0)
+    assert not block.wants_switch(MODE_DEC, 100.0)  # inside the band: stay in Mode 1
+    assert block.wants_switch(MODE_CEN, 0.05)
+    assert not block.wants_switch(MODE_CEN, 100.0)  # inside the band: stay in Mode 2
+    assert block.threshold(MODE_DEC) == 150.0 and block.threshold(MODE_CEN) == 0.08
+
+
+def run_static(strategy, setup, n_steps, q_offset=0.01):
+    """Drive the strategy with a fixed measurement slightly off the reference."""
+    state = strategy.new_state()
+    q_ref, dq_ref, _ = setup.reference.sample(0.0)
+    q, dq = q_ref + q_offset, dq_ref.copy()
+    strategy.start(state, 0.0, q, dq, q_ref, dq_ref)
+    log = []
+    for k in range(n_steps):
+        t = k * setup.dt
+        strategy.compute(state, t, q, dq, q_ref, dq_ref)
+        info = state.info
+        log.append((t, info.mode, info.Sigma.copy(), info.h_hat.copy(), info.p_sw))
+    return state, log
+
+
+@pytest.fixture
+def loops(short_setup):
+    return DecentralizedISM.from_setup(short_setup), CentralizedISM.from_setup(short_setup)
+
+
+def test_dwell_time_limits_the_switching_rate(short_setup, loops):
+    dwell = 0.01
+    # Both indices always ask for a switch: only the dwell time holds the rule back.
+    block = make_block(ScriptedIndex(1e6), ScriptedIndex(0.0), dwell=dwell, dt=short_setup.dt)
+    sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
+    state, _ = run_static(sw, short_setup, 2000)
+    times = np.array(state.switch_times)
+    assert len(times) >= 8
+    gaps = np.diff(np.concatenate(([0.0], times)))
+    assert np.all(gaps >= dwell - 1e-12)
+    assert np.all(gaps <= dwell + 2 * short_setup.dt)  # and it fires as soon as it may
+
+
+def test_no_switch_inside_the_hysteresis_band(short_setup, loops):
+    block = make_block(ScriptedIndex(100.0), ScriptedIndex(100.0), dt=short_setup.dt)
+    for mode in (MODE_DEC, MODE_CEN):
+        sw = SwitchedISM(*loops, block, initial_mode=mode)
+        state, log = run_static(sw, short_setup, 1000)
+        assert state.switch_times == []
+        assert {entry[1] for entry in log} == {mode}
+
+
+def test_phi_is_reset_so_that_Sigma_is_zero_at_the_switch(short_setup, loops):
+    block = make_block(ScriptedIndex(1e6), ScriptedIndex(0.0), dwell=0.01, dt=short_setup.dt)
+    sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
+    state, log = run_static(sw, short_setup, 1000)
+    switch_samples = [k for k in range(1, len(log)) if log[k][1] != log[k - 1][1]]
+    assert switch_samples
+    for k in switch_samples:
+        np.testing.assert_array_equal(log[k][2], 0.0)  # Sigma = 0 at the switch instant
+        np.testing.assert_array_equal(log[k][3], 0.0)  # the incoming filter restarts
+        assert np.any(log[k - 1][2] != 0.0)  # while the outgoing loop had moved off zero
+
+
+def test_index_is_evaluated_at_its_own_period(short_setup, loops):
+    calls = []
+
+    class Counting(RmsIndex):
+        def __call__(self, workspace, h_hat, q):
+            calls.append(1)
+            return 100.0
+
+    block = make_block(Counting(), Counting(), dt=short_setup.dt, every=20)
+    sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
+    run_static(sw, short_setup, 200)
+    assert len(calls) == 10
+
+
+def test_gravity_index_discounts_exactly_the_static_gravity_load(short_setup, loops):
+    import pinocchio as pin
+
+    dec, _ = loops
+    index = RmsMinusGravityIndex(short_setup.controller_model, dec.gear_ratio, dec.nominal_inertia)
+    workspace = index.new_workspace()
+    q = np.array([0.3, 0.2, 1.0])
+    g = pin.computeGeneralizedGravity(short_setup.controller_model, short_setup.controller_model.createData(), q)
+    static = dec.gear_ratio / dec.nominal_inertia * g
+    assert index(workspace, static, q) == pytest.approx(0.0, abs=1e-9)
+    assert index(workspace, static + 3.0, q) == pytest.approx(3.0)
+
+
+def test_exponential_window_smooths_the_index():
+    block = make_block(RmsIndex(), RmsIndex(), window=0.01, dt=5e-5, every=20)
+    assert block.smoothing == pytest.approx(1 - np.exp(-20 * 5e-5 / 0.01))
+    assert make_block(RmsIndex(), RmsIndex()).smoothing == 1.0

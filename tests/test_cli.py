@@ -1,0 +1,168 @@
+"""The command line, as a user runs it: the installed ``ism-robot`` console script."""
+
+import json
+import shutil
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from ism_robot import Result, Scenario, config
+from ism_robot.robot import bundled_urdf_dir
+
+EXE = shutil.which("ism-robot")
+
+
+def cli(*args, cwd=None):
+    assert EXE, "the ism-robot console script is not installed"
+    return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_compare_prints_table_ii_beside_the_paper_and_writes_json(tmp_path):
+    out = tmp_path / "cmp.json"
+    proc = cli("compare", "--horizon", "0.2", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    text = proc.stdout
+    assert "Table II" in text and "ours | paper" in text
+    assert "302.78" in text and "0.0468" in text  # the paper's column is there
+    for label in ("Sw", "Dec", "Cen"):
+        assert f"{label}:" in text
+    report = json.loads(out.read_text())
+    assert report["scenario"] == "paper" and report["horizon_s"] == 0.2
+    assert report["sample_time_s"] == 5e-5 and report["seed"] == 0
+    assert set(report["versions"]) >= {"ism_robot", "pinocchio", "numpy"}
+    assert set(report["strategies"]) == {"Sw", "Dec", "Cen"}
+    for label, entry in report["strategies"].items():
+        assert len(entry["joints"]) == 3
+        assert set(entry["joints"][0]) >= {"e_rms", "tau_rms", "h_dec_rms", "h_cen_rms"}
+        for key in ("switch_times_s", "mode1_share", "peak_abs_tau", "max_abs_sigma_int", "wall_s"):
+            assert key in entry
+        assert set(entry["estimator_rel_error"]) == {"mode1", "mode2"}
+        assert set(entry["controller_us_per_step"]) == {"mode1", "mode2"}
+    # A strategy that never uses a mode writes null for it.
+    assert report["strategies"]["Cen"]["controller_us_per_step"]["mode1"] is None
+    assert report["strategies"]["Dec"]["joints"][0]["h_cen_rms"] is None
+    assert report["strategies"]["Dec"]["estimator_rel_error"]["mode2"] is None
+    assert report["paper"]["table_ii"]["Sw"][0]["tau_rms"] == 302.78
+    assert config.from_dict(report["config"]).horizon_s == 0.2  # the full configuration travels
+
+
+def test_run_saves_a_result_that_loads_back(tmp_path):
+    out = tmp_path / "run.npz"
+    proc = cli("run", "--strategy", "sw", "--horizon", "0.1", "--seed", "7", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    r = Result.load(out)
+    assert r.strategy == "sw" and r.seed == 7 and r.scenario["seed"] == 7
+    assert r.n_samples == 2000 and r["q"].shape == (2000, 3) and r["tool_xz"].shape == (2000, 2)
+    assert r.versions["pinocchio"]
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_run_takes_a_scenario_file(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("horizon_s = 0.05\nseed = 3\n[mode2]\nK = [1.0, 1.0, 4.0]\n")
+    out = tmp_path / "r.npz"
+    proc = cli("run", "--strategy", "cen", "--config", str(scenario), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    r = Result.load(out)
+    assert r.scenario["mode2"]["K"] == [1.0, 1.0, 4.0] and r.seed == 3 and r.n_samples == 1000
+
+
+def test_scenario_dump_is_the_default_as_toml():
+    proc = cli("scenario", "--dump")
+    assert proc.returncode == 0
+    assert config.from_dict(tomllib.loads(proc.stdout)) == Scenario()
+
+
+def test_scenario_check_gains_reports_K_against_sup_h():
+    proc = cli("scenario", "--check-gains")
+    assert proc.returncode == 0
+    assert "sup|h|" in proc.stdout and "mode1" in proc.stdout and "mode2" in proc.stdout
+
+
+def test_strategies_lists_the_registry():
+    proc = cli("strategies")
+    assert proc.returncode == 0
+    assert {"sw", "dec", "cen"} <= {line.split()[0] for line in proc.stdout.splitlines()}
+
+
+def _bad_files(tmp_path):
+    broken_urdf = tmp_path / "broken.urdf"
+    broken_urdf.write_text("<robot name='x'><link></robot>")
+    files = {
+        "malformed.toml": "horizon_s = = 1\n",
+        "unknown_key.toml": "[switching]\ntmax = 3.0\n",
+        "wrong_type.toml": "seed = 'zero'\n",
+        "missing_urdf.toml": "[robot]\nurdf = 'no_such_robot.urdf'\n",
+        "broken_urdf.toml": f"[robot]\nurdf = '{broken_urdf}'\n",
+        "wrong_size.toml": "[initial]\nq = [0.0, 0.1]\n",
+    }
+    paths = {}
+    for name, text in files.items():
+        paths[name] = tmp_path / name
+        paths[name].write_text(text)
+    return paths
+
+
+CULPRITS = {
+    "malformed.toml": "malformed.toml",
+    "unknown_key.toml": "switching.tmax",
+    "wrong_type.toml": "seed",
+    "missing_urdf.toml": "no_such_robot.urdf",
+    "broken_urdf.toml": "broken.urdf",
+    "wrong_size.toml": "initial.q",
+}
+
+
+@pytest.mark.parametrize("name", sorted(CULPRITS))
+def test_bad_scenario_files_exit_2_naming_the_culprit_and_write_nothing(tmp_path, name):
+    path = _bad_files(tmp_path)[name]
+    out = tmp_path / "out.npz"
+    proc = cli("run", "--strategy", "sw", "--config", str(path), "--out", str(out))
+    assert proc.returncode == 2, proc.stderr
+    assert CULPRITS[name] in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".out.npz*"))
+
+
+@pytest.mark.parametrize(
+    "args, culprit",
+    [
+        (["run", "--strategy", "nope"], "nope"),
+        (["run", "--strategy", "sw", "--sample-time", "0"], "sample_time_s"),
+        (["run", "--strategy", "sw", "--sample-time=-1e-4"], "sample_time_s"),
+        (["run", "--strategy", "sw", "--horizon", "0"], "horizon_s"),
+        (["run", "--strategy", "sw", "--horizon", "-3"], "horizon_s"),
+    ],
+)
+def test_bad_arguments_exit_2_naming_the_culprit_and_write_nothing(tmp_path, args, culprit):
+    out = tmp_path / "out.npz"
+    proc = cli(*args, "--out", str(out))
+    assert proc.returncode == 2
+    assert culprit in proc.stderr
+    assert not out.exists()
+
+
+def test_compare_with_unknown_strategy_or_bad_output_exits_2(tmp_path):
+    out = tmp_path / "c.json"
+    proc = cli("compare", "--strategies", "sw,zzz", "--horizon", "0.01", "--json", str(out))
+    assert proc.returncode == 2 and "zzz" in proc.stderr and not out.exists()
+    proc = cli("compare", "--horizon", "0.01", "--json", str(tmp_path / "missing" / "c.json"))
+    assert proc.returncode == 2 and "missing" in proc.stderr
+
+
+def test_diverging_run_exits_1_and_leaves_no_file(tmp_path):
+    # Euler at T = 2e-3 cannot hold Mode 1's fast pole (KD = 5e3): the state blows up.
+    out = tmp_path / "div.npz"
+    proc = cli("run", "--strategy", "dec", "--sample-time", "2e-3", "--horizon", "2", "--out", str(out))
+    assert proc.returncode == 1, proc.stderr
+    assert "not finite" in proc.stderr
+    assert not out.exists()
+
+
+def test_progress_bar_is_silent_when_not_a_terminal(tmp_path):
+    proc = cli("run", "--strategy", "dec", "--horizon", "0.05", "--out", str(tmp_path / "r.npz"))
+    assert proc.returncode == 0
+    assert "step/s" not in proc.stderr and "%|" not in proc.stderr

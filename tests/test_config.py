@@ -1,0 +1,76 @@
+"""Typed scenario configuration mirrored in TOML: round trip and loud validation."""
+
+import tomllib
+
+import pytest
+
+from ism_robot import InputError, Scenario, build, config
+
+
+def test_toml_round_trip_of_the_default_scenario():
+    text = config.dumps(Scenario())
+    assert config.from_dict(tomllib.loads(text)) == Scenario()
+
+
+def test_partial_file_keeps_the_other_defaults(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("horizon_s = 2.0\n[switching]\nt_max = 200.0\n")
+    s = config.load(path)
+    assert s.horizon_s == 2.0 and s.switching.t_max == 200.0 and s.switching.a_min == Scenario().switching.a_min
+
+
+@pytest.mark.parametrize(
+    "text, culprit",
+    [
+        ("horizon_s = 0.0\n", "horizon_s"),
+        ("sample_time_s = -1e-5\n", "sample_time_s"),
+        ("horizon_s = 'ten'\n", "horizon_s"),
+        ("[mode1]\nK = [1.0, 'a', 2.0]\n", r"mode1.K\[1\]"),
+        ("[mode1]\nkp = true\n", "mode1.kp"),
+        ("[switching]\nthreshold = 3.0\n", "switching.threshold"),
+        ("colour = 'red'\n", "colour"),
+        ("[noise]\nq_std = -1.0\n", "noise.q_std"),
+        ("[switching]\ninitial_mode = 3\n", "initial_mode"),
+        ("[switching]\nindex_period_s = 0.0\n", "index_period_s"),
+        ("mode1 = 3\n", "mode1"),
+    ],
+)
+def test_bad_keys_and_values_name_the_culprit(tmp_path, text, culprit):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=culprit):
+        config.load(path)
+
+
+def test_malformed_toml_names_the_file(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("horizon_s = = 3\n")
+    with pytest.raises(InputError, match="broken.toml"):
+        config.load(path)
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(InputError, match="nowhere.toml"):
+        config.load(tmp_path / "nowhere.toml")
+
+
+@pytest.mark.parametrize(
+    "change, culprit",
+    [
+        ({"initial": {"q": [0.0, 0.0]}}, "initial.q"),
+        ({"mode2": {"K": [1.0, 1.0, 1.0, 1.0]}}, "mode2.K"),
+        ({"reference": {"t_end": [1.0]}}, "reference.t_end"),
+    ],
+)
+def test_arrays_of_the_wrong_size_are_named_when_built(change, culprit):
+    with pytest.raises(InputError, match=culprit):
+        build(config.from_dict(change))
+
+
+def test_robot_paths_in_a_file_are_relative_to_it(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[robot]\nurdf = 'robots/arm.urdf'\n")
+    s = config.load(path)
+    assert s.robot.urdf == str((tmp_path / "robots" / "arm.urdf").resolve())
+    with pytest.raises(InputError, match="arm.urdf"):
+        build(s)

@@ -1,0 +1,69 @@
+"""Metrics: segments, the filtered true h, and Table II columns on a hand-made result."""
+
+import numpy as np
+import pytest
+
+from ism_robot import Result, Scenario, config
+from ism_robot.metrics import filtered_true_h, segments, summarize
+from ism_robot.results import SERIES
+
+
+def make_result(mode_flag, h_true, h_hat=None, tau=None, dt=1e-3, mu=0.01):
+    n = len(mode_flag)
+    scenario = config.to_dict(
+        Scenario().replace(sample_time_s=dt, horizon_s=n * dt)
+    )
+    scenario["mode1"]["mu_s"] = scenario["mode2"]["mu_s"] = mu
+    series = {name: np.zeros((n, 3)) for name in SERIES}
+    series.update(
+        t=np.arange(n) * dt,
+        p_sw=np.zeros(n),
+        threshold=np.zeros(n),
+        mode_flag=np.asarray(mode_flag, dtype=np.int8),
+        tool_xz=np.zeros((n, 2)),
+        controller_ns=np.full(n, 1000, dtype=np.int64),
+        h_true=h_true,
+        h_hat=h_true.copy() if h_hat is None else h_hat,
+    )
+    if tau is not None:
+        series["tau"] = tau
+    return Result(strategy="sw", series=series, scenario=scenario, seed=0, facts={"switch_times_s": []})
+
+
+def test_segments_split_at_mode_changes():
+    assert segments(np.array([1, 1, -1, -1, -1, 1])) == [(0, 2, 1), (2, 5, -1), (5, 6, 1)]
+
+
+def test_filtered_true_h_restarts_at_each_switch_and_matches_the_recursion():
+    flag = np.array([1] * 50 + [-1] * 50)
+    h = np.ones((100, 3))
+    r = make_result(flag, h)
+    f = filtered_true_h(r)
+    alpha = 1 - np.exp(-1e-3 / 0.01)
+    expected = np.zeros(100)
+    for k in range(1, 100):
+        expected[k] = 0.0 if k == 50 else expected[k - 1] + alpha * (1.0 - expected[k - 1])
+    np.testing.assert_allclose(f[:, 0], expected, atol=1e-12)
+
+
+def test_table_ii_columns_per_mode_and_null_for_unused_modes():
+    flag = np.ones(200, dtype=int)
+    tau = np.tile([3.0, -4.0, 0.5], (200, 1))
+    r = make_result(flag, np.full((200, 3), 2.0), tau=tau)
+    m = summarize(r)
+    assert m["joints"][1]["tau_rms"] == pytest.approx(4.0)
+    assert m["joints"][0]["h_cen_rms"] is None
+    assert m["estimator_rel_error"]["mode2"] is None and m["controller_us_per_step"]["mode2"] is None
+    assert m["controller_us_per_step"]["mode1"] == pytest.approx(1.0)
+    assert m["mode1_share"] == 1.0 and m["peak_abs_tau"] == [3.0, 4.0, 0.5]
+
+
+def test_estimator_error_is_zero_for_a_perfect_estimator():
+    flag = np.ones(300, dtype=int)
+    h = np.tile(np.sin(np.linspace(0, 3, 300))[:, None], (1, 3)) + 2.0
+    r = make_result(flag, h)
+    filtered = filtered_true_h(r)
+    r.series["h_hat"] = filtered
+    m = summarize(r)
+    assert m["estimator_rel_error"]["mode1"] == pytest.approx(0.0, abs=1e-12)
+    assert m["estimator_rel_error_raw"]["mode1"] > 0

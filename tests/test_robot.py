@@ -1,0 +1,140 @@
+"""The bundled SMART3-S2 against the identified closed-form model (independent reference)."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ism_robot import InputError, load_robot
+from ism_robot.robot import bundled_urdf_dir
+
+# Identified base parameters and lengths, written out here independently of the URDF.
+G1, G2, G3, G4, G5, G6 = 0.2973, 10.066, 87.9151, 57.0347, 9.2148, 0.3163
+L1, L2 = 0.65, 0.6576
+G0 = 9.81
+
+
+def _inertia_terms():
+    """B(q) = B0 + c2 A2 + c3 A3 + c23 A23 (upper triangle mirrored)."""
+    B0 = np.array([[G3, G2, G1], [G2, G2, G1], [G1, G1, G1]])
+    A2 = np.array([[2 * G5 * L1, G5 * L1, 0], [G5 * L1, 0, 0], [0, 0, 0]])
+    A3 = np.array([[2 * G6 * L2, 2 * G6 * L2, G6 * L2], [2 * G6 * L2, 2 * G6 * L2, G6 * L2], [G6 * L2, G6 * L2, 0]])
+    A23 = np.array([[2 * G6 * L1, G6 * L1, G6 * L1], [G6 * L1, 0, 0], [G6 * L1, 0, 0]])
+    return B0, A2, A3, A23
+
+
+def closed_form_B(q):
+    B0, A2, A3, A23 = _inertia_terms()
+    return B0 + np.cos(q[1]) * A2 + np.cos(q[2]) * A3 + np.cos(q[1] + q[2]) * A23
+
+
+def closed_form_dB(q):
+    """dB/dq_k for k = 1, 2, 3 (B does not depend on q1)."""
+    _, A2, A3, A23 = _inertia_terms()
+    s2, s3, s23 = np.sin(q[1]), np.sin(q[2]), np.sin(q[1] + q[2])
+    return [np.zeros((3, 3)), -s2 * A2 - s23 * A23, -s3 * A3 - s23 * A23]
+
+
+def closed_form_g(q):
+    s1, s12, s123 = np.sin(q[0]), np.sin(q[0] + q[1]), np.sin(q.sum())
+    return np.array(
+        [G4 * s1 + G0 * G5 * s12 + G0 * G6 * s123, G0 * G5 * s12 + G0 * G6 * s123, G0 * G6 * s123]
+    )
+
+
+def closed_form_coriolis(q, dq):
+    """C(q, dq) dq from the Christoffel symbols of B."""
+    dB = closed_form_dB(q)
+    out = np.zeros(3)
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                out[i] += (dB[k][i, j] - 0.5 * dB[i][j, k]) * dq[j] * dq[k]
+    return out
+
+
+STATES = np.random.default_rng(20240601).uniform(-np.pi, np.pi, size=(50, 6)) * [1, 1, 1, 2, 2, 2]
+
+
+@pytest.mark.parametrize("state", STATES, ids=lambda s: f"q={s[:3].round(2)}")
+def test_pinocchio_matches_closed_form(robot, state):
+    q, dq = state[:3], state[3:]
+    data = robot.model.createData()
+    B = pin.crba(robot.model, data, q)
+    B = np.triu(B) + np.triu(B, 1).T
+    np.testing.assert_allclose(B, closed_form_B(q), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(pin.computeGeneralizedGravity(robot.model, data, q), closed_form_g(q), rtol=0, atol=1e-9)
+    coriolis = pin.rnea(robot.model, data, q, dq, np.zeros(3)) - closed_form_g(q)
+    np.testing.assert_allclose(coriolis, closed_form_coriolis(q, dq), rtol=0, atol=1e-9)
+    # ABA (the plant) inverts RNEA including the armature.
+    ddq = np.array([0.3, -1.2, 2.0])
+    tau = pin.rnea(robot.model, data, q, dq, ddq)
+    np.testing.assert_allclose(pin.aba(robot.model, data, q, dq, tau), ddq, atol=1e-9)
+
+
+def test_closed_form_is_checked_against_a_finite_difference():
+    """Guard the test's own reference: the hand-written dB/dq agrees with differences of B."""
+    q = np.array([0.1, 0.7, -1.3])
+    eps = 1e-6
+    for k in range(3):
+        step = np.zeros(3)
+        step[k] = eps
+        numeric = (closed_form_B(q + step) - closed_form_B(q - step)) / (2 * eps)
+        np.testing.assert_allclose(closed_form_dB(q)[k], numeric, atol=1e-7)
+
+
+def test_q_zero_is_the_stable_equilibrium_hanging_down(robot):
+    np.testing.assert_allclose(closed_form_g(np.zeros(3)), 0, atol=1e-12)
+    base = robot.tool_position(np.zeros(3))
+    # At q = 0 the links point along gravity: the tool is l1 + l2 + l3 below joint 1.
+    np.testing.assert_allclose(base, [0.0, 0.0, 2.0 - (0.65 + 0.6576 + 0.34)], atol=1e-12)
+    # Gravity is Pinocchio's default, not flipped.
+    np.testing.assert_allclose(robot.model.gravity.linear, [0, 0, -9.81])
+
+
+def test_transmission_friction_limits_come_from_the_data_files(robot):
+    np.testing.assert_allclose(robot.gear_ratio, [207.114, 60.004, 37.152])
+    np.testing.assert_allclose(robot.viscous_friction, [190.4790, 20.9745, 4.6565])
+    np.testing.assert_allclose(robot.coulomb_friction, [66.3430, 14.7050, 8.2911])
+    np.testing.assert_allclose(robot.torque_limit, [1424, 413, 39])
+    assert robot.model.armature[0] > 0 and robot.model.armature[1] == robot.model.armature[2] == 0
+
+
+def test_nominal_inertia_is_the_constant_part_of_diag_B(robot):
+    np.testing.assert_allclose(robot.mean_inertia_diagonal(), [G3, G2, G1], atol=1e-9)
+
+
+def test_bundled_files_are_found_inside_the_installed_package():
+    folder = bundled_urdf_dir()
+    assert (folder / "smart3s2.urdf").is_file() and (folder / "smart3s2.toml").is_file()
+
+
+def test_missing_urdf_is_named(tmp_path):
+    missing = tmp_path / "nope.urdf"
+    with pytest.raises(InputError, match="nope.urdf"):
+        load_robot(missing)
+
+
+def test_unparsable_urdf_is_named(tmp_path):
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(InputError, match="broken.urdf"):
+        load_robot(bad)
+
+
+def test_data_file_with_wrong_sizes_or_keys_is_named(tmp_path):
+    urdf = bundled_urdf_dir() / "smart3s2.urdf"
+    data = tmp_path / "d.toml"
+    data.write_text(f'urdf = "{urdf}"\ngear_ratio = [1.0, 2.0]\n')
+    with pytest.raises(InputError, match="gear_ratio"):
+        load_robot(data)
+    data.write_text(f'urdf = "{urdf}"\ngear_ratios = [1.0, 2.0, 3.0]\n')
+    with pytest.raises(InputError, match="gear_ratios"):
+        load_robot(data)
+
+
+def test_bare_urdf_gets_direct_drive_defaults(tmp_path):
+    urdf = bundled_urdf_dir() / "smart3s2.urdf"
+    bare = load_robot(urdf)
+    np.testing.assert_allclose(bare.gear_ratio, 1.0)
+    np.testing.assert_allclose(bare.model.armature, 0.0)
+    np.testing.assert_allclose(bare.viscous_friction, [190.4790, 20.9745, 4.6565])
