@@ -98,7 +98,10 @@ def format_comparison(report: dict) -> str:
     lines.append("")
     for label, entry in report["strategies"].items():
         switches = entry["switch_times_s"]
-        when = ", ".join(f"{t:.3f}" for t in switches) if switches else "none"
+        shown = switches if len(switches) <= 10 else switches[:8]
+        when = ", ".join(f"{t:.3f}" for t in shown) if switches else "none"
+        if len(shown) < len(switches):
+            when += f", ... ({len(switches)} in all, see --json)"
         est, us = entry["estimator_rel_error"], entry["controller_us_per_step"]
         lines += [
             f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * entry['mode1_share']:.1f} %; "
