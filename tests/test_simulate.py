@@ -153,3 +153,14 @@ def test_paper_mode1_gain_loses_sliding_on_joint3():
     bound = sliding_band(r, scenario, late)
     assert np.all(np.abs(r["Sigma"][late][:, :2]) <= bound[:, :2])  # joints 1 and 2 slide
     assert np.max(np.abs(r["Sigma"][late][:, 2]) / bound[:, 2]) > 100  # joint 3 does not
+
+
+def test_saturation_wrapper_clips_and_the_metrics_say_so(short_scenario):
+    from ism_robot import config
+
+    scenario = config.from_dict({"horizon_s": 0.1, "saturation": {"enabled": True}})
+    r = simulate(build(scenario), "dec")
+    limit = np.array(r.facts["torque_limit"])
+    assert np.all(np.abs(r["tau"]) <= limit + 1e-9)
+    m = summarize(r)
+    assert m["share_over_torque_limit"][0] > 0  # the initial error saturates joint 1

@@ -1,12 +1,15 @@
-"""Atomic file output: write a temporary file next to the target, then rename it."""
+"""File I/O shared by the package: atomic output (temporary file, then rename), TOML input."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import tempfile
+import tomllib
 from pathlib import Path
 from typing import IO, Iterator
+
+from .errors import InputError
 
 
 @contextlib.contextmanager
@@ -27,8 +30,6 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     """
     target = Path(path)
     if not target.parent.is_dir():
-        from .errors import InputError
-
         raise InputError(f"output folder does not exist: {target.parent}")
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
@@ -41,3 +42,23 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def read_toml(path: str | os.PathLike, what: str) -> dict:
+    """Parse a TOML file; a missing or malformed file is an ``InputError`` naming it.
+
+    Parameters
+    ----------
+    path
+        The file.
+    what
+        What the file is, for the message (``"scenario file"``, ``"robot data file"``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} does not exist: {path}")
+    try:
+        with path.open("rb") as handle:
+            return tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{what} {path} is not valid TOML: {exc}") from exc

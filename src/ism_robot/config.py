@@ -11,11 +11,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ._io import read_toml
 from .errors import InputError
 
 Vector = tuple[float, ...]
@@ -278,13 +278,7 @@ def load(path: str | Path, *, base: Scenario | None = None) -> Scenario:
     Relative robot paths (``robot.urdf``, ``robot.data``) are taken relative to the file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"scenario file does not exist: {path}")
-    try:
-        with path.open("rb") as handle:
-            table = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"scenario file {path} is not valid TOML: {exc}") from exc
+    table = read_toml(path, "scenario file")
     robot = table.get("robot")
     if isinstance(robot, dict):
         # Robot files named in a scenario file are relative to that file.

@@ -10,13 +10,13 @@ limits of a URDF that has none.
 from __future__ import annotations
 
 import itertools
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from ._io import read_toml
 from .errors import InputError
 
 DEFAULT_ROBOT = "smart3s2"
@@ -146,13 +146,7 @@ def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
 
 
 def _read_data_file(path: Path) -> dict:
-    if not path.is_file():
-        raise InputError(f"robot data file does not exist: {path}")
-    try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"robot data file {path} is not valid TOML: {exc}") from exc
+    data = read_toml(path, "robot data file")
     unknown = sorted(set(data) - _DATA_KEYS)
     if unknown:
         raise InputError(f"robot data file {path}: unknown key(s) {unknown}; known: {sorted(_DATA_KEYS)}")
