@@ -1,4 +1,4 @@
-"""Command line: ``ism-robot compare | run | scenario | strategies``.
+"""Command line: ``ism-robot compare | run | replay | figures | scenario | strategies``.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
@@ -187,6 +187,55 @@ def cmd_scenario(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    from .results import Result
+    from .viz.replay import ReplayOptions, serve_live, write_replay_html
+
+    if not args.html and not args.live:
+        raise InputError("replay needs --html OUT.html or --live")
+    options = ReplayOptions(speed=args.speed, max_fps=args.fps, loop=args.repetitions)
+    out = _check_output(args.html, ".html")
+    shot = _check_output(args.screenshot, ".png")
+    result = Result.load(args.run)
+    if out is not None:
+        write_replay_html(result, out, options)
+        print(f"wrote {out}")
+        if shot is not None:
+            from .viz.browser import screenshots
+
+            screenshots(out, [args.at], [shot])
+            print(f"wrote {shot}")
+    if args.live:
+        serve_live(result, options, on_url=lambda line: print(line, flush=True))
+    return 0
+
+
+def cmd_figures(args) -> int:
+    from .results import Result
+    from .viz.figures import write_all
+
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise InputError(f"output folder's parent does not exist: {out.parent}")
+    if args.runs:
+        loaded = [Result.load(path) for path in args.runs]
+        results = {_labels([r.strategy])[r.strategy]: r for r in loaded}
+    else:
+        scenario = _scenario_from_args(args)
+        names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
+        for name in names:
+            strategy_class(name)
+        setup = build(scenario)
+        results = {
+            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)])
+            for name, label in _labels(names).items()
+        }
+    out.mkdir(exist_ok=True)
+    for path in write_all(results, out):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_strategies(args) -> int:
     for name in available():
         doc = (strategy_class(name).__doc__ or "").strip().splitlines()[0]
@@ -225,6 +274,24 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--check-gains", action="store_true", help="sup|h| along the reference against K, per mode")
     p.add_argument("--margin", type=float, default=0.3, help="margin of the suggested K (default 0.3)")
     p.set_defaults(func=cmd_scenario)
+
+    p = sub.add_parser("replay", help="watch a saved run in the browser (meshcat)")
+    p.add_argument("run", metavar="RUN.npz", help="a result file from 'ism-robot run'")
+    p.add_argument("--html", metavar="OUT.html", help="write one self-contained HTML file (no server, no network)")
+    p.add_argument("--live", action="store_true", help="serve on a meshcat server at 127.0.0.1 until Ctrl-C")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    p.add_argument("--fps", type=float, default=60.0, help="keyframes per second of simulated time (at most 60)")
+    p.add_argument("--repetitions", type=int, default=1, help="times the animation plays")
+    p.add_argument("--screenshot", metavar="PNG", help="with --html: also take a screenshot in headless Chromium")
+    p.add_argument("--at", type=float, default=1.0, metavar="S", help="when to take the screenshot, s after load")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("figures", help="the paper's figures (PNG and SVG), from saved runs or a new comparison")
+    _add_scenario_options(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write into (created if missing)")
+    p.add_argument("--runs", nargs="+", metavar="RUN.npz", help="saved runs to plot instead of running the comparison")
+    p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
+    p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("strategies", help="list the registered strategies")
     p.set_defaults(func=cmd_strategies)
