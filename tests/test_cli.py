@@ -3,14 +3,11 @@
 import json
 import shutil
 import subprocess
-import sys
 import tomllib
 
-import numpy as np
 import pytest
 
 from ism_robot import Result, Scenario, config
-from ism_robot.robot import bundled_urdf_dir
 
 EXE = shutil.which("ism-robot")
 

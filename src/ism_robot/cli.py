@@ -12,13 +12,12 @@ import sys
 from pathlib import Path
 
 from . import config as config_mod
-from . import paper
 from ._io import atomic_open
 from .config import Scenario
 from .control import available, strategy_class
 from .errors import InputError
+from .comparison import format_comparison, labels, run_comparison
 from .metrics import summarize
-from .results import library_versions
 from .simulate import SimulationError, build, simulate
 
 EXIT_DIVERGED = 1
@@ -71,74 +70,6 @@ def _check_output(path: str | None, suffix: str) -> Path | None:
     return out
 
 
-def _fmt(value, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
-
-
-def _pair(ours, theirs, spec: str) -> str:
-    return f"{_fmt(ours, spec):>10} | {_fmt(theirs, spec):<9}"
-
-
-def format_comparison(report: dict) -> str:
-    """Table II side by side with the paper, then the per-strategy facts."""
-    lines = [
-        f"Scenario '{report['scenario']}': horizon {report['horizon_s']} s, T = {report['sample_time_s']} s, "
-        f"seed {report['seed']}",
-        "",
-        "Table II: RMS per joint over the run, ours | paper",
-        f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
-    ]
-    specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
-    for label, entry in report["strategies"].items():
-        theirs = paper.TABLE_II.get(label)
-        for j, row in enumerate(entry["joints"]):
-            ref = theirs[j] if theirs and j < len(theirs) else {}
-            cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
-            lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
-    lines.append("")
-    for label, entry in report["strategies"].items():
-        switches = entry["switch_times_s"]
-        shown = switches if len(switches) <= 10 else switches[:8]
-        when = ", ".join(f"{t:.3f}" for t in shown) if switches else "none"
-        if len(shown) < len(switches):
-            when += f", ... ({len(switches)} in all, see --json)"
-        est, us = entry["estimator_rel_error"], entry["controller_us_per_step"]
-        lines += [
-            f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * entry['mode1_share']:.1f} %; "
-            f"wall {entry['wall_s']:.2f} s",
-            "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in entry["peak_abs_tau"]),
-            "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
-            "    estimator error vs filtered h:   "
-            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
-            "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
-        ]
-    return "\n".join(lines)
-
-
-def _labels(names: list[str]) -> dict[str, str]:
-    by_name = {v: k for k, v in paper.LABELS.items()}
-    return {name: by_name.get(name, name) for name in names}
-
-
-def run_comparison(scenario: Scenario, strategies: list[str], *, progress: bool = True) -> dict:
-    """Run each strategy on the scenario; the report that ``compare`` prints and writes."""
-    setup = build(scenario)
-    report = {
-        "scenario": scenario.name,
-        "horizon_s": scenario.horizon_s,
-        "sample_time_s": scenario.sample_time_s,
-        "seed": scenario.seed,
-        "versions": library_versions(),
-        "config": config_mod.to_dict(scenario),
-        "strategies": {},
-        "paper": {"source": paper.SOURCE, "table_ii": paper.TABLE_II},
-    }
-    for name, label in _labels(strategies).items():
-        result = simulate(setup, name, observers=[TqdmProgress(enabled=progress)])
-        report["strategies"][label] = summarize(result)
-    return report
-
-
 def _write_json(path: Path, payload: dict) -> None:
     with atomic_open(path, "w") as handle:
         json.dump(payload, handle, indent=2)
@@ -151,7 +82,7 @@ def cmd_compare(args) -> int:
     names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
     for name in names:
         strategy_class(name)
-    report = run_comparison(scenario, names, progress=not args.no_progress)
+    report = run_comparison(scenario, names, observers=[TqdmProgress(enabled=not args.no_progress)])
     print(format_comparison(report))
     if out is not None:
         _write_json(out, report)
@@ -219,7 +150,7 @@ def cmd_figures(args) -> int:
         raise InputError(f"output folder's parent does not exist: {out.parent}")
     if args.runs:
         loaded = [Result.load(path) for path in args.runs]
-        results = {_labels([r.strategy])[r.strategy]: r for r in loaded}
+        results = {labels([r.strategy])[r.strategy]: r for r in loaded}
     else:
         scenario = _scenario_from_args(args)
         names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
@@ -228,7 +159,7 @@ def cmd_figures(args) -> int:
         setup = build(scenario)
         results = {
             label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)])
-            for name, label in _labels(names).items()
+            for name, label in labels(names).items()
         }
     out.mkdir(exist_ok=True)
     for path in write_all(results, out):

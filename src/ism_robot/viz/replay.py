@@ -38,7 +38,6 @@ ACTUAL_COLOUR = 0xD62728
 
 def _meshcat():
     try:
-        import meshcat  # noqa: F401
         import meshcat.geometry as mg
         import meshcat.transformations as tf
         from meshcat.animation import Animation

@@ -1,0 +1,108 @@
+"""The paper's comparison: run strategies on one scenario, report Table II beside the paper's.
+
+Computing apart from presenting: :func:`run_comparison` returns a JSON-ready report,
+:func:`format_comparison` turns it into the text ``ism-robot compare`` prints.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from . import config as config_mod
+from . import paper
+from .config import Scenario
+from .metrics import summarize
+from .results import Result, library_versions
+from .simulate import Observer, build, simulate
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _pair(ours, theirs, spec: str) -> str:
+    return f"{_fmt(ours, spec):>10} | {_fmt(theirs, spec):<9}"
+
+
+def format_comparison(report: dict) -> str:
+    """Table II side by side with the paper, then the per-strategy facts."""
+    lines = [
+        f"Scenario '{report['scenario']}': horizon {report['horizon_s']} s, T = {report['sample_time_s']} s, "
+        f"seed {report['seed']}",
+        "",
+        "Table II: RMS per joint over the run, ours | paper",
+        f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
+    ]
+    specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
+    for label, entry in report["strategies"].items():
+        theirs = paper.TABLE_II.get(label)
+        for j, row in enumerate(entry["joints"]):
+            ref = theirs[j] if theirs and j < len(theirs) else {}
+            cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
+            lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    lines.append("")
+    for label, entry in report["strategies"].items():
+        switches = entry["switch_times_s"]
+        shown = switches if len(switches) <= 10 else switches[:8]
+        when = ", ".join(f"{t:.3f}" for t in shown) if switches else "none"
+        if len(shown) < len(switches):
+            when += f", ... ({len(switches)} in all, see --json)"
+        est, us = entry["estimator_rel_error"], entry["controller_us_per_step"]
+        lines += [
+            f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * entry['mode1_share']:.1f} %; "
+            f"wall {entry['wall_s']:.2f} s",
+            "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in entry["peak_abs_tau"]),
+            "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
+            "    estimator error vs filtered h:   "
+            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
+            "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
+        ]
+    return "\n".join(lines)
+
+
+def labels(names: Sequence[str]) -> dict[str, str]:
+    """Registry name -> the label it is reported under (Sw, Dec, Cen for the paper's)."""
+    by_name = {v: k for k, v in paper.LABELS.items()}
+    return {name: by_name.get(name, name) for name in names}
+
+
+def run_comparison(
+    scenario: Scenario,
+    strategies: Sequence[str] = ("sw", "dec", "cen"),
+    *,
+    observers: Sequence[Observer] = (),
+    keep_results: bool = False,
+) -> dict:
+    """Run each strategy on the scenario; the report that ``ism-robot compare`` prints and writes.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (the paper's by default in the CLI).
+    strategies
+        Registry names; the paper's are labelled Sw, Dec, Cen.
+    observers
+        Progress observers passed to each run.
+    keep_results
+        Also return the results, under the key ``"results"`` (label -> Result; not JSON).
+    """
+    setup = build(scenario)
+    report = {
+        "scenario": scenario.name,
+        "horizon_s": scenario.horizon_s,
+        "sample_time_s": scenario.sample_time_s,
+        "seed": scenario.seed,
+        "versions": library_versions(),
+        "config": config_mod.to_dict(scenario),
+        "strategies": {},
+        "paper": {"source": paper.SOURCE, "table_ii": paper.TABLE_II},
+    }
+    results: dict[str, Result] = {}
+    for name, label in labels(strategies).items():
+        results[label] = simulate(setup, name, observers=observers)
+        report["strategies"][label] = summarize(results[label])
+    if keep_results:
+        report["results"] = results
+    return report
+
+

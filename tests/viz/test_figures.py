@@ -1,0 +1,56 @@
+"""Every figure renders (Agg), is written as PNG and SVG, and is not blank."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from ism_robot import InputError, simulate
+from ism_robot.viz import figures
+
+
+@pytest.fixture(scope="module")
+def runs(short_setup):
+    return {label: simulate(short_setup, name) for label, name in (("Sw", "sw"), ("Dec", "dec"), ("Cen", "cen"))}
+
+
+def test_every_figure_is_written_and_not_blank(runs, tmp_path):
+    written = figures.write_all(runs, tmp_path)
+    names = {p.name for p in written}
+    for stem in ("fig2_overview", "fig3_sliding", "fig4_joints", "comparison", "estimator"):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+    for path in written:
+        assert path.stat().st_size > 10_000, path
+        if path.suffix == ".png":
+            pixels = imread(path)[..., :3]
+            # Not blank: a good share of the canvas is ink, and it is not one flat colour.
+            ink = np.mean(np.any(pixels < 0.9, axis=-1))
+            assert ink > 0.03, (path, ink)
+            assert pixels.std() > 0.05
+        else:
+            assert "<svg" in path.read_text()[:500]
+
+
+def test_plot_functions_return_figures_without_showing(runs, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(plt, "show", lambda *a, **k: pytest.fail("plt.show() was called"))
+    fig = figures.fig2_overview(runs["Sw"])
+    assert len(fig.axes) >= 4
+    assert plt.get_fignums() == []  # made outside pyplot: nothing left open
+
+
+def test_envelope_keeps_the_extremes():
+    t = np.arange(100_000) * 1e-4
+    y = np.sin(t) + (np.arange(t.size) % 2) * 0.5  # chattering on a slow signal
+    td, yd = figures.envelope(t, y, max_points=1000)
+    assert td.size == 1000
+    assert yd.max() == pytest.approx(y.max()) and yd.min() == pytest.approx(y.min())
+
+
+def test_missing_folder_is_named(runs, tmp_path):
+    with pytest.raises(InputError, match="nowhere"):
+        figures.write_all(runs, tmp_path / "nowhere")

@@ -1,0 +1,138 @@
+"""The browser replay: a self-contained page, a live server on 127.0.0.1, a real browser."""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ism_robot import Result, simulate
+from ism_robot.viz.replay import ARM_COLOUR, ReplayOptions, inline, keyframes, replay_html, write_replay_html
+
+ARTIFACTS = Path(os.environ.get("ISM_ROBOT_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory):
+    from ism_robot import Scenario, build
+
+    result = simulate(build(Scenario().replace(horizon_s=3.0)), "sw")
+    return result.save(tmp_path_factory.mktemp("replay") / "run.npz")
+
+
+def test_keyframes_are_at_most_60_per_simulated_second(run_file):
+    r = Result.load(run_file)
+    idx = keyframes(r, 60.0)
+    assert idx[0] == 0 and idx[-1] == r.n_samples - 1
+    assert np.all(np.diff(r["t"][idx])[:-1] >= 1 / 60 - 1e-12)
+    assert len(idx) <= 3.0 * 60 + 2
+
+
+def test_static_page_is_self_contained(run_file, tmp_path):
+    path = write_replay_html(Result.load(run_file), tmp_path / "replay.html")
+    page = path.read_text()
+    assert "<script src" not in page and not re.search(r"fetch\(\s*[\"']http", page)
+    assert "MeshCat.Viewer" in page and "handle_command_bytearray" in page
+    assert path.stat().st_size < 5_000_000
+
+
+def test_bad_options_are_named():
+    from ism_robot import InputError
+
+    with pytest.raises(InputError, match="speed"):
+        ReplayOptions(speed=0)
+    with pytest.raises(InputError, match="fps"):
+        ReplayOptions(max_fps=120)
+
+
+def test_speed_sets_the_animation_clock(run_file):
+    r = Result.load(run_file)
+    fast, slow = replay_html(r, ReplayOptions(speed=2.0)), replay_html(r, ReplayOptions(speed=0.5))
+    assert fast != slow  # the clip's fps (keyframes per wall second) differs, the keyframes do not
+
+
+def test_notebook_inline_uses_srcdoc(run_file):
+    shown = inline(Result.load(run_file))
+    assert "<iframe srcdoc=" in shown.data and "MeshCat" in shown.data
+
+
+def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
+    exe = shutil.which("ism-robot")
+    proc = subprocess.Popen([exe, "replay", str(run_file), "--live"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url, pid = None, None
+        deadline = time.monotonic() + 60
+        while (url is None or pid is None) and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("http://"):
+                url = line.strip()
+            match = re.search(r"server pid (\d+)", line)
+            if match:
+                pid = int(match.group(1))
+        assert url and url.startswith("http://127.0.0.1:"), (url, proc.stderr.read() if proc.poll() is not None else "")
+        with urllib.request.urlopen(url, timeout=10) as response:
+            assert response.status == 200
+        assert Path(f"/proc/{pid}").exists()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        time.sleep(0.2)
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _browser_available():
+    from ism_robot.viz.browser import chromium_path
+
+    try:
+        import playwright  # noqa: F401
+
+        chromium_path()
+        return True
+    except Exception:
+        return False
+
+
+browser = pytest.mark.skipif(
+    not _browser_available() and not os.environ.get("ISM_ROBOT_REQUIRE_BROWSER"),
+    reason="no Chromium/Playwright here (CI installs them and sets ISM_ROBOT_REQUIRE_BROWSER=1)",
+)
+
+
+def _arm_pixels(png: Path) -> np.ndarray:
+    """Mask of pixels of the arm's colour (lit or shaded orange)."""
+    from matplotlib.image import imread
+
+    rgb = imread(png)[..., :3]
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    target = np.array(ARM_COLOUR)
+    hue_like = (r > 0.5) & (r > 1.4 * g) & (g > 1.5 * b)  # orange: red > green > blue
+    return hue_like & (np.abs(g / np.maximum(r, 1e-3) - target[1] / target[0]) < 0.2)
+
+
+@browser
+def test_replay_in_headless_chromium_draws_the_arm_and_moves(run_file):
+    from ism_robot.viz.browser import screenshots
+
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page = write_replay_html(Result.load(run_file), ARTIFACTS / "replay.html")
+    first, later = ARTIFACTS / "replay_t0.png", ARTIFACTS / "replay_t2.png"
+    screenshots(page, [0.0, 2.5], [first, later])
+    arm0, arm1 = _arm_pixels(first), _arm_pixels(later)
+    # The arm is drawn: a long orange shape hanging from the mount in the middle of the view.
+    assert arm0.mean() > 0.005, arm0.mean()  # the arm silhouette covers about 1 % of the view
+    rows, cols = np.nonzero(arm0)
+    height, width = arm0.shape
+    assert rows.max() - rows.min() > 0.3 * height  # it spans a good part of the view vertically
+    assert 0.2 * width < cols.mean() < 0.8 * width
+    # A later frame of the animation differs from the first where the arm is.
+    assert np.mean(arm0 != arm1) > 0.002
