@@ -143,8 +143,10 @@ def cmd_replay(args) -> int:
 
 def cmd_figures(args) -> int:
     from .results import Result
-    from .viz.figures import write_all
+    from .viz.figures import check_formats, write_all
 
+    formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
+    check_formats(formats)
     out = Path(args.out)
     if not out.parent.is_dir():
         raise InputError(f"output folder's parent does not exist: {out.parent}")
@@ -162,7 +164,7 @@ def cmd_figures(args) -> int:
             for name, label in labels(names).items()
         }
     out.mkdir(exist_ok=True)
-    for path in write_all(results, out):
+    for path in write_all(results, out, formats=formats):
         print(f"wrote {path}")
     return 0
 
@@ -221,6 +223,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write into (created if missing)")
     p.add_argument("--runs", nargs="+", metavar="RUN.npz", help="saved runs to plot instead of running the comparison")
+    p.add_argument("--formats", default="png,svg", help="comma-separated file formats (png, svg, pdf; default png,svg)")
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
     p.set_defaults(func=cmd_figures)
 

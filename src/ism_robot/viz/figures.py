@@ -208,9 +208,19 @@ def estimator(result: Result):
     return fig
 
 
-def _save(fig, stem: Path) -> list[Path]:
+FORMATS = ("png", "svg")
+
+
+def check_formats(formats) -> None:
+    """Raise ``InputError`` unless every format is png, svg or pdf (and there is one)."""
+    unknown = sorted(set(formats) - {"png", "svg", "pdf"})
+    if unknown or not formats:
+        raise InputError(f"figure formats must be among png, svg, pdf; got {list(formats)}")
+
+
+def _save(fig, stem: Path, formats) -> list[Path]:
     written = []
-    for ext in ("png", "svg"):
+    for ext in formats:
         path = stem.with_suffix(f".{ext}")
         with atomic_open(path, "wb") as handle:
             fig.savefig(handle, format=ext, dpi=110)
@@ -218,15 +228,18 @@ def _save(fig, stem: Path) -> list[Path]:
     return written
 
 
-def write_all(results: dict[str, Result], out_dir: str | os.PathLike) -> list[Path]:
-    """Write every figure as PNG and SVG into ``out_dir``.
+def write_all(results: dict[str, Result], out_dir: str | os.PathLike, *, formats=FORMATS) -> list[Path]:
+    """Write every figure into ``out_dir`` (PNG and SVG by default).
 
     Parameters
     ----------
     results
         Label -> result. The per-run figures (2, 3, 4, estimator) use the switched run if there
         is one, else the first.
+    formats
+        File formats, among ``"png"``, ``"svg"``, ``"pdf"``.
     """
+    check_formats(formats)
     out = Path(out_dir)
     if not out.is_dir():
         raise InputError(f"figure folder does not exist: {out}")
@@ -242,5 +255,5 @@ def write_all(results: dict[str, Result], out_dir: str | os.PathLike) -> list[Pa
     }
     written = []
     for name, fig in figures.items():
-        written += _save(fig, out / name)
+        written += _save(fig, out / name, formats)
     return written

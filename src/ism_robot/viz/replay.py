@@ -271,10 +271,13 @@ def inline(result: Result, options: ReplayOptions | None = None, *, height: int 
     from IPython.display import HTML
 
     page = html.escape(replay_html(result, options), quote=True)
-    return HTML(
-        f'<iframe srcdoc="{page}" style="width: 100%; height: {height}px; border: none" '
-        'sandbox="allow-scripts"></iframe>'
-    )
+    with warnings.catch_warnings():
+        # IPython suggests IFrame, which needs a URL; srcdoc is what makes this work remotely.
+        warnings.filterwarnings("ignore", message="Consider using IPython.display.IFrame")
+        return HTML(
+            f'<iframe srcdoc="{page}" style="width: 100%; height: {height}px; border: none" '
+            'sandbox="allow-scripts"></iframe>'
+        )
 
 
 def _interrupt(signum, frame):
