@@ -80,6 +80,8 @@ def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
         assert url and url.startswith("http://127.0.0.1:"), (url, proc.stderr.read() if proc.poll() is not None else "")
         with urllib.request.urlopen(url, timeout=10) as response:
             assert response.status == 200
+        port = int(re.search(r":(\d+)/", url).group(1))
+        assert _listening_addresses(port) == {"127.0.0.1"}  # loopback only, no 0.0.0.0 or [::]
         assert Path(f"/proc/{pid}").exists()
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
@@ -88,6 +90,23 @@ def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Addresses with a socket listening on ``port``, from /proc/net/tcp and tcp6."""
+    import ipaddress
+
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            address, hex_port = local.split(":")
+            if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
+                raw = bytes.fromhex(address)
+                # The kernel prints each 32-bit word in host (little-endian) order.
+                words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+                found.add(str(ipaddress.ip_address(words)))
+    return found
 
 
 def _browser_available():
