@@ -82,7 +82,8 @@ def cmd_compare(args) -> int:
     names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
     for name in names:
         strategy_class(name)
-    report = run_comparison(scenario, names, observers=[TqdmProgress(enabled=not args.no_progress)])
+    report = run_comparison(scenario, names, observers=[TqdmProgress(enabled=not args.no_progress)],
+                            engine=args.engine)
     print(format_comparison(report))
     if out is not None:
         _write_json(out, report)
@@ -94,7 +95,8 @@ def cmd_run(args) -> int:
     scenario = _scenario_from_args(args)
     strategy_class(args.strategy)
     out = _check_output(args.out, ".npz")
-    result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)])
+    result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
+                      engine=args.engine)
     result.save(out)
     summary = summarize(result)
     print(f"{result.strategy}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
@@ -160,7 +162,7 @@ def cmd_figures(args) -> int:
             strategy_class(name)
         setup = build(scenario)
         results = {
-            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)])
+            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine)
             for name, label in labels(names).items()
         }
     out.mkdir(exist_ok=True)
@@ -182,6 +184,8 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
     p.add_argument("--seed", type=int, help="override seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--engine", choices=["reference", "fast"], default="reference",
+                   help="reference: Python + Pinocchio, measures controller time (default); fast: numba, ~20x faster")
 
 
 def make_parser() -> argparse.ArgumentParser:

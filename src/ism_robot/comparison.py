@@ -72,6 +72,7 @@ def run_comparison(
     *,
     observers: Sequence[Observer] = (),
     keep_results: bool = False,
+    engine: str = "reference",
 ) -> dict:
     """Run each strategy on the scenario; the report that ``ism-robot compare`` prints and writes.
 
@@ -85,6 +86,8 @@ def run_comparison(
         Progress observers passed to each run.
     keep_results
         Also return the results, under the key ``"results"`` (label -> Result; not JSON).
+    engine
+        ``"reference"`` (measures the controller's compute time) or ``"fast"``.
     """
     setup = build(scenario)
     report = {
@@ -93,13 +96,14 @@ def run_comparison(
         "sample_time_s": scenario.sample_time_s,
         "seed": scenario.seed,
         "versions": library_versions(),
+        "engine": engine,
         "config": config_mod.to_dict(scenario),
         "strategies": {},
         "paper": {"source": paper.SOURCE, "table_ii": paper.TABLE_II},
     }
     results: dict[str, Result] = {}
     for name, label in labels(strategies).items():
-        results[label] = simulate(setup, name, observers=observers)
+        results[label] = simulate(setup, name, observers=observers, engine=engine)
         report["strategies"][label] = summarize(results[label])
     if keep_results:
         report["results"] = results

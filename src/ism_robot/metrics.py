@@ -123,8 +123,9 @@ def summarize(result: Result) -> dict:
         )
 
     ns = result["controller_ns"]
+    measured = ns >= 0  # the fast engine does not time the controller (-1)
     controller_us = {
-        label: (float(np.median(ns[in_mode[m]])) / 1e3 if in_mode[m].any() else None)
+        label: (float(np.median(ns[in_mode[m] & measured])) / 1e3 if (in_mode[m] & measured).any() else None)
         for m, label in ((1, "mode1"), (2, "mode2"))
     }
     after_t0 = slice(1, None)

@@ -125,6 +125,24 @@ class Sensor:
         self._buffer = np.empty((0, 2, n))
         self._next = 0
 
+    def noise(self, count: int) -> np.ndarray:
+        """The next ``count`` samples of noise, shape (count, 2, n): [:, 0] on q, [:, 1] on dq.
+
+        Successive calls continue one sequence, the same whatever the call sizes, and the same
+        that :meth:`measure` adds (the fast engines use this).
+        """
+        out = np.empty((count, 2, self.n))
+        filled = 0
+        while filled < count:
+            if self._next >= self._buffer.shape[0]:
+                self._buffer = self.std * self.rng.standard_normal((self.block, 2, self.n))
+                self._next = 0
+            take = min(count - filled, self._buffer.shape[0] - self._next)
+            out[filled : filled + take] = self._buffer[self._next : self._next + take]
+            self._next += take
+            filled += take
+        return out
+
     def measure(self, state: PlantState) -> tuple[np.ndarray, np.ndarray]:
         """Noisy (q, dq), each shape (n,)."""
         if self._next >= self._buffer.shape[0]:

@@ -36,7 +36,7 @@ SERIES: dict[str, str] = {
     "threshold": "threshold the index is compared with (NaN without a switching block)",
     "mode_flag": "+1 in Mode 1 (decentralized), -1 in Mode 2 (centralized), as in Fig. 2",
     "tool_xz": "tool-point position in the plane of motion (x, z), m",
-    "controller_ns": "controller compute time of the sample, ns",
+    "controller_ns": "controller compute time of the sample, ns (-1: not measured, fast engine)",
 }
 
 

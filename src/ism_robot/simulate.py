@@ -12,6 +12,7 @@ so the hot loop carries nothing it does not need.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, Sequence
@@ -150,12 +151,16 @@ class Observer(Protocol):
     def on_end(self) -> None: ...
 
 
+ENGINES = ("reference", "fast")
+
+
 def simulate(
     setup: Setup | Scenario,
     strategy: str,
     *,
     observers: Sequence[Observer] = (),
     chunk: int = 2000,
+    engine: str = "reference",
 ) -> Result:
     """Run one strategy on one scenario and return the full result.
 
@@ -169,6 +174,12 @@ def simulate(
         Progress/logging observers.
     chunk
         Samples between observer calls and finiteness checks.
+    engine
+        ``"reference"``: the strategy objects and Pinocchio, step by step in Python (it also
+        measures the controller's compute time per step). ``"fast"``: the same loop compiled
+        with numba (:mod:`ism_robot.engine.fast`), tens of times faster; a strategy it does not
+        implement falls back to the reference engine, and ``result.facts["engine"]`` says which
+        ran.
 
     Returns
     -------
@@ -179,17 +190,85 @@ def simulate(
     SimulationError
         If the state stops being finite.
     """
+    if engine not in ENGINES:
+        raise InputError(f"unknown engine '{engine}'; available: {', '.join(ENGINES)}")
     if isinstance(setup, Scenario):
         setup = build(setup)
     scenario = setup.scenario
     ctrl = setup.new_strategy(strategy)
-    plant = setup.new_plant()
     rng = np.random.default_rng(np.random.SeedSequence(scenario.seed))
     sensor = setup.new_sensor(rng)
-    n, N, dt = setup.robot.nv, setup.n_steps, setup.dt
+    N = setup.n_steps
+    t = np.arange(N) * setup.dt
+    references = setup.reference.sample(t)
+    note = None
+    if engine == "fast":
+        from .engine.fast import FastPathUnavailable, run
 
-    t = np.arange(N) * dt
-    q_ref, dq_ref, ddq_ref = setup.reference.sample(t)
+        try:
+            out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000),
+                      references=references)
+        except FastPathUnavailable as exc:
+            note = f"fast engine unavailable ({exc}); ran the reference engine"
+            warnings.warn(f"strategy '{ctrl.name}': {note}", stacklevel=2)
+            engine = "reference"
+        else:
+            out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
+            switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
+    if engine == "reference":
+        out, switch_times = _reference_loop(setup, ctrl, sensor, t, references, observers, chunk)
+    wall = out.pop("wall_s")
+    q_ref, dq_ref, ddq_ref = references
+    series = dict(out)
+    series.update(
+        t=t,
+        q_ref=q_ref,
+        dq_ref=dq_ref,
+        ddq_ref=ddq_ref,
+        e=q_ref - out["q"],
+        de=dq_ref - out["dq"],
+        tool_xz=_tool_positions(setup.robot, out["q"], engine)[:, [0, 2]],
+    )
+    facts = {
+        "wall_s": wall,
+        "engine": engine,
+        "switch_times_s": [float(x) for x in switch_times],
+        "joint_names": list(setup.robot.model.names[1:]),
+        "robot": setup.robot.name,
+        "urdf": str(setup.robot.urdf_path),
+        "nominal_inertia": setup.nominal_inertia.tolist(),
+        "gear_ratio": setup.robot.gear_ratio.tolist(),
+        "torque_limit": setup.robot.torque_limit.tolist(),
+    }
+    if note:
+        facts["engine_note"] = note
+    return Result(
+        strategy=ctrl.name,
+        series=series,
+        scenario=config_mod.to_dict(scenario),
+        seed=scenario.seed,
+        versions=library_versions(),
+        facts=facts,
+    )
+
+
+def _tool_positions(robot: Robot, q: np.ndarray, engine: str) -> np.ndarray:
+    if engine == "fast":
+        from .engine.chain import tool_positions
+
+        try:
+            return tool_positions(robot, q)
+        except NotImplementedError:
+            pass
+    return robot.tool_position(q)
+
+
+def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references, observers, chunk: int):
+    """The plain loop: strategy objects and Pinocchio, one sample at a time."""
+    scenario = setup.scenario
+    plant = setup.new_plant()
+    n, N = setup.robot.nv, setup.n_steps
+    q_ref, dq_ref, ddq_ref = references
     out = {name: np.empty((N, n)) for name in ("q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true")}
     p_sw, threshold = np.empty(N), np.empty(N)
     mode_flag = np.empty(N, dtype=np.int8)
@@ -224,40 +303,9 @@ def simulate(
     wall = time.perf_counter() - wall0
     for obs in observers:
         obs.on_end()
-
-    tool = setup.robot.tool_position(out["q"])
-    series = dict(out)
-    series.update(
-        t=t,
-        q_ref=q_ref,
-        dq_ref=dq_ref,
-        ddq_ref=ddq_ref,
-        e=q_ref - out["q"],
-        de=dq_ref - out["dq"],
-        p_sw=p_sw,
-        threshold=threshold,
-        mode_flag=mode_flag,
-        tool_xz=tool[:, [0, 2]],
-        controller_ns=controller_ns,
-    )
-    facts = {
-        "wall_s": wall,
-        "switch_times_s": [float(x) for x in getattr(cstate, "switch_times", None) or []],
-        "joint_names": list(setup.robot.model.names[1:]),
-        "robot": setup.robot.name,
-        "urdf": str(setup.robot.urdf_path),
-        "nominal_inertia": setup.nominal_inertia.tolist(),
-        "gear_ratio": setup.robot.gear_ratio.tolist(),
-        "torque_limit": setup.robot.torque_limit.tolist(),
-    }
-    return Result(
-        strategy=ctrl.name,
-        series=series,
-        scenario=config_mod.to_dict(scenario),
-        seed=scenario.seed,
-        versions=library_versions(),
-        facts=facts,
-    )
+    out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns, wall_s=wall)
+    switch_times = getattr(cstate, "switch_times", None) or []
+    return out, switch_times
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:

@@ -1,0 +1,1 @@
+"""Fast engines: the whole sampled-data loop compiled with numba, and a batched engine."""
