@@ -1,0 +1,167 @@
+"""Streaming metrics: what :func:`ism_robot.metrics.summarize` reports, accumulated chunk by chunk.
+
+One numba kernel updates running sums for a batch of B runs from a chunk of their time series
+(shape (B, count, n)), so a metrics-only run needs memory independent of its number of steps, and
+:func:`~ism_robot.metrics.summarize` of a full result is the same computation with B = 1 and
+one chunk.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
+(E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
+ ERR_M1, ERR_M2, REF_M1, REF_M2, ERRRAW_M1, ERRRAW_M2, REFRAW_M1, REFRAW_M2,
+ PEAK_TAU, MAX_SIGMA, TV_TAU, OVER_LIMIT, LAST_TAU, FILTER) = range(23)
+FIELDS = 23
+# Per-run counters, ``counts`` (B, COUNTERS).
+(C_TOTAL, C_LATE, C_M1, C_M2, C_SETTLED_M1, C_SETTLED_M2, C_SEGMENT, C_MODE, C_SWITCHES) = range(9)
+COUNTERS = 9
+
+
+def new_state(batch: int, n: int, max_switches: int = 256):
+    """Zeroed accumulators for ``batch`` runs of ``n`` joints."""
+    sums = np.zeros((batch, FIELDS, n))
+    counts = np.zeros((batch, COUNTERS), dtype=np.int64)
+    switches = np.full((batch, max_switches), np.nan)
+    return sums, counts, switches
+
+
+@numba.njit(cache=True)
+def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma, flag, sums, counts, switches):
+    """Fold samples k0 .. k0 + count - 1 of B runs into the accumulators.
+
+    Parameters
+    ----------
+    k0
+        Global index of the chunk's first sample.
+    dt, late_from
+        Sample time, and the first sample counted in ``tau_rms_after_10ms``.
+    alpha, settle
+        (B, 2): the estimator filter's gain and the samples skipped after a segment start,
+        per mode.
+    limit
+        (B, n) torque limits.
+    e, tau, h_true, h_hat, Sigma
+        (B, count, n).
+    flag
+        (B, count) mode flag (+1 / -1).
+    """
+    B, count, n = e.shape
+    cap = switches.shape[1]
+    for b in range(B):
+        for c in range(count):
+            k = k0 + c
+            mode = 1 if flag[b, c] == 1 else 2
+            if k == 0 or mode != counts[b, C_MODE]:
+                if k > 0:
+                    s = counts[b, C_SWITCHES]
+                    if s < cap:
+                        switches[b, s] = k * dt
+                    counts[b, C_SWITCHES] = s + 1
+                counts[b, C_MODE] = mode
+                counts[b, C_SEGMENT] = 0
+                for j in range(n):
+                    sums[b, FILTER, j] = 0.0
+            m = mode - 1
+            settled = counts[b, C_SEGMENT] >= settle[b, m]
+            counts[b, C_TOTAL] += 1
+            counts[b, C_M1 + m] += 1
+            if settled:
+                counts[b, C_SETTLED_M1 + m] += 1
+            late = k >= late_from
+            if late:
+                counts[b, C_LATE] += 1
+            for j in range(n):
+                tj, hj, fj, hh = tau[b, c, j], h_true[b, c, j], sums[b, FILTER, j], h_hat[b, c, j]
+                sums[b, E2, j] += e[b, c, j] * e[b, c, j]
+                sums[b, TAU2, j] += tj * tj
+                if late:
+                    sums[b, TAU2_LATE, j] += tj * tj
+                sums[b, F2_M1 + m, j] += fj * fj
+                sums[b, RAW2_M1 + m, j] += hj * hj
+                sums[b, HAT2_M1 + m, j] += hh * hh
+                if settled:
+                    sums[b, ERR_M1 + m, j] += (hh - fj) * (hh - fj)
+                    sums[b, REF_M1 + m, j] += fj * fj
+                    sums[b, ERRRAW_M1 + m, j] += (hh - hj) * (hh - hj)
+                    sums[b, REFRAW_M1 + m, j] += hj * hj
+                a = abs(tj)
+                if a > sums[b, PEAK_TAU, j]:
+                    sums[b, PEAK_TAU, j] = a
+                if k > 0:
+                    s_ = abs(Sigma[b, c, j])
+                    if s_ > sums[b, MAX_SIGMA, j]:
+                        sums[b, MAX_SIGMA, j] = s_
+                    sums[b, TV_TAU, j] += abs(tj - sums[b, LAST_TAU, j])
+                if a >= limit[b, j] * (1 - 1e-12):
+                    sums[b, OVER_LIMIT, j] += 1.0
+                sums[b, LAST_TAU, j] = tj
+                # F[h]: the estimator's filter on the true h, restarted with each segment.
+                sums[b, FILTER, j] = fj + alpha[b, m] * (hj - fj)
+            counts[b, C_SEGMENT] += 1
+
+
+def _ratio(num, den):
+    return float(math.sqrt(num / den)) if den > 0 else None
+
+
+def summary(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: float, mu: tuple[float, float]) -> dict:
+    """The metrics of one run (``sums`` (FIELDS, n), ``counts`` (COUNTERS,), ``switches`` (cap,)).
+
+    Same keys as :func:`ism_robot.metrics.summarize`, without the controller timing.
+    """
+    n = sums.shape[1]
+    total = counts[C_TOTAL]
+
+    def rms(field, count):
+        return [math.sqrt(sums[field, j] / count) if count else None for j in range(n)]
+
+    e_rms, tau_rms = rms(E2, total), rms(TAU2, total)
+    tau_late = rms(TAU2_LATE, counts[C_LATE])
+    per_mode = {}
+    for m in (0, 1):
+        c = counts[C_M1 + m]
+        per_mode[m] = (rms(F2_M1 + m, c), rms(RAW2_M1 + m, c), rms(HAT2_M1 + m, c))
+    joints = [
+        {
+            "e_rms": e_rms[j],
+            "tau_rms": tau_rms[j],
+            "h_dec_rms": per_mode[0][0][j],
+            "h_cen_rms": per_mode[1][0][j],
+            "tau_rms_after_10ms": tau_late[j],
+            "h_dec_raw_rms": per_mode[0][1][j],
+            "h_cen_raw_rms": per_mode[1][1][j],
+            "h_dec_hat_rms": per_mode[0][2][j],
+            "h_cen_hat_rms": per_mode[1][2][j],
+        }
+        for j in range(n)
+    ]
+    est, est_raw, est_joint = {}, {}, {}
+    for m, label in ((0, "mode1"), (1, "mode2")):
+        enough = counts[C_SETTLED_M1 + m] * dt >= mu[m]  # at least one filter time constant
+        if not enough:
+            est[label] = est_raw[label] = est_joint[label] = None
+            continue
+        est[label] = _ratio(sums[ERR_M1 + m].sum(), sums[REF_M1 + m].sum())
+        est_raw[label] = _ratio(sums[ERRRAW_M1 + m].sum(), sums[REFRAW_M1 + m].sum())
+        est_joint[label] = [_ratio(sums[ERR_M1 + m, j], sums[REF_M1 + m, j]) for j in range(n)]
+    n_switches = int(counts[C_SWITCHES])
+    times = [float(x) for x in switches[: min(n_switches, switches.shape[0])]]
+    return {
+        "joints": joints,
+        "switch_times_s": times,
+        "n_switches": n_switches,
+        "mode1_share": float(counts[C_M1] / total) if total else None,
+        "peak_abs_tau": sums[PEAK_TAU].tolist(),
+        "max_abs_sigma_int": sums[MAX_SIGMA].tolist(),
+        "estimator_rel_error": est,
+        "estimator_rel_error_raw": est_raw,
+        "estimator_rel_error_per_joint": est_joint,
+        "tau_total_variation_per_s": (sums[TV_TAU] / (total * dt)).tolist(),
+        "share_over_torque_limit": (sums[OVER_LIMIT] / total).tolist(),
+    }
