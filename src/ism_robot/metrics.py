@@ -71,6 +71,11 @@ def settle_samples(mu: float, dt: float) -> int:
     return int(np.ceil(SETTLE_MU * mu / dt))
 
 
+def late_from(t: np.ndarray) -> int:
+    """First sample of ``tau_rms_after_10ms``: 10 ms after t0."""
+    return int(np.searchsorted(t, t[0] + 0.01 - 1e-12))
+
+
 def summarize(result: Result) -> dict:
     """All metrics of one run as a JSON-ready dict (see the module docstring)."""
     dt = result.sample_time
@@ -78,13 +83,12 @@ def summarize(result: Result) -> dict:
     n = result["q"].shape[1]
     sums, counts, switches = accumulate.new_state(1, n, max_switches=max(1, result.n_samples))
     limit = np.asarray(result.facts.get("torque_limit", [np.inf] * n), dtype=float)
-    late_from = int(np.searchsorted(result["t"], result["t"][0] + 0.01 - 1e-12))
     accumulate.update(
-        0, dt, late_from,
+        0, dt, late_from(result["t"]),
         np.array([_filter_gains(result)]),
         np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]]),
         limit[None, :],
-        *(np.ascontiguousarray(result[k])[None] for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
+        *(result[k][:, None] for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
         sums, counts, switches,
     )
     out = accumulate.summary(sums[0], counts[0], switches[0], dt=dt, mu=mu)

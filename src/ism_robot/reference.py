@@ -109,25 +109,60 @@ class TrapezoidalProfile:
             Each shape (n,) for scalar ``t``, else (N, n).
         """
         t_arr = np.asarray(t, dtype=float)
-        tau = np.atleast_1d(t_arr)[:, None] - self.t_start  # (N, 1)
-        duration = (self.t_end - self.t_start)[None, :]
-        tb = self.blend_time[None, :]
-        a = self.acceleration[None, :]
-        q0, q1 = self.q_start[None, :], self.q_end[None, :]
-        tau = np.clip(tau, 0.0, duration)
-        in_first = tau < tb
-        in_last = tau > duration - tb
-        t_left = duration - tau
-        q = np.where(
-            in_first,
-            q0 + 0.5 * a * tau**2,
-            np.where(in_last, q1 - 0.5 * a * t_left**2, q0 + a * tb * (tau - 0.5 * tb)),
-        )
-        dq = np.where(in_first, a * tau, np.where(in_last, a * t_left, a * tb))
-        ddq = np.where(in_first, a, np.where(in_last, -a, 0.0))
-        # Hold still outside [t_start, t_end): the clipped time already zeroes dq there.
-        raw = np.atleast_1d(t_arr)[:, None] - self.t_start
-        ddq = np.where((raw < 0.0) | (raw >= duration), 0.0, ddq)
+        rel = np.atleast_1d(t_arr)[:, None] - self.t_start  # (N, 1)
+        q, dq, ddq = _tvp(rel, self.t_end - self.t_start, self.blend_time, self.acceleration, self.q_start, self.q_end)
         if t_arr.ndim == 0:
             return q[0], dq[0], ddq[0]
         return q, dq, ddq
+
+
+def _tvp(rel, duration, tb, a, q0, q1):
+    """The TVP at times ``rel`` after the start; every argument broadcasts against the others."""
+    tau = np.clip(rel, 0.0, duration)
+    in_first = tau < tb
+    in_last = tau > duration - tb
+    t_left = duration - tau
+    q = np.where(
+        in_first,
+        q0 + 0.5 * a * tau**2,
+        np.where(in_last, q1 - 0.5 * a * t_left**2, q0 + a * tb * (tau - 0.5 * tb)),
+    )
+    dq = np.where(in_first, a * tau, np.where(in_last, a * t_left, a * tb))
+    ddq = np.where(in_first, a, np.where(in_last, -a, 0.0))
+    # Hold still outside [t_start, t_end): the clipped time already zeroes dq there.
+    ddq = np.where((rel < 0.0) | (rel >= duration), 0.0, ddq)
+    return q, dq, ddq
+
+
+class ProfileBatch:
+    """B profiles of the same number of joints, sampled together.
+
+    Parameters
+    ----------
+    profiles
+        The B :class:`TrapezoidalProfile` objects.
+    """
+
+    def __init__(self, profiles) -> None:
+        profiles = list(profiles)
+        # Campaigns mostly share one reference: sample each distinct profile once.
+        keys = [tuple(np.concatenate([p.q_start, p.q_end, p.t_end, p.cruise_speed, [p.t_start]])) for p in profiles]
+        distinct = {key: i for i, key in reversed(list(enumerate(keys)))}
+        order = sorted(set(distinct.values()))
+        self.index = np.array([order.index(distinct[key]) for key in keys])
+        unique = [profiles[i] for i in order]
+        self.t_start = np.array([[p.t_start] for p in unique])  # (U, 1)
+        self.duration = np.stack([p.t_end - p.t_start for p in unique])
+        self.tb = np.stack([p.blend_time for p in unique])
+        self.a = np.stack([p.acceleration for p in unique])
+        self.q0 = np.stack([p.q_start for p in unique])
+        self.q1 = np.stack([p.q_end for p in unique])
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, dq, ddq at times ``t`` (N,), each (N, B, n): the same numbers as each profile's own
+        :meth:`TrapezoidalProfile.sample`."""
+        rel = np.asarray(t, dtype=float)[:, None, None] - self.t_start[None]  # (N, U, 1)
+        sampled = _tvp(rel, self.duration, self.tb, self.a, self.q0, self.q1)
+        if len(self.index) == self.t_start.shape[0] and np.array_equal(self.index, np.arange(len(self.index))):
+            return sampled
+        return tuple(np.take(x, self.index, axis=1) for x in sampled)

@@ -65,3 +65,16 @@ def test_every_registered_strategy_runs_fast_or_says_it_falls_back(setup):
             assert result.facts["engine"] == "fast"
     assert simulate(short, "test_custom_dec", engine="fast").facts["engine"] == "reference"
     assert simulate(short, "sw", engine="fast").facts["engine"] == "fast"
+
+
+def test_metrics_only_run_equals_the_summary_of_a_full_run(setup):
+    from ism_robot.engine.fast import run_metrics
+
+    full = summarize(simulate(setup, "sw", engine="fast"))
+    lean = run_metrics(setup, "sw", chunk=777)  # chunk boundaries anywhere
+    assert lean["switch_times_s"] == pytest.approx(full["switch_times_s"])
+    for a, b in zip(lean["joints"], full["joints"]):
+        for key, value in b.items():
+            assert a[key] == pytest.approx(value, rel=1e-12), key
+    assert lean["estimator_rel_error"] == pytest.approx(full["estimator_rel_error"], rel=1e-12)
+    assert lean["max_abs_sigma_int"] == pytest.approx(full["max_abs_sigma_int"])

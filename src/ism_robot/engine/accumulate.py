@@ -1,7 +1,7 @@
 """Streaming metrics: what :func:`ism_robot.metrics.summarize` reports, accumulated chunk by chunk.
 
 One numba kernel updates running sums for a batch of B runs from a chunk of their time series
-(shape (B, count, n)), so a metrics-only run needs memory independent of its number of steps, and
+(shape (count, B, n)), so a metrics-only run needs memory independent of its number of steps, and
 :func:`~ism_robot.metrics.summarize` of a full result is the same computation with B = 1 and
 one chunk.
 """
@@ -47,16 +47,16 @@ def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma
     limit
         (B, n) torque limits.
     e, tau, h_true, h_hat, Sigma
-        (B, count, n).
+        (count, B, n): time first, the runs side by side.
     flag
-        (B, count) mode flag (+1 / -1).
+        (count, B) mode flag (+1 / -1).
     """
-    B, count, n = e.shape
+    count, B, n = e.shape
     cap = switches.shape[1]
-    for b in range(B):
-        for c in range(count):
+    for c in range(count):
+        for b in range(B):
             k = k0 + c
-            mode = 1 if flag[b, c] == 1 else 2
+            mode = 1 if flag[c, b] == 1 else 2
             if k == 0 or mode != counts[b, C_MODE]:
                 if k > 0:
                     s = counts[b, C_SWITCHES]
@@ -77,8 +77,8 @@ def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma
             if late:
                 counts[b, C_LATE] += 1
             for j in range(n):
-                tj, hj, fj, hh = tau[b, c, j], h_true[b, c, j], sums[b, FILTER, j], h_hat[b, c, j]
-                sums[b, E2, j] += e[b, c, j] * e[b, c, j]
+                tj, hj, fj, hh = tau[c, b, j], h_true[c, b, j], sums[b, FILTER, j], h_hat[c, b, j]
+                sums[b, E2, j] += e[c, b, j] * e[c, b, j]
                 sums[b, TAU2, j] += tj * tj
                 if late:
                     sums[b, TAU2_LATE, j] += tj * tj
@@ -94,7 +94,7 @@ def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma
                 if a > sums[b, PEAK_TAU, j]:
                     sums[b, PEAK_TAU, j] = a
                 if k > 0:
-                    s_ = abs(Sigma[b, c, j])
+                    s_ = abs(Sigma[c, b, j])
                     if s_ > sums[b, MAX_SIGMA, j]:
                         sums[b, MAX_SIGMA, j] = s_
                     sums[b, TV_TAU, j] += abs(tj - sums[b, LAST_TAU, j])

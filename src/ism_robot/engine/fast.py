@@ -155,3 +155,41 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = 20_000, on_chunk=
         out["wall_s"] = wall
         return out
     return {"wall_s": wall}
+
+
+def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = 20_000) -> dict:
+    """A metrics-only fast run: the metrics of :func:`ism_robot.metrics.summarize` without
+    keeping any time series, so its memory does not grow with the horizon.
+
+    Raises
+    ------
+    FastPathUnavailable
+        For a strategy the kernel does not implement.
+    """
+    from ..metrics import late_from, settle_samples
+    from . import accumulate
+
+    scenario = setup.scenario
+    strategy = setup.new_strategy(strategy_name)
+    sensor = setup.new_sensor(np.random.default_rng(np.random.SeedSequence(scenario.seed)))
+    n, dt = setup.robot.nv, setup.dt
+    mu = (scenario.mode1.mu_s, scenario.mode2.mu_s)
+    p = plan(setup, strategy)
+    alpha = p.params[4][None, :]
+    settle = np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]], dtype=np.int64)
+    limit = setup.robot.torque_limit.astype(float)[None, :]
+    late = late_from(np.arange(min(setup.n_steps, int(np.ceil(0.02 / dt)) + 2)) * dt)
+    sums, counts, switches = accumulate.new_state(1, n)
+
+    def fold(start, views):
+        count = views["q"].shape[0]
+        q_ref, _, _ = setup.reference.sample(np.arange(start, start + count) * dt)
+        accumulate.update(start, dt, late, alpha, settle, limit, (q_ref - views["q"])[:, None],
+                          views["tau"][:, None], views["h_true"][:, None], views["h_hat"][:, None],
+                          views["Sigma"][:, None], views["mode_flag"][:, None], sums, counts, switches)
+
+    out = run(setup, strategy, sensor=sensor, observers=observers, chunk=chunk, on_chunk=fold)
+    metrics = accumulate.summary(sums[0], counts[0], switches[0], dt=dt, mu=mu)
+    metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
+    metrics["wall_s"] = out["wall_s"]
+    return metrics
