@@ -1,4 +1,4 @@
-"""Command line: ``ism-robot compare | run | replay | figures | scenario | strategies``.
+"""Command line: ``ism-robot compare | run | replay | figures | bench | scenario | strategies``.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
@@ -171,6 +171,21 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_bench(args: list[str]) -> int:
+    """Delegate to ``benchmarks/`` of a source checkout (the peers are not part of the wheel)."""
+    import importlib
+
+    for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
+        if (root / "benchmarks" / "run.py").is_file():
+            sys.path.insert(0, str(root))
+            break
+    try:
+        bench = importlib.import_module("benchmarks.run")
+    except ImportError as exc:
+        raise InputError("the benchmarks live in the source checkout: run 'ism-robot bench' from its root") from exc
+    return bench.main(args)
+
+
 def cmd_strategies(args) -> int:
     for name in available():
         doc = (strategy_class(name).__doc__ or "").strip().splitlines()[0]
@@ -231,6 +246,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
     p.set_defaults(func=cmd_figures)
 
+    # Listed for the help text; main() hands its arguments to the benchmarks untouched.
+    sub.add_parser("bench", help="speed and memory against peer implementations (python -m benchmarks --help)")
+
     p = sub.add_parser("strategies", help="list the registered strategies")
     p.set_defaults(func=cmd_strategies)
     return parser
@@ -238,9 +256,12 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = make_parser()
-    args = parser.parse_args(argv)
     try:
+        if argv[:1] == ["bench"]:
+            return cmd_bench(argv[1:])
+        args = parser.parse_args(argv)
         return args.func(args)
     except InputError as exc:
         print(f"ism-robot: error: {exc}", file=sys.stderr)

@@ -1,0 +1,1 @@
+"""Speed and scale benchmarks of ism_robot against peer implementations (``python -m benchmarks``)."""
