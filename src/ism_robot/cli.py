@@ -1,4 +1,4 @@
-"""Command line: ``ism-robot compare | run | replay | figures | bench | scenario | strategies``.
+"""Command line: ``ism-robot compare | run | replay | figures | sweep | bench | scenario | strategies``.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
@@ -171,6 +171,16 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .campaign import sweep
+
+    out = Path(args.out) if args.out else Path(args.campaign).with_suffix("")
+    path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
+                 echo=lambda line: print(line, flush=True))
+    print(f"wrote {path} and {path.parent / 'summary.png'}")
+    return 0
+
+
 def cmd_bench(args: list[str]) -> int:
     """Delegate to ``benchmarks/`` of a source checkout (the peers are not part of the wheel)."""
     import importlib
@@ -245,6 +255,14 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--formats", default="png,svg", help="comma-separated file formats (png, svg, pdf; default png,svg)")
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
     p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("sweep", help="a campaign over scenario parameters: one Parquet table, resumable")
+    p.add_argument("campaign", metavar="CAMPAIGN.toml")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: the campaign file's name without .toml)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the chunks on this Dask scheduler's workers")
+    p.add_argument("--threads", type=int, help="threads of the batched engine (local runs)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
 
     # Listed for the help text; main() hands its arguments to the benchmarks untouched.
     sub.add_parser("bench", help="speed and memory against peer implementations (python -m benchmarks --help)")
