@@ -126,11 +126,11 @@ def _control(kind, k, dt, noise, qr, dqr, P, PJ, X, PHI, UF, SW, QM, DQM, V, TAU
             SW[b, S_COUNT] -= 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _torque(kind, P, PJ, X, SW, DQM, TAU, TAU_ID, MODE, NET, OUT, PSW, c):
     """Mode-2 torques from RNEA, saturation, and the net torque the plant's ABA takes."""
     B, n = DQM.shape
-    for b in range(B):
+    for b in numba.prange(B):
         mode = MODE[b]
         for j in range(n):
             if mode == 2:
