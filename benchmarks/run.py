@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from ism_robot import Scenario, build, simulate
 from ism_robot._io import atomic_open

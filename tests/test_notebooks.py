@@ -2,7 +2,6 @@
 their jupytext pairs."""
 
 import json
-import os
 from pathlib import Path
 
 import pytest

@@ -104,12 +104,13 @@ def _apply(base: Scenario, values: dict) -> Scenario:
     table = config_mod.to_dict(base)
     for key, value in values.items():
         if key == "reference.speed_factor":
-            ref = table["reference"]
-            k = float(value)
-            if not k > 0:
-                raise InputError(f"campaign parameter 'reference.speed_factor' must be positive, got {value!r}")
-            ref["t_end"] = [ref["t_start"] + (t - ref["t_start"]) / k for t in ref["t_end"]]
-            ref["cruise_speed"] = [k * v for v in ref["cruise_speed"]]
+            from .scenarios import with_speed_factor
+
+            try:
+                factor = float(value)
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"campaign parameter 'reference.speed_factor' must be a number, got {value!r}") from exc
+            table = config_mod.to_dict(with_speed_factor(config_mod.from_dict(table, base=Scenario()), factor))
         elif key in ("mode1.K_scale", "mode2.K_scale"):
             mode = key.split(".")[0]
             table[mode]["K"] = [float(value) * x for x in table[mode]["K"]]

@@ -1,4 +1,5 @@
-"""Command line: ``ism-robot compare | run | replay | figures | sweep | bench | scenario | strategies``.
+"""Command line: ``ism-robot compare | run | replay | figures | sweep | bench | design | scenario |
+strategies``.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
@@ -47,8 +48,21 @@ class TqdmProgress:
         self._bar.close()
 
 
+def _base_scenario(args) -> Scenario:
+    """From --config, --scenario NAME or --robot NAME (in that order), else the paper's."""
+    from . import scenarios
+
+    if getattr(args, "config", None):
+        return config_mod.load(args.config)
+    if getattr(args, "scenario", None):
+        return scenarios.named(args.scenario)
+    if getattr(args, "robot", None):
+        return scenarios.for_robot(args.robot)
+    return Scenario()
+
+
 def _scenario_from_args(args) -> Scenario:
-    scenario = config_mod.load(args.config) if args.config else Scenario()
+    scenario = _base_scenario(args)
     changes = {}
     if args.horizon is not None:
         changes["horizon_s"] = args.horizon
@@ -196,6 +210,49 @@ def cmd_bench(args: list[str]) -> int:
     return bench.main(args)
 
 
+def cmd_design(args) -> int:
+    from .design import apply_design, design
+
+    if args.config and args.robot:
+        raise InputError("design takes --scenario FILE or --robot NAME, not both")
+    base = config_mod.load(args.config) if args.config else Scenario()
+    if args.robot:
+        from .scenarios import for_robot
+
+        base = for_robot(args.robot, margin=args.margin)
+    out = _check_output(args.out, ".toml")
+    designed = design(build(base), margin=args.margin)
+    scenario = apply_design(base, designed)
+    rows = [
+        ("Mode-1 KP", base.mode1.kp, designed["mode1_kp"]),
+        ("Mode-1 KD", base.mode1.kd, designed["mode1_kd"]),
+        ("Mode-1 K", base.mode1.K, designed["mode1_K"]),
+        ("Mode-2 K", base.mode2.K, designed["mode2_K"]),
+        ("mu [s]", (base.mode1.mu_s, base.mode2.mu_s), designed["mu_s"]),
+        ("dwell [s]", base.switching.dwell_s, designed["dwell_s"]),
+        ("T_max", base.switching.t_max, designed["t_max"]),
+        ("A_min", base.switching.a_min, designed["a_min"]),
+    ]
+
+    def show(value):
+        if isinstance(value, (list, tuple)):
+            return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"
+        return f"{value:.4g}"
+
+    print(f"{'':12}{'scenario':>34}  {'designed':>34}")
+    for name, old, new in rows:
+        print(f"{name:12}{show(old):>34}  {show(new):>34}")
+    print(f"sup|h| along the reference: mode1 {show(designed['sup_abs_h']['mode1'])}, "
+          f"mode2 {show(designed['sup_abs_h']['mode2'])}; margin {args.margin}")
+    print(f"index along the reference: mode1 {show(designed['index_range']['mode1'])}, "
+          f"mode2 {show(designed['index_range']['mode2'])}; toggle-free: {designed['toggle_free']}")
+    if out is not None:
+        with atomic_open(out, "w") as handle:
+            handle.write(config_mod.dumps(scenario))
+        print(f"wrote {out}")
+    return 0
+
+
 def cmd_strategies(args) -> int:
     for name in available():
         doc = (strategy_class(name).__doc__ or "").strip().splitlines()[0]
@@ -205,6 +262,9 @@ def cmd_strategies(args) -> int:
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="scenario file (keys it omits keep the paper's values)")
+    p.add_argument("--scenario", metavar="NAME", help="a named scenario: paper, fast (fast:K), payload_step")
+    p.add_argument("--robot", metavar="NAME", help="a move of another robot (ur5, panda, double_pendulum) with "
+                                                   "designed gains")
     p.add_argument("--horizon", type=float, metavar="S", help="override horizon_s")
     p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
     p.add_argument("--seed", type=int, help="override seed")
@@ -266,6 +326,13 @@ def make_parser() -> argparse.ArgumentParser:
 
     # Listed for the help text; main() hands its arguments to the benchmarks untouched.
     sub.add_parser("bench", help="speed and memory against peer implementations (python -m benchmarks --help)")
+
+    p = sub.add_parser("design", help="gains, mu and thresholds designed from the model; writes a scenario TOML")
+    p.add_argument("--scenario", dest="config", metavar="FILE.toml", help="scenario to design for (default: paper)")
+    p.add_argument("--robot", metavar="NAME", help="design a move of this robot (ur5, panda, double_pendulum, ...)")
+    p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
+    p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
+    p.set_defaults(func=cmd_design)
 
     p = sub.add_parser("strategies", help="list the registered strategies")
     p.set_defaults(func=cmd_strategies)

@@ -26,16 +26,18 @@ def _pair(ours, theirs, spec: str) -> str:
 
 def format_comparison(report: dict) -> str:
     """Table II side by side with the paper, then the per-strategy facts."""
+    with_paper = report["scenario"] == "paper"
     lines = [
-        f"Scenario '{report['scenario']}': horizon {report['horizon_s']} s, T = {report['sample_time_s']} s, "
+        f"Scenario '{report['scenario']}': horizon {report['horizon_s']:g} s, T = {report['sample_time_s']} s, "
         f"seed {report['seed']}",
         "",
-        "Table II: RMS per joint over the run, ours | paper",
+        "Table II: RMS per joint over the run, ours | paper" if with_paper else
+        "RMS per joint over the run (the paper's Table II is for the 'paper' scenario only)",
         f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
     ]
     specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
     for label, entry in report["strategies"].items():
-        theirs = paper.TABLE_II.get(label)
+        theirs = paper.TABLE_II.get(label) if with_paper else None
         for j, row in enumerate(entry["joints"]):
             ref = theirs[j] if theirs and j < len(theirs) else {}
             cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
@@ -56,6 +58,7 @@ def format_comparison(report: dict) -> str:
             "    estimator error vs filtered h:   "
             + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
             "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
+            "    chattering, TV(tau) per s [N m/s]: " + ", ".join(f"{x:.3g}" for x in entry["tau_total_variation_per_s"]),
         ]
     return "\n".join(lines)
 

@@ -70,12 +70,14 @@ class MismatchConfig:
 
     ``friction_scale`` multiplies the plant's friction in the controller model; ``mass_scale``
     multiplies every link's mass and inertia in it; ``payload_kg`` is a point mass at the tool
-    that the plant carries and the controller model does not.
+    that the plant carries and the controller model does not, from ``payload_from_s`` on (0: from
+    the start; later: picked up mid-run).
     """
 
     friction_scale: float = 0.95
     mass_scale: float = 1.0
     payload_kg: float = 0.0
+    payload_from_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -155,7 +157,7 @@ _POSITIVE = {
     "m",
     "index_period_s",
 }
-_NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "dwell_s", "window_s", "t_max", "a_min"}
+_NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
 
 def _validate(scenario: Scenario) -> None:

@@ -80,3 +80,135 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
             "ok": (K > sup).tolist(),
         }
     return out
+
+
+def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The switching block's two indices along perfect tracking (Mode 1 gravity-discounted)."""
+    model = setup.controller_model
+    data = model.createData()
+    q, _, _ = setup.reference.sample(h["t"])
+    g2h = setup.robot.gear_ratio / setup.nominal_inertia
+    static = np.array([g2h * pin.computeGeneralizedGravity(model, data, qk) for qk in q])
+    index1 = np.sqrt(np.mean((h["mode1"] - static) ** 2, axis=1))
+    index2 = np.sqrt(np.mean(h["mode2"] ** 2, axis=1))
+    return index1, index2
+
+
+def _mode1_pd(setup: Setup, t: np.ndarray) -> tuple[float, float]:
+    """Mode-1 PD gains: the scenario's, with KD lowered where the sampled loop would ring.
+
+    With the constant nominal inertia B-bar the fast closed-loop rates of the decentralized loop
+    are KD times the eigenvalues of B(q)^-1 B-bar; semi-implicit Euler at step T follows them
+    without oscillation while T KD lambda_max <= 1. KP keeps the scenario's KP / KD (the slow
+    pole, 5 rad/s in the paper).
+    """
+    import scipy.linalg
+
+    cfg = setup.scenario.mode1
+    model, data = setup.controller_model, setup.controller_model.createData()
+    nominal = np.diag(setup.nominal_inertia)
+    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
+    lam = 0.0
+    for qk in q:
+        B = pin.crba(model, data, qk)
+        B = np.triu(B) + np.triu(B, 1).T
+        lam = max(lam, float(np.max(np.abs(scipy.linalg.eigvals(nominal, B)))))
+    kd = min(cfg.kd, 1.0 / (setup.dt * lam))
+    return cfg.kp * kd / cfg.kd, kd
+
+
+def _mode1_gains(setup: Setup, t: np.ndarray, needed: np.ndarray) -> tuple[np.ndarray, float]:
+    """Mode-1 K with the joints' coupling through their own switching.
+
+    In Mode 1 each joint's sign law enters every joint's Sigma through
+    M(q) = Kr B(q)^-1 B-bar Kr^-1 (identity only if B = B-bar): dSigma/dt = M u_ISM + h. Sliding
+    on every joint is guaranteed when K_j M_jj - sum_i |M_ji| K_i exceeds what the joint must
+    reject, for all q along the reference: K = D^-1 (needed + O K), D = min diag M, O = max
+    |off-diagonal M|, which has a positive solution when the spectral radius of D^-1 O is below
+    1 (diagonal dominance; 0.58 on the geared SMART3-S2). Above 1, as on direct-drive arms, no
+    constant K guarantees it: the needed K is returned unchanged with the radius, to report.
+    """
+    model, data = setup.controller_model, setup.controller_model.createData()
+    gear, nominal = setup.robot.gear_ratio, np.diag(setup.nominal_inertia)
+    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
+    n = setup.robot.nv
+    D, O = np.full(n, np.inf), np.zeros((n, n))
+    for qk in q:
+        B = pin.crba(model, data, qk)
+        B = np.triu(B) + np.triu(B, 1).T
+        M = (gear[:, None] * np.linalg.solve(B, nominal)) / gear[None, :]
+        D = np.minimum(D, np.diag(M))
+        O = np.maximum(O, np.abs(M - np.diag(np.diag(M))))
+    R = O / D[:, None]
+    rho = float(np.max(np.abs(np.linalg.eigvals(R)))) if n > 1 else 0.0
+    if rho >= 1.0 or np.any(D <= 0):
+        return needed, rho
+    return np.linalg.solve(np.eye(n) - R, needed / D), rho
+
+
+def design(setup: Setup, *, margin: float = 0.3) -> dict:
+    """Gains, filter constant and thresholds designed from the model along the reference.
+
+    - Mode-1 PD: see :func:`_mode1_pd` (the paper's gains where they are safe);
+    - K per mode and joint: (1 + margin) sup|h| along perfect tracking (the existence
+      condition K > sup|h| with a margin for noise and the tracking error), in Mode 1 raised for
+      the joints' coupling (:func:`_mode1_gains`);
+    - mu: the geometric mean of 20 T (enough samples to average the switching) and
+      min blend time / 20 (fast enough not to distort the reference's accelerations), and a
+      dwell of 5 mu;
+    - T_max: half the largest Mode-1 index along the reference (the cruise of the slowest
+      joints stays below it, the demanding phases above); A_min: a quarter of the largest
+      Mode-2 index. The design then checks that the rule does not toggle: wherever the Mode-2
+      index is below A_min the Mode-1 index must be below T_max.
+
+    Returns
+    -------
+    dict
+        ``mode1_K``, ``mode2_K``, ``mu_s``, ``dwell_s``, ``t_max``, ``a_min``, ``toggle_free``,
+        ``sup_abs_h`` and the index ranges, all JSON-ready.
+    """
+    h = perturbation_along_reference(setup)
+    kp1, kd1 = _mode1_pd(setup, h["t"])
+    sup1, sup2 = np.max(np.abs(h["mode1"]), axis=0), np.max(np.abs(h["mode2"]), axis=0)
+    floor = 1e-3  # a joint the motion never disturbs still needs a positive gain
+    K2 = np.maximum((1 + margin) * sup2, floor)
+    K1, rho = _mode1_gains(setup, h["t"], np.maximum((1 + margin) * sup1, floor))
+    blends = setup.reference.blend_time
+    min_blend = float(np.min(blends[blends > 0])) if np.any(blends > 0) else setup.scenario.horizon_s
+    mu = float(np.sqrt(20 * setup.dt * min_blend / 20))
+    mu = max(mu, 20 * setup.dt)
+    index1, index2 = _indices_along_reference(setup, h)
+    t_max, a_min = 0.5 * float(np.max(index1)), 0.25 * float(np.max(index2))
+    toggle_free = bool(np.all(index1[index2 < a_min] < t_max))
+    return {
+        "mode1_kp": kp1,
+        "mode1_kd": kd1,
+        "mode1_K": K1.tolist(),
+        "mode2_K": K2.tolist(),
+        "mu_s": mu,
+        "dwell_s": 5 * mu,
+        "t_max": t_max,
+        "a_min": a_min,
+        "toggle_free": toggle_free,
+        "mode1_coupling": rho,
+        "mode1_sliding_guaranteed": bool(rho < 1.0),
+        "margin": margin,
+        "sup_abs_h": {"mode1": sup1.tolist(), "mode2": sup2.tolist()},
+        "index_range": {"mode1": [float(index1.min()), float(index1.max())],
+                        "mode2": [float(index2.min()), float(index2.max())]},
+    }
+
+
+def apply_design(scenario, designed: dict):
+    """The scenario with the designed gains, mu, dwell and thresholds."""
+    from . import config
+
+    return config.from_dict(
+        {
+            "mode1": {"K": designed["mode1_K"], "mu_s": designed["mu_s"], "kp": designed["mode1_kp"],
+                      "kd": designed["mode1_kd"]},
+            "mode2": {"K": designed["mode2_K"], "mu_s": designed["mu_s"]},
+            "switching": {"t_max": designed["t_max"], "a_min": designed["a_min"], "dwell_s": designed["dwell_s"]},
+        },
+        base=scenario,
+    )

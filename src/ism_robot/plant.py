@@ -64,25 +64,34 @@ class Plant:
         Smoothing velocity v_s of tanh(dq / v_s), rad/s.
     substeps
         Integration substeps per sample.
+    payload_from_s
+        The payload is carried from this time on (0: from the start).
     """
 
-    def __init__(self, robot: Robot, *, dt: float, payload_kg: float = 0.0, coulomb_velocity: float = 1e-3, substeps: int = 1):
+    def __init__(self, robot: Robot, *, dt: float, payload_kg: float = 0.0, coulomb_velocity: float = 1e-3,
+                 substeps: int = 1, payload_from_s: float = 0.0):
         self.robot = robot
         self.model = with_payload(robot.model, robot.tool_frame_id, payload_kg)
         self.data = self.model.createData()
+        self.payload_from_s = float(payload_from_s) if payload_kg > 0 else 0.0
+        if self.payload_from_s > 0:
+            self.model_before = pin.Model(robot.model)
+            self.data_before = self.model_before.createData()
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.viscous = robot.viscous_friction
         self.coulomb = robot.coulomb_friction
         self.coulomb_velocity = float(coulomb_velocity)
 
-    def acceleration(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """ddq of the true dynamics, shape (n,)."""
+    def acceleration(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """ddq of the true dynamics at time ``t``, shape (n,)."""
         friction = friction_torque(dq, self.viscous, self.coulomb, self.coulomb_velocity)
+        if t < self.payload_from_s:
+            return pin.aba(self.model_before, self.data_before, q, dq, tau - friction).copy()
         return pin.aba(self.model, self.data, q, dq, tau - friction).copy()
 
-    def step(self, state: PlantState, tau: np.ndarray) -> np.ndarray:
-        """Advance ``state`` by one sample interval under the held torque ``tau``.
+    def step(self, state: PlantState, tau: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Advance ``state`` by one sample interval from time ``t`` under the held torque ``tau``.
 
         Returns
         -------
@@ -93,7 +102,7 @@ class Plant:
         h = self.dt / self.substeps
         first = None
         for _ in range(self.substeps):
-            ddq = self.acceleration(state.q, state.dq, tau)
+            ddq = self.acceleration(state.q, state.dq, tau, t)
             if first is None:
                 first = ddq
             state.dq = state.dq + h * ddq

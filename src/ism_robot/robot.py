@@ -160,17 +160,72 @@ def _build_model(urdf: Path) -> pin.Model:
         model = pin.buildModelFromUrdf(str(urdf))
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
+    _check_model(model, urdf)
+    return model
+
+
+def _check_model(model: pin.Model, urdf: Path) -> None:
     if model.nv == 0:
         raise InputError(f"URDF {urdf} has no actuated joint")
-    if model.nq != model.nv:
-        raise InputError(
-            f"URDF {urdf} has joints with nq != nv (floating base or continuous joints); "
-            "only fixed-base arms of revolute or prismatic joints are supported"
-        )
     for joint in model.joints[1:]:
-        if joint.nv != 1:
-            raise InputError(f"URDF {urdf}: joint '{model.names[joint.id]}' is not a 1-dof joint")
-    return model
+        if joint.nv != 1 or joint.nq != 1:
+            kind = joint.shortname()
+            reason = "a floating base" if "FreeFlyer" in kind else ("a continuous joint" if "Unbounded" in kind or "RUB" in kind else "not a 1-dof joint")
+            raise InputError(f"URDF {urdf}: joint '{model.names[joint.id]}' ({kind}) is {reason}; "
+                             "only fixed-base arms of revolute or prismatic joints are supported")
+
+
+# Arms that example-robot-data ships: URDF under its robots/ folder, tool frame, joints locked.
+EXAMPLE_ROBOTS = {
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", ()),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp", ("panda_finger_joint1", "panda_finger_joint2")),
+    "double_pendulum": ("double_pendulum_description/urdf/double_pendulum.urdf", "link2", ()),
+}
+
+
+def example_robots_dir() -> Path:
+    """The robots/ folder of the installed example-robot-data package (offline)."""
+    import importlib.metadata as md
+
+    try:
+        dist = md.distribution("example-robot-data")
+    except md.PackageNotFoundError as exc:
+        raise InputError("robot names other than 'smart3s2' need example-robot-data: "
+                         "pip install 'ism_robot[robots]'") from exc
+    folder = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    if not folder.is_dir():
+        raise InputError(f"example-robot-data is installed but its robots are not at {folder}")
+    return folder
+
+
+def available_robots() -> list[str]:
+    """Names :func:`load_robot` accepts."""
+    return [DEFAULT_ROBOT, *EXAMPLE_ROBOTS]
+
+
+def _example_robot(name: str) -> Robot:
+    relative, tool, locked = EXAMPLE_ROBOTS[name]
+    urdf = example_robots_dir() / relative
+    model = pin.buildModelFromUrdf(str(urdf))
+    if locked:
+        # The gripper's fingers are not part of the arm's motion control: lock them open.
+        ids = [model.getJointId(j) for j in locked]
+        model = pin.buildReducedModel(model, ids, pin.neutral(model))
+    _check_model(model, urdf)
+    n = model.nv
+    effort = np.array(model.effortLimit, dtype=float)
+    return Robot(
+        name=name,
+        model=model,
+        urdf_path=urdf,
+        gear_ratio=np.ones(n),  # no transmission data: direct drive
+        viscous_friction=np.array(model.damping, dtype=float),
+        coulomb_friction=np.array(model.friction, dtype=float),
+        torque_limit=np.where(effort > 0, effort, np.inf),
+        tool_frame=tool,
+        provenance={"source": f"example-robot-data, {relative}", "gear_ratio": "none given: direct drive (Kr = 1)",
+                    "locked_joints": list(locked)},
+    )
 
 
 def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | None = None) -> Robot:
@@ -196,6 +251,8 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
         If a file does not exist or does not parse, a key is unknown or an array has the wrong
         size.
     """
+    if name_or_path is not None and str(name_or_path) in EXAMPLE_ROBOTS and data is None:
+        return _example_robot(str(name_or_path))
     if name_or_path is None or str(name_or_path) == DEFAULT_ROBOT:
         data_path = bundled_urdf_dir() / f"{DEFAULT_ROBOT}.toml"
         urdf_path = None
@@ -207,7 +264,8 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
             urdf_path = path
             data_path = Path(data) if data is not None else None
             if urdf_path.suffix != ".urdf" and not urdf_path.exists():
-                raise InputError(f"unknown robot '{name_or_path}': not '{DEFAULT_ROBOT}' and not an existing URDF file")
+                raise InputError(f"unknown robot '{name_or_path}': not one of {available_robots()} "
+                                 "and not an existing URDF file")
     if data is not None:
         data_path = Path(data)
 

@@ -77,6 +77,7 @@ class Setup:
             payload_kg=s.mismatch.payload_kg,
             coulomb_velocity=s.plant.coulomb_velocity,
             substeps=s.plant.substeps,
+            payload_from_s=s.mismatch.payload_from_s,
         )
 
     def new_sensor(self, rng: np.random.Generator) -> Sensor:
@@ -289,7 +290,7 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
         tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
-        ddq = plant.step(state, tau)
+        ddq = plant.step(state, tau, t[k])
         out["ddq"][k] = ddq
         out["h_true"][k] = info.scale * (ddq_ref[k] - ddq) - info.v
         out["sigma"][k], out["Sigma"][k], out["h_hat"][k] = info.sigma, info.Sigma, info.h_hat

@@ -76,5 +76,7 @@ def test_metrics_only_run_equals_the_summary_of_a_full_run(setup):
     for a, b in zip(lean["joints"], full["joints"]):
         for key, value in b.items():
             assert a[key] == pytest.approx(value, rel=1e-12), key
-    assert lean["estimator_rel_error"] == pytest.approx(full["estimator_rel_error"], rel=1e-12)
+    for mode, value in full["estimator_rel_error"].items():
+        assert (value is None and lean["estimator_rel_error"][mode] is None) or \
+            lean["estimator_rel_error"][mode] == pytest.approx(value, rel=1e-12)
     assert lean["max_abs_sigma_int"] == pytest.approx(full["max_abs_sigma_int"])

@@ -181,7 +181,8 @@ def _inverse_dynamics_in_mode2(threads, pool, MODE, QM, DQM, MINUS_V, TAU_ID):
 
 def _model_key(setup):
     s = setup.scenario
-    return (str(setup.robot.urdf_path), str(setup.robot.data_path), s.mismatch.payload_kg, s.mismatch.mass_scale,
+    return (str(setup.robot.urdf_path), str(setup.robot.data_path), s.mismatch.payload_kg, s.mismatch.payload_from_s,
+            s.mismatch.mass_scale,
             s.sample_time_s, setup.n_steps, s.plant.substeps)
 
 

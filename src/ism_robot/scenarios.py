@@ -1,0 +1,101 @@
+"""Named scenarios (``ism-robot compare --scenario NAME``) and scenarios for any robot.
+
+- ``paper``: Section V of the paper on the SMART3-S2 (the default scenario).
+- ``fast``: the paper's motion ``speed_factor`` times faster (default 3): the same paths in a
+  third of the time, nine times the accelerations.
+- ``payload_step``: the paper's motion with a payload the controller model does not know,
+  picked up at the tool mid-run (default 2 kg at 3 s).
+
+:func:`for_robot` makes a scenario for any robot :func:`~ism_robot.robot.load_robot` accepts:
+a move of every joint from a home pose, with gains and thresholds designed from the model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import config
+from .config import Scenario
+from .errors import InputError
+
+
+def with_speed_factor(scenario: Scenario, factor: float) -> Scenario:
+    """The same reference paths ``factor`` times faster (durations / k, speeds * k)."""
+    if not factor > 0:
+        raise InputError(f"speed factor must be positive, got {factor!r}")
+    ref = scenario.reference
+    t_end = [ref.t_start + (t - ref.t_start) / factor for t in ref.t_end]
+    cruise = [factor * v for v in ref.cruise_speed]
+    return config.from_dict({"reference": {"t_end": t_end, "cruise_speed": cruise}}, base=scenario)
+
+
+def paper() -> Scenario:
+    """Section V of the paper."""
+    return Scenario()
+
+
+def fast(speed_factor: float = 3.0) -> Scenario:
+    """The paper's motion ``speed_factor`` times faster; horizon shortened to match."""
+    base = with_speed_factor(Scenario(), speed_factor)
+    horizon = max(2.0, max(base.reference.t_end) + 3.3 / speed_factor)
+    return base.replace(name=f"fast_x{speed_factor:g}", horizon_s=horizon)
+
+
+def payload_step(payload_kg: float = 2.0, at_s: float = 3.0) -> Scenario:
+    """The paper's motion; at ``at_s`` the plant picks up ``payload_kg`` at the tool, unknown to
+    the controller."""
+    return config.from_dict({"name": "payload_step",
+                             "mismatch": {"payload_kg": payload_kg, "payload_from_s": at_s}})
+
+
+LIBRARY = {"paper": paper, "fast": fast, "payload_step": payload_step}
+
+
+def named(name: str) -> Scenario:
+    """A scenario of the library by name (``fast`` may carry its factor: ``fast:5``)."""
+    key, _, arg = str(name).partition(":")
+    if key not in LIBRARY:
+        raise InputError(f"unknown scenario '{name}'; available: {', '.join(LIBRARY)} (fast:K for a factor K)")
+    if arg:
+        if key != "fast":
+            raise InputError(f"scenario '{key}' takes no argument")
+        try:
+            return fast(float(arg))
+        except ValueError as exc:
+            raise InputError(f"scenario 'fast:{arg}': the factor must be a number") from exc
+    return LIBRARY[key]()
+
+
+def for_robot(robot_name: str, *, move_rad: float = 0.4, duration_s: float = 2.0, margin: float = 0.3) -> Scenario:
+    """A scenario for any loadable robot, gains and thresholds designed from its model.
+
+    Every joint moves by ``move_rad`` (alternating signs) from a home pose (zero, or the middle
+    of its limits if zero is outside them) in ``duration_s`` with a trapezoidal profile; the
+    first joint starts 0.02 rad off the reference, like the paper's initial error.
+    """
+    from .design import apply_design, design
+    from .robot import load_robot
+    from .simulate import build
+
+    robot = load_robot(robot_name)
+    n = robot.nv
+    lower, upper = np.array(robot.model.lowerPositionLimit), np.array(robot.model.upperPositionLimit)
+    home = np.zeros(n)
+    outside = (home < lower) | (home > upper)
+    home[outside] = 0.5 * (lower + upper)[outside]
+    signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    end = home + signs * move_rad
+    initial = home.copy()
+    initial[0] += 0.02
+    base = config.from_dict({
+        "name": f"{robot_name}_move",
+        "horizon_s": duration_s + 1.0,
+        "robot": {"urdf": robot_name},
+        "initial": {"q": initial.tolist(), "dq": [0.0] * n},
+        "reference": {"q_start": home.tolist(), "q_end": end.tolist(), "t_end": [duration_s] * n,
+                      "cruise_speed": [1.5 * move_rad / duration_s] * n},
+        # Placeholders of the right size; the design below replaces them.
+        "mode1": {"K": [1.0] * n},
+        "mode2": {"K": [1.0] * n},
+    })
+    return apply_design(base, design(build(base), margin=margin))
