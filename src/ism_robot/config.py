@@ -82,13 +82,19 @@ class MismatchConfig:
 
 @dataclass(frozen=True)
 class IsmConfig:
-    """One integral sliding mode loop: nominal PD, manifold, sign law, estimator filter."""
+    """One integral sliding mode loop: nominal PD, manifold, sliding law, estimator filter.
+
+    ``law``: ``"sign"`` (the paper's), ``"boundary_layer"`` (saturated sign, layer
+    ``boundary_width`` in Sigma's units) or ``"super_twisting"`` (second order, gains from K).
+    """
 
     kp: float
     kd: float
     K: Vector
     m: float = 1.0
     mu_s: float = 0.01
+    law: str = "sign"
+    boundary_width: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -132,9 +138,11 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     mode1: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 650.0, 1000.0), mu_s=0.01)
+        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 650.0, 1000.0), mu_s=0.01, boundary_width=0.2)
     )
-    mode2: IsmConfig = field(default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 3.0), mu_s=0.01))
+    mode2: IsmConfig = field(
+        default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 3.0), mu_s=0.01, boundary_width=1e-3)
+    )
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
     saturation: SaturationConfig = field(default_factory=SaturationConfig)
 
@@ -156,6 +164,7 @@ _POSITIVE = {
     "kd",
     "m",
     "index_period_s",
+    "boundary_width",
 }
 _NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
@@ -191,6 +200,9 @@ def _validate(scenario: Scenario) -> None:
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
     for mode in ("mode1", "mode2"):
+        law = getattr(scenario, mode).law
+        if law not in ("sign", "boundary_layer", "super_twisting"):
+            raise InputError(f"scenario key '{mode}.law' must be 'sign', 'boundary_layer' or 'super_twisting', got {law!r}")
         if getattr(scenario, mode).mu_s < scenario.sample_time_s:
             raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
 

@@ -2,18 +2,23 @@
 
 from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, make, register, strategy_class
 from .ism import (
+    BoundaryLayerLaw,
     EquivalentControlFilter,
     IntegralManifold,
     IntegralSlidingMode,
     IsmState,
     NominalPD,
     SignLaw,
+    SuperTwistingLaw,
 )
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
 from .switched import RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock
 from .wrappers import TorqueSaturation
+from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
 __all__ = [
+    "BoundaryLayerLaw",
+    "SuperTwistingLaw",
     "MODE_CEN",
     "MODE_DEC",
     "CentralizedISM",

@@ -58,7 +58,11 @@ def plan(setup, strategy) -> Plan:
     else:
         dec, cen = DecentralizedISM.from_setup(setup), strategy
     loops = (dec.ism, cen.ism)
+    from ..control.ism import SignLaw
+
     for loop in loops:
+        if type(loop.law) is not SignLaw:
+            raise FastPathUnavailable(f"the fast kernels implement the sign law, not {type(loop.law).__name__}")
         if np.ndim(loop.nominal.kp) or np.ndim(loop.nominal.kd):
             raise FastPathUnavailable("per-joint PD gains are not in the fast kernel")
     kp = np.array([float(loop.nominal.kp) for loop in loops])
