@@ -57,6 +57,19 @@ class NoiseConfig:
 
 
 @dataclass(frozen=True)
+class SensorConfig:
+    """Where the controllers' joint velocity comes from.
+
+    ``velocity = "measured"``: the velocity sensor (with its noise). ``"levant"``: Levant's
+    robust exact differentiator of the measured position (the paper's suggestion when q-dot is
+    not measured), tuned by ``levant_lipschitz``, a bound on |q-ddot| (rad/s^2).
+    """
+
+    velocity: str = "measured"
+    levant_lipschitz: float = 50.0
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     """Simulated plant. Coulomb friction uses tanh(dq / coulomb_velocity)."""
 
@@ -135,6 +148,7 @@ class Scenario:
     initial: InitialConfig = field(default_factory=InitialConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     mode1: IsmConfig = field(
@@ -165,6 +179,7 @@ _POSITIVE = {
     "m",
     "index_period_s",
     "boundary_width",
+    "levant_lipschitz",
 }
 _NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
@@ -199,6 +214,8 @@ def _validate(scenario: Scenario) -> None:
         )
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
+    if scenario.sensor.velocity not in ("measured", "levant"):
+        raise InputError(f"scenario key 'sensor.velocity' must be 'measured' or 'levant', got {scenario.sensor.velocity!r}")
     for mode in ("mode1", "mode2"):
         law = getattr(scenario, mode).law
         if law not in ("sign", "boundary_layer", "super_twisting"):

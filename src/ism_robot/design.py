@@ -102,8 +102,6 @@ def _mode1_pd(setup: Setup, t: np.ndarray) -> tuple[float, float]:
     without oscillation while T KD lambda_max <= 1. KP keeps the scenario's KP / KD (the slow
     pole, 5 rad/s in the paper).
     """
-    import scipy.linalg
-
     cfg = setup.scenario.mode1
     model, data = setup.controller_model, setup.controller_model.createData()
     nominal = np.diag(setup.nominal_inertia)
@@ -112,7 +110,7 @@ def _mode1_pd(setup: Setup, t: np.ndarray) -> tuple[float, float]:
     for qk in q:
         B = pin.crba(model, data, qk)
         B = np.triu(B) + np.triu(B, 1).T
-        lam = max(lam, float(np.max(np.abs(scipy.linalg.eigvals(nominal, B)))))
+        lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(B, nominal))))))
     kd = min(cfg.kd, 1.0 / (setup.dt * lam))
     return cfg.kp * kd / cfg.kd, kd
 

@@ -160,3 +160,39 @@ class Sensor:
         noise = self._buffer[self._next]
         self._next += 1
         return state.q + noise[0], state.dq + noise[1]
+
+
+class LevantDifferentiator:
+    """Levant's first-order robust exact differentiator, per joint, sampled at ``dt``.
+
+    With f the measured position and L >= |f''|:
+    dz0/dt = -1.5 L^(1/2) |z0 - f|^(1/2) sgn(z0 - f) + z1,  dz1/dt = -1.1 L sgn(z0 - f);
+    z1 estimates f' in finite time, exactly without noise, within O(L^(1/2) eps^(1/2)) with noise of
+    size eps (Levant 1998). Integrated with explicit Euler at the sample time.
+    """
+
+    def __init__(self, *, lipschitz: float, dt: float, n: int):
+        self.L, self.dt = float(lipschitz), float(dt)
+        self.z0 = None
+        self.z1 = np.zeros(n)
+
+    def __call__(self, f: np.ndarray) -> np.ndarray:
+        if self.z0 is None:
+            self.z0 = f.copy()  # start on the first sample, at rest
+        err = self.z0 - f
+        v0 = -1.5 * np.sqrt(self.L * np.abs(err)) * np.sign(err) + self.z1
+        z1 = self.z1.copy()
+        self.z0 = self.z0 + self.dt * v0
+        self.z1 = self.z1 + self.dt * (-1.1 * self.L * np.sign(err))
+        return z1
+
+
+class DifferentiatingSensor:
+    """A sensor whose velocity is differentiated from its position (wraps a :class:`Sensor`)."""
+
+    def __init__(self, sensor: Sensor, differentiator: LevantDifferentiator):
+        self.sensor, self.differentiator = sensor, differentiator
+
+    def measure(self, state: PlantState) -> tuple[np.ndarray, np.ndarray]:
+        q, _ = self.sensor.measure(state)
+        return q, self.differentiator(q)

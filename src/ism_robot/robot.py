@@ -191,7 +191,7 @@ def example_robots_dir() -> Path:
         dist = md.distribution("example-robot-data")
     except md.PackageNotFoundError as exc:
         raise InputError("robot names other than 'smart3s2' need example-robot-data: "
-                         "pip install 'ism_robot[robots]'") from exc
+                         "pip install example-robot-data") from exc
     folder = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
     if not folder.is_dir():
         raise InputError(f"example-robot-data is installed but its robots are not at {folder}")

@@ -80,9 +80,15 @@ class Setup:
             payload_from_s=s.mismatch.payload_from_s,
         )
 
-    def new_sensor(self, rng: np.random.Generator) -> Sensor:
-        """A sensor drawing its noise from ``rng``."""
-        return Sensor(q_std=self.scenario.noise.q_std, dq_std=self.scenario.noise.dq_std, rng=rng, n=self.robot.nv)
+    def new_sensor(self, rng: np.random.Generator):
+        """A sensor drawing its noise from ``rng`` (velocity differentiated if the scenario says so)."""
+        sensor = Sensor(q_std=self.scenario.noise.q_std, dq_std=self.scenario.noise.dq_std, rng=rng, n=self.robot.nv)
+        if self.scenario.sensor.velocity == "levant":
+            from .plant import DifferentiatingSensor, LevantDifferentiator
+
+            diff = LevantDifferentiator(lipschitz=self.scenario.sensor.levant_lipschitz, dt=self.dt, n=self.robot.nv)
+            return DifferentiatingSensor(sensor, diff)
+        return sensor
 
     def new_strategy(self, name: str) -> Strategy:
         """The registered strategy ``name``, wrapped in torque saturation if the scenario asks."""

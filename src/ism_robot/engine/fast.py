@@ -41,6 +41,8 @@ class Plan:
 def plan(setup, strategy) -> Plan:
     """Translate a strategy built by the registry (and the setup's models) for the kernel."""
     n = setup.robot.nv
+    if setup.scenario.sensor.velocity != "measured":
+        raise FastPathUnavailable("a differentiated velocity is not in the fast kernels")
     if setup.scenario.mismatch.payload_kg > 0 and setup.scenario.mismatch.payload_from_s > 0:
         raise FastPathUnavailable("a payload picked up mid-run is not in the fast kernels")
     limit = np.full(n, np.inf)

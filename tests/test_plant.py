@@ -1,0 +1,40 @@
+"""The plant's pieces: noise stream, payload picked up mid-run, Levant's differentiator."""
+
+import numpy as np
+import pytest
+
+from ism_robot import build, config, simulate
+from ism_robot.plant import LevantDifferentiator, PlantState, Sensor
+
+
+def test_noise_is_one_stream_whatever_the_draw_sizes():
+    a = Sensor(q_std=1.0, dq_std=2.0, rng=np.random.default_rng(5), n=3, block=7)
+    b = Sensor(q_std=1.0, dq_std=2.0, rng=np.random.default_rng(5), n=3, block=7)
+    chunks = np.concatenate([a.noise(3), a.noise(11), a.noise(1)])
+    state = PlantState(np.zeros(3), np.zeros(3))
+    steps = np.array([np.stack(b.measure(state)) for _ in range(15)])
+    np.testing.assert_array_equal(chunks, steps)
+
+
+def test_levant_differentiates_a_smooth_signal_exactly_in_finite_time():
+    dt, L = 1e-4, 10.0  # |f''| = 4 <= L
+    diff = LevantDifferentiator(lipschitz=L, dt=dt, n=1)
+    t = np.arange(30000) * dt
+    estimate = np.array([diff(np.array([np.sin(2 * tk)]))[0] for tk in t])
+    late = t > 1.0
+    # Discrete RED accuracy is O(L dt); without noise the error is far below the signal's scale.
+    assert np.max(np.abs(estimate[late] - 2 * np.cos(2 * t[late]))) < 20 * L * dt
+
+
+def test_levant_velocity_feeds_the_centralized_loop_on_the_smart3s2():
+    sc = config.from_dict({"horizon_s": 1.0, "sensor": {"velocity": "levant", "levant_lipschitz": 50.0}})
+    r = simulate(build(sc), "cen")
+    assert abs(r["e"][-1, 0]) < 0.5 * abs(r["e"][0, 0])
+    assert np.max(np.abs(r["e"][-1, 1:])) < 1e-3
+
+
+def test_unknown_velocity_source_is_named():
+    from ism_robot import InputError
+
+    with pytest.raises(InputError, match="sensor.velocity"):
+        config.from_dict({"sensor": {"velocity": "guess"}})
