@@ -39,13 +39,23 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class ReferenceConfig:
-    """Per-joint trapezoidal velocity profile (Section V)."""
+    """Per-joint trapezoidal velocity profile (Section V), or a sequence of moves.
+
+    With ``waypoints`` empty: one TVP from ``q_start`` to ``q_end`` (arrival ``t_end``, cruise
+    ``cruise_speed``). With ``waypoints``: from ``q_start`` through each waypoint in turn, move
+    k taking ``durations[k]`` s (all joints arrive together, blends of a third of the move),
+    ``pause_s`` still at each waypoint, the whole sequence ``repeat`` times.
+    """
 
     q_start: Vector = (0.0, 0.0, math.pi / 2)
     q_end: Vector = (math.pi / 8, math.pi / 8, math.pi / 4)
     t_end: Vector = (6.7, 6.7, 5.0)
     cruise_speed: Vector = (0.0648, 0.0648, 0.1728)
     t_start: float = 0.0
+    waypoints: tuple[Vector, ...] = ()
+    durations: Vector = ()
+    pause_s: float = 0.0
+    repeat: int = 1
 
 
 @dataclass(frozen=True)
@@ -180,8 +190,10 @@ _POSITIVE = {
     "index_period_s",
     "boundary_width",
     "levant_lipschitz",
+    "repeat",
 }
-_NON_NEGATIVE = {"q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_MAY_BE_EMPTY = {"durations"}
+_NON_NEGATIVE = {"pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
 
 def _validate(scenario: Scenario) -> None:
@@ -193,6 +205,8 @@ def _validate(scenario: Scenario) -> None:
                 walk(value, key + ".")
                 continue
             numbers = value if isinstance(value, tuple) else (value,)
+            if numbers and isinstance(numbers[0], tuple):
+                numbers = tuple(x for row in numbers for x in row)
             if any(isinstance(x, float) and not math.isfinite(x) for x in numbers):
                 raise InputError(f"scenario key '{key}' must be finite, got {value!r}")
             if f.name in _POSITIVE and not value > 0:
@@ -214,6 +228,11 @@ def _validate(scenario: Scenario) -> None:
         )
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
+    ref = scenario.reference
+    if ref.waypoints and len(ref.durations) != len(ref.waypoints):
+        raise InputError(f"scenario key 'reference.durations' needs one entry per waypoint ({len(ref.waypoints)})")
+    if any(d <= 0 for d in ref.durations):
+        raise InputError("scenario key 'reference.durations' must be positive")
     if scenario.sensor.velocity not in ("measured", "levant"):
         raise InputError(f"scenario key 'sensor.velocity' must be 'measured' or 'levant', got {scenario.sensor.velocity!r}")
     for mode in ("mode1", "mode2"):
@@ -231,7 +250,12 @@ def _coerce(value, hint, key: str):
             raise InputError(f"scenario key '{key}' must be a table, got {type(value).__name__}")
         return _build(hint, value, key + ".")
     if origin is tuple:
-        if not isinstance(value, list) or not value:
+        inner = typing.get_args(hint)[0]
+        if typing.get_origin(inner) is tuple:  # an array of vectors (may be empty)
+            if not isinstance(value, list):
+                raise InputError(f"scenario key '{key}' must be an array of arrays of numbers, got {value!r}")
+            return tuple(_coerce(x, inner, f"{key}[{i}]") for i, x in enumerate(value))
+        if not isinstance(value, list) or (not value and key.split(".")[-1] not in _MAY_BE_EMPTY):
             raise InputError(f"scenario key '{key}' must be a non-empty array of numbers, got {value!r}")
         return tuple(_coerce(x, float, f"{key}[{i}]") for i, x in enumerate(value))
     if hint is float:

@@ -145,6 +145,10 @@ class ProfileBatch:
 
     def __init__(self, profiles) -> None:
         profiles = list(profiles)
+        self.generic = None
+        if not all(isinstance(p, TrapezoidalProfile) for p in profiles):
+            self.generic = profiles  # sequences of moves: sampled one by one
+            return
         # Campaigns mostly share one reference: sample each distinct profile once.
         keys = [tuple(np.concatenate([p.q_start, p.q_end, p.t_end, p.cruise_speed, [p.t_start]])) for p in profiles]
         distinct = {key: i for i, key in reversed(list(enumerate(keys)))}
@@ -161,8 +165,72 @@ class ProfileBatch:
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, dq, ddq at times ``t`` (N,), each (N, B, n): the same numbers as each profile's own
         :meth:`TrapezoidalProfile.sample`."""
+        if self.generic is not None:
+            samples = [p.sample(t) for p in self.generic]
+            return tuple(np.ascontiguousarray(np.stack([s[i] for s in samples], axis=1)) for i in range(3))
         rel = np.asarray(t, dtype=float)[:, None, None] - self.t_start[None]  # (N, U, 1)
         sampled = _tvp(rel, self.duration, self.tb, self.a, self.q0, self.q1)
         if len(self.index) == self.t_start.shape[0] and np.array_equal(self.index, np.arange(len(self.index))):
             return sampled
         return tuple(np.take(x, self.index, axis=1) for x in sampled)
+
+
+class SegmentedProfile:
+    """Moves through waypoints, each a per-joint TVP with all joints arriving together.
+
+    Parameters
+    ----------
+    q_start
+        Start, shape (n,).
+    waypoints
+        Shape (m, n): visited in turn.
+    durations
+        Shape (m,): time of each move, s (blend time a third of it, so cruise 1.5 x mean speed).
+    pause
+        Rest at each waypoint, s.
+    repeat
+        Times the whole sequence is run (each run starts where the last ended).
+    t_start
+        Start time, s.
+    """
+
+    def __init__(self, q_start, waypoints, durations, *, pause: float = 0.0, repeat: int = 1, t_start: float = 0.0):
+        q = np.asarray(q_start, dtype=float)
+        points = np.asarray(waypoints, dtype=float)
+        if points.ndim != 2 or points.shape[1] != q.shape[0]:
+            raise InputError(f"reference: 'waypoints' must have shape (m, {q.shape[0]}), got {points.shape}")
+        self.moves: list[TrapezoidalProfile] = []
+        t = float(t_start)
+        for _ in range(int(repeat)):
+            for target, duration in zip(points, np.asarray(durations, dtype=float)):
+                speed = 1.5 * np.abs(target - q) / duration
+                self.moves.append(TrapezoidalProfile(q_start=q, q_end=target, t_end=np.full(q.shape, t + duration),
+                                                     cruise_speed=speed, t_start=t))
+                q, t = target, t + duration + pause
+        self.q_start = np.asarray(q_start, dtype=float)
+        self.t_start = float(t_start)
+        self.end_time = t
+
+    @property
+    def n(self) -> int:
+        return self.q_start.shape[0]
+
+    @property
+    def blend_time(self) -> np.ndarray:
+        """The shortest blend of any move, per joint (for the design of mu)."""
+        return np.min([m.blend_time for m in self.moves], axis=0)
+
+    def sample(self, t):
+        """Position, velocity, acceleration at time(s) ``t``: the move in progress, or rest."""
+        t_arr = np.asarray(t, dtype=float)
+        ts = np.atleast_1d(t_arr)
+        q = np.tile(self.q_start, (ts.size, 1))
+        dq, ddq = np.zeros_like(q), np.zeros_like(q)
+        for move in self.moves:
+            after = ts >= move.t_start
+            if after.any():
+                mq, mdq, mddq = move.sample(ts[after])
+                q[after], dq[after], ddq[after] = mq, mdq, mddq
+        if t_arr.ndim == 0:
+            return q[0], dq[0], ddq[0]
+        return q, dq, ddq

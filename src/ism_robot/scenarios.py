@@ -1,16 +1,23 @@
 """Named scenarios (``ism-robot compare --scenario NAME``) and scenarios for any robot.
 
 - ``paper``: Section V of the paper on the SMART3-S2 (the default scenario).
+
+The other three keep the paper's PD gains, mu and thresholds, with the ISM gains K designed for
+their motion (:func:`with_designed_gains`: K > sup|h| along the reference, 30 % margin), since
+the paper's K fail the existence condition there.
 - ``fast``: the paper's motion ``speed_factor`` times faster (default 3): the same paths in a
   third of the time, nine times the accelerations.
 - ``payload_step``: the paper's motion with a payload the controller model does not know,
   picked up at the tool mid-run (default 2 kg at 3 s).
+- ``pick_and_place``: a repeated cycle, slow approach, fast transfer, slow place.
 
 :func:`for_robot` makes a scenario for any robot :func:`~ism_robot.robot.load_robot` accepts:
 a move of every joint from a home pose, with gains and thresholds designed from the model.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -29,6 +36,16 @@ def with_speed_factor(scenario: Scenario, factor: float) -> Scenario:
     return config.from_dict({"reference": {"t_end": t_end, "cruise_speed": cruise}}, base=scenario)
 
 
+def with_designed_gains(scenario: Scenario, *, margin: float = 0.3) -> Scenario:
+    """The scenario with both modes' ISM gains K from :func:`ism_robot.design.design` (the
+    existence condition K > sup|h| along the reference, with the margin); everything else kept."""
+    from .design import design
+    from .simulate import build
+
+    d = design(build(scenario), margin=margin)
+    return config.from_dict({"mode1": {"K": d["mode1_K"]}, "mode2": {"K": d["mode2_K"]}}, base=scenario)
+
+
 def paper() -> Scenario:
     """Section V of the paper."""
     return Scenario()
@@ -38,17 +55,38 @@ def fast(speed_factor: float = 3.0) -> Scenario:
     """The paper's motion ``speed_factor`` times faster; horizon shortened to match."""
     base = with_speed_factor(Scenario(), speed_factor)
     horizon = max(2.0, max(base.reference.t_end) + 3.3 / speed_factor)
-    return base.replace(name=f"fast_x{speed_factor:g}", horizon_s=horizon)
+    return with_designed_gains(base.replace(name=f"fast_x{speed_factor:g}", horizon_s=horizon))
 
 
 def payload_step(payload_kg: float = 2.0, at_s: float = 3.0) -> Scenario:
     """The paper's motion; at ``at_s`` the plant picks up ``payload_kg`` at the tool, unknown to
     the controller."""
-    return config.from_dict({"name": "payload_step",
-                             "mismatch": {"payload_kg": payload_kg, "payload_from_s": at_s}})
+    return with_designed_gains(config.from_dict({"name": "payload_step",
+                                                 "mismatch": {"payload_kg": payload_kg, "payload_from_s": at_s}}))
 
 
-LIBRARY = {"paper": paper, "fast": fast, "payload_step": payload_step}
+def pick_and_place(cycles: int = 2) -> Scenario:
+    """A repeated pick-and-place cycle of the SMART3-S2: above the pick point quickly, slow
+    approach, fast transfer above the place point, slow place; 0.3 s pauses.
+
+    The points are in the paper's range of motion; the fast moves reach about 1 rad/s and
+    3 rad/s^2, ten to thirty times the paper's demand, the slow ones about the paper's.
+    """
+    home = [0.0, 0.0, math.pi / 2]
+    pick_above, pick = [math.pi / 8, math.pi / 8, math.pi / 4], [math.pi / 8, math.pi / 8 + 0.08, math.pi / 4 - 0.08]
+    place_above, place = [-math.pi / 8, math.pi / 6, math.pi / 3], [-math.pi / 8, math.pi / 6 + 0.08, math.pi / 3 - 0.08]
+    durations = [1.0, 1.5, 1.0, 1.5]
+    horizon = cycles * (sum(durations) + 0.3 * len(durations)) + 0.5
+    return with_designed_gains(config.from_dict({
+        "name": "pick_and_place",
+        "horizon_s": horizon,
+        "initial": {"q": home},
+        "reference": {"q_start": home, "waypoints": [pick_above, pick, place_above, place],
+                      "durations": durations, "pause_s": 0.3, "repeat": cycles},
+    }))
+
+
+LIBRARY = {"paper": paper, "fast": fast, "payload_step": payload_step, "pick_and_place": pick_and_place}
 
 
 def named(name: str) -> Scenario:

@@ -25,7 +25,7 @@ from .config import Scenario
 from .control import MODE_DEC, Strategy, TorqueSaturation, make
 from .errors import InputError
 from .plant import Plant, PlantState, Sensor, with_mass_scale
-from .reference import TrapezoidalProfile
+from .reference import SegmentedProfile, TrapezoidalProfile
 from .results import Result, library_versions
 from .robot import Robot, load_robot
 
@@ -126,13 +126,19 @@ def build(scenario: Scenario) -> Setup:
     _check_length("initial.dq", scenario.initial.dq, n)
     _check_length("mode1.K", scenario.mode1.K, n)
     _check_length("mode2.K", scenario.mode2.K, n)
-    reference = TrapezoidalProfile(
-        q_start=ref_cfg.q_start,
-        q_end=ref_cfg.q_end,
-        t_end=ref_cfg.t_end,
-        cruise_speed=ref_cfg.cruise_speed,
-        t_start=ref_cfg.t_start,
-    )
+    if ref_cfg.waypoints:
+        for i, point in enumerate(ref_cfg.waypoints):
+            _check_length(f"reference.waypoints[{i}]", point, n)
+        reference = SegmentedProfile(ref_cfg.q_start, ref_cfg.waypoints, ref_cfg.durations, pause=ref_cfg.pause_s,
+                                     repeat=ref_cfg.repeat, t_start=ref_cfg.t_start)
+    else:
+        reference = TrapezoidalProfile(
+            q_start=ref_cfg.q_start,
+            q_end=ref_cfg.q_end,
+            t_end=ref_cfg.t_end,
+            cruise_speed=ref_cfg.cruise_speed,
+            t_start=ref_cfg.t_start,
+        )
     mismatch = scenario.mismatch
     dt = scenario.sample_time_s
     return Setup(

@@ -13,7 +13,7 @@ def test_paper_strategies_are_registered():
 
 
 def test_unknown_strategy_lists_the_known_ones():
-    with pytest.raises(InputError, match="unknown strategy 'zz'.*cen, dec"):
+    with pytest.raises(InputError, match="unknown strategy 'zz'; available: cen, .*dec, .*sw"):
         strategy_class("zz")
 
 
