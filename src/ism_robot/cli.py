@@ -246,6 +246,8 @@ def cmd_design(args) -> int:
           f"mode2 {show(designed['sup_abs_h']['mode2'])}; margin {args.margin}")
     print(f"index along the reference: mode1 {show(designed['index_range']['mode1'])}, "
           f"mode2 {show(designed['index_range']['mode2'])}; toggle-free: {designed['toggle_free']}")
+    print(f"Mode-1 coupling of the joints' switching (spectral radius, < 1 guarantees sliding): "
+          f"{designed['mode1_coupling']:.3g}")
     if out is not None:
         with atomic_open(out, "w") as handle:
             handle.write(config_mod.dumps(scenario))
