@@ -108,3 +108,19 @@ def test_mode1_sliding_needs_diagonal_dominance_which_gears_give():
     for name in ROBOTS:  # direct drive: the joints' switching couples more than it acts
         d = design(build(for_robot(name)))
         assert d["mode1_coupling"] > 1 and not d["mode1_sliding_guaranteed"]
+
+
+def test_every_registered_strategy_runs_on_every_robot(robot_setup):
+    """The variants (boundary layer, super-twisting) too: they run, stay finite and track."""
+    import warnings
+
+    name, setup, _ = robot_setup
+    short = build(setup.scenario.replace(horizon_s=0.3))
+    for strategy in available():
+        if strategy.startswith("test_"):
+            continue  # registered by other tests
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the variants say they fall back to the reference engine
+            r = simulate(short, strategy, engine="fast")
+        assert np.all(np.isfinite(r["q"])), (name, strategy)
+        assert np.max(np.abs(r["e"][-1])) <= np.max(np.abs(r["e"][0])) + 1e-3, (name, strategy)

@@ -55,6 +55,10 @@ def fast(speed_factor: float = 3.0) -> Scenario:
     """The paper's motion ``speed_factor`` times faster; horizon shortened to match."""
     base = with_speed_factor(Scenario(), speed_factor)
     horizon = max(2.0, max(base.reference.t_end) + 3.3 / speed_factor)
+    # Faster, joint 3's stop and the deceleration of joints 1-2 come within a few dwell times of
+    # each other; the instantaneous index then toggles there (10 switches at 3x, 8 of them one
+    # dwell apart). A 20 ms exponential window over the index keeps the decisions apart.
+    base = config.from_dict({"switching": {"window_s": 0.02}}, base=base)
     return with_designed_gains(base.replace(name=f"fast_x{speed_factor:g}", horizon_s=horizon))
 
 
