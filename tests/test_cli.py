@@ -163,3 +163,21 @@ def test_progress_bar_is_silent_when_not_a_terminal(tmp_path):
     proc = cli("run", "--strategy", "dec", "--horizon", "0.05", "--out", str(tmp_path / "r.npz"))
     assert proc.returncode == 0
     assert "step/s" not in proc.stderr and "%|" not in proc.stderr
+
+
+def test_design_writes_a_scenario_that_runs(tmp_path):
+    out = tmp_path / "designed.toml"
+    proc = cli("design", "--robot", "double_pendulum", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "designed" in proc.stdout and "coupling" in proc.stdout
+    designed = config.load(out)
+    assert len(designed.mode1.K) == 2 and designed.robot.urdf == "double_pendulum"
+    run = cli("run", "--strategy", "cen", "--config", str(out), "--horizon", "0.05", "--out", str(tmp_path / "r.npz"))
+    assert run.returncode == 0, run.stderr
+
+
+def test_design_of_a_file_on_a_robot_it_does_not_fit_is_named(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("horizon_s = 1.0\n")
+    proc = cli("design", "--scenario", str(scenario), "--robot", "ur5")
+    assert proc.returncode == 2 and "reference" in proc.stderr and "6 joints" in proc.stderr

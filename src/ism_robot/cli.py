@@ -213,13 +213,16 @@ def cmd_bench(args: list[str]) -> int:
 def cmd_design(args) -> int:
     from .design import apply_design, design
 
-    if args.config and args.robot:
-        raise InputError("design takes --scenario FILE or --robot NAME, not both")
-    base = config_mod.load(args.config) if args.config else Scenario()
-    if args.robot:
+    if args.config:
+        base = config_mod.load(args.config)
+        if args.robot:  # the file's scenario on another robot (its vectors must fit it)
+            base = config_mod.from_dict({"robot": {"urdf": args.robot, "data": ""}}, base=base)
+    elif args.robot:
         from .scenarios import for_robot
 
         base = for_robot(args.robot, margin=args.margin)
+    else:
+        base = Scenario()
     out = _check_output(args.out, ".toml")
     designed = design(build(base), margin=args.margin)
     scenario = apply_design(base, designed)

@@ -339,7 +339,9 @@ def load(path: str | Path, *, base: Scenario | None = None) -> Scenario:
         # Robot files named in a scenario file are relative to that file.
         for key in ("urdf", "data"):
             value = robot.get(key)
-            if isinstance(value, str) and value and not Path(value).is_absolute():
+            # A file name (not a robot name such as "ur5") relative to the scenario file.
+            is_file = isinstance(value, str) and (value.endswith((".urdf", ".toml")) or "/" in value)
+            if is_file and not Path(value).is_absolute():
                 robot[key] = str((path.parent / value).resolve())
     try:
         return from_dict(table, base=base)
