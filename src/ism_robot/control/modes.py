@@ -110,7 +110,7 @@ class DecentralizedISM(IsmModeStrategy):
         self.gear_ratio = np.asarray(gear_ratio, dtype=float)
         self.nominal_inertia = np.asarray(nominal_inertia, dtype=float)
         # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal.
-        self._torque_per_v = -self.nominal_inertia / self.gear_ratio
+        self.torque_per_v = -self.nominal_inertia / self.gear_ratio
 
     @classmethod
     def from_setup(cls, setup: "Setup") -> "DecentralizedISM":
@@ -129,7 +129,7 @@ class DecentralizedISM(IsmModeStrategy):
         return self.gear_ratio * (q_ref - q), self.gear_ratio * (dq_ref - dq)
 
     def torque(self, state, q, dq, v):
-        return self._torque_per_v * v
+        return self.torque_per_v * v
 
 
 @register

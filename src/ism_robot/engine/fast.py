@@ -89,7 +89,7 @@ def plan(setup, strategy) -> Plan:
         raise FastPathUnavailable(str(exc)) from exc
     plant_cfg = setup.scenario.plant
     params = (
-        kp, kd, K, mm, alpha, dec.gear_ratio.astype(float), dec._torque_per_v.astype(float),
+        kp, kd, K, mm, alpha, dec.gear_ratio.astype(float), dec.torque_per_v.astype(float),
         cen.viscous_friction.astype(float), cen.coulomb_friction.astype(float), float(cen.coulomb_velocity),
         sw, g2h.astype(float), limit,
         setup.robot.viscous_friction.astype(float), setup.robot.coulomb_friction.astype(float),
