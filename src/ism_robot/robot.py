@@ -75,6 +75,7 @@ class Robot:
     tool_frame: str
     data_path: Path | None = None
     provenance: dict = field(default_factory=dict)
+    package_dirs: tuple[str, ...] = ()  # where package:// mesh names resolve (visual geometry)
 
     @property
     def nv(self) -> int:
@@ -225,6 +226,7 @@ def _example_robot(name: str) -> Robot:
         tool_frame=tool,
         provenance={"source": f"example-robot-data, {relative}", "gear_ratio": "none given: direct drive (Kr = 1)",
                     "locked_joints": list(locked)},
+        package_dirs=(str(example_robots_dir().parents[1]),),
     )
 
 

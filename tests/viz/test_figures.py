@@ -54,3 +54,18 @@ def test_envelope_keeps_the_extremes():
 def test_missing_folder_is_named(runs, tmp_path):
     with pytest.raises(InputError, match="nowhere"):
         figures.write_all(runs, tmp_path / "nowhere")
+
+
+def test_figures_and_replay_of_another_robot(tmp_path):
+    """Other robots: as many panels as joints, and the replay finds their meshes offline."""
+    from ism_robot import build
+    from ism_robot.scenarios import for_robot
+    from ism_robot.viz.replay import write_replay_html
+
+    setup = build(for_robot("double_pendulum").replace(horizon_s=0.1))
+    runs = {name: simulate(setup, name, engine="fast") for name in ("sw", "dec", "cen")}
+    written = figures.write_all(runs, tmp_path, formats=("png",))
+    assert len(written) == 5
+    assert len(figures.fig3_sliding(runs["sw"]).axes) == 2
+    page = write_replay_html(runs["sw"], tmp_path / "dp.html")
+    assert page.stat().st_size > 100_000

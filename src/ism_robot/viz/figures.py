@@ -15,7 +15,6 @@ from ..errors import InputError
 from ..metrics import filtered_true_h
 from ..results import Result
 
-JOINTS = ("joint 1", "joint 2", "joint 3")
 STRATEGY_COLOURS = {"sw": "black", "dec": "tab:orange", "cen": "tab:blue"}
 
 
@@ -53,6 +52,14 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = 3000) -> tuple[np.n
     high = np.fmax.reduceat(y2, edges[:-1], axis=0)
     out[0::2], out[1::2] = low, high
     return t_out, out.reshape((2 * buckets,) + y.shape[1:])
+
+
+def _joint(j: int) -> str:
+    return f"joint {j + 1}"
+
+
+def _n(result: Result) -> int:
+    return result["q"].shape[1]
 
 
 def _mode_shading(ax, result: Result) -> None:
@@ -102,7 +109,7 @@ def fig2_overview(result: Result):
 
     td, tau = envelope(t, result["tau"])
     for j in range(tau.shape[1]):
-        ax_tau.plot(td, tau[:, j], lw=0.6, label=JOINTS[j])
+        ax_tau.plot(td, tau[:, j], lw=0.6, label=_joint(j))
     ax_tau.set_yscale("symlog", linthresh=100)
     ax_tau.set(xlabel="t [s]", ylabel="τ [N m] (symlog)", title="control torques")
     ax_tau.legend(fontsize=8)
@@ -116,15 +123,16 @@ def fig2_overview(result: Result):
 
 def fig3_sliding(result: Result):
     """Fig. 3: the sliding variables sigma_j of the active mode (Mode 1 motor side)."""
-    fig = _figure(figsize=(9, 7))
-    axes = fig.subplots(3, 1, sharex=True)
+    n = _n(result)
+    fig = _figure(figsize=(9, 2.4 * n))
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
     t = result["t"]
     for j, ax in enumerate(axes):
         _mode_shading(ax, result)
         ax.plot(*envelope(t, result["sigma"][:, j]), lw=0.6, color="black", label="σ")
         ax.plot(*envelope(t, result["Sigma"][:, j]), lw=0.6, color="tab:red", label="Σ = σ + φ")
         ax.set_yscale("symlog", linthresh=1e-2)
-        ax.set_ylabel(f"{JOINTS[j]}")
+        ax.set_ylabel(_joint(j))
         ax.legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s] (shaded: Mode 2)")
     fig.suptitle(f"Fig. 3 — sliding variables, strategy {result.strategy}")
@@ -133,8 +141,9 @@ def fig3_sliding(result: Result):
 
 def fig4_joints(result: Result):
     """Fig. 4: q, dq, ddq per joint (left axes) with their errors (right axes)."""
-    fig = _figure(figsize=(13, 8))
-    axes = fig.subplots(3, 3, sharex=True)
+    n = _n(result)
+    fig = _figure(figsize=(4.3 * n, 8))
+    axes = fig.subplots(3, n, sharex=True, squeeze=False)
     t = result["t"]
     rows = (
         ("q", "q_ref", "q [rad]"),
@@ -143,7 +152,7 @@ def fig4_joints(result: Result):
     )
     for r, (actual, reference, label) in enumerate(rows):
         error = result[reference] - result[actual]
-        for j in range(3):
+        for j in range(n):
             ax = axes[r, j]
             ax.plot(*envelope(t, result[actual][:, j]), color="black", lw=0.7)
             ax.plot(t, result[reference][:, j], "--", color="tab:blue", lw=0.7)
@@ -156,7 +165,7 @@ def fig4_joints(result: Result):
             if j == 0:
                 ax.set_ylabel(label)
             if r == 0:
-                ax.set_title(JOINTS[j])
+                ax.set_title(_joint(j))
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(f"Fig. 4 — joints (black), reference (dashed), error (red, right), strategy {result.strategy}")
@@ -165,18 +174,19 @@ def fig4_joints(result: Result):
 
 def comparison(results: dict[str, Result]):
     """Sw, Dec and Cen side by side: position error, torque and perturbation estimate per joint."""
-    fig = _figure(figsize=(13, 8))
-    axes = fig.subplots(3, 3, sharex=True)
+    n = _n(next(iter(results.values())))
+    fig = _figure(figsize=(4.3 * n, 8))
+    axes = fig.subplots(3, n, sharex=True, squeeze=False)
     for label, result in results.items():
         colour = STRATEGY_COLOURS.get(result.strategy)
         t = result["t"]
-        for j in range(3):
+        for j in range(n):
             axes[0, j].plot(*envelope(t, np.abs(result["e"][:, j])), lw=0.7, color=colour, label=label)
             axes[1, j].plot(*envelope(t, result["tau"][:, j]), lw=0.5, color=colour, label=label)
             h = result["h_hat"][:, j] / np.where(result["mode_flag"] == 1, result.facts["gear_ratio"][j], 1.0)
             axes[2, j].plot(*envelope(t, h), lw=0.7, color=colour, label=label)
-    for j in range(3):
-        axes[0, j].set_title(JOINTS[j])
+    for j in range(n):
+        axes[0, j].set_title(_joint(j))
         axes[0, j].set_yscale("log")
         axes[1, j].set_yscale("symlog", linthresh=10)
         axes[2, j].set_yscale("symlog", linthresh=0.1)
@@ -191,8 +201,9 @@ def comparison(results: dict[str, Result]):
 
 def estimator(result: Result):
     """The perturbation estimator at work: h_hat against the true h (raw and filtered)."""
-    fig = _figure(figsize=(10, 8))
-    axes = fig.subplots(3, 1, sharex=True)
+    n = _n(result)
+    fig = _figure(figsize=(10, 2.7 * n))
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
     t = result["t"]
     filtered = filtered_true_h(result)
     for j, ax in enumerate(axes):
@@ -201,7 +212,7 @@ def estimator(result: Result):
         ax.plot(*envelope(t, filtered[:, j]), color="tab:blue", lw=1.2, label="true h through the filter F")
         ax.plot(*envelope(t, result["h_hat"][:, j]), "--", color="tab:red", lw=1.0, label="ĥ = −ũ (estimate)")
         ax.set_yscale("symlog", linthresh=1.0)
-        ax.set_ylabel(f"{JOINTS[j]}")
+        ax.set_ylabel(_joint(j))
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t [s] (shaded: Mode 2; Mode-1 values are motor side)")
     fig.suptitle(f"Perturbation estimator, strategy {result.strategy}")

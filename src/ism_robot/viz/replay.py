@@ -202,7 +202,8 @@ def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions) -> in
     from pinocchio.visualize import MeshcatVisualizer
 
     mg, tf, Animation = _meshcat()
-    visual_model = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL)
+    visual_model = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
+                                         package_dirs=list(robot.package_dirs) or None)
     viz = MeshcatVisualizer(robot.model, None, visual_model)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # meshcat 0.3.2 lacks get_image: pin warns, we never use it
