@@ -1,5 +1,4 @@
-"""Command line: ``ism-robot compare | run | replay | figures | sweep | bench | design | scenario |
-strategies``.
+"""Command line of ism_robot: compare, run, replay, figures, sweep, bench, design, scenario, strategies.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
