@@ -21,6 +21,19 @@ from .plant import friction_torque
 from .simulate import Setup
 
 
+def mass_matrix(model: pin.Model, data, q: np.ndarray) -> np.ndarray:
+    """B(q), symmetric (Pinocchio's CRBA fills the upper triangle only)."""
+    B = pin.crba(model, data, q)
+    return np.triu(B) + np.triu(B, 1).T
+
+
+def _mass_matrices_along_reference(setup: Setup, t: np.ndarray) -> list[np.ndarray]:
+    """The controller model's B(q) at about 200 instants of the reference."""
+    model, data = setup.controller_model, setup.controller_model.createData()
+    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
+    return [mass_matrix(model, data, qk) for qk in q]
+
+
 def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[str, np.ndarray]:
     """h_dec and h_cen along perfect tracking of the reference.
 
@@ -52,8 +65,7 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
         n_hat = pin.rnea(ctrl_model, ctrl_data, q[k], dq[k], zero) + friction_torque(
             dq[k], setup.controller_viscous_friction, setup.controller_coulomb_friction, vs
         )
-        B_hat = pin.crba(ctrl_model, ctrl_data, q[k])
-        B_hat = np.triu(B_hat) + np.triu(B_hat, 1).T
+        B_hat = mass_matrix(ctrl_model, ctrl_data, q[k])
         h1[k] = gear / nominal * tau_id
         h2[k] = np.linalg.solve(B_hat, tau_id - n_hat)
     return {"t": t, "mode1": h1, "mode2": h2}
@@ -94,28 +106,22 @@ def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndar
     return index1, index2
 
 
-def _mode1_pd(setup: Setup, t: np.ndarray) -> tuple[float, float]:
+def _mode1_pd(setup: Setup, masses: list[np.ndarray]) -> tuple[float, float]:
     """Mode-1 PD gains: the scenario's, with KD lowered where the sampled loop would ring.
 
     With the constant nominal inertia B-bar the fast closed-loop rates of the decentralized loop
     are KD times the eigenvalues of B(q)^-1 B-bar; semi-implicit Euler at step T follows them
     without oscillation while T KD lambda_max <= 1. KP keeps the scenario's KP / KD (the slow
-    pole, 5 rad/s in the paper).
+    pole, 5 rad/s in the paper). ``masses``: B(q) along the reference.
     """
     cfg = setup.scenario.mode1
-    model, data = setup.controller_model, setup.controller_model.createData()
     nominal = np.diag(setup.nominal_inertia)
-    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
-    lam = 0.0
-    for qk in q:
-        B = pin.crba(model, data, qk)
-        B = np.triu(B) + np.triu(B, 1).T
-        lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(B, nominal))))))
+    lam = max(float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(B, nominal))))) for B in masses)
     kd = min(cfg.kd, 1.0 / (setup.dt * lam))
     return cfg.kp * kd / cfg.kd, kd
 
 
-def _mode1_gains(setup: Setup, t: np.ndarray, needed: np.ndarray) -> tuple[np.ndarray, float]:
+def _mode1_gains(setup: Setup, masses: list[np.ndarray], needed: np.ndarray) -> tuple[np.ndarray, float]:
     """Mode-1 K with the joints' coupling through their own switching.
 
     In Mode 1 each joint's sign law enters every joint's Sigma through
@@ -125,15 +131,12 @@ def _mode1_gains(setup: Setup, t: np.ndarray, needed: np.ndarray) -> tuple[np.nd
     |off-diagonal M|, which has a positive solution when the spectral radius of D^-1 O is below
     1 (diagonal dominance; 0.58 on the geared SMART3-S2). Above 1, as on direct-drive arms, no
     constant K guarantees it: the needed K is returned unchanged with the radius, to report.
+    ``masses``: B(q) along the reference.
     """
-    model, data = setup.controller_model, setup.controller_model.createData()
     gear, nominal = setup.robot.gear_ratio, np.diag(setup.nominal_inertia)
-    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
     n = setup.robot.nv
     D, O = np.full(n, np.inf), np.zeros((n, n))
-    for qk in q:
-        B = pin.crba(model, data, qk)
-        B = np.triu(B) + np.triu(B, 1).T
+    for B in masses:
         M = (gear[:, None] * np.linalg.solve(B, nominal)) / gear[None, :]
         D = np.minimum(D, np.diag(M))
         O = np.maximum(O, np.abs(M - np.diag(np.diag(M))))
@@ -166,11 +169,12 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
         ``sup_abs_h`` and the index ranges, all JSON-ready.
     """
     h = perturbation_along_reference(setup)
-    kp1, kd1 = _mode1_pd(setup, h["t"])
+    masses = _mass_matrices_along_reference(setup, h["t"])
+    kp1, kd1 = _mode1_pd(setup, masses)
     sup1, sup2 = np.max(np.abs(h["mode1"]), axis=0), np.max(np.abs(h["mode2"]), axis=0)
     floor = 1e-3  # a joint the motion never disturbs still needs a positive gain
     K2 = np.maximum((1 + margin) * sup2, floor)
-    K1, rho = _mode1_gains(setup, h["t"], np.maximum((1 + margin) * sup1, floor))
+    K1, rho = _mode1_gains(setup, masses, np.maximum((1 + margin) * sup1, floor))
     blends = setup.reference.blend_time
     min_blend = float(np.min(blends[blends > 0])) if np.any(blends > 0) else setup.scenario.horizon_s
     mu = float(np.sqrt(20 * setup.dt * min_blend / 20))

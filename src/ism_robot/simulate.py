@@ -14,7 +14,6 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol, Sequence
 
 import numpy as np
@@ -319,11 +318,3 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
     out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns, wall_s=wall)
     switch_times = getattr(cstate, "switch_times", None) or []
     return out, switch_times
-
-
-def load_scenario(path: str | Path | None = None) -> Scenario:
-    """The paper's scenario, or one read from a TOML file (relative robot paths resolve
-    against the file's folder)."""
-    if path is None:
-        return Scenario()
-    return config_mod.load(path)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._io import atomic_open
 from ..errors import InputError
-from ..metrics import filtered_true_h
+from ..metrics import filtered_true_h, segments
 from ..results import Result
 
 STRATEGY_COLOURS = {"sw": "black", "dec": "tab:orange", "cen": "tab:blue"}
@@ -64,13 +64,9 @@ def _n(result: Result) -> int:
 
 def _mode_shading(ax, result: Result) -> None:
     """Shade the samples spent in Mode 2."""
-    flag = result["mode_flag"]
     t = result["t"]
-    edges = np.flatnonzero(np.diff(flag)) + 1
-    starts = np.concatenate(([0], edges))
-    stops = np.concatenate((edges, [flag.size]))
-    for a, b in zip(starts, stops):
-        if flag[a] == -1:
+    for a, b, flag in segments(result["mode_flag"]):
+        if flag == -1:
             ax.axvspan(t[a], t[b - 1], color="tab:blue", alpha=0.08, lw=0)
 
 

@@ -167,10 +167,14 @@ def robot_of(result: Result) -> Robot:
     return load_robot()
 
 
+def _keyframe_step(result: Result, max_fps: float) -> int:
+    """Samples between keyframes: at most ``max_fps`` keyframes per second of simulated time."""
+    return max(1, int(np.ceil(1.0 / (max_fps * result.sample_time))))
+
+
 def keyframes(result: Result, max_fps: float = MAX_FPS) -> np.ndarray:
     """Indices of the samples shown: at most ``max_fps`` per second of simulated time."""
-    step = max(1, int(np.ceil(1.0 / (max_fps * result.sample_time))))
-    idx = np.arange(0, result.n_samples, step)
+    idx = np.arange(0, result.n_samples, _keyframe_step(result, max_fps))
     if idx[-1] != result.n_samples - 1:
         idx = np.append(idx, result.n_samples - 1)
     return idx
@@ -229,7 +233,7 @@ def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions) -> in
     # In the camera's frame (three.js, y up) "+z" is the world's -y.
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.1 * size, 1.1 * size + 0.3])
 
-    sim_fps = 1.0 / (result.sample_time * max(1, int(np.ceil(1.0 / (options.max_fps * result.sample_time)))))
+    sim_fps = 1.0 / (result.sample_time * _keyframe_step(result, options.max_fps))
     anim = Animation(default_framerate=sim_fps * options.speed)
     tool_id = robot.tool_frame_id
     for frame, k in enumerate(idx):
