@@ -14,6 +14,14 @@ def test_noise_is_one_stream_whatever_the_draw_sizes():
     state = PlantState(np.zeros(3), np.zeros(3))
     steps = np.array([np.stack(b.measure(state)) for _ in range(15)])
     np.testing.assert_array_equal(chunks, steps)
+    # Into given arrays, contiguous (as the batched engine) or strided, after a measure().
+    c = Sensor(q_std=1.0, dq_std=2.0, rng=np.random.default_rng(5), n=3, block=7)
+    first = np.stack(c.measure(state))
+    rows, strided = np.zeros((2, 14, 2, 3)), np.zeros((14, 2, 2, 3))
+    c.noise(9, out=rows[1, :9])
+    c.noise(5, out=strided[:5, 1])
+    np.testing.assert_array_equal(np.concatenate([first[None], rows[1, :9], strided[:5, 1]]), steps)
+    assert not rows[0].any() and not rows[1, 9:].any() and not strided[:, 0].any()
 
 
 def test_levant_differentiates_a_smooth_signal_exactly_in_finite_time():

@@ -134,22 +134,27 @@ class Sensor:
         self._buffer = np.empty((0, 2, n))
         self._next = 0
 
-    def noise(self, count: int) -> np.ndarray:
+    def noise(self, count: int, out: np.ndarray | None = None) -> np.ndarray:
         """The next ``count`` samples of noise, shape (count, 2, n): [:, 0] on q, [:, 1] on dq.
 
         Successive calls continue one sequence, the same whatever the call sizes, and the same
-        that :meth:`measure` adds (the fast engines use this).
+        that :meth:`measure` adds (the fast engines use this). ``out``, if given, is an array of
+        that shape to write into and return: samples :meth:`measure` left buffered come first,
+        the rest are drawn straight into it (no copy if it is C-contiguous).
         """
-        out = np.empty((count, 2, self.n))
-        filled = 0
-        while filled < count:
-            if self._next >= self._buffer.shape[0]:
-                self._buffer = self.std * self.rng.standard_normal((self.block, 2, self.n))
-                self._next = 0
-            take = min(count - filled, self._buffer.shape[0] - self._next)
-            out[filled : filled + take] = self._buffer[self._next : self._next + take]
+        if out is None:
+            out = np.empty((count, 2, self.n))
+        take = min(count, self._buffer.shape[0] - self._next)
+        if take > 0:
+            out[:take] = self._buffer[self._next : self._next + take]
             self._next += take
-            filled += take
+        rest = out[max(take, 0):]
+        if rest.shape[0]:
+            if rest.flags.c_contiguous:
+                self.rng.standard_normal(out=rest)
+                rest *= self.std  # the same products as std * variates
+            else:
+                rest[...] = self.std * self.rng.standard_normal(rest.shape)
         return out
 
     def measure(self, state: PlantState) -> tuple[np.ndarray, np.ndarray]:

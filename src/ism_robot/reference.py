@@ -165,14 +165,25 @@ class ProfileBatch:
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, dq, ddq at times ``t`` (N,), each (N, B, n): the same numbers as each profile's own
         :meth:`TrapezoidalProfile.sample`."""
+        sampled, index = self.sample_distinct(t)
+        if np.array_equal(index, np.arange(len(index))):
+            return sampled
+        return tuple(np.take(x, index, axis=1) for x in sampled)
+
+    @property
+    def distinct(self) -> int:
+        """Number of distinct profiles (columns of :meth:`sample_distinct`)."""
+        return len(self.generic) if self.generic is not None else self.t_start.shape[0]
+
+    def sample_distinct(self, t: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """The distinct profiles sampled at ``t``: ((q, dq, ddq) each (N, U, n), index (B,)),
+        profile ``b`` being column ``index[b]`` (campaigns sample a shared reference once)."""
         if self.generic is not None:
             samples = [p.sample(t) for p in self.generic]
-            return tuple(np.ascontiguousarray(np.stack([s[i] for s in samples], axis=1)) for i in range(3))
+            stacked = tuple(np.ascontiguousarray(np.stack([s[i] for s in samples], axis=1)) for i in range(3))
+            return stacked, np.arange(len(self.generic))
         rel = np.asarray(t, dtype=float)[:, None, None] - self.t_start[None]  # (N, U, 1)
-        sampled = _tvp(rel, self.duration, self.tb, self.a, self.q0, self.q1)
-        if len(self.index) == self.t_start.shape[0] and np.array_equal(self.index, np.arange(len(self.index))):
-            return sampled
-        return tuple(np.take(x, self.index, axis=1) for x in sampled)
+        return _tvp(rel, self.duration, self.tb, self.a, self.q0, self.q1), self.index
 
 
 class SegmentedProfile:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ism_robot import InputError, Scenario, build, config, simulate, summarize
-from ism_robot.engine.batched import run_batch
+from ism_robot.engine.batched import CHUNK_BYTES, chunk_for, run_batch
 
 
 @pytest.fixture(scope="module")
@@ -20,9 +20,10 @@ def scenarios():
     return [build(config.from_dict(c, base=base)) for c in changes]
 
 
-@pytest.mark.parametrize("strategy", ["sw", "dec", "cen"])
-def test_batch_equals_single_runs(scenarios, strategy):
-    batch = run_batch(scenarios, strategy, full=True, chunk=1000)
+@pytest.mark.parametrize("strategy, inverse_dynamics", [("sw", "kernel"), ("dec", "kernel"), ("cen", "kernel"),
+                                                       ("sw", "pinocchio")])
+def test_batch_equals_single_runs(scenarios, strategy, inverse_dynamics):
+    batch = run_batch(scenarios, strategy, full=True, chunk=1000, inverse_dynamics=inverse_dynamics)
     for b, setup in enumerate(scenarios):
         single = simulate(setup, strategy)
         series = batch["series"][b]
@@ -44,9 +45,28 @@ def test_batch_equals_single_runs(scenarios, strategy):
             assert (e is None and g is None) or g == pytest.approx(e, rel=1e-6)
 
 
-def test_metrics_only_batch_needs_no_full_log(scenarios):
-    out = run_batch(scenarios[:2], "sw")
-    assert "series" not in out and len(out["metrics"]) == 2
+def test_metrics_only_batch_gives_the_full_batch_metrics(scenarios):
+    full = run_batch(scenarios[:3], "sw", full=True, chunk=1000)
+    # Two output slots instead of a chunk, and chunks that do not divide the horizon.
+    for chunk in (None, 777):
+        out = run_batch(scenarios[:3], "sw", chunk=chunk)
+        assert "series" not in out
+        for got, expected in zip(out["metrics"], full["metrics"]):
+            got, expected = dict(got), dict(expected)
+            got.pop("wall_s"), expected.pop("wall_s")
+            assert got == expected
+
+
+def test_chunks_are_sized_by_memory():
+    long = chunk_for(256, 1, 3, full=False)
+    assert 1000 < long < 4096 and long * 256 * 2 * 3 * 8 <= CHUNK_BYTES  # the noise block fits
+    assert chunk_for(4096, 4096, 3, full=True) == 250  # never shorter
+    assert chunk_for(1, 1, 3, full=False) == 4096  # never longer
+
+
+def test_unknown_inverse_dynamics_is_named(scenarios):
+    with pytest.raises(InputError, match="inverse_dynamics"):
+        run_batch(scenarios[:1], "cen", inverse_dynamics="numpy")
 
 
 def test_mixed_models_are_refused(scenarios):

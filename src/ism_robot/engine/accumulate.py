@@ -31,6 +31,76 @@ def new_state(batch: int, n: int, max_switches: int = 256):
     return sums, counts, switches
 
 
+@numba.njit(cache=True, inline="always")
+def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Sigma, sums, counts, switches):
+    """Fold sample ``k`` of one run into its accumulators (the batched engine calls this per
+    sample and scenario, :func:`update` per chunk).
+
+    Parameters
+    ----------
+    k, dt, late_from
+        Global sample index, sample time, and the first sample counted in ``tau_rms_after_10ms``.
+    alpha, settle
+        (2,): the estimator filter's gain and the samples skipped after a segment start, per mode.
+    limit
+        (n,) torque limits.
+    mode
+        1 or 2, the mode of the sample.
+    e, tau, h_true, h_hat, Sigma
+        (n,): the run's values at the sample.
+    sums, counts, switches
+        This run's accumulators: (FIELDS, n), (COUNTERS,), (cap,).
+    """
+    n = e.shape[0]
+    if k == 0 or mode != counts[C_MODE]:
+        if k > 0:
+            s = counts[C_SWITCHES]
+            if s < switches.shape[0]:
+                switches[s] = k * dt
+            counts[C_SWITCHES] = s + 1
+        counts[C_MODE] = mode
+        counts[C_SEGMENT] = 0
+        for j in range(n):
+            sums[FILTER, j] = 0.0
+    m = mode - 1
+    settled = counts[C_SEGMENT] >= settle[m]
+    counts[C_TOTAL] += 1
+    counts[C_M1 + m] += 1
+    if settled:
+        counts[C_SETTLED_M1 + m] += 1
+    late = k >= late_from
+    if late:
+        counts[C_LATE] += 1
+    for j in range(n):
+        tj, hj, fj, hh = tau[j], h_true[j], sums[FILTER, j], h_hat[j]
+        sums[E2, j] += e[j] * e[j]
+        sums[TAU2, j] += tj * tj
+        if late:
+            sums[TAU2_LATE, j] += tj * tj
+        sums[F2_M1 + m, j] += fj * fj
+        sums[RAW2_M1 + m, j] += hj * hj
+        sums[HAT2_M1 + m, j] += hh * hh
+        if settled:
+            sums[ERR_M1 + m, j] += (hh - fj) * (hh - fj)
+            sums[REF_M1 + m, j] += fj * fj
+            sums[ERRRAW_M1 + m, j] += (hh - hj) * (hh - hj)
+            sums[REFRAW_M1 + m, j] += hj * hj
+        a = abs(tj)
+        if a > sums[PEAK_TAU, j]:
+            sums[PEAK_TAU, j] = a
+        if k > 0:
+            s_ = abs(Sigma[j])
+            if s_ > sums[MAX_SIGMA, j]:
+                sums[MAX_SIGMA, j] = s_
+            sums[TV_TAU, j] += abs(tj - sums[LAST_TAU, j])
+        if a >= limit[j] * (1 - 1e-12):
+            sums[OVER_LIMIT, j] += 1.0
+        sums[LAST_TAU, j] = tj
+        # F[h]: the estimator's filter on the true h, restarted with each segment.
+        sums[FILTER, j] = fj + alpha[m] * (hj - fj)
+    counts[C_SEGMENT] += 1
+
+
 @numba.njit(cache=True)
 def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma, flag, sums, counts, switches):
     """Fold samples k0 .. k0 + count - 1 of B runs into the accumulators.
@@ -52,58 +122,10 @@ def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma
         (count, B) mode flag (+1 / -1).
     """
     count, B, n = e.shape
-    cap = switches.shape[1]
-    for c in range(count):
+    for c in range(count):  # time outer: the chunk is read in memory order
         for b in range(B):
-            k = k0 + c
-            mode = 1 if flag[c, b] == 1 else 2
-            if k == 0 or mode != counts[b, C_MODE]:
-                if k > 0:
-                    s = counts[b, C_SWITCHES]
-                    if s < cap:
-                        switches[b, s] = k * dt
-                    counts[b, C_SWITCHES] = s + 1
-                counts[b, C_MODE] = mode
-                counts[b, C_SEGMENT] = 0
-                for j in range(n):
-                    sums[b, FILTER, j] = 0.0
-            m = mode - 1
-            settled = counts[b, C_SEGMENT] >= settle[b, m]
-            counts[b, C_TOTAL] += 1
-            counts[b, C_M1 + m] += 1
-            if settled:
-                counts[b, C_SETTLED_M1 + m] += 1
-            late = k >= late_from
-            if late:
-                counts[b, C_LATE] += 1
-            for j in range(n):
-                tj, hj, fj, hh = tau[c, b, j], h_true[c, b, j], sums[b, FILTER, j], h_hat[c, b, j]
-                sums[b, E2, j] += e[c, b, j] * e[c, b, j]
-                sums[b, TAU2, j] += tj * tj
-                if late:
-                    sums[b, TAU2_LATE, j] += tj * tj
-                sums[b, F2_M1 + m, j] += fj * fj
-                sums[b, RAW2_M1 + m, j] += hj * hj
-                sums[b, HAT2_M1 + m, j] += hh * hh
-                if settled:
-                    sums[b, ERR_M1 + m, j] += (hh - fj) * (hh - fj)
-                    sums[b, REF_M1 + m, j] += fj * fj
-                    sums[b, ERRRAW_M1 + m, j] += (hh - hj) * (hh - hj)
-                    sums[b, REFRAW_M1 + m, j] += hj * hj
-                a = abs(tj)
-                if a > sums[b, PEAK_TAU, j]:
-                    sums[b, PEAK_TAU, j] = a
-                if k > 0:
-                    s_ = abs(Sigma[c, b, j])
-                    if s_ > sums[b, MAX_SIGMA, j]:
-                        sums[b, MAX_SIGMA, j] = s_
-                    sums[b, TV_TAU, j] += abs(tj - sums[b, LAST_TAU, j])
-                if a >= limit[b, j] * (1 - 1e-12):
-                    sums[b, OVER_LIMIT, j] += 1.0
-                sums[b, LAST_TAU, j] = tj
-                # F[h]: the estimator's filter on the true h, restarted with each segment.
-                sums[b, FILTER, j] = fj + alpha[b, m] * (hj - fj)
-            counts[b, C_SEGMENT] += 1
+            fold(k0 + c, dt, late_from, alpha[b], settle[b], limit[b], 1 if flag[c, b] == 1 else 2,
+                 e[c, b], tau[c, b], h_true[c, b], h_hat[c, b], Sigma[c, b], sums[b], counts[b], switches[b])
 
 
 def _ratio(num, den):

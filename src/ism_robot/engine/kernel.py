@@ -21,6 +21,18 @@ P_TMAX, P_AMIN, P_DWELL, P_SMOOTH, P_EVERY, P_INITIAL, P_INDEX = range(7)
 
 
 @numba.njit(cache=True)
+def tanh(x):
+    """``np.tanh(x)``, skipping the libm call where the result is exactly ±1: for |x| ≥ 22,
+    1 − tanh|x| < 1.6e-19 is below half an ulp of 1. The Coulomb terms' tanh(dq / v_s), with
+    v_s = 1 mm/s, are there whenever a joint moves; the numbers are unchanged, bit for bit."""
+    if x >= 22.0:
+        return 1.0
+    if x <= -22.0:
+        return -1.0
+    return np.tanh(x)
+
+
+@numba.njit(cache=True)
 def _errors(mode, Kr, qm, dqm, qr, dqr, e1, e2):
     n = qm.shape[0]
     for j in range(n):
@@ -114,7 +126,7 @@ def run_chunk(kind, k0, dt, noise, q_ref, dq_ref, ddq_ref,
             rnea(c_parent, c_rot, c_trans, c_axis, c_mass, c_com, c_inertia, c_arm, c_grav,
                  qm, dqm, minus_v, True, tau, E, W)
             for j in range(n):
-                tau[j] = tau[j] + (fv_hat[j] * dqm[j] + fs_hat[j] * np.tanh(dqm[j] / vs))
+                tau[j] = tau[j] + (fv_hat[j] * dqm[j] + fs_hat[j] * tanh(dqm[j] / vs))
         if kind == KIND_SW:
             if swstate[S_COUNT] == 0.0:
                 swstate[S_COUNT] = sw[P_EVERY]
@@ -155,7 +167,7 @@ def run_chunk(kind, k0, dt, noise, q_ref, dq_ref, ddq_ref,
             o_tau[c, j] = tau[j]
         for s in range(substeps):
             for j in range(n):
-                fric[j] = tau[j] - (fv[j] * x[1, j] + fs[j] * np.tanh(x[1, j] / vs))
+                fric[j] = tau[j] - (fv[j] * x[1, j] + fs[j] * tanh(x[1, j] / vs))
             forward_dynamics(p_parent, p_rot, p_trans, p_axis, p_mass, p_com, p_inertia, p_arm, p_grav,
                              x[0], x[1], fric, ddq, E, W, M, L, scratch)
             if s == 0:
