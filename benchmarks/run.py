@@ -104,20 +104,30 @@ def memory(horizon: float) -> dict:
     return out
 
 
-def batched(sizes: list[int], horizon: float) -> dict:
-    """Scenario-steps per second of the batched engine (switched strategy, seeds 0..B-1)."""
-    from ism_robot.engine.batched import run_batch
+def batched(sizes: list[int], horizon: float, repetitions: int) -> tuple[dict, dict | None]:
+    """Scenario-steps per second of the batched engine (switched strategy, seeds 0..B-1): the
+    median of ``repetitions`` runs per batch size, and at B = 256 (or the largest size below it)
+    both places of the centralized loop's inverse dynamics side by side."""
+    from ism_robot.engine.batched import INVERSE_DYNAMICS, run_batch
 
-    run_batch([build(Scenario().replace(horizon_s=0.01))] * 2, "sw")  # compile outside the clock
-    out = {}
-    for size in sizes:
+    # Compile outside the clock, through both modes (the switch to Mode 2 comes at 50 ms).
+    for inverse_dynamics in INVERSE_DYNAMICS:
+        run_batch([build(Scenario().replace(horizon_s=0.06))] * 2, "sw", inverse_dynamics=inverse_dynamics)
+
+    def measure(size, inverse_dynamics):
         setups = [build(Scenario().replace(horizon_s=horizon, seed=seed)) for seed in range(size)]
-        start = time.perf_counter()
-        run_batch(setups, "sw")
-        wall = time.perf_counter() - start
-        out[str(size)] = {"scenario_steps_per_s": size * setups[0].n_steps / wall, "wall_s": wall,
-                          "horizon_s": horizon}
-    return out
+        rates = []
+        for _ in range(repetitions):
+            start = time.perf_counter()
+            run_batch(setups, "sw", inverse_dynamics=inverse_dynamics)
+            rates.append(size * setups[0].n_steps / (time.perf_counter() - start))
+        return {"scenario_steps_per_s": statistics.median(rates), "min": min(rates), "max": max(rates),
+                "repetitions": repetitions, "horizon_s": horizon, "inverse_dynamics": inverse_dynamics}
+
+    out = {str(size): measure(size, "kernel") for size in sizes}
+    side = max([s for s in sizes if s <= 256], default=None)
+    both = None if side is None else {"B": side, "kernel": out[str(side)], "pinocchio": measure(side, "pinocchio")}
+    return out, both
 
 
 def controller_cost(horizon: float) -> dict:
@@ -160,10 +170,18 @@ def format_report(r: dict) -> str:
     for name, m in r["memory"].items():
         lines.append(f"  {name:16} peak {m['peak_rss_mb']:7.1f} MB   baseline {m['baseline_rss_mb']:7.1f} MB   "
                      f"run {m['run_mb']:6.1f} MB")
-    lines += ["", "Batched engine (switched strategy, B scenarios in lockstep)"]
+    side = r.get("batched_inverse_dynamics")
+    lines += ["", "Batched engine (switched strategy, B scenarios in lockstep; million scenario-steps/s, "
+                  "median [min, max] over repetitions)"]
+
+    def rate(b):
+        return f"{b['scenario_steps_per_s'] / 1e6:6.3f} [{b['min'] / 1e6:.3f}, {b['max'] / 1e6:.3f}]"
+
     for size, b in r["batched"].items():
-        lines.append(f"  B = {size:>5}: {b['scenario_steps_per_s'] / 1e6:6.3f} million scenario-steps/s "
-                     f"({b['wall_s']:.2f} s for {b['horizon_s']} s each)")
+        lines.append(f"  B = {size:>5}: {rate(b)}   ({b['horizon_s']} s each, {b['repetitions']} runs)")
+    if side:
+        lines.append(f"  Mode 2's inverse dynamics at B = {side['B']}: compiled into the controller kernel "
+                     f"{rate(side['kernel'])}, Pinocchio's rneaInParallel {rate(side['pinocchio'])}")
     c = r["controller_us_per_step"]
     lines += ["", f"Controller cost per step: Mode 1 {c['mode1']:.2f} us, Mode 2 {c['mode2']:.2f} us "
                   f"(ratio {c['mode2'] / c['mode1']:.2f}; {c['source']})"]
@@ -177,16 +195,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peer-repetitions", type=int, default=3, help="repetitions of each peer")
     parser.add_argument("--batch-sizes", default="1,64,256,1024")
     parser.add_argument("--batch-horizon", type=float, default=1.0, help="horizon of each batched scenario, s")
+    parser.add_argument("--batch-repetitions", type=int, default=3, help="runs per batch size")
     parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
     args = parser.parse_args(argv)
     if args.json and not Path(args.json).parent.is_dir():
         print(f"benchmarks: error: output folder does not exist: {Path(args.json).parent}", file=sys.stderr)
         return 2
     sizes = [int(x) for x in args.batch_sizes.split(",") if x.strip()]
+    by_size, inverse_dynamics = batched(sizes, args.batch_horizon, args.batch_repetitions)
     report = {
         "single": single_run(args.horizon, args.repetitions, args.peer_repetitions),
         "memory": memory(args.horizon),
-        "batched": batched(sizes, args.batch_horizon),
+        "batched": by_size,
+        "batched_inverse_dynamics": inverse_dynamics,
         "controller_us_per_step": controller_cost(min(args.horizon, 2.0)),
         "machine": machine(),
     }

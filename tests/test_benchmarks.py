@@ -28,3 +28,21 @@ def test_mujoco_peer_runs_the_same_loop_on_the_same_urdf(setup_and_ours):
     # MuJoCo's own dynamics: the same model to its rounding, so close trajectories.
     np.testing.assert_allclose(peer["q"], ours["q"], rtol=0, atol=1e-6)
     assert peer["switch_times_s"] == pytest.approx(ours.facts["switch_times_s"])
+
+
+def test_benchmark_report_has_the_promised_shape(tmp_path):
+    import json
+
+    from benchmarks.run import main
+
+    out = tmp_path / "bench.json"
+    assert main(["--horizon", "0.02", "--repetitions", "1", "--peer-repetitions", "1", "--batch-sizes", "1,2",
+                 "--batch-horizon", "0.06", "--batch-repetitions", "2", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert {"ours_s", "straightforward_s", "mujoco_s", "peak_rss_mb"} <= set(report["single"])
+    assert set(report["batched"]) == {"1", "2"}
+    for row in report["batched"].values():
+        assert row["min"] <= row["scenario_steps_per_s"] <= row["max"] and row["repetitions"] == 2
+    both = report["batched_inverse_dynamics"]
+    assert both["B"] == 2 and both["pinocchio"]["inverse_dynamics"] == "pinocchio"
+    assert {"mode1", "mode2"} <= set(report["controller_us_per_step"]) and "machine" in report
