@@ -1,13 +1,15 @@
 """The batched engine: B scenarios of one robot stepped in lockstep.
 
-Per sample, the controllers of all B scenarios run in one numba call (their formulas are those
-of :mod:`ism_robot.control`, scenario by scenario), and the dynamics run in Pinocchio's parallel
-algorithms on a ``pinocchio.ModelPool``: ``rneaInParallel`` for the centralized loop's inverse
-dynamics and ``abaInParallel`` for the plant. The scenarios may differ in anything but the
-models (robot, payload, mass scale), the sample time, the horizon and the strategy: seeds,
-noise, gains, filter constants, thresholds, dwell, friction mismatch, initial state and
-reference. Runs are metrics-only by default (memory independent of the horizon); ``full=True``
-also returns every run's time series.
+Per sample, the controllers of all B scenarios run in one parallel numba call (their formulas
+are those of :mod:`ism_robot.control`, scenario by scenario; the centralized loop's inverse
+dynamics is the controller model's RNEA compiled into it, or Pinocchio's ``rneaInParallel`` with
+``inverse_dynamics="pinocchio"``), and the plant's dynamics run in Pinocchio's ``abaInParallel``
+on a ``pinocchio.ModelPool``. The same call integrates the previous sample and folds it into each
+scenario's metrics, so a metrics-only run (the default) keeps two samples of output and needs
+memory independent of the horizon; ``full=True`` also returns every run's time series. The
+scenarios may differ in anything but the models (robot, payload, mass scale), the sample time,
+the horizon and the strategy: seeds, noise, gains, filter constants, thresholds, dwell, friction
+mismatch, initial state and reference.
 """
 
 from __future__ import annotations

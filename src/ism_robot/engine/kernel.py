@@ -20,7 +20,7 @@ S_MODE, S_LAST, S_INDEX, S_COUNT, S_PENDING, S_STARTED = range(6)
 P_TMAX, P_AMIN, P_DWELL, P_SMOOTH, P_EVERY, P_INITIAL, P_INDEX = range(7)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def tanh(x):
     """``np.tanh(x)``, skipping the libm call where the result is exactly ±1: for |x| ≥ 22,
     1 − tanh|x| < 1.6e-19 is below half an ulp of 1. The Coulomb terms' tanh(dq / v_s), with
