@@ -126,8 +126,39 @@ def batched(sizes: list[int], horizon: float, repetitions: int) -> tuple[dict, d
 
     out = {str(size): measure(size, "kernel") for size in sizes}
     side = max([s for s in sizes if s <= 256], default=None)
-    both = None if side is None else {"B": side, "kernel": out[str(side)], "pinocchio": measure(side, "pinocchio")}
+    both = None
+    if side is not None:
+        both = {"B": side, "kernel": out[str(side)], "pinocchio": measure(side, "pinocchio"),
+                "pinocchio_alone": pinocchio_ceiling(side)}
     return out, both
+
+
+def pinocchio_ceiling(size: int, calls: int = 4000) -> dict:
+    """Scenario-steps per second of Pinocchio's parallel calls alone (nothing else per sample),
+    the ceiling of a batched engine built on them: ``abaInParallel`` (the plant), and with
+    ``rneaInParallel`` (a centralized controller's inverse dynamics)."""
+    import numpy as np
+    import pinocchio as pin
+
+    setup = build(Scenario())
+    threads = os.cpu_count() or 1
+    plant = pin.ModelPool(setup.new_plant().model, threads)
+    ctrl = pin.ModelPool(setup.controller_model, threads)
+    rng = np.random.default_rng(0)
+    q, v, tau = (np.asfortranarray(rng.uniform(-1, 1, (setup.robot.nv, size))) for _ in range(3))
+    a, out = np.zeros_like(q, order="F"), np.zeros_like(q, order="F")
+
+    def rate(both):
+        for _ in range(100):  # warm the thread pool
+            pin.abaInParallel(threads, plant, q, v, tau, a)
+        start = time.perf_counter()
+        for _ in range(calls):
+            if both:
+                pin.rneaInParallel(threads, ctrl, q, v, tau, out)
+            pin.abaInParallel(threads, plant, q, v, tau, a)
+        return size * calls / (time.perf_counter() - start)
+
+    return {"aba": rate(False), "aba_and_rnea": rate(True)}
 
 
 def controller_cost(horizon: float) -> dict:
@@ -180,8 +211,11 @@ def format_report(r: dict) -> str:
     for size, b in r["batched"].items():
         lines.append(f"  B = {size:>5}: {rate(b)}   ({b['horizon_s']} s each, {b['repetitions']} runs)")
     if side:
-        lines.append(f"  Mode 2's inverse dynamics at B = {side['B']}: compiled into the controller kernel "
-                     f"{rate(side['kernel'])}, Pinocchio's rneaInParallel {rate(side['pinocchio'])}")
+        alone = side["pinocchio_alone"]
+        lines += [f"  B = {side['B']}, Mode 2's inverse dynamics compiled into the controller kernel: {rate(side['kernel'])}",
+                  f"  B = {side['B']}, Mode 2's inverse dynamics by Pinocchio's rneaInParallel:   {rate(side['pinocchio'])}",
+                  f"  B = {side['B']}, Pinocchio's calls alone, nothing else per sample: abaInParallel "
+                  f"{alone['aba'] / 1e6:.3f}, rneaInParallel + abaInParallel {alone['aba_and_rnea'] / 1e6:.3f}"]
     c = r["controller_us_per_step"]
     lines += ["", f"Controller cost per step: Mode 1 {c['mode1']:.2f} us, Mode 2 {c['mode2']:.2f} us "
                   f"(ratio {c['mode2'] / c['mode1']:.2f}; {c['source']})"]

@@ -45,4 +45,5 @@ def test_benchmark_report_has_the_promised_shape(tmp_path):
         assert row["min"] <= row["scenario_steps_per_s"] <= row["max"] and row["repetitions"] == 2
     both = report["batched_inverse_dynamics"]
     assert both["B"] == 2 and both["pinocchio"]["inverse_dynamics"] == "pinocchio"
+    assert set(both["pinocchio_alone"]) == {"aba", "aba_and_rnea"}  # measured, not compared
     assert {"mode1", "mode2"} <= set(report["controller_us_per_step"]) and "machine" in report
