@@ -122,8 +122,8 @@ class Sensor:
     n
         Number of joints.
     block
-        Number of samples of noise drawn at once (consecutive variates: the sequence depends
-        only on the generator).
+        Number of samples of noise :meth:`measure` draws at once (consecutive variates: the
+        sequence depends only on the generator, not on how it is drawn).
     """
 
     def __init__(self, *, q_std: float, dq_std: float, rng: np.random.Generator, n: int, block: int = 4096):
@@ -148,7 +148,7 @@ class Sensor:
         if take > 0:
             out[:take] = self._buffer[self._next : self._next + take]
             self._next += take
-        rest = out[max(take, 0):]
+        rest = out[take:]
         if rest.shape[0]:
             if rest.flags.c_contiguous:
                 self.rng.standard_normal(out=rest)
