@@ -112,8 +112,9 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = 20_000, on_chunk=
     chunk
         Samples per kernel call.
     on_chunk
-        ``on_chunk(start, arrays)`` receives each chunk's outputs (a dict of arrays, valid until
-        the next call). Without it the outputs are kept whole and returned.
+        ``on_chunk(start, arrays, q_ref)`` receives each chunk's outputs (a dict of arrays, valid
+        until the next call) and the reference positions it tracked. Without it the outputs are
+        kept whole and returned.
     references
         ``(q_ref, dq_ref, ddq_ref)`` over the whole horizon, if the caller has them already;
         otherwise they are sampled chunk by chunk.
@@ -153,7 +154,7 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = 20_000, on_chunk=
 
             raise SimulationError(f"strategy '{strategy.name}': the state is not finite at t = {(stop - 1) * dt:.6g} s")
         if on_chunk is not None:
-            on_chunk(start, views)
+            on_chunk(start, views, q_ref)
         for obs in observers:
             obs.on_progress(stop)
     wall = time.perf_counter() - wall0
@@ -189,9 +190,7 @@ def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = 20_000)
     late = late_from(np.arange(min(setup.n_steps, int(np.ceil(0.02 / dt)) + 2)) * dt)
     sums, counts, switches = accumulate.new_state(1, n)
 
-    def fold(start, views):
-        count = views["q"].shape[0]
-        q_ref, _, _ = setup.reference.sample(np.arange(start, start + count) * dt)
+    def fold(start, views, q_ref):
         accumulate.update(start, dt, late, alpha, settle, limit, (q_ref - views["q"])[:, None],
                           views["tau"][:, None], views["h_true"][:, None], views["h_hat"][:, None],
                           views["Sigma"][:, None], views["mode_flag"][:, None], sums, counts, switches)
