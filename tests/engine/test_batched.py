@@ -73,3 +73,15 @@ def test_mixed_models_are_refused(scenarios):
     other = build(config.from_dict({"horizon_s": 0.3, "mismatch": {"payload_kg": 1.0}}))
     with pytest.raises(InputError, match="payload"):
         run_batch([scenarios[0], other], "sw")
+
+
+def test_a_diverging_scenario_is_named():
+    from ism_robot.simulate import SimulationError
+
+    # Euler at T = 2e-3 cannot hold Mode 1's fast pole with KD = 5e3; with KD = 50 it can.
+    base = {"sample_time_s": 2e-3, "horizon_s": 2.0}
+    stable = build(config.from_dict({**base, "mode1": {"kd": 50.0, "kp": 500.0}}))
+    diverging = build(config.from_dict({**base, "seed": 1}))
+    assert np.isfinite(run_batch([stable], "dec")["metrics"][0]["joints"][0]["e_rms"])
+    with pytest.raises(SimulationError, match="scenario 1 of the batch: the state is not finite"):
+        run_batch([stable, diverging], "dec")

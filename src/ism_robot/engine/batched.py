@@ -351,6 +351,9 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     # Time first, scenarios side by side: each sample writes one contiguous block. Without the
     # full log, two slots (this sample and the previous) are all the kernels need.
     slots = size if full else 2
+
+    def slot_of(c):
+        return c % slots
     OUT = np.empty((slots, B, NOUT, n))
     PSW = np.empty((slots, B, 2))
     FLAG = np.empty((slots, B), dtype=np.int8)
@@ -382,21 +385,22 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
             REF = np.stack(sampled)  # (3, count, U, n): q, dq, ddq of the distinct references
             _fill_noise(executor, threads, sensors, count, NOISE)
             for c in range(count):
-                slot, prev = (c, c - 1) if full else (c % 2, (c - 1) % 2)
+                slot, prev = slot_of(c), slot_of(c - 1)
                 waiting = _control(kind, own_rnea, start + c, c, slot, prev, dt, late, NOISE, REF, ridx, P, PJ, settle,
                                    ISM, SW, WK, MODE, OUT, PSW, FLAG, E, W, sums, counts, switches, *ctrl_chain)
                 if waiting:
                     _inverse_dynamics_in_mode2(threads, ctrl_pool, waiting, MODE, WK, rnea_views)
                     _torque(PJ, WK, MODE, OUT, slot)
                 pin.abaInParallel(threads, plant_pool, *aba_views)
-            last = (count - 1) if full else (count - 1) % 2
-            _integrate(stop - 1, count - 1, last, dt, late, REF, ridx, P, PJ, settle, WK, MODE, OUT, FLAG,
+            _integrate(stop - 1, count - 1, slot_of(count - 1), dt, late, REF, ridx, P, PJ, settle, WK, MODE, OUT, FLAG,
                        sums, counts, switches)
-            if not np.all(np.isfinite(WK[W_Q:W_DQ + 1])):
+            finite = np.all(np.isfinite(WK[W_Q:W_DQ + 1]), axis=(0, 2))  # per scenario
+            if not finite.all():
                 from ..simulate import SimulationError
 
-                bad = int(np.flatnonzero(~np.all(np.isfinite(WK[W_Q:W_DQ + 1]), axis=(0, 2)))[0])
-                raise SimulationError(f"scenario {bad} of the batch: the state is not finite at t = {(stop - 1) * dt:.6g} s")
+                bad = int(np.flatnonzero(~finite)[0])
+                raise SimulationError(
+                    f"scenario {bad} of the batch: the state is not finite at t = {(stop - 1) * dt:.6g} s")
             if full:
                 names = {"q": O_Q, "dq": O_DQ, "ddq": O_DDQ, "tau": O_TAU, "sigma": O_SIGMA, "Sigma": O_SIG,
                          "h_hat": O_HHAT, "h_true": O_HTRUE}
