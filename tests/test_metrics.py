@@ -8,11 +8,12 @@ from ism_robot.metrics import filtered_true_h, segments, summarize
 from ism_robot.results import SERIES
 
 
-def make_result(mode_flag, h_true, h_hat=None, tau=None, dt=1e-3, mu=0.01):
+def make_result(mode_flag, h_true, h_hat=None, tau=None, dt=1e-3, mu=0.01, reaching_s=0.0):
     n = len(mode_flag)
     scenario = config.to_dict(
         Scenario().replace(sample_time_s=dt, horizon_s=n * dt)
     )
+    scenario["checks"]["reaching_s"] = reaching_s
     scenario["mode1"]["mu_s"] = scenario["mode2"]["mu_s"] = mu
     series = {name: np.zeros((n, 3)) for name in SERIES}
     series.update(
@@ -67,3 +68,26 @@ def test_estimator_error_is_zero_for_a_perfect_estimator():
     m = summarize(r)
     assert m["estimator_rel_error"]["mode1"] == pytest.approx(0.0, abs=1e-12)
     assert m["estimator_rel_error_raw"]["mode1"] > 0
+
+
+def test_the_estimator_is_judged_after_the_reaching_phase_and_the_reaching_phase_apart():
+    flag = np.ones(400, dtype=int)
+    h = np.full((400, 3), 2.0)
+    r = make_result(flag, h, reaching_s=0.2)
+    hat = filtered_true_h(r)
+    hat[:200] += 1.0  # wrong only during the reaching phase (the first 0.2 s)
+    r.series["h_hat"] = hat
+    m = summarize(r)
+    assert m["estimator_rel_error"]["mode1"] == pytest.approx(0.0, abs=1e-12)
+    assert m["estimator_rel_error_reaching"] > 0.4
+
+
+def test_sigma_is_judged_against_the_band_after_the_reaching_phase():
+    flag = np.ones(400, dtype=int)
+    r = make_result(flag, np.zeros((400, 3)), reaching_s=0.2)
+    r.facts["sliding_band"] = [[0.1, 0.1, 0.1], [1e-3, 1e-3, 1e-3]]
+    r.series["Sigma"][:200] = 50.0  # the reaching phase: not judged
+    r.series["Sigma"][300, 1] = 0.25
+    m = summarize(r)
+    assert m["sigma_band_ratio"]["mode1"] == pytest.approx([0.0, 2.5, 0.0])
+    assert m["sigma_band_ratio"]["mode2"] is None

@@ -44,7 +44,9 @@ from .control import strategy_class
 from .errors import InputError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
-TOP_KEYS = {"name", "strategies", "base", "horizon_s", "sampling", "samples", "seed", "chunk_runs", "parameters"}
+TOP_KEYS = {"name", "strategies", "base", "horizon_s", "sampling", "samples", "seed", "chunk_runs", "parameters",
+            "objective"}
+OBJECTIVES = ("table_ii",)
 
 
 @dataclass(frozen=True)
@@ -223,6 +225,12 @@ def parse(table: dict, *, folder: Path | None = None) -> Campaign:
             raise InputError(f"campaign values {values}: {exc}") from exc
         for strategy in strategies:
             runs.append(Run(len(runs), strategy, values, scenario))
+    objective = table.get("objective")
+    if objective is not None:
+        if objective not in OBJECTIVES:
+            raise InputError(f"campaign key 'objective' must be one of {list(OBJECTIVES)}, got {objective!r}")
+        if not {"sw", "dec", "cen"} <= set(strategies):
+            raise InputError("campaign key 'objective' = 'table_ii' needs the strategies sw, dec and cen")
     return Campaign(str(table.get("name", "campaign")), strategies, names, runs, chunk_runs, source=table)
 
 
@@ -233,6 +241,8 @@ def load(path: str | Path) -> Campaign:
 
 
 def _flatten(run: Run, metrics: dict) -> dict:
+    from .checks import assess, inadmissible
+
     row = {"run_id": run.run_id, "strategy": run.strategy, "seed": run.scenario.seed}
     for key, value in run.values.items():
         row[key] = value if not isinstance(value, list) else json.dumps(value)
@@ -247,6 +257,16 @@ def _flatten(run: Run, metrics: dict) -> dict:
     for key in ("estimator_rel_error", "estimator_rel_error_raw"):
         for mode, value in metrics[key].items():
             row[f"{key}_{mode}"] = value
+    row["estimator_rel_error_reaching"] = metrics["estimator_rel_error_reaching"]
+    for key in ("sigma_band_ratio", "sup_abs_filtered_h"):
+        for mode, values in metrics[key].items():
+            for j, value in enumerate(values or [None] * len(metrics["joints"]), start=1):
+                row[f"{key}_{mode}_j{j}"] = value
+    assessment = assess(metrics, config_mod.to_dict(run.scenario))
+    row["toggles"] = assessment["toggles"]
+    reasons = inadmissible(metrics, assessment)
+    row["admissible"] = not reasons
+    row["inadmissible_because"] = "; ".join(reasons)
     row["switch_times_s"] = json.dumps(metrics["switch_times_s"])
     return row
 
@@ -322,7 +342,46 @@ def assemble(campaign: Campaign, out_dir: Path) -> Path:
     with atomic_open(path, "wb") as handle:
         table.to_parquet(handle, index=False)
     summary_figure(table, campaign, out_dir / "summary.png")
+    if campaign.source.get("objective") == "table_ii":
+        ranking = rank_against_table_ii(table, campaign)
+        with atomic_open(out_dir / "ranking.csv", "w") as handle:
+            ranking.to_csv(handle, index=False)
     return path
+
+
+def rank_against_table_ii(table, campaign: Campaign):
+    """One row per swept point (Sw, Dec and Cen together): the distance to the paper's Table II
+    (:func:`ism_robot.fit.distance`), the entries within 2x and 3x, and whether every run of the
+    point is admissible (:func:`ism_robot.checks.inadmissible`); sorted admissible first, then
+    by distance."""
+    import pandas as pd
+
+    from . import fit
+    from .comparison import labels
+
+    names = [k for k in campaign.parameter_names]
+    by_label = labels(["sw", "dec", "cen"])
+    rows = []
+    groups = table.groupby(names, sort=False, dropna=False) if names else [((), table)]
+    for key, members in groups:
+        key = key if isinstance(key, tuple) else (key,)
+        joints, reasons = {}, []
+        for _, run in members.iterrows():
+            if run["strategy"] not in by_label:
+                continue
+            n = sum(1 for c in run.index if c.startswith("e_rms_j"))
+            joints[by_label[run["strategy"]]] = [
+                {c: (None if pd.isna(run[f"{c}_j{j}"]) else float(run[f"{c}_j{j}"])) for c in fit.COLUMNS}
+                for j in range(1, n + 1)]
+            if not run["admissible"]:
+                reasons.append(f"{by_label[run['strategy']]}: {run['inadmissible_because']}")
+        entries = fit.entries(joints)
+        counts = fit.counts(entries)
+        rows.append({**dict(zip(names, key)), "distance": fit.distance(entries), "within_2x": counts["within_2x"],
+                     "within_3x": counts["within_3x"], "admissible": not reasons,
+                     "inadmissible_because": "; ".join(reasons)})
+    ranking = pd.DataFrame(rows)
+    return ranking.sort_values(["admissible", "distance"], ascending=[False, True], ignore_index=True)
 
 
 def summary_figure(table, campaign: Campaign, path: Path) -> Path:

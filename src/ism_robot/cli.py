@@ -191,6 +191,13 @@ def cmd_sweep(args) -> int:
     path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
                  echo=lambda line: print(line, flush=True))
     print(f"wrote {path} and {path.parent / 'summary.png'}")
+    ranking = path.parent / "ranking.csv"
+    if ranking.is_file():
+        import pandas as pd
+
+        top = pd.read_csv(ranking).head(5)
+        print(f"\nclosest to the paper's Table II (distance = mean |log10(ours / paper)|), of {ranking}:")
+        print(top.to_string(index=False, max_colwidth=60))
     return 0
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 from typing import Sequence
 
 from . import config as config_mod
-from . import paper
+from . import fit, paper
+from .checks import assess
 from .config import Scenario
 from .metrics import summarize
 from .results import Result, library_versions
@@ -24,15 +25,36 @@ def _pair(ours, theirs, spec: str) -> str:
     return f"{_fmt(ours, spec):>10} | {_fmt(theirs, spec):<9}"
 
 
+# Scenarios whose runs are set beside the paper's Table II (the paper's and its robustness case).
+PAPER_SCENARIOS = ("paper", "paper_coulomb")
+PAPER_HORIZON_S = 10.0  # our reading of the paper's horizon (SPEC: not stated; 10 s covers the motion)
+
+
+def format_entries(report: dict) -> list[str]:
+    """Table II entry by entry: ours | paper, the ratio, its mark, and the reason beyond 3x."""
+    names = {"e_rms": "e_RMS", "tau_rms": "tau_RMS", "h_dec_rms": "h_dec,RMS", "h_cen_rms": "h_cen,RMS"}
+    counts = report["table_ii_counts"]
+    lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond 3x)"]
+    for e in report["table_ii_entries"]:
+        ratio = "-" if e["ratio"] is None else f"{e['ratio']:.3g}"
+        reason = e.get("reason", {}).get("text", "")
+        lines.append(f"  {e['label']:4}{e['joint']:>2}  {names[e['column']]:10}{_pair(e['ours'], e['paper'], '.4g')}"
+                     f"{ratio:>8}  {e['mark']:11} {reason}".rstrip())
+    lines.append(f"  {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x, "
+                 f"{counts['within_10x']} within 10x; distance mean |log10(ours / paper)| = "
+                 f"{report['table_ii_distance']:.3f}")
+    return lines
+
+
 def format_comparison(report: dict) -> str:
-    """Table II side by side with the paper, then the per-strategy facts."""
-    with_paper = report["scenario"] == "paper"
+    """Table II side by side with the paper, entry by entry, then the per-strategy facts and checks."""
+    with_paper = report["scenario"] in PAPER_SCENARIOS
     lines = [
         f"Scenario '{report['scenario']}': horizon {report['horizon_s']:g} s, T = {report['sample_time_s']} s, "
         f"seed {report['seed']}",
         "",
         "Table II: RMS per joint over the run, ours | paper" if with_paper else
-        "RMS per joint over the run (the paper's Table II is for the 'paper' scenario only)",
+        "RMS per joint over the run (the paper's Table II is for the 'paper' scenarios only)",
         f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
     ]
     specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
@@ -42,6 +64,11 @@ def format_comparison(report: dict) -> str:
             ref = theirs[j] if theirs and j < len(theirs) else {}
             cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    if with_paper and report["horizon_s"] != PAPER_HORIZON_S:
+        lines.append(f"note: the paper's values are over its run ({PAPER_HORIZON_S:g} s in our reading), ours over "
+                     f"{report['horizon_s']:g} s: RMS values over different horizons")
+    if with_paper:
+        lines += format_entries(report)
     lines.append("")
     for label, entry in report["strategies"].items():
         switches = entry["switch_times_s"]
@@ -59,7 +86,11 @@ def format_comparison(report: dict) -> str:
             + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
             "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
             "    chattering, TV(tau) per s [N m/s]: " + ", ".join(f"{x:.3g}" for x in entry["tau_total_variation_per_s"]),
+            "    max |Sigma| / sliding band after the reaching phase: "
+            + ", ".join(f"{m} " + ("-" if r is None else "[" + ", ".join(f"{x:.2g}" for x in r) + "]")
+                        for m, r in entry["sigma_band_ratio"].items()),
         ]
+        lines += [f"    warning: {w}" for w in entry["checks"]["warnings"]]
     return "\n".join(lines)
 
 
@@ -107,7 +138,15 @@ def run_comparison(
     results: dict[str, Result] = {}
     for name, label in labels(strategies).items():
         results[label] = simulate(setup, name, observers=observers, engine=engine)
-        report["strategies"][label] = summarize(results[label])
+        report["strategies"][label] = summary = summarize(results[label])
+        summary["checks"] = assess(summary, results[label].scenario, label=label)
+    if scenario.name in PAPER_SCENARIOS:
+        from .explain import reasons
+
+        table = reasons(report, setup, results)
+        report["table_ii_entries"] = table
+        report["table_ii_counts"] = fit.counts(table)
+        report["table_ii_distance"] = fit.distance(table)
     if keep_results:
         report["results"] = results
     return report

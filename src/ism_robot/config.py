@@ -81,8 +81,15 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Simulated plant. Coulomb friction uses tanh(dq / coulomb_velocity)."""
+    """Simulated plant.
 
+    ``coulomb_friction``: whether the plant (and the controller model, scaled by the mismatch)
+    carries the robot data's Coulomb friction Fs tanh(dq / coulomb_velocity). Off in the paper's
+    model: its Section II leaves static friction out and eq. (2)-(3) carry viscous friction only.
+    ``substeps``: integration substeps per sample (Coulomb friction is stiff near rest).
+    """
+
+    coulomb_friction: bool = False
     coulomb_velocity: float = 1e-3
     substeps: int = 1
 
@@ -147,6 +154,18 @@ class SaturationConfig:
 
 
 @dataclass(frozen=True)
+class ChecksConfig:
+    """How a run is judged (not how it runs): sliding is checked after ``reaching_s``.
+
+    At t0 the nominal PD meets the initial error and the perturbation exceeds K for the first
+    ~0.15 s of the paper's scenario (the reaching phase); after it, |Sigma| must stay in the
+    discrete sliding band (:func:`ism_robot.checks.sliding_band`).
+    """
+
+    reaching_s: float = 0.3
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything that defines one run. Travels with its result."""
 
@@ -161,14 +180,16 @@ class Scenario:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
+    # Section V's PD gains and Table I's ISM gains, as printed.
     mode1: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 650.0, 1000.0), mu_s=0.01, boundary_width=0.2)
+        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 500.0, 500.0), mu_s=0.01, boundary_width=0.2)
     )
     mode2: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 3.0), mu_s=0.01, boundary_width=1e-3)
+        default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.01, boundary_width=1e-3)
     )
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
     saturation: SaturationConfig = field(default_factory=SaturationConfig)
+    checks: ChecksConfig = field(default_factory=ChecksConfig)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -193,7 +214,7 @@ _POSITIVE = {
     "repeat",
 }
 _MAY_BE_EMPTY = {"durations"}
-_NON_NEGATIVE = {"pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_NON_NEGATIVE = {"reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
 
 def _validate(scenario: Scenario) -> None:

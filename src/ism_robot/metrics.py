@@ -11,9 +11,14 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
   than the perturbation; ``*_hat_rms`` is the RMS of the estimate h_hat, the scheme's own view.
 - ``estimator_rel_error``: RMS(h_hat - F[h]) / RMS(F[h]) per mode, where F is the estimator's
   own first-order filter (time constant mu, restarted at t0 and at each switch) applied to the
-  true h: what the filter can see. The first 5 mu after t0 and after each switch are skipped.
-  ``estimator_rel_error_raw`` compares with the raw true h instead (it carries the chattering at
-  the sample rate, so it reads worse).
+  true h: what the filter can see. It is judged where the theory says h_hat = -u~ tracks h:
+  after the reaching phase (``checks.reaching_s``), skipping the first 5 mu after each switch;
+  ``estimator_rel_error_reaching`` is the same ratio over the reaching phase (after its first
+  5 mu), where |h| > K saturates the estimate. ``estimator_rel_error_raw`` compares with the
+  raw true h instead (it carries the chattering at the sample rate, so it reads worse).
+- ``sigma_band_ratio``: per mode, max |Sigma_j| after the reaching phase over the discrete
+  sliding band (:func:`ism_robot.checks.sliding_band`); above 1, sliding was lost.
+  ``sup_abs_filtered_h``: per mode, max |F[h_j]| after the reaching phase (against K).
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .checks import reaching_samples
+from .config import ChecksConfig
 from .control.ism import EquivalentControlFilter
 from .engine import accumulate
 from .results import Result
@@ -82,12 +89,18 @@ def summarize(result: Result) -> dict:
     mu = (result.scenario["mode1"]["mu_s"], result.scenario["mode2"]["mu_s"])
     n = result["q"].shape[1]
     sums, counts, switches = accumulate.new_state(1, n, max_switches=max(1, result.n_samples))
-    limit = np.asarray(result.facts.get("torque_limit", [np.inf] * n), dtype=float)
+    bounds = np.full((1, accumulate.NBOUNDS, n), np.inf)
+    bounds[0, accumulate.B_LIMIT] = result.facts.get("torque_limit", [np.inf] * n)
+    bounds[0, accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = result.facts.get("sliding_band", np.inf)
+    starts = np.empty((1, 2), dtype=np.int64)
+    starts[0, accumulate.S_LATE] = late_from(result["t"])
+    reaching_s = result.scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s)  # older files
+    starts[0, accumulate.S_SLIDING] = reaching_samples(reaching_s, dt)
     accumulate.update(
-        0, dt, late_from(result["t"]),
+        0, dt, starts,
         np.array([_filter_gains(result)]),
         np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]]),
-        limit[None, :],
+        bounds,
         *(result[k][:, None] for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
         sums, counts, switches,
     )

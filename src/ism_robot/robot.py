@@ -88,28 +88,8 @@ class Robot:
         return self.model.getFrameId(self.tool_frame)
 
     def mean_inertia_diagonal(self) -> np.ndarray:
-        """Constant part of diag B(q): its mean over a full turn of every joint.
-
-        For a revolute chain each B_jj is a trigonometric polynomial of degree at most 2 in each
-        joint angle, so a 4-point grid per joint gives the mean exactly. For the SMART3-S2 this
-        is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape (n,), kg m^2, joint side.
-        """
-        data = self.model.createData()
-        n = self.nv
-        grid = np.arange(4) * (np.pi / 2)
-        total = np.zeros(n)
-        count = 0
-        # B(q) does not depend on the first joint of a fixed-base chain.
-        for angles in itertools.product(grid, repeat=n - 1):
-            q = np.concatenate(([0.0], angles))
-            total += np.diag(pin.crba(self.model, data, q))
-            count += 1
-        return total / count
+        """Constant part of diag B(q) of this robot's model (:func:`mean_inertia_diagonal`)."""
+        return mean_inertia_diagonal(self.model)
 
     def tool_position(self, q: np.ndarray) -> np.ndarray:
         """Tool-point position(s) in the world frame.
@@ -133,6 +113,36 @@ class Robot:
             pin.framesForwardKinematics(self.model, data, qi)
             out[i] = data.oMf[fid].translation
         return out[0] if q.ndim == 1 else out
+
+
+def mean_inertia_diagonal(model: pin.Model) -> np.ndarray:
+    """Constant part of diag B(q): its mean over a full turn of every joint.
+
+    For a revolute chain each B_jj is a trigonometric polynomial of degree at most 2 in each
+    joint angle, so a 4-point grid per joint gives the mean exactly. For the SMART3-S2 this
+    is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
+
+    Parameters
+    ----------
+    model
+        A fixed-base chain (armature included in B).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,), kg m^2, joint side.
+    """
+    data = model.createData()
+    n = model.nv
+    grid = np.arange(4) * (np.pi / 2)
+    total = np.zeros(n)
+    count = 0
+    # B(q) does not depend on the first joint of a fixed-base chain.
+    for angles in itertools.product(grid, repeat=n - 1):
+        q = np.concatenate(([0.0], angles))
+        total += np.diag(pin.crba(model, data, q))
+        count += 1
+    return total / count
 
 
 def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:

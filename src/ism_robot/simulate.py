@@ -11,6 +11,8 @@ so the hot loop carries nothing it does not need.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import time
 import warnings
 from dataclasses import dataclass
@@ -26,7 +28,7 @@ from .errors import InputError
 from .plant import Plant, PlantState, Sensor, with_mass_scale
 from .reference import SegmentedProfile, TrapezoidalProfile
 from .results import Result, library_versions
-from .robot import Robot, load_robot
+from .robot import Robot, load_robot, mean_inertia_diagonal
 
 
 class SimulationError(RuntimeError):
@@ -42,7 +44,8 @@ class Setup:
     scenario
         The scenario it was built from.
     robot
-        The robot (the plant's, before the payload).
+        The robot as the plant simulates it, before the payload: the loaded robot, with its
+        Coulomb friction zeroed unless the scenario's ``plant.coulomb_friction`` is on.
     reference
         The reference trajectory.
     controller_model
@@ -50,7 +53,8 @@ class Setup:
     controller_viscous_friction, controller_coulomb_friction
         The controllers' friction model, shape (n,).
     nominal_inertia
-        B-bar of the decentralized loop, shape (n,): the constant part of diag B.
+        B-bar of the decentralized loop, shape (n,): the constant part of diag B of the
+        controller model (what the controller knows, mismatch included).
     dt
         Sample time T, s.
     n_steps
@@ -66,6 +70,13 @@ class Setup:
     nominal_inertia: np.ndarray
     dt: float
     n_steps: int
+
+    @functools.cached_property
+    def sliding_band(self) -> np.ndarray:
+        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.checks.sliding_band`)."""
+        from .checks import sliding_band
+
+        return sliding_band(self)
 
     def new_plant(self) -> Plant:
         """A fresh plant (the true robot, with the scenario's payload)."""
@@ -138,16 +149,20 @@ def build(scenario: Scenario) -> Setup:
             cruise_speed=ref_cfg.cruise_speed,
             t_start=ref_cfg.t_start,
         )
+    if not scenario.plant.coulomb_friction:
+        # The paper's model (eq. 2-3): viscous friction only; Fs stays in the robot data.
+        robot = dataclasses.replace(robot, coulomb_friction=np.zeros(n))
     mismatch = scenario.mismatch
     dt = scenario.sample_time_s
+    controller_model = with_mass_scale(robot.model, mismatch.mass_scale)
     return Setup(
         scenario=scenario,
         robot=robot,
         reference=reference,
-        controller_model=with_mass_scale(robot.model, mismatch.mass_scale),
+        controller_model=controller_model,
         controller_viscous_friction=mismatch.friction_scale * robot.viscous_friction,
         controller_coulomb_friction=mismatch.friction_scale * robot.coulomb_friction,
-        nominal_inertia=robot.mean_inertia_diagonal(),
+        nominal_inertia=mean_inertia_diagonal(controller_model),
         dt=dt,
         n_steps=int(round(scenario.horizon_s / dt)),
     )
@@ -251,6 +266,7 @@ def simulate(
         "nominal_inertia": setup.nominal_inertia.tolist(),
         "gear_ratio": setup.robot.gear_ratio.tolist(),
         "torque_limit": setup.robot.torque_limit.tolist(),
+        "sliding_band": setup.sliding_band.tolist(),
     }
     if note:
         facts["engine_note"] = note

@@ -16,11 +16,20 @@ import numpy as np
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
 (E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
  ERR_M1, ERR_M2, REF_M1, REF_M2, ERRRAW_M1, ERRRAW_M2, REFRAW_M1, REFRAW_M2,
- PEAK_TAU, MAX_SIGMA, TV_TAU, OVER_LIMIT, LAST_TAU, FILTER) = range(23)
-FIELDS = 23
+ PEAK_TAU, MAX_SIGMA, TV_TAU, OVER_LIMIT, LAST_TAU, FILTER,
+ BAND_RATIO_M1, BAND_RATIO_M2, MAX_FILTERED_M1, MAX_FILTERED_M2, ERR_REACHING, REF_REACHING) = range(29)
+FIELDS = 29
 # Per-run counters, ``counts`` (B, COUNTERS).
-(C_TOTAL, C_LATE, C_M1, C_M2, C_SETTLED_M1, C_SETTLED_M2, C_SEGMENT, C_MODE, C_SWITCHES) = range(9)
-COUNTERS = 9
+(C_TOTAL, C_LATE, C_M1, C_M2, C_SETTLED_M1, C_SETTLED_M2, C_SEGMENT, C_MODE, C_SWITCHES,
+ C_SLIDING_M1, C_SLIDING_M2) = range(11)
+COUNTERS = 11
+# Per-joint bounds of a run, rows of ``bounds`` (3, n): the torque limit, and the discrete
+# sliding band of each mode (:func:`ism_robot.checks.sliding_band`).
+B_LIMIT, B_BAND_M1, B_BAND_M2 = range(3)
+NBOUNDS = 3
+# First samples of a run's late windows, ``starts`` (2,): tau_rms_after_10ms, and the end of
+# the reaching phase (:func:`ism_robot.checks.reaching_samples`).
+S_LATE, S_SLIDING = range(2)
 
 
 def new_state(batch: int, n: int, max_switches: int = 256):
@@ -32,18 +41,21 @@ def new_state(batch: int, n: int, max_switches: int = 256):
 
 
 @numba.njit(cache=True, inline="always")
-def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Sigma, sums, counts, switches):
+def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigma, sums, counts, switches):
     """Fold sample ``k`` of one run into its accumulators (the batched engine calls this per
     sample and scenario, :func:`update` per chunk).
 
     Parameters
     ----------
-    k, dt, late_from
-        Global sample index, sample time, and the first sample counted in ``tau_rms_after_10ms``.
+    k, dt
+        Global sample index and sample time.
+    starts
+        (2,) int: the first sample counted in ``tau_rms_after_10ms`` and the first after the
+        reaching phase (rows :data:`S_LATE`, :data:`S_SLIDING`).
     alpha, settle
         (2,): the estimator filter's gain and the samples skipped after a segment start, per mode.
-    limit
-        (n,) torque limits.
+    bounds
+        (3, n): torque limits and the two modes' sliding bands (rows :data:`B_LIMIT`, ...).
     mode
         1 or 2, the mode of the sample.
     e, tau, h_true, h_hat, Sigma
@@ -66,11 +78,14 @@ def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Si
     settled = counts[C_SEGMENT] >= settle[m]
     counts[C_TOTAL] += 1
     counts[C_M1 + m] += 1
-    if settled:
-        counts[C_SETTLED_M1 + m] += 1
-    late = k >= late_from
+    late = k >= starts[S_LATE]
     if late:
         counts[C_LATE] += 1
+    sliding = k >= starts[S_SLIDING]
+    if sliding:
+        counts[C_SLIDING_M1 + m] += 1
+        if settled:
+            counts[C_SETTLED_M1 + m] += 1
     for j in range(n):
         tj, hj, fj, hh = tau[j], h_true[j], sums[FILTER, j], h_hat[j]
         sums[E2, j] += e[j] * e[j]
@@ -80,11 +95,14 @@ def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Si
         sums[F2_M1 + m, j] += fj * fj
         sums[RAW2_M1 + m, j] += hj * hj
         sums[HAT2_M1 + m, j] += hh * hh
-        if settled:
+        if settled and sliding:
             sums[ERR_M1 + m, j] += (hh - fj) * (hh - fj)
             sums[REF_M1 + m, j] += fj * fj
             sums[ERRRAW_M1 + m, j] += (hh - hj) * (hh - hj)
             sums[REFRAW_M1 + m, j] += hj * hj
+        elif settled:
+            sums[ERR_REACHING, j] += (hh - fj) * (hh - fj)
+            sums[REF_REACHING, j] += fj * fj
         a = abs(tj)
         if a > sums[PEAK_TAU, j]:
             sums[PEAK_TAU, j] = a
@@ -93,7 +111,13 @@ def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Si
             if s_ > sums[MAX_SIGMA, j]:
                 sums[MAX_SIGMA, j] = s_
             sums[TV_TAU, j] += abs(tj - sums[LAST_TAU, j])
-        if a >= limit[j] * (1 - 1e-12):
+        if sliding:
+            r = abs(Sigma[j]) / bounds[B_BAND_M1 + m, j]
+            if r > sums[BAND_RATIO_M1 + m, j]:
+                sums[BAND_RATIO_M1 + m, j] = r
+            if abs(fj) > sums[MAX_FILTERED_M1 + m, j]:
+                sums[MAX_FILTERED_M1 + m, j] = abs(fj)
+        if a >= bounds[B_LIMIT, j] * (1 - 1e-12):
             sums[OVER_LIMIT, j] += 1.0
         sums[LAST_TAU, j] = tj
         # F[h]: the estimator's filter on the true h, restarted with each segment.
@@ -102,20 +126,22 @@ def fold(k, dt, late_from, alpha, settle, limit, mode, e, tau, h_true, h_hat, Si
 
 
 @numba.njit(cache=True)
-def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma, flag, sums, counts, switches):
+def update(k0, dt, starts, alpha, settle, bounds, e, tau, h_true, h_hat, Sigma, flag, sums, counts, switches):
     """Fold samples k0 .. k0 + count - 1 of B runs into the accumulators.
 
     Parameters
     ----------
     k0
         Global index of the chunk's first sample.
-    dt, late_from
-        Sample time, and the first sample counted in ``tau_rms_after_10ms``.
+    dt
+        Sample time.
+    starts
+        (B, 2) int: per run, as in :func:`fold`.
     alpha, settle
         (B, 2): the estimator filter's gain and the samples skipped after a segment start,
         per mode.
-    limit
-        (B, n) torque limits.
+    bounds
+        (B, 3, n): per run, as in :func:`fold`.
     e, tau, h_true, h_hat, Sigma
         (count, B, n): time first, the runs side by side.
     flag
@@ -124,7 +150,7 @@ def update(k0, dt, late_from, alpha, settle, limit, e, tau, h_true, h_hat, Sigma
     count, B, n = e.shape
     for c in range(count):  # time outer: the chunk is read in memory order
         for b in range(B):
-            fold(k0 + c, dt, late_from, alpha[b], settle[b], limit[b], 1 if flag[c, b] == 1 else 2,
+            fold(k0 + c, dt, starts[b], alpha[b], settle[b], bounds[b], 1 if flag[c, b] == 1 else 2,
                  e[c, b], tau[c, b], h_true[c, b], h_hat[c, b], Sigma[c, b], sums[b], counts[b], switches[b])
 
 
@@ -172,6 +198,12 @@ def summary(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: f
         est[label] = _ratio(sums[ERR_M1 + m].sum(), sums[REF_M1 + m].sum())
         est_raw[label] = _ratio(sums[ERRRAW_M1 + m].sum(), sums[REFRAW_M1 + m].sum())
         est_joint[label] = [_ratio(sums[ERR_M1 + m, j], sums[REF_M1 + m, j]) for j in range(n)]
+    reaching = _ratio(sums[ERR_REACHING].sum(), sums[REF_REACHING].sum())
+    band_ratio, sup_filtered = {}, {}
+    for m, label in ((0, "mode1"), (1, "mode2")):
+        seen = counts[C_SLIDING_M1 + m] > 0
+        band_ratio[label] = sums[BAND_RATIO_M1 + m].tolist() if seen else None
+        sup_filtered[label] = sums[MAX_FILTERED_M1 + m].tolist() if seen else None
     n_switches = int(counts[C_SWITCHES])
     times = [float(x) for x in switches[: min(n_switches, switches.shape[0])]]
     return {
@@ -184,6 +216,9 @@ def summary(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: f
         "estimator_rel_error": est,
         "estimator_rel_error_raw": est_raw,
         "estimator_rel_error_per_joint": est_joint,
+        "estimator_rel_error_reaching": reaching,
         "tau_total_variation_per_s": (sums[TV_TAU] / (total * dt)).tolist(),
         "share_over_torque_limit": (sums[OVER_LIMIT] / total).tolist(),
+        "sigma_band_ratio": band_ratio,
+        "sup_abs_filtered_h": sup_filtered,
     }

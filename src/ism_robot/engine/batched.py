@@ -23,7 +23,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from ..metrics import late_from, settle_samples
+from ..checks import run_bounds
+from ..metrics import settle_samples
 from . import accumulate
 from ..reference import ProfileBatch
 from .chain import compile_model, rnea
@@ -36,8 +37,9 @@ KP1, KP2, KD1, KD2, M1, M2, A1, A2, VS = range(9)
 SW0 = 9  # the 7 switching parameters follow
 NP = SW0 + 7
 # Per-joint parameters per scenario: rows of ``PJ`` (B, NPJ, n).
-J_K1, J_K2, J_KR, J_TPV, J_FVH, J_FSH, J_G2H, J_LIMIT, J_FV, J_FS = range(10)
-NPJ = 10
+# J_LIMIT .. J_BAND2 are the metrics' ``bounds`` (accumulate.B_LIMIT ..), in that order.
+J_K1, J_K2, J_KR, J_TPV, J_FVH, J_FSH, J_G2H, J_LIMIT, J_BAND1, J_BAND2, J_FV, J_FS = range(12)
+NPJ = 12
 # Vector outputs per sample: rows of ``OUT`` (slots, B, NOUT, n); O_E is the tracking error.
 O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIG, O_HHAT, O_HTRUE, O_E = range(9)
 NOUT = 9
@@ -49,7 +51,7 @@ NWK = 14
 
 
 @numba.njit(cache=True, inline="always")
-def _advance(b, k, dt, ddqr, late, P, PJ, SETTLE, WK, MODE, OUT, FLAG, slot, sums, counts, switches):
+def _advance(b, k, dt, ddqr, STARTS, P, PJ, SETTLE, WK, MODE, OUT, FLAG, slot, sums, counts, switches):
     """Scenario ``b`` after the plant's ABA of sample ``k`` (outputs in ``OUT[slot]``): the true
     perturbation, semi-implicit Euler over the hold interval, and the sample folded into the
     scenario's metrics."""
@@ -64,7 +66,7 @@ def _advance(b, k, dt, ddqr, late, P, PJ, SETTLE, WK, MODE, OUT, FLAG, slot, sum
         WK[W_Q, b, j] = WK[W_Q, b, j] + dt * WK[W_DQ, b, j]
     FLAG[slot, b] = 1 if mode == 1 else -1
     o = OUT[slot, b]
-    accumulate.fold(k, dt, late, P[b, A1:A2 + 1], SETTLE[b], PJ[b, J_LIMIT], mode, o[O_E], o[O_TAU], o[O_HTRUE],
+    accumulate.fold(k, dt, STARTS[b], P[b, A1:A2 + 1], SETTLE[b], PJ[b, J_LIMIT:J_BAND2 + 1], mode, o[O_E], o[O_TAU], o[O_HTRUE],
                     o[O_HHAT], o[O_SIG], sums[b], counts[b], switches[b])
 
 
@@ -84,7 +86,7 @@ def _finish_torque(b, PJ, WK, OUT, slot):
 
 
 @numba.njit(cache=True, parallel=True)
-def _control(kind, own_rnea, k, c, slot, prev, dt, late, NOISE, REF, RIDX, P, PJ, SETTLE, ISM, SW, WK, MODE, OUT, PSW,
+def _control(kind, own_rnea, k, c, slot, prev, dt, STARTS, NOISE, REF, RIDX, P, PJ, SETTLE, ISM, SW, WK, MODE, OUT, PSW,
              FLAG, E, W, sums, counts, switches, c_parent, c_rot, c_trans, c_axis, c_mass, c_com, c_inertia, c_arm,
              c_grav):
     """Sample ``k`` (``c`` in the chunk, outputs in ``OUT[slot]``) for every scenario: the
@@ -98,7 +100,7 @@ def _control(kind, own_rnea, k, c, slot, prev, dt, late, NOISE, REF, RIDX, P, PJ
     for b in numba.prange(B):
         rb = RIDX[b]
         if c > 0:
-            _advance(b, k - 1, dt, REF[2, c - 1, rb], late, P, PJ, SETTLE, WK, MODE, OUT, FLAG, prev, sums, counts,
+            _advance(b, k - 1, dt, REF[2, c - 1, rb], STARTS, P, PJ, SETTLE, WK, MODE, OUT, FLAG, prev, sums, counts,
                      switches)
         vs = P[b, VS]
         for j in range(n):
@@ -214,10 +216,10 @@ def _torque(PJ, WK, MODE, OUT, slot):
 
 
 @numba.njit(cache=True, parallel=True)
-def _integrate(k, c, slot, dt, late, REF, RIDX, P, PJ, SETTLE, WK, MODE, OUT, FLAG, sums, counts, switches):
+def _integrate(k, c, slot, dt, STARTS, REF, RIDX, P, PJ, SETTLE, WK, MODE, OUT, FLAG, sums, counts, switches):
     """The last sample of a chunk: what the next :func:`_control` would do first."""
     for b in numba.prange(WK.shape[1]):
-        _advance(b, k, dt, REF[2, c, RIDX[b]], late, P, PJ, SETTLE, WK, MODE, OUT, FLAG, slot, sums, counts, switches)
+        _advance(b, k, dt, REF[2, c, RIDX[b]], STARTS, P, PJ, SETTLE, WK, MODE, OUT, FLAG, slot, sums, counts, switches)
 
 
 def _inverse_dynamics_in_mode2(threads, pool, in_mode2, MODE, WK, views):
@@ -365,7 +367,9 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     mu = [(s.scenario.mode1.mu_s, s.scenario.mode2.mu_s) for s in setups]
     settle = np.array([[settle_samples(m1, dt), settle_samples(m2, dt)] for m1, m2 in mu], dtype=np.int64)
     sums, counts, switches = accumulate.new_state(B, n)
-    late = late_from(np.arange(N) * dt)
+    STARTS = np.empty((B, 2), dtype=np.int64)
+    for b, setup in enumerate(setups):
+        STARTS[b], PJ[b, J_LIMIT:J_BAND2 + 1] = run_bounds(setup, PJ[b, J_LIMIT])
     series = [{} for _ in range(B)] if full else None
     if full:
         for rec in series:
@@ -386,13 +390,13 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
             _fill_noise(executor, threads, sensors, count, NOISE)
             for c in range(count):
                 slot, prev = slot_of(c), slot_of(c - 1)
-                waiting = _control(kind, own_rnea, start + c, c, slot, prev, dt, late, NOISE, REF, ridx, P, PJ, settle,
+                waiting = _control(kind, own_rnea, start + c, c, slot, prev, dt, STARTS, NOISE, REF, ridx, P, PJ, settle,
                                    ISM, SW, WK, MODE, OUT, PSW, FLAG, E, W, sums, counts, switches, *ctrl_chain)
                 if waiting:
                     _inverse_dynamics_in_mode2(threads, ctrl_pool, waiting, MODE, WK, rnea_views)
                     _torque(PJ, WK, MODE, OUT, slot)
                 pin.abaInParallel(threads, plant_pool, *aba_views)
-            _integrate(stop - 1, count - 1, slot_of(count - 1), dt, late, REF, ridx, P, PJ, settle, WK, MODE, OUT, FLAG,
+            _integrate(stop - 1, count - 1, slot_of(count - 1), dt, STARTS, REF, ridx, P, PJ, settle, WK, MODE, OUT, FLAG,
                        sums, counts, switches)
             finite = np.all(np.isfinite(WK[W_Q:W_DQ + 1]), axis=(0, 2))  # per scenario
             if not finite.all():

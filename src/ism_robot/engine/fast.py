@@ -175,7 +175,8 @@ def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = 20_000)
     FastPathUnavailable
         For a strategy the kernel does not implement.
     """
-    from ..metrics import late_from, settle_samples
+    from ..checks import run_bounds
+    from ..metrics import settle_samples
     from . import accumulate
 
     scenario = setup.scenario
@@ -186,12 +187,12 @@ def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = 20_000)
     p = plan(setup, strategy)
     alpha = p.params[4][None, :]
     settle = np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]], dtype=np.int64)
-    limit = setup.robot.torque_limit.astype(float)[None, :]
-    late = late_from(np.arange(min(setup.n_steps, int(np.ceil(0.02 / dt)) + 2)) * dt)
+    starts, bounds = run_bounds(setup, setup.robot.torque_limit.astype(float))
+    starts, bounds = starts[None], bounds[None]
     sums, counts, switches = accumulate.new_state(1, n)
 
     def fold(start, views, q_ref):
-        accumulate.update(start, dt, late, alpha, settle, limit, (q_ref - views["q"])[:, None],
+        accumulate.update(start, dt, starts, alpha, settle, bounds, (q_ref - views["q"])[:, None],
                           views["tau"][:, None], views["h_true"][:, None], views["h_hat"][:, None],
                           views["Sigma"][:, None], views["mode_flag"][:, None], sums, counts, switches)
 
