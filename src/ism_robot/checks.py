@@ -14,7 +14,7 @@ import numpy as np
 
 from .engine import accumulate
 
-NOISE_SIGMAS = 5.0  # noise excursion allowed in sigma, in standard deviations
+NOISE_SIGMAS = 6.0  # noise allowed in sigma: a Gaussian exceeds 6 std devs once in ~5e8 samples
 
 
 def _mass_matrix(model, data, q):

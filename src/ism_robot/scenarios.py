@@ -1,6 +1,8 @@
 """Named scenarios (``ism-robot compare --scenario NAME``) and scenarios for any robot.
 
-- ``paper``: Section V of the paper on the SMART3-S2 (the default scenario).
+- ``paper``: Section V of the paper on the SMART3-S2 (the default scenario), its model as
+  printed (viscous friction only) and Table I's gains.
+- ``paper_coulomb``: the same with the identified Coulomb friction, a robustness case.
 
 The other three keep the paper's PD gains, mu and thresholds, with the ISM gains K designed for
 their motion (:func:`with_designed_gains`: K > sup|h| along the reference, 30 % margin), since
@@ -51,6 +53,28 @@ def paper() -> Scenario:
     return Scenario()
 
 
+def paper_coulomb(substeps: int = 16) -> Scenario:
+    """The paper's scenario with the identified Coulomb friction in the plant and in n-hat (a
+    robustness case: the paper leaves static friction out). Joint 3's motor-side Coulomb
+    perturbation Kr3 Fs3 / B-bar3 ~ 1000 rad/s^2 exceeds Table I's K3 = 500, so the ISM gains
+    are raised to K > sup|h| (1000, 650, 1000 in Mode 1; 2, 2, 3 in Mode 2), and the plant is
+    integrated in ``substeps`` per sample: the friction is stiff near rest
+    (T Fs3 / v_s (B^-1)33 ~ 1.5 at one step). Measured on Sw's Mode-1 estimator error: 1.2 %
+    at 1 substep (a numerical artefact), 6.9 % at 4, 5.7 % at 8, 5.2 % at 16 (Dec: 1.0, 4.4,
+    3.6, 3.3 %); 16 is the default. The other settings are the ones this case was
+    first run with (before the fit to Table II): 5 % friction mismatch, sigma_q = 1e-6 rad,
+    sigma_dq = 1e-5 rad/s, mu = 10 ms, a 50 ms dwell and no index window."""
+    return config.from_dict({
+        "name": "paper_coulomb",
+        "plant": {"coulomb_friction": True, "substeps": substeps},
+        "noise": {"q_std": 1e-6, "dq_std": 1e-5},
+        "mismatch": {"friction_scale": 0.95},
+        "mode1": {"K": [1000.0, 650.0, 1000.0], "mu_s": 0.01},
+        "mode2": {"K": [2.0, 2.0, 3.0], "mu_s": 0.01},
+        "switching": {"dwell_s": 0.05, "window_s": 0.0},
+    })
+
+
 def fast(speed_factor: float = 3.0) -> Scenario:
     """The paper's motion ``speed_factor`` times faster; horizon shortened to match."""
     base = with_speed_factor(Scenario(), speed_factor)
@@ -90,7 +114,7 @@ def pick_and_place(cycles: int = 2) -> Scenario:
     }))
 
 
-LIBRARY = {"paper": paper, "fast": fast, "payload_step": payload_step, "pick_and_place": pick_and_place}
+LIBRARY = {"paper": paper, "paper_coulomb": paper_coulomb, "fast": fast, "payload_step": payload_step, "pick_and_place": pick_and_place}
 
 
 def named(name: str) -> Scenario:
