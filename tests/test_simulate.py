@@ -143,11 +143,13 @@ def test_switched_scheme_on_the_full_paper_scenario():
     assert np.all(e_final < 1e-3)
 
 
-def test_paper_mode1_gain_loses_sliding_on_joint3():
-    """Why the default K3 of Mode 1 is not Table I's 500: joint 3's h_dec reaches ~750."""
-    from ism_robot import config, paper
+def test_with_coulomb_friction_table_i_mode1_gain_loses_sliding_on_joint3():
+    """Why paper_coulomb raises Mode 1's K3 above Table I's 500: with the identified Coulomb
+    friction joint 3's h_dec reaches ~1000 rad/s^2 (Kr3 Fs3 / B-bar3) while it moves."""
+    from ism_robot import config, paper, scenarios
 
-    scenario = config.from_dict({"horizon_s": 1.5, "mode1": {"K": paper.TABLE_I_K["mode1"]}})
+    base = scenarios.paper_coulomb(substeps=4)
+    scenario = config.from_dict({"horizon_s": 1.5, "mode1": {"K": paper.TABLE_I_K["mode1"]}}, base=base)
     r = simulate(build(scenario), "dec")
     late = r["t"] >= 0.5
     bound = sliding_band(r, scenario, late)

@@ -1,0 +1,81 @@
+"""Checks: the discrete sliding band, toggling, the warnings, and the paper's scenario as printed."""
+
+import numpy as np
+import pytest
+
+from ism_robot import Scenario, build, config, paper, simulate, summarize
+from ism_robot.checks import assess, inadmissible, sliding_band, toggles
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """Dec and Cen over the paper's full 10 s (fast engine)."""
+    setup = build(Scenario())
+    return setup, {name: simulate(setup, name, engine="fast") for name in ("dec", "cen")}
+
+
+def test_the_paper_scenario_is_the_model_as_printed():
+    setup = build(Scenario())
+    assert list(setup.scenario.mode1.K) == paper.TABLE_I_K["mode1"]
+    assert list(setup.scenario.mode2.K) == paper.TABLE_I_K["mode2"]
+    assert setup.scenario.switching.t_max == paper.SECTION_V["t_max"]
+    assert setup.scenario.switching.a_min == paper.SECTION_V["a_min"]
+    # eq. (2)-(3): viscous friction only, in the plant and in n-hat; Fs stays in the robot data.
+    np.testing.assert_array_equal(setup.robot.coulomb_friction, 0.0)
+    np.testing.assert_array_equal(setup.controller_coulomb_friction, 0.0)
+    assert np.all(setup.robot.viscous_friction > 0)
+    coulomb = build(config.from_dict({"plant": {"coulomb_friction": True}}))
+    np.testing.assert_allclose(coulomb.robot.coulomb_friction, [66.3430, 14.7050, 8.2911])
+
+
+def test_nominal_inertia_comes_from_the_controller_model():
+    plain = build(Scenario())
+    heavier = build(config.from_dict({"mismatch": {"mass_scale": 1.2}}))
+    assert not np.allclose(heavier.nominal_inertia, plain.nominal_inertia)
+    np.testing.assert_allclose(plain.nominal_inertia, plain.robot.mean_inertia_diagonal())
+
+
+def test_dec_and_cen_keep_the_sliding_band_after_the_reaching_phase_with_table_i_gains(paper_runs):
+    setup, runs = paper_runs
+    band = setup.sliding_band
+    late = runs["dec"]["t"] >= setup.scenario.checks.reaching_s
+    for name, row in (("dec", 0), ("cen", 1)):
+        r = runs[name]
+        assert np.all(np.abs(r["Sigma"][late]) <= band[row]), name
+        m = summarize(r)
+        checks = assess(m, r.scenario, label=name)
+        assert checks["warnings"] == [] and not inadmissible(m, checks)
+    # The band is tight enough to see a loss: the reaching phase itself is far outside it.
+    early = ~late
+    assert np.max(np.abs(runs["dec"]["Sigma"][early]) / band[0]) > 50
+
+
+def test_a_lost_sliding_mode_is_reported_by_joint_and_mode():
+    scenario = config.from_dict({"horizon_s": 1.0, "mode1": {"K": [1000.0, 500.0, 50.0]}})
+    r = simulate(build(scenario), "dec", engine="fast")
+    m = summarize(r)
+    checks = assess(m, r.scenario, label="Dec")
+    assert checks["sliding_kept"]["mode1"] == [True, True, False]
+    assert any("Mode 1 on joint 3" in w for w in checks["warnings"])
+    assert checks["gain_ok"]["mode1"][2] is False
+    assert "sliding lost in mode1 on joint(s) [3]" in inadmissible(m, checks)[0]
+
+
+def test_toggles_count_switches_a_dwell_apart():
+    assert toggles([0.05, 5.0], 0.05, 5e-5) == 0
+    assert toggles([0.05, 0.10005, 0.15, 3.0], 0.05, 5e-5) == 2
+    assert toggles([], 0.05, 5e-5) == 0
+
+
+def test_the_switched_run_on_the_paper_scenario_switches_a_few_times_without_toggling():
+    r = simulate(Scenario(), "sw", engine="fast")
+    m = summarize(r)
+    checks = assess(m, r.scenario)
+    assert 2 <= m["n_switches"] <= 4 and checks["toggles"] == 0
+    assert checks["warnings"] == []
+
+
+def test_band_rows_are_in_each_modes_units():
+    band = sliding_band(build(Scenario()))
+    assert band.shape == (2, 3)
+    assert np.all(band[0] > 100 * band[1])  # Mode 1 is motor side, K in the hundreds
