@@ -181,12 +181,15 @@ class Scenario:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
-    # Section V's PD gains and Table I's ISM gains, as printed; mu fitted to Table II.
+    # Section V's PD gains and Table I's ISM gains, as printed; mu fitted to Table II. The
+    # boundary layers (law = "boundary_layer") are wider than the measurement noise in sigma
+    # (6 std devs: 0.75 motor side on joint 1, 3.6e-3 joint side) over 1 - sup|h| / K: inside the
+    # layer |Sigma| settles at width |h| / K, and noise adds to it directly.
     mode1: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 500.0, 500.0), mu_s=0.022, boundary_width=0.2)
+        default_factory=lambda: IsmConfig(kp=2.5e4, kd=5e3, K=(1000.0, 500.0, 500.0), mu_s=0.022, boundary_width=1.0)
     )
     mode2: IsmConfig = field(
-        default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.0075, boundary_width=1e-3)
+        default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.0075, boundary_width=0.02)
     )
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
     saturation: SaturationConfig = field(default_factory=SaturationConfig)
