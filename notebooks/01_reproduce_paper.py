@@ -51,10 +51,16 @@ print(format_comparison(report))
 #   rest: the paper's smaller values cannot hold the identified arm against gravity.
 # - **e_RMS** of joint 1 is the initial error decaying at the nominal PD's slow pole; same order
 #   and ranking as the paper (Dec < Sw < Cen).
-# - Our defaults deviate from Table I where the identified model breaks the existence condition
-#   K > sup|h| (Mode 1 joint 3: 500 → 1000; joint 2: 500 → 650; Mode 2 joint 3: 2 → 3), and the
-#   Mode-1 switching index discounts the static gravity load, without which the rule toggles
-#   every dwell period (see notebook 02). The README's deviation table gives every value.
+# - The scenario is the paper's model as printed: viscous friction only (its Section II leaves
+#   static friction out), Table I's gains exactly. The unpublished settings (noise, friction
+#   mismatch, μ, dwell, index window) are fitted to Table II by the campaign
+#   `examples/fit_table_ii.toml`; `compare` prints every entry's ratio to the paper's, and the
+#   reason computed from the run for each entry beyond 3x. The Mode-1 switching index discounts
+#   the static gravity load, without which the rule toggles every dwell period (notebook 02).
+# - Sw's first switch, at the end of the dwell, is the initial-error transient (the reaching
+#   phase: the estimate is saturated near ±K and reads far from the true h), not a measured
+#   demand; the return to Mode 1 comes when joint 3 has arrived. The README's deviation table
+#   gives every value and its source.
 
 # %%
 summary = {label: report["strategies"][label] for label in results}

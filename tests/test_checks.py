@@ -78,4 +78,4 @@ def test_the_switched_run_on_the_paper_scenario_switches_a_few_times_without_tog
 def test_band_rows_are_in_each_modes_units():
     band = sliding_band(build(Scenario()))
     assert band.shape == (2, 3)
-    assert np.all(band[0] > 100 * band[1])  # Mode 1 is motor side, K in the hundreds
+    assert np.all(band[0] > 10 * band[1])  # Mode 1 is motor side (x Kr), K in the hundreds
