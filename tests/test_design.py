@@ -24,8 +24,13 @@ def test_mode2_bound_is_the_paper_formula(short_setup):
 
 
 def test_bounds_agree_with_the_simulated_perturbation_while_tracking(short_scenario):
-    """During the cruise the loops track closely, so the filtered true h of a run is the bound's h."""
-    setup = build(short_scenario.replace(horizon_s=2.0))
+    """During the cruise the loops track closely, so the filtered true h of a run is the bound's h.
+    With the generic settings: the closed forms leave the noise out, and with the paper fit's 47 %
+    friction error Cen's joint 1, still 0.02 rad off at 1.2 s, feels it at its own velocity."""
+    from ism_robot import config
+    from ism_robot.scenarios import GENERIC_SETTINGS
+
+    setup = build(config.from_dict({"horizon_s": 2.0, **GENERIC_SETTINGS}, base=short_scenario))
     along = perturbation_along_reference(setup, samples=2001)
     for name, mode in (("cen", "mode2"), ("dec", "mode1")):
         r = simulate(setup, name)
@@ -35,11 +40,12 @@ def test_bounds_agree_with_the_simulated_perturbation_while_tracking(short_scena
             np.testing.assert_allclose(filtered[k_run], along[mode][k_ref], rtol=0.05, atol=0.02 * np.max(np.abs(along[mode])))
 
 
-def test_default_gains_satisfy_the_existence_condition_and_table_i_does_not(short_setup):
-    from ism_robot import config, paper
+def test_table_i_satisfies_the_existence_condition_without_coulomb_friction_and_not_with_it():
+    from ism_robot import config, paper, scenarios
 
-    check = gain_check(build(config.from_dict({})))
+    check = gain_check(build(config.from_dict({})))  # the paper's model as printed, Table I's K
     assert all(check["mode1"]["ok"]) and all(check["mode2"]["ok"])
-    literal = gain_check(build(config.from_dict({"mode1": {"K": paper.TABLE_I_K["mode1"]}, "mode2": {"K": paper.TABLE_I_K["mode2"]}})))
-    assert literal["mode1"]["ok"] == [True, True, False]
-    assert literal["mode2"]["ok"] == [True, True, False]
+    table_i = {"mode1": {"K": paper.TABLE_I_K["mode1"]}, "mode2": {"K": paper.TABLE_I_K["mode2"]}}
+    coulomb = gain_check(build(config.from_dict(table_i, base=scenarios.paper_coulomb())))
+    assert coulomb["mode1"]["ok"] == [True, True, False]  # Kr3 Fs3 / B-bar3 ~ 1000 > 500
+    assert all(gain_check(build(scenarios.paper_coulomb()))["mode1"]["ok"])

@@ -47,7 +47,9 @@ def test_centralized_slides_from_t0_and_tracks(short_runs, short_scenario):
     # K > |h| holds all along in Mode 2: Sigma stays within the discrete sliding band.
     everywhere = slice(None)
     assert np.all(np.abs(r["Sigma"]) <= sliding_band(r, short_scenario, everywhere))
-    assert np.max(np.abs(r["Sigma"])) < 1e-3
+    # Small: 1e-3 plus what the measurement noise puts into sigma directly (6 std devs).
+    noise = 6 * np.hypot(short_scenario.mode2.m * short_scenario.noise.q_std, short_scenario.noise.dq_std)
+    assert np.max(np.abs(r["Sigma"])) < 1e-3 + noise
     e = np.abs(r["e"][:, 0])
     assert e[-1] < 0.75 * e[0]  # the initial error pi/15 decays at the nominal PD's rate
     m = summarize(r)

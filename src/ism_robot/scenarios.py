@@ -65,10 +65,9 @@ def paper_coulomb(substeps: int = 16) -> Scenario:
     first run with (before the fit to Table II): 5 % friction mismatch, sigma_q = 1e-6 rad,
     sigma_dq = 1e-5 rad/s, mu = 10 ms, a 50 ms dwell and no index window."""
     return config.from_dict({
+        **GENERIC_SETTINGS,
         "name": "paper_coulomb",
         "plant": {"coulomb_friction": True, "substeps": substeps},
-        "noise": {"q_std": 1e-6, "dq_std": 1e-5},
-        "mismatch": {"friction_scale": 0.95},
         "mode1": {"K": [1000.0, 650.0, 1000.0], "mu_s": 0.01},
         "mode2": {"K": [2.0, 2.0, 3.0], "mu_s": 0.01},
         "switching": {"dwell_s": 0.05, "window_s": 0.0},
@@ -114,6 +113,13 @@ def pick_and_place(cycles: int = 2) -> Scenario:
     }))
 
 
+# What a scenario of another robot gets where the paper scenario has values fitted to Table II.
+GENERIC_SETTINGS = {
+    "noise": {"q_std": 1e-6, "dq_std": 1e-5},
+    "mismatch": {"friction_scale": 0.95},
+    "switching": {"window_s": 0.0},
+}
+
 LIBRARY = {"paper": paper, "paper_coulomb": paper_coulomb, "fast": fast, "payload_step": payload_step, "pick_and_place": pick_and_place}
 
 
@@ -155,6 +161,9 @@ def for_robot(robot_name: str, *, move_rad: float = 0.4, duration_s: float = 2.0
     initial[0] += 0.02
     base = config.from_dict({
         "name": f"{robot_name}_move",
+        # Generic settings, not the paper scenario's fit to its Table II: encoder-like noise,
+        # a 5 % friction error in the controller model, an instantaneous index.
+        **GENERIC_SETTINGS,
         "horizon_s": duration_s + 1.0,
         "robot": {"urdf": robot_name},
         "initial": {"q": initial.tolist(), "dq": [0.0] * n},
