@@ -1,4 +1,4 @@
-"""Command line of ism_robot: compare, run, replay, figures, sweep, bench, design, scenario, strategies.
+"""Command line of ism_robot: compare, reproduce, run, replay, figures, sweep, bench, design, scenario, strategies.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
 culprit; nothing is written).
@@ -115,6 +115,30 @@ def cmd_run(args) -> int:
     print(f"{result.strategy}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
           f"switches {summary['switch_times_s']}")
     print(f"wrote {out}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .comparison import PAPER_SCENARIOS
+    from .report import write_report
+
+    scenario = _scenario_from_args(args)
+    if scenario.name not in PAPER_SCENARIOS:
+        raise InputError(f"reproduce compares with the paper's Table II: use a paper scenario "
+                         f"({', '.join(PAPER_SCENARIOS)}), not '{scenario.name}'")
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"report folder exists and is not empty: {out}")
+    if not out.parent.is_dir():
+        raise InputError(f"output folder's parent does not exist: {out.parent}")
+    report = run_comparison(scenario, ("sw", "dec", "cen"), observers=[TqdmProgress(enabled=not args.no_progress)],
+                            keep_results=True, engine=args.engine)
+    results = report.pop("results")
+    page = write_report(report, results, scenario, out)
+    counts = report["table_ii_counts"]
+    print(f"Table II: {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x; "
+          f"distance {report['table_ii_distance']:.3f}")
+    print(f"wrote {page} (self-contained), {out / 'report.md'} and {out / 'report.json'}")
     return 0
 
 
@@ -273,7 +297,10 @@ def cmd_strategies(args) -> int:
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="scenario file (keys it omits keep the paper's values)")
-    p.add_argument("--scenario", metavar="NAME", help="a named scenario: paper, fast (fast:K), payload_step")
+    from .scenarios import LIBRARY
+
+    p.add_argument("--scenario", metavar="NAME", help=f"a named scenario: {', '.join(LIBRARY)} (fast:K for K times "
+                                                      "faster)")
     p.add_argument("--robot", metavar="NAME", help="a move of another robot (ur5, panda, double_pendulum) with "
                                                    "designed gains")
     p.add_argument("--horizon", type=float, metavar="S", help="override horizon_s")
@@ -294,6 +321,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
     p.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("reproduce", help="the reproduction report: one self-contained HTML page (and Markdown) "
+                                         "with settings and sources, Table II entry by entry, figures, replay")
+    _add_scenario_options(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to create (must not exist or be empty)")
+    p.set_defaults(func=cmd_reproduce, engine="fast")
 
     p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
     _add_scenario_options(p)

@@ -1,0 +1,76 @@
+"""The reproduction report through the console script, and opened in headless Chromium."""
+
+import json
+
+import pytest
+
+from ism_robot import Scenario
+from ism_robot.report import SOURCES, settings
+
+from .test_cli import cli
+from .viz.test_replay import browser
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "report"
+    proc = cli("reproduce", "--out", str(out), "--horizon", "1", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert "entries within 2x" in proc.stdout
+    return out
+
+
+def test_every_setting_has_a_source_and_fitted_ones_say_so():
+    rows = {r["key"]: r for r in settings(Scenario())}
+    assert set(rows) == set(SOURCES)
+    assert rows["noise.dq_std"]["source"] == "fitted to Table II"
+    assert rows["mode1.K"]["source"] == "paper" and rows["mode1.K"]["value"] == [1000.0, 500.0, 500.0]
+    changed = {r["key"]: r for r in settings(Scenario().replace(seed=3))}
+    assert changed["seed"]["source"] == "this scenario"
+
+
+def test_report_folder_holds_the_page_its_markdown_twin_and_the_numbers(report_dir):
+    names = {p.name for p in report_dir.iterdir()}
+    assert {"report.html", "report.md", "report.json", "replay.html", "images"} <= names
+    md = (report_dir / "report.md").read_text()
+    assert "Table II entry by entry" in md and "fitted to Table II" in md and "images/fig2_overview.png" in md
+    for stem in ("fig2_overview", "fig3_sliding", "fig4_joints", "estimator", "comparison"):
+        assert (report_dir / "images" / f"{stem}.png").stat().st_size > 10_000
+    numbers = json.loads((report_dir / "report.json").read_text())
+    assert len(numbers["table_ii_entries"]) == 30 and numbers["horizon_s"] == 1.0
+    page = (report_dir / "report.html").read_text()
+    assert "http://" not in page.split("<iframe")[0] and "https://" not in page.split("<iframe")[0]
+
+
+def test_bad_report_requests_are_refused_before_any_work(tmp_path, report_dir):
+    proc = cli("reproduce", "--out", str(report_dir))  # exists, not empty
+    assert proc.returncode == 2 and "not empty" in proc.stderr and "Traceback" not in proc.stderr
+    proc = cli("reproduce", "--scenario", "pick_and_place", "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "paper scenario" in proc.stderr
+    assert not (tmp_path / "r").exists()
+
+
+@browser
+def test_report_opens_without_a_server_with_its_table_images_and_replay(report_dir):
+    from playwright.sync_api import sync_playwright
+
+    from ism_robot.viz.browser import CHROMIUM_ARGS, chromium_path
+
+    with sync_playwright() as pw:
+        chromium = pw.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = chromium.new_page(viewport={"width": 1200, "height": 900})
+            requests = []
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto((report_dir / "report.html").resolve().as_uri(), wait_until="load", timeout=60_000)
+            assert page.evaluate("document.querySelectorAll('#table-ii tbody tr').length") == 30
+            assert page.evaluate("document.querySelectorAll('#settings tbody tr').length") == len(SOURCES)
+            widths = page.evaluate("Array.from(document.querySelectorAll('img.figure')).map(i => i.naturalWidth)")
+            assert len(widths) == 5 and min(widths) > 300  # every figure decoded
+            replay = next(f for f in page.frames if f is not page.main_frame)
+            replay.wait_for_function("window.ismReplayReady === true", timeout=60_000)
+            assert replay.evaluate("document.querySelectorAll('canvas').length") >= 1
+            # Nothing fetched from a network: the page, its data URIs and the srcdoc only.
+            assert all(u.startswith(("file:", "data:", "about:")) for u in requests), requests
+        finally:
+            chromium.close()
