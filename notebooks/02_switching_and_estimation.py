@@ -45,8 +45,8 @@ def describe(label: str, metrics: dict) -> None:
 # %% [markdown]
 # ## The index: the paper's plain RMS against the gravity-discounted one
 #
-# With the paper's plain RMS of ĥ_dec, gravity keeps the Mode-1 index at 360-510 even at rest,
-# above T_max = 150: after each return to Mode 1 the rule fires again as soon as the dwell
+# With the paper's plain RMS of ĥ_dec, gravity keeps the Mode-1 index in the hundreds even at
+# rest (Kr B̄⁻¹ g(q) at the final pose: 209, 400, 388 rad/s², RMS 343), above T_max = 150: after each return to Mode 1 the rule fires again as soon as the dwell
 # allows, and the scheme toggles. Subtracting the static load that the model's gravity
 # explains, Kr B̄⁻¹ ĝ(q), leaves what moving asks of the loop.
 
@@ -57,9 +57,9 @@ describe("paper's plain RMS", switched({"switching": {"mode1_index": "rms"}}))
 # %% [markdown]
 # ## Thresholds
 #
-# In Mode 2 the index is about 1 while joint 3 moves, 0.07 once it has stopped and joints 1-2
-# still move, and about 0.01 at rest: A_min decides *when* the scheme returns to Mode 1. T_max
-# decides whether the cruise of joints 1-2 (index 100-130 in Mode 1) counts as demanding.
+# In Mode 2 the index is 0.65-0.99 while joint 3 moves and falls to 0.08 as it stops: A_min
+# decides *when* the scheme returns to Mode 1. T_max decides whether the cruise of joints 1-2
+# (index 16-41 in Mode 1, gravity discounted) counts as demanding.
 
 # %%
 for a_min in (0.03, 0.08, 0.3):
