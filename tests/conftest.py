@@ -2,7 +2,7 @@
 
 import pytest
 
-from ism_robot import Scenario, build, config, load_robot
+from ism_robot import build, config, load_robot
 
 
 @pytest.fixture(scope="session")

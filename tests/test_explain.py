@@ -44,7 +44,7 @@ def test_gravity_makes_up_most_of_h_dec(runs):
 
 def test_the_mismatch_along_the_reference_does_not_exceed_the_runs_h_cen(runs):
     setup, _, metrics = runs
-    ratio = explain.h_cen_along_reference(setup) / column(metrics["cen"], "h_cen_rms")
+    ratio = explain.h_cen_along_reference(explain.along_reference(setup)) / column(metrics["cen"], "h_cen_rms")
     assert np.all(ratio < 1.1) and np.any(ratio > 0.8)
 
 
@@ -59,7 +59,8 @@ def test_initial_error_decay_is_joint_1s_e_rms(runs):
 
 def test_tracking_torque_is_below_what_the_centralized_loop_spends(runs):
     setup, _, metrics = runs
-    assert np.all(explain.tracking_torque(setup) <= column(metrics["cen"], "tau_rms_after_10ms"))
+    needed = explain.tracking_torque(setup, explain.along_reference(setup))
+    assert np.all(needed <= column(metrics["cen"], "tau_rms_after_10ms"))
 
 
 def test_compare_names_a_reason_for_every_entry_beyond_3x():

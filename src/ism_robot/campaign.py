@@ -359,7 +359,7 @@ def rank_against_table_ii(table, campaign: Campaign):
     from . import fit
     from .comparison import labels
 
-    names = [k for k in campaign.parameter_names]
+    names = list(campaign.parameter_names)
     by_label = labels(["sw", "dec", "cen"])
     rows = []
     groups = table.groupby(names, sort=False, dropna=False) if names else [((), table)]

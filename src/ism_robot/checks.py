@@ -17,13 +17,6 @@ from .engine import accumulate
 NOISE_SIGMAS = 6.0  # noise allowed in sigma: a Gaussian exceeds 6 std devs once in ~5e8 samples
 
 
-def _mass_matrix(model, data, q):
-    import pinocchio as pin
-
-    B = pin.crba(model, data, q)
-    return np.triu(B) + np.triu(B, 1).T
-
-
 def sliding_band(setup) -> np.ndarray:
     """The discrete sliding band of each mode, per joint, in that mode's Sigma units.
 
@@ -47,7 +40,7 @@ def sliding_band(setup) -> np.ndarray:
     numpy.ndarray
         Shape (2, n): row 0 Mode 1 (motor side), row 1 Mode 2 (joint side).
     """
-    from .design import perturbation_along_reference
+    from .design import mass_matrix, perturbation_along_reference
 
     s = setup.scenario
     plant, ctrl = setup.new_plant().model, setup.controller_model
@@ -58,9 +51,9 @@ def sliding_band(setup) -> np.ndarray:
     K1, K2 = np.asarray(s.mode1.K), np.asarray(s.mode2.K)
     reach1, reach2 = np.zeros(setup.robot.nv), np.zeros(setup.robot.nv)
     for qk in q:
-        B_inv = np.linalg.inv(_mass_matrix(plant, pdata, qk))
+        B_inv = np.linalg.inv(mass_matrix(plant, pdata, qk))
         M1 = gear[:, None] * B_inv * nominal[None, :] / gear[None, :]  # Kr B^-1 B-bar Kr^-1
-        M2 = B_inv @ _mass_matrix(ctrl, cdata, qk)
+        M2 = B_inv @ mass_matrix(ctrl, cdata, qk)
         reach1 = np.maximum(reach1, np.abs(M1) @ K1)
         reach2 = np.maximum(reach2, np.abs(M2) @ K2)
     band = np.empty((2, setup.robot.nv))

@@ -120,17 +120,13 @@ def cmd_run(args) -> int:
 
 def cmd_reproduce(args) -> int:
     from .comparison import PAPER_SCENARIOS
-    from .report import write_report
+    from .report import check_folder, write_report
 
     scenario = _scenario_from_args(args)
     if scenario.name not in PAPER_SCENARIOS:
         raise InputError(f"reproduce compares with the paper's Table II: use a paper scenario "
                          f"({', '.join(PAPER_SCENARIOS)}), not '{scenario.name}'")
-    out = Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"report folder exists and is not empty: {out}")
-    if not out.parent.is_dir():
-        raise InputError(f"output folder's parent does not exist: {out.parent}")
+    out = check_folder(args.out)  # before the runs
     report = run_comparison(scenario, ("sw", "dec", "cen"), observers=[TqdmProgress(enabled=not args.no_progress)],
                             keep_results=True, engine=args.engine)
     results = report.pop("results")

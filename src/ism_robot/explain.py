@@ -38,22 +38,25 @@ def gravity_share(setup, q: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean((setup.robot.gear_ratio / setup.nominal_inertia * g) ** 2, axis=0))
 
 
-def tracking_torque(setup) -> np.ndarray:
+def along_reference(setup) -> dict:
+    """Both modes' h along perfect tracking (:func:`ism_robot.design.perturbation_along_reference`),
+    the input of :func:`tracking_torque` and :func:`h_cen_along_reference`."""
+    from .design import perturbation_along_reference
+
+    return perturbation_along_reference(setup, samples=2000)
+
+
+def tracking_torque(setup, along: dict) -> np.ndarray:
     """RMS of the plant's inverse dynamics along the reference, shape (n,): the torque any
-    controller that tracks must supply, on average (N m)."""
-    from .design import perturbation_along_reference
-
-    h = perturbation_along_reference(setup, samples=2000)
-    return np.sqrt(np.mean((setup.nominal_inertia / setup.robot.gear_ratio * h["mode1"]) ** 2, axis=0))
+    controller that tracks must supply, on average (N m). ``along``: :func:`along_reference`;
+    h_dec there is Kr B-bar^-1 tau_ID."""
+    return np.sqrt(np.mean((setup.nominal_inertia / setup.robot.gear_ratio * along["mode1"]) ** 2, axis=0))
 
 
-def h_cen_along_reference(setup) -> np.ndarray:
+def h_cen_along_reference(along: dict) -> np.ndarray:
     """RMS of h_cen along perfect tracking of the reference, shape (n,): what the scenario's
-    model mismatch n-hat - n alone makes of it (rad/s^2)."""
-    from .design import perturbation_along_reference
-
-    h = perturbation_along_reference(setup, samples=2000)
-    return np.sqrt(np.mean(h["mode2"] ** 2, axis=0))
+    model mismatch n-hat - n alone makes of it (rad/s^2). ``along``: :func:`along_reference`."""
+    return np.sqrt(np.mean(along["mode2"] ** 2, axis=0))
 
 
 def initial_error_rms(e0: float, kp: float, kd: float, horizon_s: float) -> float:
@@ -80,7 +83,7 @@ def reasons(report: dict, setup, results: dict) -> list[dict]:
     table = entries({label: entry["joints"] for label, entry in report["strategies"].items()})
     s = setup.scenario
     amplitude = switching_amplitude(setup)
-    h_cen_ref = None
+    along = None  # computed on first need
     e0 = np.asarray(s.initial.q) - np.asarray(s.reference.q_start)
     for e in table:
         ratio = e["ratio"]
@@ -98,7 +101,8 @@ def reasons(report: dict, setup, results: dict) -> list[dict]:
                 e["reason"] = {"bound": float(amplitude[j]), "text": f"Mode 1's sign law switches +-B_j K_j / Kr_j "
                                f"= {amplitude[j]:.4g} N m at every sample, above the paper's {e['paper']:.4g}"}
             else:
-                needed = tracking_torque(setup)[j]
+                along = along or along_reference(setup)
+                needed = tracking_torque(setup, along)[j]
                 e["reason"] = {"bound": float(needed), "text": f"tracking the reference takes RMS tau_ID = {needed:.4g} "
                                f"N m (plant's inverse dynamics); ours {e['ours']:.4g}"}
         elif column == "h_dec_rms":
@@ -106,8 +110,8 @@ def reasons(report: dict, setup, results: dict) -> list[dict]:
             e["reason"] = {"bound": float(share), "text": f"gravity alone: RMS of Kr B^-1 g(q) = {share:.4g} rad/s^2 "
                            f"(the paper's {e['paper']:.4g} cannot hold the identified arm)"}
         elif column == "h_cen_rms":
-            if h_cen_ref is None:
-                h_cen_ref = h_cen_along_reference(setup)
+            along = along or along_reference(setup)
+            h_cen_ref = h_cen_along_reference(along)
             e["reason"] = {"bound": float(h_cen_ref[j]), "text": f"the model mismatch: h_cen along perfect tracking "
                            f"has RMS {h_cen_ref[j]:.3g} rad/s^2 with this mismatch (the paper's is unpublished)"}
         elif column == "e_rms":

@@ -220,6 +220,16 @@ def render_html(report: dict, scenario, images: dict[str, bytes], replay_page: s
     return "\n".join(parts)
 
 
+def check_folder(out_dir: str | os.PathLike) -> Path:
+    """The report folder: it must not exist yet, or be empty, and its parent must exist."""
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"report folder exists and is not empty: {out}")
+    if not out.parent.is_dir():
+        raise InputError(f"output folder's parent does not exist: {out.parent}")
+    return out
+
+
 def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLike) -> Path:
     """Write ``report.html``, ``report.md`` (+ ``images/``, ``replay.html``) and ``report.json``.
 
@@ -237,11 +247,7 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
     from .viz.figures import write_all
     from .viz.replay import replay_html
 
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"report folder exists and is not empty: {out}")
-    if not out.parent.is_dir():
-        raise InputError(f"output folder's parent does not exist: {out.parent}")
+    out = check_folder(out_dir)
     if "table_ii_entries" not in report:
         raise InputError("the reproduction report needs a paper scenario (Table II is for it only)")
     main = results.get("Sw") or next(iter(results.values()))
