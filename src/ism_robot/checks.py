@@ -62,7 +62,36 @@ def sliding_band(setup) -> np.ndarray:
         noise = NOISE_SIGMAS * scale * np.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
         band[row] = 2 * setup.dt * (reach + np.max(np.abs(h_mode), axis=0)) + noise
         if cfg.law == "boundary_layer":  # a continuous law inside the layer: |Sigma| settles in it
-            band[row] = np.maximum(band[row], cfg.boundary_width)
+            band[row] = np.maximum(band[row], cfg.boundary_width + noise)
+    return band
+
+
+def _mode_loops(strategy) -> dict[int, object]:
+    """Row of the band (0: Mode 1, 1: Mode 2) -> the IntegralSlidingMode a strategy runs there."""
+    from .control import MODE_DEC
+
+    strategy = getattr(strategy, "inner", strategy)  # a wrapper such as TorqueSaturation
+    loops = {}
+    for part in (getattr(strategy, "dec", None), getattr(strategy, "cen", None), strategy):
+        ism = getattr(part, "ism", None)
+        if ism is not None:
+            loops.setdefault(0 if part.mode == MODE_DEC else 1, ism)
+    return loops
+
+
+def strategy_band(setup, strategy) -> np.ndarray:
+    """:func:`sliding_band` for the laws the strategy actually runs (a registry variant swaps the
+    scenario's sign law for its own): inside a boundary layer |Sigma| settles within the layer
+    plus the noise, whatever the sign law's reach."""
+    from .control.ism import BoundaryLayerLaw
+
+    band = setup.sliding_band.copy()
+    s = setup.scenario
+    for row, ism in _mode_loops(strategy).items():
+        if isinstance(ism.law, BoundaryLayerLaw):
+            cfg, scale = (s.mode1, setup.robot.gear_ratio) if row == 0 else (s.mode2, 1.0)
+            noise = NOISE_SIGMAS * scale * np.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
+            band[row] = np.maximum(band[row], ism.law.width + noise)
     return band
 
 

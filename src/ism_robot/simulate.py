@@ -24,6 +24,7 @@ import pinocchio as pin
 from . import config as config_mod
 from .config import Scenario
 from .control import MODE_DEC, Strategy, TorqueSaturation, make
+from .checks import strategy_band
 from .errors import InputError
 from .plant import Plant, PlantState, Sensor, with_mass_scale
 from .reference import SegmentedProfile, TrapezoidalProfile
@@ -266,7 +267,7 @@ def simulate(
         "nominal_inertia": setup.nominal_inertia.tolist(),
         "gear_ratio": setup.robot.gear_ratio.tolist(),
         "torque_limit": setup.robot.torque_limit.tolist(),
-        "sliding_band": setup.sliding_band.tolist(),
+        "sliding_band": strategy_band(setup, ctrl).tolist(),
     }
     if note:
         facts["engine_note"] = note
