@@ -79,3 +79,20 @@ def test_band_rows_are_in_each_modes_units():
     band = sliding_band(build(Scenario()))
     assert band.shape == (2, 3)
     assert np.all(band[0] > 10 * band[1])  # Mode 1 is motor side (x Kr), K in the hundreds
+
+
+def test_run_and_compare_warn_through_the_console_script(tmp_path):
+    from .test_cli import cli
+
+    scenario = tmp_path / "low_k.toml"
+    scenario.write_text("[mode1]\nK = [1000.0, 500.0, 50.0]\n")
+    proc = cli("run", "--strategy", "dec", "--engine", "fast", "--horizon", "1", "--config", str(scenario),
+               "--out", str(tmp_path / "dec.npz"), "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: dec: sliding lost in Mode 1 on joint 3" in proc.stdout
+    assert "warning: dec: K <= sup|h| in Mode 1 on joint 3" in proc.stdout
+    proc = cli("compare", "--engine", "fast", "--horizon", "1", "--strategies", "dec", "--config", str(scenario),
+               "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: Dec: sliding lost in Mode 1 on joint 3" in proc.stdout
+    assert "RMS values over different horizons" in proc.stdout  # 1 s beside the paper's 10 s, said

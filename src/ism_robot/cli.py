@@ -16,6 +16,7 @@ from ._io import atomic_open
 from .config import Scenario
 from .control import available, strategy_class
 from .errors import InputError
+from .checks import assess
 from .comparison import format_comparison, labels, run_comparison
 from .metrics import summarize
 from .simulate import SimulationError, build, simulate
@@ -112,8 +113,12 @@ def cmd_run(args) -> int:
                       engine=args.engine)
     result.save(out)
     summary = summarize(result)
+    times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])
+    more = f", ... ({summary['n_switches']} in all)" if summary["n_switches"] > 10 else ""
     print(f"{result.strategy}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
-          f"switches {summary['switch_times_s']}")
+          f"{summary['n_switches']} switch(es) at [{times or 'none'}{more}] s")
+    for warning in assess(summary, result.scenario, label=result.strategy)["warnings"]:
+        print(f"warning: {warning}")
     print(f"wrote {out}")
     return 0
 
