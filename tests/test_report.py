@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from ism_robot import Scenario
-from ism_robot.report import SOURCES, settings
+from ism_robot import Scenario, build
+from ism_robot.report import MODEL, SOURCES, robot_settings, settings
 
 from .test_cli import cli
 from .viz.test_replay import browser
@@ -25,6 +25,10 @@ def test_every_setting_has_a_source_and_fitted_ones_say_so():
     assert set(rows) == set(SOURCES)
     assert rows["noise.dq_std"]["source"] == "fitted to Table II"
     assert rows["mode1.K"]["source"] == "paper" and rows["mode1.K"]["value"] == [1000.0, 500.0, 500.0]
+    robot = {r["key"]: r for r in robot_settings(build(Scenario()))}
+    assert robot["robot.gear_ratio"]["value"] == [207.114, 60.004, 37.152]
+    assert robot["robot.gear_ratio"]["source"] == MODEL and "COMAU" in robot["robot.gear_ratio"]["note"]
+    assert robot["robot.coulomb_friction [N m] (plant)"]["value"] == [0.0, 0.0, 0.0]
     changed = {r["key"]: r for r in settings(Scenario().replace(seed=3))}
     assert changed["seed"]["source"] == "this scenario"
 
@@ -64,7 +68,8 @@ def test_report_opens_without_a_server_with_its_table_images_and_replay(report_d
             page.on("request", lambda r: requests.append(r.url))
             page.goto((report_dir / "report.html").resolve().as_uri(), wait_until="load", timeout=60_000)
             assert page.evaluate("document.querySelectorAll('#table-ii tbody tr').length") == 30
-            assert page.evaluate("document.querySelectorAll('#settings tbody tr').length") == len(SOURCES)
+            rows = page.evaluate("document.querySelectorAll('#settings tbody tr').length")
+            assert rows == len(SOURCES) + len(robot_settings(build(Scenario())))
             widths = page.evaluate("Array.from(document.querySelectorAll('img.figure')).map(i => i.naturalWidth)")
             assert len(widths) == 5 and min(widths) > 300  # every figure decoded
             replay = next(f for f in page.frames if f is not page.main_frame)

@@ -95,6 +95,23 @@ def _value(table: dict, key: str):
     return node
 
 
+def robot_settings(setup) -> list[dict]:
+    """The robot's numbers the runs use, with the provenance its data file records."""
+    robot = setup.robot
+    cite = robot.provenance
+    rows = [
+        ("robot.viscous_friction [N m s/rad]", robot.viscous_friction, cite.get("base_parameters", "the URDF")),
+        ("robot.coulomb_friction [N m] (plant)", robot.coulomb_friction,
+         "identified, kept in the robot data; zero here unless plant.coulomb_friction"),
+        ("robot.gear_ratio", robot.gear_ratio, cite.get("gear_ratio", "the robot data")),
+        ("robot.armature [kg m^2]", robot.model.armature, cite.get("armature", "the robot data")),
+        ("B-bar [kg m^2]", setup.nominal_inertia, "derived: constant part of diag B of the controller model"),
+        ("robot.torque_limit [N m]", robot.torque_limit, cite.get("torque_limit", "the URDF")),
+    ]
+    return [{"key": key, "value": [round(float(x), 6) for x in value], "source": MODEL, "note": note}
+            for key, value, note in rows]
+
+
 def settings(scenario) -> list[dict]:
     """Every sourced setting of ``scenario``: ``key``, ``value``, ``source`` and ``note``.
 
@@ -156,8 +173,11 @@ def _html_table(header: list[str], rows: list[list[str]], table_id: str) -> str:
 
 
 def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[list[str]]]]:
+    from .simulate import build
+
     counts = report["table_ii_counts"]
-    setting_rows = [[s["key"], json.dumps(s["value"]), s["source"], s["note"]] for s in settings(scenario)]
+    rows = robot_settings(build(scenario)) + settings(scenario)
+    setting_rows = [[s["key"], json.dumps(s["value"]), s["source"], s["note"]] for s in rows]
     return [
         ("settings", "Every setting and its source", ["key", "value", "source", "note"], setting_rows),
         ("table-ii", f"Table II entry by entry: {counts['within_2x']} of {counts['entries']} within 2x, "
