@@ -308,8 +308,10 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
     p.add_argument("--seed", type=int, help="override seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--engine", choices=["reference", "fast"], default="reference",
-                   help="reference: Python + Pinocchio, measures controller time (default); fast: numba, ~20x faster")
+    p.add_argument("--engine", choices=["reference", "fast"], default="fast",
+                   help="fast: the loop compiled with numba (default; a strategy it does not implement runs on the "
+                        "reference engine, and says so); reference: Python + Pinocchio, step by step, and it measures "
+                        "the controller's time per step")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -327,7 +329,7 @@ def make_parser() -> argparse.ArgumentParser:
                                          "with settings and sources, Table II entry by entry, figures, replay")
     _add_scenario_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder to create (must not exist or be empty)")
-    p.set_defaults(func=cmd_reproduce, engine="fast")
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
     _add_scenario_options(p)

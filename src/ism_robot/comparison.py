@@ -84,7 +84,9 @@ def format_comparison(report: dict) -> str:
             "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
             "    estimator error vs filtered h:   "
             + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
-            "    controller time per step [us]:   " + ", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items()),
+            "    controller time per step [us]:   " + (", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items())
+                                                  if any(v is not None for v in us.values())
+                                                  else "not measured by the fast engine (--engine reference)"),
             "    chattering, TV(tau) per s [N m/s]: " + ", ".join(f"{x:.3g}" for x in entry["tau_total_variation_per_s"]),
             "    max |Sigma| / sliding band after the reaching phase: "
             + ", ".join(f"{m} " + ("-" if r is None else "[" + ", ".join(f"{x:.2g}" for x in r) + "]")
