@@ -132,3 +132,200 @@ def test_another_campaign_cannot_reuse_the_folder(campaign_file, tmp_path):
     other.write_text(CAMPAIGN.replace("seed = [0, 1, 2]", "seed = [5]"))
     with pytest.raises(InputError, match="different campaign"):
         sweep(other, out, progress=False, echo=lambda *_: None)
+
+
+# --- Resume cannot corrupt ------------------------------------------------------------------
+
+SMALL = """
+name = "small"
+strategies = ["sw"]
+horizon_s = 0.02
+chunk_runs = 2
+[parameters]
+seed = [0, 1, 2, 3, 4, 5]
+"""
+
+
+def _start(campaign_path, out, chunks=(0,)):
+    """A campaign killed after writing ``chunks``: the folder as the killed process left it."""
+    from ism_robot.campaign import compute_chunk, prepare_output
+
+    campaign = load(campaign_path)
+    prepare_output(campaign, out)
+    for i in chunks:
+        compute_chunk(campaign.chunks()[i], str(out), i)
+    return campaign
+
+
+@pytest.mark.parametrize("chunk_runs", [3, 1])
+def test_resume_with_another_chunking_is_refused_by_name(tmp_path, chunk_runs):
+    # Same runs, cut differently: chunk 0 would skip the wrong runs (or none) and repeat others.
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    _start(path, out)
+    before = sorted(p.name for p in (out / "chunks").iterdir())
+    path.write_text(SMALL.replace("chunk_runs = 2", f"chunk_runs = {chunk_runs}"))
+    with pytest.raises(InputError, match=f"different campaign.*chunk_runs was 2, is now {chunk_runs}"):
+        sweep(path, out, progress=False, echo=lambda *_: None)
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == before
+    assert not (out / "results.parquet").exists()
+
+
+def test_resume_after_a_partial_campaign_gives_the_uninterrupted_table(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    whole = pd.read_parquet(sweep(path, tmp_path / "whole", progress=False, echo=lambda *_: None))
+    _start(path, tmp_path / "resumed", chunks=(0, 2))
+    lines = []
+    resumed = pd.read_parquet(sweep(path, tmp_path / "resumed", progress=False, echo=lines.append))
+    assert "2 finished chunk(s) skipped, 1 to run" in lines[0]
+    pd.testing.assert_frame_equal(_comparable(resumed), _comparable(whole))
+
+
+def test_a_chunk_file_of_other_runs_is_refused_by_name(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    _start(path, out, chunks=(1,))
+    shutil.copy(out / "chunks" / "chunk-00001.parquet", out / "chunks" / "chunk-00000.parquet")
+    with pytest.raises(InputError, match="chunk-00000.parquet does not hold runs 0..1"):
+        sweep(path, out, progress=False, echo=lambda *_: None)
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([shutil.which("ism-robot"), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _one_error_line(proc, culprit):
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ism-robot: error: "), proc.stderr
+    assert culprit in lines[0]
+
+
+@pytest.mark.parametrize("damage, culprit", [
+    ("manifest", "campaign.json is not readable JSON"),
+    ("manifest-list", "campaign.json is not a campaign manifest"),
+    ("chunk", "chunk-00000.parquet is damaged"),
+])
+def test_damaged_campaign_folders_are_named(tmp_path, damage, culprit):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    _start(path, out)
+    if damage == "manifest":
+        (out / "campaign.json").write_text('{"fingerprint": "ab')
+    elif damage == "manifest-list":
+        (out / "campaign.json").write_text("[1, 2]")
+    else:
+        chunk = out / "chunks" / "chunk-00000.parquet"
+        chunk.write_bytes(chunk.read_bytes()[:100])
+    _one_error_line(_cli("sweep", str(path), "--out", str(out), "--no-progress"), culprit)
+    assert not (out / "results.parquet").exists()
+
+
+# --- A failed campaign does not poison its folder ---------------------------------------------
+
+def test_campaign_that_does_not_fit_its_robot_writes_nothing_and_the_fix_then_runs(tmp_path):
+    base = tmp_path / "ur5.toml"
+    base.write_text('[robot]\nurdf = "ur5"\n')  # a 6-joint robot, the paper's 3-entry vectors
+    bad = tmp_path / "c.toml"
+    bad.write_text('base = "ur5.toml"\n' + SMALL)
+    out = tmp_path / "out"
+    proc = _cli("sweep", str(bad), "--out", str(out), "--no-progress")
+    _one_error_line(proc, "6 joints")
+    assert "run 0" in proc.stderr
+    assert not out.exists()
+    bad.write_text(SMALL)
+    proc = _cli("sweep", str(bad), "--out", str(out), "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert len(pd.read_parquet(out / "results.parquet")) == 6
+
+
+def test_a_folder_left_by_a_campaign_that_finished_no_chunk_is_taken_over(tmp_path):
+    from ism_robot.campaign import prepare_output
+
+    first = tmp_path / "first.toml"
+    first.write_text(SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [9]"))
+    out = tmp_path / "out"
+    prepare_output(load(first), out)  # e.g. by an older ism-robot that validated later
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    table = pd.read_parquet(sweep(path, out, progress=False, echo=lambda *_: None))
+    assert list(table["seed"]) == [0, 1, 2, 3, 4, 5]
+
+
+def test_a_campaign_failing_in_its_first_chunk_leaves_no_folder(tmp_path, monkeypatch):
+    import ism_robot.campaign as campaign_mod
+
+    def explode(*args, **kwargs):
+        raise RuntimeError("the engine broke")
+
+    monkeypatch.setattr(campaign_mod, "run_chunk", explode)
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    with pytest.raises(RuntimeError):
+        sweep(path, tmp_path / "new" / "out", progress=False, echo=lambda *_: None)
+    assert list(tmp_path.iterdir()) == [path]
+
+
+# --- Bad arguments, named before anything is written -----------------------------------------
+
+def _silent_listener():
+    """A port that accepts connections and never says anything (a firewall, a wrong service)."""
+    import socket
+
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(8)
+    return sock
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.parametrize("case", ["threads-1", "threads0", "out-is-file", "not-a-url", "refused", "silent"])
+def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path, case):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    listener = _silent_listener()
+    args, culprit = {
+        "threads-1": (["--threads", "-1"], "--threads"),
+        "threads0": (["--threads", "0"], "--threads"),
+        "out-is-file": ([], "is a file"),
+        "not-a-url": (["--scheduler", "not a url"], "'not a url' is not a Dask scheduler address"),
+        "refused": (["--scheduler", f"tcp://127.0.0.1:{_free_port()}"], "no Dask scheduler answers"),
+        "silent": (["--scheduler", f"tcp://127.0.0.1:{listener.getsockname()[1]}"], "no Dask scheduler answers"),
+    }[case]
+    if case == "out-is-file":
+        out.write_text("a file")
+    start = time.monotonic()
+    with listener:
+        proc = _cli("sweep", str(path), "--out", str(out), "--no-progress", *args)
+    assert time.monotonic() - start < 15  # the scheduler probe waits 5 s, not Dask's 30
+    _one_error_line(proc, culprit)
+    assert (out.read_text() == "a file") if case == "out-is-file" else not out.exists()
+
+
+@pytest.mark.parametrize("table, culprit", [
+    ('[parameters]\nseed = {}\n"mismatch.payload_kg" = {}\n"noise.q_std" = {}\n'.format(
+        list(range(1000)), [0.5 * i for i in range(1000)], [1e-6 * i for i in range(1000)]), "3e+09 runs"),
+    ('sampling = "random"\nsamples = 1000000000\n[parameters]\nseed = { low = 0, high = 9, integer = true }\n',
+     "3e+09 runs"),
+    ('horizon_s = 1000.0\n[parameters]\nseed = {}\n'.format(list(range(2000))), "samples"),
+])
+def test_absurd_campaigns_are_refused_with_the_estimate_before_any_run_is_made(tmp_path, table, culprit):
+    path = tmp_path / "huge.toml"
+    path.write_text(table)
+    start = time.monotonic()
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    assert time.monotonic() - start < 20  # materializing 3e9 runs would take hours, or all memory
+    _one_error_line(proc, culprit)
+    assert "days" in proc.stderr and not (tmp_path / "out").exists()

@@ -22,8 +22,13 @@ bad file (unknown parameter, empty range, wrong type) fails at once with the key
 Runs are grouped by chunk; each chunk runs on the batched engine (metrics only) and is written
 atomically as ``chunks/chunk-NNNNN.parquet`` under the output folder, so a killed campaign,
 rerun with the same file and folder, skips its finished chunks and ends with the same table.
-With a Dask scheduler address the chunks run as tasks on the cluster's workers (which must see
-the output folder).
+With a Dask scheduler address the chunks run as tasks on the cluster's workers (which must import
+ism_robot and see the output folder; both are checked before any chunk is sent).
+
+The folder's ``campaign.json`` holds a fingerprint of everything that decides the table's rows
+(every run's strategy and scenario, and the chunking), so a resume either ends with exactly the
+table of an uninterrupted run or is refused, naming what differs. Nothing is written before the
+whole campaign is validated, and a campaign that fails before finishing a chunk leaves nothing.
 """
 
 from __future__ import annotations
@@ -44,6 +49,13 @@ from .control import strategy_class
 from .errors import InputError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
+MANIFEST_FORMAT = 2  # 2: the fingerprint covers the chunking
+MAX_RUNS = 200_000  # the run list alone is ~1 KB a run, and every scenario is built once to validate it
+MAX_SAMPLES = 1e11  # simulated samples of all runs together: ~5 days on a 2-core machine
+SAMPLES_PER_S = 2.5e5  # batched engine, 2-core machine (examples/campaign_robustness.toml): estimates only
+SCHEDULER_TIMEOUT_S = 5.0
+WORKER_WAIT_S = 10.0  # a scheduler without workers after this long is refused
+NO_WORKERS_GRACE_S = 30.0  # a campaign whose every worker is gone for this long stops
 TOP_KEYS = {"name", "strategies", "base", "horizon_s", "sampling", "samples", "seed", "chunk_runs", "parameters"}
 
 
@@ -70,9 +82,41 @@ class Campaign:
 
     @property
     def fingerprint(self) -> str:
-        """Hash of what defines the results (runs and their scenarios)."""
-        text = json.dumps([[r.run_id, r.strategy, config_mod.to_dict(r.scenario)] for r in self.runs], sort_keys=True)
+        """Hash of everything that decides the table's rows: the runs, their scenarios, the chunking.
+
+        The chunking is in because a chunk is the unit that is skipped on resume: the same runs
+        cut differently would skip the wrong runs or repeat some.
+        """
+        text = json.dumps({"format": MANIFEST_FORMAT, "chunk_runs": self.chunk_runs,
+                           "runs": [[r.run_id, r.strategy, r.values, config_mod.to_dict(r.scenario)]
+                                    for r in self.runs]}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def manifest(self) -> dict:
+        """What ``campaign.json`` holds: the fingerprint and the facts a refusal names."""
+        return {"format": MANIFEST_FORMAT, "name": self.name, "fingerprint": self.fingerprint,
+                "runs": len(self.runs), "chunk_runs": self.chunk_runs, "chunks": len(self.chunks()),
+                "source": self.source}
+
+    def check(self) -> None:
+        """Build every distinct scenario of the campaign (robot files, per-joint sizes, reference).
+
+        Raises
+        ------
+        InputError
+            Naming the first run whose scenario does not build, and its values.
+        """
+        from .simulate import build
+
+        seen = set()
+        for run in self.runs:
+            if id(run.scenario) in seen:  # the strategies of one combination share its scenario
+                continue
+            seen.add(id(run.scenario))
+            try:
+                build(run.scenario)
+            except InputError as exc:
+                raise InputError(f"campaign run {run.run_id} (values {run.values}): {exc}") from exc
 
     def chunks(self) -> list[list[Run]]:
         """The runs cut into chunks of ``chunk_runs``."""
@@ -163,14 +207,24 @@ def _random_values(key: str, spec, rng: np.random.Generator, count: int) -> list
     return [float(x) for x in draws]
 
 
-def parse(table: dict, *, folder: Path | None = None) -> Campaign:
+def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Campaign:
     """Build and validate a campaign from its parsed TOML table.
+
+    Parameters
+    ----------
+    table
+        The parsed campaign file.
+    folder
+        Folder that a relative ``base`` is relative to.
+    check
+        Also build every distinct scenario (:meth:`Campaign.check`), so that a per-joint size
+        that does not fit the robot fails here rather than in a chunk.
 
     Raises
     ------
     InputError
-        On an unknown parameter, an empty range, a wrong type, or any run whose scenario is
-        invalid, naming the key.
+        On an unknown parameter, an empty range, a wrong type, a campaign too large (its size is
+        computed before its runs are made), or any run whose scenario is invalid, naming the key.
     """
     unknown = sorted(set(table) - TOP_KEYS)
     if unknown:
@@ -199,11 +253,14 @@ def parse(table: dict, *, folder: Path | None = None) -> Campaign:
     names = list(parameters)
     if sampling == "grid":
         axes = [_grid_values(k, parameters[k]) for k in names]
+        _check_size(math.prod(len(a) for a in axes) * len(strategies), base,
+                    " x ".join(f"{len(a)} {k}" for k, a in zip(names, axes)) or "1 scenario", len(strategies))
         combos = [dict(zip(names, values)) for values in itertools.product(*axes)] if names else [{}]
     elif sampling == "random":
         count = table.get("samples")
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
             raise InputError("campaign key 'samples' must be a positive integer for random sampling")
+        _check_size(count * len(strategies), base, f"{count} samples", len(strategies))
         seed = table.get("seed", 0)
         if not isinstance(seed, int) or isinstance(seed, bool):
             raise InputError("campaign key 'seed' must be an integer")
@@ -223,13 +280,43 @@ def parse(table: dict, *, folder: Path | None = None) -> Campaign:
             raise InputError(f"campaign values {values}: {exc}") from exc
         for strategy in strategies:
             runs.append(Run(len(runs), strategy, values, scenario))
-    return Campaign(str(table.get("name", "campaign")), strategies, names, runs, chunk_runs, source=table)
+    samples = sum(_samples(run.scenario) for run in runs)
+    if samples > MAX_SAMPLES:  # a swept horizon or sample time can make the runs long as well as many
+        raise InputError(f"campaign asks for {samples:.3g} simulated samples ({_duration(samples)} at "
+                         f"~{SAMPLES_PER_S:.2g} samples/s); at most {MAX_SAMPLES:.0e}: shorten the horizon "
+                         "or split the campaign")
+    campaign = Campaign(str(table.get("name", "campaign")), strategies, names, runs, chunk_runs, source=table)
+    if check:
+        campaign.check()
+    return campaign
 
 
-def load(path: str | Path) -> Campaign:
-    """Read and validate a campaign file (see the module docstring)."""
+def _samples(scenario: Scenario) -> int:
+    return int(round(scenario.horizon_s / scenario.sample_time_s))
+
+
+def _duration(samples: float) -> str:
+    seconds = samples / SAMPLES_PER_S
+    for unit, size in (("days", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= size:
+            return f"~{seconds / size:.3g} {unit}"
+    return f"~{seconds:.2g} s"
+
+
+def _check_size(n_runs: int, base: Scenario, what: str, n_strategies: int) -> None:
+    """Refuse an absurd campaign from its run count, before its runs are materialized."""
+    samples = n_runs * _samples(base)
+    if n_runs > MAX_RUNS or samples > MAX_SAMPLES:
+        raise InputError(f"campaign has {n_runs:.4g} runs ({what} x {n_strategies} strategies): "
+                         f"~{n_runs * 1e3 / 2**30:.3g} GiB for the run list alone and {samples:.3g} simulated "
+                         f"samples ({_duration(samples)} at ~{SAMPLES_PER_S:.2g} samples/s); at most "
+                         f"{MAX_RUNS:,} runs and {MAX_SAMPLES:.0e} samples: split the campaign")
+
+
+def load(path: str | Path, *, check: bool = True) -> Campaign:
+    """Read and validate a campaign file (see the module docstring); see :func:`parse`."""
     path = Path(path)
-    return parse(read_toml(path, "campaign file"), folder=path.parent)
+    return parse(read_toml(path, "campaign file"), folder=path.parent, check=check)
 
 
 def _flatten(run: Run, metrics: dict) -> dict:
@@ -281,47 +368,142 @@ def _chunk_path(out_dir: Path, index: int) -> Path:
 def _write_chunk(rows: list[dict], path: Path) -> Path:
     import pandas as pd
 
+    # Atomic (temporary file, then rename) and idempotent: when Dask reruns the task of a lost
+    # worker, or two workers finish the same chunk, each rename replaces whole files of equal rows.
     with atomic_open(path, "wb") as handle:
         pd.DataFrame(rows).to_parquet(handle, index=False)
     return path
 
 
-def compute_chunk(campaign_file: str, out_dir: str, index: int, threads: int | None = None) -> str:
-    """Run chunk ``index`` of a campaign file and write it (the task a Dask worker runs)."""
-    campaign = load(campaign_file)
-    path = _chunk_path(Path(out_dir), index)
-    _write_chunk(run_chunk(campaign.chunks()[index], threads=threads), path)
+def compute_chunk(runs: list[Run], out_dir: str, index: int, threads: int | None = None) -> str:
+    """Run one chunk and write it as chunk ``index`` of ``out_dir`` (the task a Dask worker runs).
+
+    The runs travel with the task, so a worker needs neither the campaign file nor its base
+    scenario, and computes exactly the runs the client fingerprinted.
+    """
+    out = Path(out_dir)
+    if not (out / "campaign.json").is_file():
+        raise InputError(f"the worker does not see the campaign's output folder {out} (not a shared path?)")
+    path = _chunk_path(out, index)
+    _write_chunk(run_chunk(runs, threads=threads), path)
     return str(path)
 
 
+def worker_check(out_dir: str) -> bool:
+    """Whether this process sees ``out_dir``'s ``campaign.json`` (run on every Dask worker first).
+
+    Being a function of ism_robot, it also proves the worker imports ism_robot: a worker that
+    cannot unpickle it fails the check instead of crashing on the first chunk.
+    """
+    return (Path(out_dir) / "campaign.json").is_file()
+
+
+def _read_manifest(manifest: Path) -> dict:
+    try:
+        old = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{manifest} is not readable JSON ({exc}); it is not a campaign folder of "
+                         "ism-robot, or was damaged: use another output folder") from exc
+    if not isinstance(old, dict) or not isinstance(old.get("fingerprint"), str):
+        raise InputError(f"{manifest} is not a campaign manifest of ism-robot (no fingerprint); "
+                         "use another output folder")
+    return old
+
+
+def _finished(campaign: Campaign, out_dir: Path) -> list[int]:
+    return [i for i in range(len(campaign.chunks())) if _chunk_path(out_dir, i).exists()]
+
+
+def _difference(old: dict, campaign: Campaign) -> str:
+    """What differs between a folder's manifest and this campaign, for the refusal."""
+    if old.get("format") != MANIFEST_FORMAT:
+        return f"written by another version of ism-robot (manifest format {old.get('format', 1)})"
+    new = campaign.manifest()
+    for key in ("chunk_runs", "runs"):
+        if old.get(key) != new[key]:
+            return f"{key} was {old.get(key)}, is now {new[key]}"
+    return "the runs' strategies, values or scenarios differ"
+
+
+def check_chunk(campaign: Campaign, out_dir: Path, index: int) -> None:
+    """Check that a finished chunk file is readable and holds exactly its chunk's runs.
+
+    Raises
+    ------
+    InputError
+        Naming the chunk file and what is wrong with it.
+    """
+    import pyarrow.parquet as pq
+
+    path = _chunk_path(out_dir, index)
+    try:
+        table = pq.read_table(path, columns=["run_id", "strategy"]).to_pydict()
+    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError or KeyError for a bad file
+        raise InputError(f"chunk file {path} is damaged ({type(exc).__name__}: {exc}); "
+                         "delete it and rerun to compute it again") from exc
+    expected = campaign.chunks()[index]
+    if (table["run_id"] != [r.run_id for r in expected] or table["strategy"] != [r.strategy for r in expected]):
+        raise InputError(f"chunk file {path} does not hold runs {expected[0].run_id}..{expected[-1].run_id} "
+                         "of this campaign; delete it and rerun to compute it again")
+
+
 def prepare_output(campaign: Campaign, out_dir: Path) -> list[int]:
-    """Create the output folder (or check it belongs to this campaign); the chunks still to do."""
+    """Create the output folder (or check it belongs to this campaign); the chunks still to do.
+
+    A folder whose manifest differs but that holds no finished chunk (a campaign that failed
+    before its first chunk) is taken over: there is nothing in it to protect.
+
+    Raises
+    ------
+    InputError
+        If ``out_dir`` is a file, its ``campaign.json`` is damaged, it holds finished chunks of
+        another campaign (naming what differs), or a finished chunk is damaged or foreign.
+    """
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output folder {out_dir} is a file, not a folder")
+    manifest = out_dir / "campaign.json"
+    if manifest.exists():
+        old = _read_manifest(manifest)
+        done = _finished(campaign, out_dir)
+        if old["fingerprint"] != campaign.fingerprint:
+            if done or (out_dir / "results.parquet").exists():
+                raise InputError(f"{out_dir} holds results of a different campaign ('{old.get('name')}': "
+                                 f"{_difference(old, campaign)}); use another output folder")
+        else:
+            for i in done:
+                check_chunk(campaign, out_dir, i)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "chunks").mkdir(exist_ok=True)
-    manifest = out_dir / "campaign.json"
-    info = {"name": campaign.name, "fingerprint": campaign.fingerprint, "runs": len(campaign.runs),
-            "chunks": len(campaign.chunks()), "source": campaign.source}
-    if manifest.exists():
-        old = json.loads(manifest.read_text())
-        if old.get("fingerprint") != campaign.fingerprint:
-            raise InputError(f"{out_dir} holds results of a different campaign ({old.get('name')}); "
-                             "use another output folder")
-    else:
+    if not manifest.exists() or _read_manifest(manifest)["fingerprint"] != campaign.fingerprint:
         with atomic_open(manifest, "w") as handle:
-            json.dump(info, handle, indent=2, default=str)
-    return [i for i in range(len(campaign.chunks())) if not _chunk_path(out_dir, i).exists()]
+            json.dump(campaign.manifest(), handle, indent=2, default=str)
+    done = set(_finished(campaign, out_dir))
+    return [i for i in range(len(campaign.chunks())) if i not in done]
 
 
 def assemble(campaign: Campaign, out_dir: Path) -> Path:
-    """Concatenate the chunks into ``results.parquet`` (sorted by run) and draw the summary."""
+    """Concatenate the chunks into ``results.parquet`` (sorted by run) and draw the summary.
+
+    Raises
+    ------
+    InputError
+        If a chunk is damaged or the table is not exactly one row per run of the campaign.
+    """
     import pandas as pd
 
-    frames = [pd.read_parquet(_chunk_path(out_dir, i)) for i in range(len(campaign.chunks()))]
+    frames = []
+    for i in range(len(campaign.chunks())):
+        check_chunk(campaign, out_dir, i)
+        frames.append(pd.read_parquet(_chunk_path(out_dir, i)))
     table = pd.concat(frames, ignore_index=True).sort_values("run_id", ignore_index=True)
+    if list(table["run_id"]) != list(range(len(campaign.runs))):  # guards the resume logic itself
+        raise InputError(f"the chunks of {out_dir} do not make one row per run of the campaign")
     path = out_dir / "results.parquet"
     with atomic_open(path, "wb") as handle:
         table.to_parquet(handle, index=False)
     summary_figure(table, campaign, out_dir / "summary.png")
+    for stale in (out_dir / "chunks").glob(".chunk-*.tmp"):  # left by a killed process or worker
+        stale.unlink(missing_ok=True)
     return path
 
 
@@ -348,6 +530,122 @@ def summary_figure(table, campaign: Campaign, path: Path) -> Path:
     return path
 
 
+def _probe_tcp(address: str, host: str, port: int, timeout: float) -> None:
+    """Refuse quickly what is not a Dask scheduler at ``host:port``.
+
+    A Dask scheduler speaks first: on accept it sends its handshake, framed by an 8-byte
+    little-endian length. Checking those bytes ourselves avoids a Client that waits out its
+    timeout, or tries to allocate a buffer of whatever length a foreign server's bytes spell.
+    """
+    import socket
+    import struct
+
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            head = b""
+            while len(head) < 8:
+                part = sock.recv(8 - len(head))
+                if not part:
+                    break
+                head += part
+    except socket.timeout as exc:
+        raise InputError(f"no Dask scheduler answers at {address} (nothing within {timeout:g} s)") from exc
+    except OSError as exc:
+        raise InputError(f"no Dask scheduler answers at {address} ({exc})") from exc
+    if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < 2**20:
+        raise InputError(f"what answers at {address} is not a Dask scheduler")
+
+
+def connect(address: str, *, timeout: float = SCHEDULER_TIMEOUT_S):
+    """A ``distributed.Client`` of the scheduler at ``address``, with at least one worker.
+
+    Raises
+    ------
+    InputError
+        If the address is not a scheduler address, no scheduler answers there within
+        ``timeout`` seconds, or the scheduler has no worker within :data:`WORKER_WAIT_S`.
+    """
+    from distributed import Client
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address, strict=True)
+        host, port = parse_host_port(location)
+        if not 0 < port < 65536:
+            raise ValueError(f"port {port} out of range")
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"--scheduler {address!r} is not a Dask scheduler address like tcp://HOST:8786 "
+                         f"({exc})") from exc
+    if scheme == "tcp":
+        _probe_tcp(address, host, port, timeout)
+    try:
+        client = Client(address, timeout=f"{timeout}s", set_as_default=False)
+    except Exception as exc:  # whatever the handshake hits (OSError, TimeoutError, a bad frame)
+        raise InputError(f"cannot connect to the Dask scheduler at {address} ({type(exc).__name__}: {exc})") from exc
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except TimeoutError as exc:
+        client.close()
+        raise InputError(f"the Dask scheduler at {address} has no worker (waited {WORKER_WAIT_S:g} s)") from exc
+    return client
+
+
+def _check_workers(client, address: str, out_dir: Path) -> None:
+    """Every worker imports ism_robot and sees the output folder, or a named error."""
+    try:
+        seen = client.run(worker_check, str(out_dir))
+    except Exception as exc:  # the worker's error, re-raised by client.run as a plain Exception
+        raise InputError(f"a worker of {address} cannot run ism_robot ({exc}); every worker needs "
+                         "ism_robot (this version) importable") from exc
+    blind = sorted(w for w, ok in seen.items() if not ok)
+    if blind:
+        raise InputError(f"worker(s) {', '.join(blind)} of {address} do not see the output folder {out_dir}: "
+                         "it must be on a path that every worker shares")
+
+
+def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list[int], out_dir: Path, threads,
+                    on_done) -> None:
+    """Submit the pending chunks and wait for them; a lost worker's chunk is rerun by Dask."""
+    import time
+
+    from distributed import KilledWorker, wait
+
+    futures = {client.submit(compute_chunk, chunks[i], str(out_dir), i, threads, pure=False): i for i in pending}
+    left = set(futures)
+    alone_since = None
+    while left:
+        done, left = wait(left, timeout=2, return_when="FIRST_COMPLETED")
+        for future in done:
+            try:
+                future.result()  # re-raises a worker's error here
+            except KilledWorker as exc:
+                raise InputError(f"chunk {futures[future]} killed every worker that ran it on {address} "
+                                 f"({exc}); is a worker running out of memory?") from exc
+            on_done(futures[future])
+        if left and not client.scheduler_info(n_workers=-1)["workers"]:
+            alone_since = alone_since or time.monotonic()
+            if time.monotonic() - alone_since > NO_WORKERS_GRACE_S:
+                raise InputError(f"the Dask scheduler at {address} has had no worker for "
+                                 f"{NO_WORKERS_GRACE_S:g} s; {len(left)} chunk(s) not done (rerun to resume)")
+        else:
+            alone_since = None
+
+
+def _undo(out_dir: Path, made: list[Path]) -> None:
+    """Remove what a failed campaign created, if it finished no chunk (nothing to resume)."""
+    chunks = out_dir / "chunks"
+    if chunks.is_dir() and any(chunks.glob("chunk-*.parquet")):
+        return
+    for stale in chunks.glob(".chunk-*.tmp") if chunks.is_dir() else []:
+        stale.unlink(missing_ok=True)
+    for path in reversed(made):
+        try:
+            path.rmdir() if path.is_dir() else path.unlink()
+        except OSError:  # not empty, or gone: leave what is not ours
+            pass
+
+
 def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | None = None,
           threads: int | None = None, progress: bool = True, echo=print) -> Path:
     """Run a campaign (resuming in ``out_dir`` if it was started) and return the table's path.
@@ -361,35 +659,47 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     scheduler
         ``tcp://HOST:PORT`` of a Dask scheduler: the chunks run on its workers.
     threads
-        Threads of the batched engine per chunk (local runs).
+        Threads of the batched engine per chunk.
+
+    Raises
+    ------
+    InputError
+        For a bad campaign, output folder, thread count or scheduler, all checked before the
+        folder is touched; and for a cluster that cannot run the chunks. If no chunk finished,
+        whatever the call created is removed again.
     """
     from tqdm import tqdm
 
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise InputError(f"threads (--threads) must be a positive integer, got {threads!r}")
     campaign_file = Path(campaign_file).resolve()
-    campaign = load(campaign_file)  # every run validated before any work
+    campaign = load(campaign_file)  # every run validated and built before any work
     out_dir = Path(out_dir).resolve()
-    pending = prepare_output(campaign, out_dir)
-    chunks = campaign.chunks()
-    done = len(chunks) - len(pending)
-    echo(f"campaign '{campaign.name}': {len(campaign.runs)} runs in {len(chunks)} chunks; "
-         f"{done} finished chunk(s) skipped, {len(pending)} to run"
-         + (f" on {scheduler}" if scheduler else " locally"))
-    bar = tqdm(total=sum(len(chunks[i]) for i in pending), unit="run", desc=campaign.name,
-               disable=None if progress else True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output folder {out_dir} is a file, not a folder")
+    client = connect(scheduler) if scheduler else None
+    made = [p for p in (*reversed(out_dir.parents), out_dir, out_dir / "chunks", out_dir / "campaign.json")
+            if not p.exists()]
     try:
-        if scheduler:
-            from distributed import Client, as_completed
-
-            with Client(scheduler, timeout="30s") as client:
-                futures = {client.submit(compute_chunk, str(campaign_file), str(out_dir), i, pure=False): i
-                           for i in pending}
-                for future in as_completed(futures):
-                    future.result()  # re-raises a worker's error here
-                    bar.update(len(chunks[futures[future]]))
-        else:
-            for i in pending:
-                _write_chunk(run_chunk(chunks[i], threads=threads), _chunk_path(out_dir, i))
-                bar.update(len(chunks[i]))
+        pending = prepare_output(campaign, out_dir)
+        if client is not None:
+            _check_workers(client, scheduler, out_dir)
+        chunks = campaign.chunks()
+        echo(f"campaign '{campaign.name}': {len(campaign.runs)} runs in {len(chunks)} chunks; "
+             f"{len(chunks) - len(pending)} finished chunk(s) skipped, {len(pending)} to run"
+             + (f" on {scheduler}" if scheduler else " locally"))
+        with tqdm(total=sum(len(chunks[i]) for i in pending), unit="run", desc=campaign.name,
+                  disable=None if progress else True) as bar:
+            if client is not None:
+                _run_on_cluster(client, scheduler, chunks, pending, out_dir, threads, lambda i: bar.update(len(chunks[i])))
+            else:
+                for i in pending:
+                    _write_chunk(run_chunk(chunks[i], threads=threads), _chunk_path(out_dir, i))
+                    bar.update(len(chunks[i]))
+        return assemble(campaign, out_dir)
+    except BaseException:
+        _undo(out_dir, made)
+        raise
     finally:
-        bar.close()
-    return assemble(campaign, out_dir)
+        if client is not None:
+            client.close()
