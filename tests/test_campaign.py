@@ -329,3 +329,171 @@ def test_absurd_campaigns_are_refused_with_the_estimate_before_any_run_is_made(t
     assert time.monotonic() - start < 20  # materializing 3e9 runs would take hours, or all memory
     _one_error_line(proc, culprit)
     assert "days" in proc.stderr and not (tmp_path / "out").exists()
+
+
+# --- A real Dask cluster: subprocess scheduler and workers, one of them killed ----------------
+
+CLUSTER = """
+name = "cluster"
+strategies = ["cen"]
+horizon_s = 0.3
+chunk_runs = 2
+[parameters]
+seed = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
+"""
+
+
+def _env(**extra):
+    import os
+    import sys
+    from pathlib import Path
+
+    import ism_robot
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(ism_robot.__file__).parents[1])  # the tree under test, on the workers too
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env.update(extra)
+    return env
+
+
+class Cluster:
+    """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1, torn down by :meth:`close`."""
+
+    def __init__(self, folder, n_workers, env):
+        import sys
+
+        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        self.folder = folder
+        self.scheduler = self._start("scheduler", [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
+                                                   "--port", self.address.rsplit(":", 1)[1], "--no-dashboard"],
+                                     _env())
+        self.workers = [self._start(f"worker{i}", [sys.executable, "-m", "dask", "worker", self.address,
+                                                   "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                                   "--name", f"w{i}"], env)
+                        for i in range(n_workers)]
+        self._wait_for_workers(n_workers)
+
+    def _start(self, name, args, env):
+        log = open(self.folder / f"{name}.log", "w")
+        return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env)
+
+    def _wait_for_workers(self, n):
+        from distributed import Client
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with Client(self.address, timeout="2s", set_as_default=False) as client:
+                    client.wait_for_workers(n, timeout=max(1, deadline - time.monotonic()))
+                    return
+            except (OSError, TimeoutError):
+                if time.monotonic() > deadline:
+                    raise
+
+    def close(self):
+        for proc in (*self.workers, self.scheduler):
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    made = []
+
+    def start(n_workers, env=None):
+        made.append(Cluster(tmp_path, n_workers, env or _env()))
+        return made[-1]
+
+    yield start
+    for c in made:
+        c.close()
+
+
+def test_a_worker_killed_mid_campaign_does_not_change_the_table(tmp_path, cluster):
+    from distributed import Client
+
+    path = tmp_path / "c.toml"
+    path.write_text(CLUSTER)
+    start = time.monotonic()
+    local = _cli("sweep", str(path), "--out", str(tmp_path / "local"), "--threads", "1", "--no-progress")
+    assert local.returncode == 0, local.stderr
+    c = cluster(2)
+    out = tmp_path / "dask"
+    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(path), "--out", str(out), "--no-progress",
+                             "--threads", "1", "--scheduler", c.address],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    chunks = out / "chunks"
+    try:
+        with Client(c.address, timeout="5s", set_as_default=False) as watcher:
+            victim = next(a for a, w in watcher.scheduler_info()["workers"].items() if w["name"] == "w0")
+            # Kill w0 while it holds a chunk, once another chunk is written: mid-campaign, mid-task.
+            while proc.poll() is None and not (list(chunks.glob("chunk-*.parquet"))
+                                               and watcher.processing().get(victim)):
+                time.sleep(0.02)
+            lost = list(watcher.processing().get(victim, ()))
+            c.workers[0].send_signal(signal.SIGKILL)
+        finished_at_kill = len(list(chunks.glob("chunk-*.parquet")))
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert lost, "w0 ran no chunk when it was killed"
+    assert proc.returncode == 0, stderr
+    assert c.workers[0].wait() == -signal.SIGKILL and 1 <= finished_at_kill < 6
+    scheduler_log = (tmp_path / "scheduler.log").read_text()
+    assert "Remove worker" in scheduler_log, scheduler_log[-2000:]
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["run_id"]) == list(range(12))
+    pd.testing.assert_frame_equal(_comparable(table), _comparable(pd.read_parquet(tmp_path / "local" / "results.parquet")))
+    assert not list(chunks.glob(".chunk-*.tmp"))  # a killed worker's half-written file is gone
+    print(f"killed-worker campaign: {time.monotonic() - start:.1f} s in all")
+
+
+def test_workers_without_ism_robot_are_named_and_leave_no_folder(tmp_path, cluster):
+    blocker = tmp_path / "blocker"
+    blocker.mkdir()
+    (blocker / "sitecustomize.py").write_text("import sys\nsys.modules['ism_robot'] = None  # as if not installed\n")
+    c = cluster(1, env=_env(PYTHONPATH=str(blocker)))
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    start = time.monotonic()
+    proc = subprocess.run([shutil.which("ism-robot"), "sweep", str(path), "--out", str(out), "--no-progress",
+                           "--scheduler", c.address], capture_output=True, text=True, timeout=120, env=_env())
+    assert time.monotonic() - start < 30  # an error, not a hang
+    _one_error_line(proc, "cannot run ism_robot")
+    assert "ism_robot" in proc.stderr.split("cannot run ism_robot", 1)[1]
+    assert not out.exists()
+
+
+def test_workers_that_do_not_see_the_folder_are_named(tmp_path):
+    from ism_robot.campaign import _check_workers
+
+    class Blind:  # the answer of two workers, one on a machine without the shared folder
+        def run(self, function, *args):
+            return {"tcp://a:1": True, "tcp://b:2": False}
+
+    with pytest.raises(InputError, match="tcp://b:2 of tcp://s:8786 do not see the output folder"):
+        _check_workers(Blind(), "tcp://s:8786", tmp_path)
+
+
+def test_two_workers_writing_the_same_chunk_leave_one_whole_file(tmp_path):
+    # What Dask does when it reruns the task of a worker it thinks lost, but that still finishes.
+    import concurrent.futures
+    import multiprocessing
+
+    from ism_robot.campaign import compute_chunk, prepare_output
+
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    campaign = load(path)
+    out = tmp_path / "out"
+    prepare_output(campaign, out)
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        written = list(pool.map(compute_chunk, [campaign.chunks()[1]] * 2, [str(out)] * 2, [1, 1], [1, 1]))
+    assert written[0] == written[1]
+    assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00001.parquet"]  # no temporary file left
+    table = pd.read_parquet(written[0])
+    assert list(table["run_id"]) == [2, 3] and table["e_rms_j1"].notna().all()

@@ -607,6 +607,7 @@ def _check_workers(client, address: str, out_dir: Path) -> None:
 def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list[int], out_dir: Path, threads,
                     on_done) -> None:
     """Submit the pending chunks and wait for them; a lost worker's chunk is rerun by Dask."""
+    import contextlib
     import time
 
     from distributed import KilledWorker, wait
@@ -615,7 +616,10 @@ def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list
     left = set(futures)
     alone_since = None
     while left:
-        done, left = wait(left, timeout=2, return_when="FIRST_COMPLETED")
+        with client.as_current(), contextlib.suppress(TimeoutError):  # wait() finds our client there
+            wait(list(left), timeout=2, return_when="FIRST_COMPLETED")  # raises when nothing finished
+        done = {future for future in left if future.done()}
+        left -= done
         for future in done:
             try:
                 future.result()  # re-raises a worker's error here
