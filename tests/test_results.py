@@ -53,3 +53,144 @@ def test_loading_something_else_is_a_clear_error(tmp_path):
         Result.load(junk)
     with pytest.raises(InputError, match="absent.npz"):
         Result.load(tmp_path / "absent.npz")
+
+
+# --- Damaged and crafted files ----------------------------------------------------------------
+
+import json as _json
+import subprocess
+import shutil
+import sys
+import zipfile
+
+
+def _rewrite(source, target, change):
+    """Copy an npz, letting ``change(name, array)`` replace or drop (None) members."""
+    with np.load(source, allow_pickle=False) as archive:
+        members = {k: archive[k] for k in archive.files}
+    out = {}
+    for name, value in members.items():
+        value = change(name, value)
+        if value is not None:
+            out[name] = value
+    np.savez_compressed(target, **out)
+    return target
+
+
+def _meta(change):
+    def apply(name, value):
+        if name != "__metadata__":
+            return value
+        return np.array(change(str(value)))
+    return apply
+
+
+def _series(which, make):
+    return lambda name, value: make(value) if name == which else value
+
+
+def _flip_in_member(source, target, member):
+    data = bytearray(source.read_bytes())
+    with zipfile.ZipFile(source) as archive:
+        info = archive.getinfo(member)
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    data[start + info.compress_size // 2] ^= 0xFF
+    target.write_bytes(bytes(data))
+    return target
+
+
+DAMAGES = {
+    "truncated": (lambda src, dst: dst.write_bytes(src.read_bytes()[: src.stat().st_size // 2]) and dst,
+                  "not a readable .npz"),
+    "bad_crc": (lambda src, dst: _flip_in_member(src, dst, "q.npy"), "r.npz"),
+    "empty": (lambda src, dst: dst.write_bytes(b"") or dst, "is empty"),
+    "not_a_zip": (lambda src, dst: dst.write_bytes(b"PK\x03\x04 but no more") and dst, "not a readable .npz"),
+    "metadata_not_json": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: "{strategy: sw")), "metadata is not JSON"),
+    "metadata_a_list": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: "[1, 2]")), "not a JSON table"),
+    "metadata_seed_text": (lambda src, dst: _rewrite(src, dst, _meta(
+        lambda m: _json.dumps({**_json.loads(m), "seed": "zero"}))), "'seed'"),
+    "q_wrong_shape": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: v[:, :2])), "'q' has shape"),
+    "q_wrong_length": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: v[:-1])), "'q' has shape"),
+    "q_wrong_dtype": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: v.astype(np.complex128))),
+                      "'q' has dtype"),
+    "q_nan": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: np.where(v == v[3, 1], np.nan, v))),
+              "'q' has non-finite"),
+    "tau_strings": (lambda src, dst: _rewrite(src, dst, _series("tau", lambda v: v.astype(str))), "'tau' has dtype"),
+    "missing_series": (lambda src, dst: _rewrite(src, dst, lambda n, v: None if n == "dq" else v),
+                       "missing series ['dq']"),
+}
+
+
+@pytest.fixture(scope="module")
+def saved(result, tmp_path_factory):
+    return result.save(tmp_path_factory.mktemp("saved") / "good.npz")
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGES))
+def test_damaged_result_files_are_named(saved, tmp_path, damage):
+    make, problem = DAMAGES[damage]
+    path = make(saved, tmp_path / "r.npz")
+    with pytest.raises(InputError, match="r.npz") as info:
+        Result.load(path)
+    assert problem in str(info.value)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "bad_crc", "metadata_not_json", "tau_strings", "q_nan"])
+def test_replay_and_figures_of_a_damaged_file_exit_2_with_one_line(saved, tmp_path, damage):
+    make, problem = DAMAGES[damage]
+    path = make(saved, tmp_path / "r.npz")
+    exe = shutil.which("ism-robot")
+    for args, output in ((["replay", str(path), "--html", str(tmp_path / "o.html")], tmp_path / "o.html"),
+                         (["figures", "--runs", str(path), "--out", str(tmp_path / "figs")], tmp_path / "figs")):
+        proc = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("ism-robot: error: ") and "r.npz" in lines[0], proc.stderr
+        assert problem in lines[0] and not output.exists()
+
+
+def _bomb(path, n_samples, declared_rows=None, zeros=True):
+    """A result file whose q decompresses to n_samples x 3 float64 (GBs of zeros, MBs on disk)."""
+    meta = {"format_version": 1, "strategy": "sw", "seed": 0, "versions": {}, "facts": {},
+            "scenario": {"horizon_s": n_samples * 5e-5, "sample_time_s": 5e-5, "initial": {"q": [0.0] * 3}}}
+    from numpy.lib import format as npy
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as archive:
+        with archive.open("__metadata__.npy", "w") as handle:
+            npy.write_array(handle, np.array(_json.dumps(meta)))
+        with archive.open("q.npy", "w", force_zip64=True) as handle:
+            rows = declared_rows or n_samples
+            npy.write_array_header_2_0(handle, {"descr": "<f8", "fortran_order": False, "shape": (rows, 3)})
+            if zeros:
+                block = bytes(2**24)
+                for _ in range(n_samples * 24 // len(block)):
+                    handle.write(block)
+    return path
+
+
+PEAK = """
+import resource, sys
+from ism_robot import InputError, Result
+try:
+    Result.load(sys.argv[1])
+except InputError as exc:
+    print(exc)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
+"""
+
+
+@pytest.mark.parametrize("kind", ["gigabytes_of_zeros", "declares_1.46_TiB"])
+def test_a_crafted_bomb_is_refused_from_its_headers_in_little_memory(tmp_path, kind):
+    if kind == "gigabytes_of_zeros":  # 3 GiB of q in ~3 MB, metadata consistent with it
+        path = _bomb(tmp_path / "bomb.npz", 2**27)
+        assert path.stat().st_size < 5 * 2**20
+        problem = "would take 3 GiB"
+    else:  # a header declaring 6.7e10 x 3 float64 = 1.46 TiB over no data
+        path = _bomb(tmp_path / "bomb.npz", 2000, declared_rows=67_000_000_000, zeros=False)
+        problem = "declares (67000000000, 3)"
+    proc = subprocess.run([sys.executable, "-c", PEAK, str(path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    message, peak_mb = proc.stdout.strip().splitlines()
+    assert "bomb.npz" in message and problem in message
+    print(f"{kind}: peak RSS {peak_mb} MB")
+    assert int(peak_mb) < 400

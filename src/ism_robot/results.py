@@ -1,12 +1,18 @@
 """One result type for every run: labelled time series, the scenario, the seed and versions.
 
 Array convention: time is the first axis; per-joint series have shape (N, n).
-Saved as ``.npz`` (``allow_pickle=False``) with the metadata as a JSON string inside.
+Saved as ``.npz`` (``allow_pickle=False``) with the metadata as a JSON string inside. Loading
+trusts nothing in the file: every member's npy header (shape, dtype) is read and checked against
+the metadata before any array data is, so a damaged or crafted file is an ``InputError`` naming
+it, never a huge allocation.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +44,17 @@ SERIES: dict[str, str] = {
     "tool_xz": "tool-point position in the plane of motion (x, z), m",
     "controller_ns": "controller compute time of the sample, ns (-1: not measured, fast engine)",
 }
+
+
+# Shape of each series: "t" for (N,), "n" for (N, joints), an int for a fixed second axis.
+SHAPES: dict[str, object] = {name: "n" for name in SERIES}
+SHAPES.update({"t": "t", "p_sw": "t", "threshold": "t", "mode_flag": "t", "controller_ns": "t", "tool_xz": 2})
+INTEGER_SERIES = {"mode_flag", "controller_ns"}
+# NaN is how p_sw and threshold say "no switching block"; the estimator series may carry it too.
+MAY_BE_NAN = {"p_sw", "threshold", "sigma", "Sigma", "h_hat", "h_true"}
+MAX_LOAD_BYTES = 2 * 2**30  # what one result file may make us allocate: ~100 s of a 12-joint run at 20 kHz
+MAX_METADATA_CHARS = 2**24
+MAX_NPY_HEADER = 10_000  # numpy's own default bound
 
 
 def library_versions() -> dict[str, str]:
@@ -135,34 +152,74 @@ class Result:
 
     @classmethod
     def load(cls, path: str | Path) -> "Result":
-        """Read a result written by :meth:`save`.
+        """Read a result written by :meth:`save`, checking everything in it.
+
+        Each member's npy header is read first, and its shape and dtype compared with what the
+        metadata implies (N samples of the scenario, its joints) and the total with
+        :data:`MAX_LOAD_BYTES`, so that a crafted file (a decompression bomb, a header declaring
+        a terabyte) is refused before anything is allocated.
 
         Raises
         ------
         InputError
-            If the file does not exist or is not a result file.
+            Naming the file and the problem: missing, empty, not an npz archive, truncated or
+            damaged (bad CRC), metadata that is not the JSON :meth:`save` writes, a missing or
+            unknown series, a series of the wrong shape, dtype or length, non-finite values.
         """
         path = Path(path)
         if not path.is_file():
             raise InputError(f"result file does not exist: {path}")
+        if path.stat().st_size == 0:
+            raise InputError(f"result file {path} is empty")
         try:
-            with np.load(path, allow_pickle=False) as archive:
-                arrays = {k: archive[k] for k in archive.files}
-        except (ValueError, OSError) as exc:
-            raise InputError(f"{path} is not a result file: {exc}") from exc
-        if "__metadata__" not in arrays:
+            with zipfile.ZipFile(path) as archive:
+                return cls._from_archive(path, archive)
+        except zipfile.BadZipFile as exc:  # not a zip, truncated, or a member's CRC does not match
+            raise InputError(f"result file {path} is not a readable .npz archive ({exc})") from exc
+        except (OSError, EOFError, zlib.error) as exc:
+            raise InputError(f"result file {path} is damaged ({type(exc).__name__}: {exc})") from exc
+
+    @classmethod
+    def _from_archive(cls, path: Path, archive: zipfile.ZipFile) -> "Result":
+        members = {}
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name == info.filename or name in members:
+                raise InputError(f"result file {path}: unexpected member '{info.filename}'")
+            members[name] = info
+        if "__metadata__" not in members:
             raise InputError(f"{path} is not a result file (no metadata)")
-        meta = json.loads(str(arrays.pop("__metadata__")))
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise InputError(f"{path}: unsupported result format {meta.get('format_version')}")
-        return cls(
-            strategy=meta["strategy"],
-            series=arrays,
-            scenario=meta["scenario"],
-            seed=meta["seed"],
-            versions=meta["versions"],
-            facts=meta["facts"],
-        )
+        headers = {name: _npy_header(path, archive, info) for name, info in members.items()}
+        meta = _metadata(path, archive, members["__metadata__"], headers["__metadata__"])
+        del members["__metadata__"]
+        total = sum(math.prod(headers[name][0]) * headers[name][1].itemsize for name in members)
+        if total > MAX_LOAD_BYTES:  # first: whatever else is wrong, a bomb is named as one
+            raise InputError(f"result file {path} would take {total / 2**30:.3g} GiB of memory; "
+                             f"at most {MAX_LOAD_BYTES / 2**30:.3g} GiB")
+        unknown = sorted(set(members) - set(SERIES))
+        missing = sorted(set(SERIES) - set(members))
+        if unknown or missing:
+            raise InputError(f"result file {path}: " + "; ".join(
+                part for part in (f"missing series {missing}" if missing else "",
+                                  f"unknown series {unknown}" if unknown else "") if part))
+        n_samples, n_joints = _expected_size(path, meta)
+        for name in SERIES:
+            shape, dtype = headers[name][:2]
+            second = {"t": (), "n": (n_joints,)}.get(SHAPES[name], (SHAPES[name],))
+            if shape != (n_samples, *second):
+                raise InputError(f"result file {path}: series '{name}' has shape {shape}, expected "
+                                 f"{(n_samples, *second)} ({n_samples} samples of the scenario)")
+            if dtype.kind != ("i" if name in INTEGER_SERIES else "f") or dtype.itemsize > 8:
+                raise InputError(f"result file {path}: series '{name}' has dtype {dtype}, expected "
+                                 + ("an integer" if name in INTEGER_SERIES else "a float"))
+        series = {name: _read_member(path, archive, members[name]) for name in SERIES}
+        for name, value in series.items():
+            if name not in MAY_BE_NAN and value.dtype.kind == "f" and not np.isfinite(value).all():
+                raise InputError(f"result file {path}: series '{name}' has non-finite values")
+        if not (np.diff(series["t"]) > 0).all():
+            raise InputError(f"result file {path}: time 't' is not increasing")
+        return cls(strategy=meta["strategy"], series=series, scenario=meta["scenario"], seed=meta["seed"],
+                   versions=meta["versions"], facts=meta["facts"])
 
     def to_pandas(self):
         """The time series as a ``pandas.DataFrame`` indexed by time (needs pandas)."""
@@ -178,3 +235,78 @@ class Result:
                 for j in range(value.shape[1]):
                     columns[f"{name}[{j}]"] = value[:, j]
         return pd.DataFrame(columns, index=pd.Index(self.series["t"], name="t"))
+
+
+def _npy_header(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple:
+    """Shape, dtype and header length of an npz member, read without its data; checked sizes."""
+    from numpy.lib import format as npy
+
+    try:
+        with archive.open(info) as handle:
+            version = npy.read_magic(handle)
+            if version == (1, 0):
+                shape, fortran, dtype = npy.read_array_header_1_0(handle, max_header_size=MAX_NPY_HEADER)
+            elif version == (2, 0):
+                shape, fortran, dtype = npy.read_array_header_2_0(handle, max_header_size=MAX_NPY_HEADER)
+            else:
+                raise ValueError(f"npy format version {version}")
+            offset = handle.tell()
+    except (ValueError, EOFError) as exc:
+        raise InputError(f"result file {path}: member '{info.filename}' is not an npy array ({exc})") from exc
+    if dtype.hasobject:
+        raise InputError(f"result file {path}: member '{info.filename}' has dtype {dtype}")
+    declared = math.prod(shape) * dtype.itemsize
+    # The zip's own record of the member's size must agree with the header: a bomb that lies in
+    # one of them is caught here, and reading can never produce more than file_size bytes.
+    if info.file_size != offset + declared:
+        raise InputError(f"result file {path}: member '{info.filename}' declares {shape} of {dtype} "
+                         f"({declared} bytes) but holds {info.file_size - offset}")
+    return shape, dtype, offset
+
+
+def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    from numpy.lib import format as npy
+
+    with archive.open(info) as handle:
+        try:
+            value = npy.read_array(handle, allow_pickle=False, max_header_size=MAX_NPY_HEADER)
+        except ValueError as exc:  # numpy's "EOF: reading array data" for a short member
+            raise InputError(f"result file {path}: member '{info.filename}' is truncated ({exc})") from exc
+        handle.read(1)  # reach the member's end, where zipfile checks its CRC
+    return value
+
+
+def _metadata(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, header: tuple) -> dict:
+    """The metadata member, parsed and checked to be the table :meth:`Result.metadata` writes."""
+    shape, dtype = header[:2]
+    if shape != () or dtype.kind != "U" or dtype.itemsize > 4 * MAX_METADATA_CHARS:
+        raise InputError(f"result file {path}: metadata has shape {shape} and dtype {dtype}, "
+                         "expected one JSON string")
+    try:
+        meta = json.loads(str(_read_member(path, archive, info)))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"result file {path}: metadata is not JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise InputError(f"result file {path}: metadata is not a JSON table")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise InputError(f"{path}: unsupported result format {meta.get('format_version')}")
+    for key, kind in (("strategy", str), ("scenario", dict), ("seed", int), ("versions", dict), ("facts", dict)):
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise InputError(f"result file {path}: metadata key '{key}' is missing or not a {kind.__name__}")
+    return meta
+
+
+def _expected_size(path: Path, meta: dict) -> tuple[int, int]:
+    """Samples N and joints n the metadata's scenario implies (what the arrays must match)."""
+    scenario = meta["scenario"]
+    try:
+        horizon, dt = float(scenario["horizon_s"]), float(scenario["sample_time_s"])
+        n_joints = len(scenario["initial"]["q"])
+        n_samples = int(round(horizon / dt))
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError) as exc:
+        raise InputError(f"result file {path}: metadata's scenario lacks horizon_s, sample_time_s or "
+                         f"initial.q ({type(exc).__name__}: {exc})") from exc
+    if not (horizon > 0 and dt > 0 and n_samples >= 1 and n_joints >= 1):
+        raise InputError(f"result file {path}: metadata's scenario has horizon_s {horizon}, sample_time_s {dt}, "
+                         f"{n_joints} joints")
+    return n_samples, n_joints
