@@ -181,3 +181,89 @@ def test_design_of_a_file_on_a_robot_it_does_not_fit_is_named(tmp_path):
     scenario.write_text("horizon_s = 1.0\n")
     proc = cli("design", "--scenario", str(scenario), "--robot", "ur5")
     assert proc.returncode == 2 and "reference" in proc.stderr and "6 joints" in proc.stderr
+
+
+# --- Ctrl-C, a closed pipe, duplicate runs ----------------------------------------------------
+
+import os
+import pty
+import select
+import signal
+import time
+
+
+def _interrupt_once_running(args, marker, cwd=None):
+    """Start ``ism-robot`` with a terminal as stderr, SIGINT it once ``marker`` shows there."""
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([EXE, *args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=slave, cwd=cwd)
+    os.close(slave)
+    seen = b""
+
+    def read(until):
+        nonlocal seen
+        while time.monotonic() < until:
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                try:
+                    chunk = os.read(master, 4096)
+                except OSError:  # the child closed the terminal
+                    return
+                if not chunk:
+                    return
+                seen += chunk
+                if marker is not None and marker in seen:
+                    return
+            elif proc.poll() is not None:
+                return
+
+    # The progress bar says the command is running; failing that, 20 s is far past the imports
+    # (about 2 s), and well within the run (minutes).
+    read(time.monotonic() + 20)
+    try:
+        assert proc.poll() is None, seen[-2000:]
+        proc.send_signal(signal.SIGINT)
+        marker = None
+        read(time.monotonic() + 60)
+        return proc.wait(timeout=60), seen.decode(errors="replace")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(master)
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "sweep"])
+def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('strategies = ["sw"]\nhorizon_s = 10.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(64)))
+    args, marker = {
+        "run": (["run", "--strategy", "sw", "--horizon", "30", "--out", str(tmp_path / "r.npz")], b"step/s"),
+        "compare": (["compare", "--horizon", "30", "--json", str(tmp_path / "c.json")], b"step/s"),
+        "sweep": (["sweep", str(campaign), "--out", str(tmp_path / "out")], b"run/s"),
+    }[command]
+    code, stderr = _interrupt_once_running(args, marker)
+    assert code == 130, stderr[-2000:]
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
+    assert [line for line in stderr.splitlines() if "ism-robot:" in line] == ["ism-robot: interrupted"]
+    assert not (tmp_path / "r.npz").exists() and not (tmp_path / "c.json").exists()
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("args", [["strategies"], ["compare", "--horizon", "0.01"], ["scenario", "--dump"]])
+def test_a_closed_stdout_is_not_a_traceback(args):
+    # What `ism-robot compare | head -1` does: the reader leaves before the writer is done.
+    proc = subprocess.Popen([EXE, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, stderr
+    assert stderr == ""
+
+
+def test_figures_of_two_runs_of_one_strategy_are_refused_by_name(tmp_path):
+    from ism_robot import simulate
+
+    result = simulate(Scenario().replace(horizon_s=0.02), "sw")
+    first, second = result.save(tmp_path / "first.npz"), result.save(tmp_path / "second.npz")
+    proc = cli("figures", "--runs", str(first), str(second), "--out", str(tmp_path / "figs"))
+    assert proc.returncode == 2, proc.stderr
+    assert "first.npz" in proc.stderr and "second.npz" in proc.stderr and "'sw'" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "figs").exists()

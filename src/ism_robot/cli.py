@@ -1,13 +1,15 @@
 """Command line of ism_robot: compare, run, replay, figures, sweep, bench, design, scenario, strategies.
 
 Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
-culprit; nothing is written).
+culprit; nothing is written), 130 interrupted (Ctrl-C), 141 standard output closed early (a pipe
+into ``head``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -22,6 +24,8 @@ from .simulate import SimulationError, build, simulate
 
 EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for a program stopped by Ctrl-C
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a writer whose reader left
 
 
 class TqdmProgress:
@@ -166,8 +170,14 @@ def cmd_figures(args) -> int:
     if not out.parent.is_dir():
         raise InputError(f"output folder's parent does not exist: {out.parent}")
     if args.runs:
-        loaded = [Result.load(path) for path in args.runs]
-        results = {labels([r.strategy])[r.strategy]: r for r in loaded}
+        results, files = {}, {}
+        for path in args.runs:
+            result = Result.load(path)
+            label = labels([result.strategy])[result.strategy]
+            if label in results:  # the figures key runs by strategy: a second one would replace the first
+                raise InputError(f"--runs: {files[label]} and {path} are both runs of strategy '{result.strategy}'; "
+                                 "give one run per strategy")
+            results[label], files[label] = result, path
     else:
         scenario = _scenario_from_args(args)
         names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
@@ -324,7 +334,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("campaign", metavar="CAMPAIGN.toml")
     p.add_argument("--out", metavar="DIR", help="output folder (default: the campaign file's name without .toml)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the chunks on this Dask scheduler's workers")
-    p.add_argument("--threads", type=int, help="threads of the batched engine (local runs)")
+    p.add_argument("--threads", type=int, help="threads of the batched engine per chunk (a positive integer; "
+                                               "default: the cores of the machine running the chunk)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
@@ -351,13 +362,25 @@ def main(argv: list[str] | None = None) -> int:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
         args = parser.parse_args(argv)
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows up here, where it is handled, not at exit
+        return code
     except InputError as exc:
         print(f"ism-robot: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
+    except KeyboardInterrupt:
+        # Output files are written atomically, so an interrupted command leaves none half-written.
+        print("ism-robot: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # https://docs.python.org/3/library/signal.html#note-on-sigpipe: point stdout at devnull so
+        # that the interpreter's final flush does not raise (and print) the same error again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":  # pragma: no cover
