@@ -695,7 +695,8 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
         with tqdm(total=sum(len(chunks[i]) for i in pending), unit="run", desc=campaign.name,
                   disable=None if progress else True) as bar:
             if client is not None:
-                _run_on_cluster(client, scheduler, chunks, pending, out_dir, threads, lambda i: bar.update(len(chunks[i])))
+                _run_on_cluster(client, scheduler, chunks, pending, out_dir, threads,
+                                lambda i: bar.update(len(chunks[i])))
             else:
                 for i in pending:
                     _write_chunk(run_chunk(chunks[i], threads=threads), _chunk_path(out_dir, i))
