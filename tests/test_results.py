@@ -168,14 +168,17 @@ def _bomb(path, n_samples, declared_rows=None, zeros=True):
     return path
 
 
+# Peak RSS of the loading process. VmHWM, not ru_maxrss: after fork + exec, Linux's ru_maxrss
+# still counts the parent's pages at the fork (a large pytest process), VmHWM only this image's.
 PEAK = """
-import resource, sys
+import sys
 from ism_robot import InputError, Result
 try:
     Result.load(sys.argv[1])
 except InputError as exc:
     print(exc)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
+status = open("/proc/self/status").read()
+print(int(status.split("VmHWM:")[1].split()[0]) // 1024)
 """
 
 
