@@ -4,6 +4,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import re
+
 import numpy as np
 import pytest
 from matplotlib.image import imread
@@ -69,3 +71,61 @@ def test_figures_and_replay_of_another_robot(tmp_path):
     assert len(figures.fig3_sliding(runs["sw"]).axes) == 2
     page = write_replay_html(runs["sw"], tmp_path / "dp.html")
     assert page.stat().st_size > 100_000
+
+
+UNIT = re.compile(r"\[[^\[\]]+\]")  # a unit in brackets: [s], [rad], [N m], [rad/s$^2$], [-]
+
+
+def _unlabelled_axes(fig) -> list[str]:
+    """Every axis (insets included) without an x and y label carrying a unit in brackets."""
+    problems = []
+    for ax in fig.axes:
+        for which, label in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
+            if not label.strip():
+                problems.append(f"{ax.get_title() or ax}: no {which} label")
+            elif not UNIT.search(label):
+                problems.append(f"{ax.get_title() or ax}: {which} label '{label}' has no [unit]")
+    return problems
+
+
+def test_every_axis_has_labels_with_units(runs):
+    single = figures.fig2_overview(runs["Dec"])  # no switching block: no index panels
+    made = {
+        "fig2 (Sw)": figures.fig2_overview(runs["Sw"]),
+        "fig2 (Dec)": single,
+        "fig3": figures.fig3_sliding(runs["Sw"]),
+        "fig4": figures.fig4_joints(runs["Sw"]),
+        "comparison": figures.comparison(runs),
+        "estimator": figures.estimator(runs["Sw"]),
+        "estimator (Cen)": figures.estimator(runs["Cen"]),
+    }
+    problems = {name: _unlabelled_axes(fig) for name, fig in made.items()}
+    assert not any(problems.values()), {k: v for k, v in problems.items() if v}
+    # One quantity per axis: no twin axes (a twin shares the x axis with another axis of the figure).
+    for name, fig in made.items():
+        for ax in fig.axes:
+            twins = [other for other in ax.get_shared_x_axes().get_siblings(ax) if other is not ax
+                     and other.get_position().bounds == ax.get_position().bounds]
+            assert not twins, f"{name}: twin axes"
+    # A strategy that never switches gets no (empty) index panel.
+    assert not any("p_{sw}" in ax.get_ylabel() for ax in single.axes)
+    assert any("no switching block" in ax.get_title(loc="left") for ax in single.axes)
+
+
+def test_sigma_over_band_is_below_one_while_sliding(runs):
+    r = runs["Sw"]
+    ratio = figures.sigma_over_band(r)
+    assert ratio.shape == r["Sigma"].shape
+    late = r["t"] >= r.scenario["checks"]["reaching_s"]
+    if late.any():
+        assert np.nanmax(ratio[late]) < 1.0
+
+
+def test_running_mean_removes_chattering_and_restarts_at_switches(runs):
+    r = runs["Sw"]
+    chatter = np.where(np.arange(r.n_samples) % 2, 1.0, -1.0) + 3.0
+    mean = figures.running_mean(r, chatter, 0.01, passes=2)
+    inner = slice(400, -400)
+    assert np.allclose(mean[inner], 3.0, atol=0.02)
+    step = np.where(r["mode_flag"] == 1, 0.0, 5.0)  # constant per mode: a mean that mixes modes would blur it
+    assert np.array_equal(figures.running_mean(r, step, 0.01), step)
