@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ism_robot import Result, simulate
-from ism_robot.viz.replay import ARM_COLOUR, ReplayOptions, inline, keyframes, replay_html, write_replay_html
+from ism_robot.viz.replay import ARM_COLOUR, MODE_COLOURS, ReplayOptions, inline, keyframes, replay_html, write_replay_html
 
 ARTIFACTS = Path(os.environ.get("ISM_ROBOT_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
@@ -40,6 +40,9 @@ def test_static_page_is_self_contained(run_file, tmp_path):
     assert "<script src" not in page and not re.search(r"fetch\(\s*[\"']http", page)
     assert "MeshCat.Viewer" in page and "handle_command_bytearray" in page
     assert path.stat().st_size < 5_000_000
+    # The switching is shown: links coloured by mode from the clock, a readout and a legend.
+    assert 'id="ism-overlay"' in page and "ismSeek" in page and "Mode 2 (centralized)" in page
+    assert "window.ismReplayReady = true" in page
 
 
 def test_bad_options_are_named():
@@ -127,31 +130,95 @@ browser = pytest.mark.skipif(
 )
 
 
+def _overlay_free(rgb: np.ndarray) -> np.ndarray:
+    """Mask of the view outside the legend overlay (top left), whose swatches carry both link colours."""
+    keep = np.ones(rgb.shape[:2], dtype=bool)
+    keep[: int(0.22 * rgb.shape[0]), : int(0.40 * rgb.shape[1])] = False
+    return keep
+
+
 def _arm_pixels(png: Path) -> np.ndarray:
-    """Mask of pixels of the arm's colour (lit or shaded orange)."""
+    """Mask of pixels of the arm's Mode-1 colour (lit or shaded orange), outside the overlay."""
     from matplotlib.image import imread
 
     rgb = imread(png)[..., :3]
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     target = np.array(ARM_COLOUR)
     hue_like = (r > 0.5) & (r > 1.4 * g) & (g > 1.5 * b)  # orange: red > green > blue
-    return hue_like & (np.abs(g / np.maximum(r, 1e-3) - target[1] / target[0]) < 0.2)
+    return hue_like & (np.abs(g / np.maximum(r, 1e-3) - target[1] / target[0]) < 0.2) & _overlay_free(rgb)
+
+
+def _link_masks(png: Path) -> dict[int, np.ndarray]:
+    """Pixels of each mode's link colour (orange Mode 1, blue Mode 2), outside the overlay."""
+    from matplotlib.image import imread
+
+    rgb = imread(png)[..., :3]
+    norm = rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-3)
+    saturated = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 0.25
+    masks = {}
+    for mode, hex_colour in MODE_COLOURS.items():
+        target = np.array([(hex_colour >> s) & 0xFF for s in (16, 8, 0)]) / 255.0
+        # lit or shaded: the same chromaticity at any brightness above the shadows
+        close = np.linalg.norm(norm - target / target.sum(), axis=-1) < 0.08
+        masks[mode] = close & saturated & _overlay_free(rgb)
+    return masks
+
+
+def _link_colour_counts(png: Path) -> dict[int, int]:
+    return {mode: int(np.count_nonzero(mask)) for mode, mask in _link_masks(png).items()}
 
 
 @browser
 def test_replay_in_headless_chromium_draws_the_arm_and_moves(run_file):
+    from matplotlib.image import imread
+
     from ism_robot.viz.browser import screenshots
 
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page = write_replay_html(Result.load(run_file), ARTIFACTS / "replay.html")
     first, later = ARTIFACTS / "replay_t0.png", ARTIFACTS / "replay_t2.png"
-    screenshots(page, [0.0, 2.5], [first, later])
-    arm0, arm1 = _arm_pixels(first), _arm_pixels(later)
-    # The arm is drawn: a long orange shape hanging from the mount in the middle of the view.
+    screenshots(page, [0.0, 2.5], [first, later])  # as it plays
+    masks = _link_masks(first)
+    arm0 = masks[1] | masks[-1]
+    # The arm is drawn: a long shape in a mode's colour hanging from the mount in the middle of the view.
     assert arm0.mean() > 0.005, arm0.mean()  # the arm silhouette covers about 1 % of the view
     rows, cols = np.nonzero(arm0)
     height, width = arm0.shape
     assert rows.max() - rows.min() > 0.3 * height  # it spans a good part of the view vertically
     assert 0.2 * width < cols.mean() < 0.8 * width
-    # A later frame of the animation differs from the first where the arm is.
-    assert np.mean(arm0 != arm1) > 0.002
+    # A later frame of the animation differs from the first.
+    a, b = imread(first)[..., :3], imread(later)[..., :3]
+    moved = np.any(np.abs(a - b) > 0.2, axis=-1) & _overlay_free(a)
+    assert moved.mean() > 0.002, moved.mean()
+    # At t = 0 the run is in Mode 1: the links are in the URDF's orange.
+    screenshots(page, [0.0], [first], seek=True)
+    assert _arm_pixels(first).mean() > 0.005
+
+
+@pytest.fixture(scope="module")
+def two_mode_run(tmp_path_factory):
+    """The paper's Sw run to 6 s: Mode 2 from 0.06 s to 5.05 s, Mode 1 after 5.06 s."""
+    from ism_robot import Scenario, build
+
+    result = simulate(build(Scenario().replace(horizon_s=6.0)), "sw", engine="fast")
+    return result.save(tmp_path_factory.mktemp("replay2") / "run.npz")
+
+
+@browser
+def test_replay_colours_the_links_by_the_active_mode(two_mode_run):
+    from ism_robot.viz.browser import screenshots
+
+    r = Result.load(two_mode_run)
+    at = {-1: 2.0, 1: 5.6}
+    for mode, t in at.items():
+        assert r["mode_flag"][np.searchsorted(r["t"], t)] == mode  # the run is where the test says
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page = write_replay_html(r, ARTIFACTS / "replay_modes.html")
+    shots = {mode: ARTIFACTS / f"replay_mode{1 if mode == 1 else 2}.png" for mode in at}
+    screenshots(page, [at[-1], at[1]], [shots[-1], shots[1]], seek=True)  # jump the animation clock
+    for mode, shot in shots.items():
+        counts = _link_colour_counts(shot)
+        other = -mode
+        # the links' dominant colour is the active mode's, by far
+        assert counts[mode] > 0.004 * 960 * 720, (mode, counts)
+        assert counts[mode] > 5 * counts[other], (mode, counts)

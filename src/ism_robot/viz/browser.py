@@ -36,7 +36,7 @@ def chromium_path() -> str:
 
 
 def screenshots(page_path: str | os.PathLike, times_s: list[float], out_paths: list[str | os.PathLike], *,
-                width: int = 960, height: int = 720, timeout_s: float = 60.0) -> list[Path]:
+                width: int = 960, height: int = 720, timeout_s: float = 60.0, seek: bool = False) -> list[Path]:
     """Open a local HTML file and take a screenshot at each time after the scene is ready.
 
     Parameters
@@ -44,9 +44,12 @@ def screenshots(page_path: str | os.PathLike, times_s: list[float], out_paths: l
     page_path
         The HTML file (opened as ``file://``; no server).
     times_s
-        Seconds after the page reported ready (increasing).
+        Seconds after the page reported ready (increasing); with ``seek``, simulated times.
     out_paths
         One PNG path per time.
+    seek
+        Pause the replay at each simulated time (the page's ``window.ismSeek``) instead of
+        waiting for the animation to get there: exact, and as quick at 9 s as at 0.
     """
     try:
         from playwright.sync_api import sync_playwright
@@ -62,9 +65,14 @@ def screenshots(page_path: str | os.PathLike, times_s: list[float], out_paths: l
             page.wait_for_function("window.ismReplayReady === true", timeout=timeout_s * 1e3)
             start = page.evaluate("performance.now()")
             for t, out in zip(times_s, out_paths):
-                remaining = t * 1e3 - (page.evaluate("performance.now()") - start)
-                if remaining > 0:
-                    page.wait_for_timeout(remaining)
+                if seek:
+                    page.evaluate("t => window.ismSeek(t)", t)
+                    # two animation frames: the viewer renders the sought pose and colours
+                    page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+                else:
+                    remaining = t * 1e3 - (page.evaluate("performance.now()") - start)
+                    if remaining > 0:
+                        page.wait_for_timeout(remaining)
                 page.screenshot(path=str(out))
                 written.append(Path(out))
         finally:

@@ -2,7 +2,14 @@
 
 The arm is drawn by Pinocchio's ``MeshcatVisualizer`` from the URDF's visual geometry and moved
 by a meshcat ``Animation`` (keyframes, played by three.js in the page), with the reference and
-the actual tool-point paths drawn as lines.
+the actual tool-point paths drawn as tubes (WebGL ignores line widths, so a line is one pixel).
+
+The static page also shows the switching: a small script reads the animation clock, colours the
+links by the active mode (:data:`MODE_COLOURS`: orange Mode 1, blue Mode 2) and writes the time
+and mode in an overlay with a legend. meshcat's own animation tracks cannot do this reliably
+(colour tracks are not animated, and mixing property tracks binds them to the wrong property:
+meshcat-dev/meshcat#105), so the page does it itself. ``window.ismSeek(t)`` pauses the
+animation at simulated time ``t`` (the browser test uses it).
 
 Static export does not need a server: :class:`RecordingWindow` takes the place of meshcat's
 ZMQ window and keeps the scene tree exactly as meshcat's server does, then writes the same
@@ -16,6 +23,7 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import os
 import signal
 import time
@@ -32,8 +40,10 @@ from ..robot import Robot
 
 MAX_FPS = 60.0
 ARM_COLOUR = (0.93, 0.45, 0.05)  # the URDF's comau_orange; the browser test looks for it
-REFERENCE_COLOUR = 0x1F77B4
-ACTUAL_COLOUR = 0xD62728
+MODE_COLOURS = {1: 0xED730D, -1: 0x1F77B4}  # links in Mode 1 (the URDF's orange) and Mode 2 (blue)
+REFERENCE_COLOUR = 0x2CA02C  # wide green tube
+ACTUAL_COLOUR = 0x7B2FBE  # thin purple tube inside it, and the tool point
+BACKGROUND = ([1.0, 1.0, 1.0], [0.80, 0.82, 0.85])  # top, bottom: light, so both link colours stand out
 
 
 def _meshcat():
@@ -87,8 +97,11 @@ class RecordingWindow:
         else:
             raise ValueError(f"meshcat command '{kind}' cannot be recorded")
 
-    def get_scene(self) -> str:
-        """The self-contained page (meshcat's viewer script inlined, the scene embedded)."""
+    def get_scene(self, overlay: dict | None = None) -> str:
+        """The self-contained page (meshcat's viewer script inlined, the scene embedded).
+
+        ``overlay`` (from :func:`build_scene`) adds the mode colouring, readout and legend.
+        """
         from meshcat.servers.tree import walk
         from meshcat.servers.zmqserver import VIEWER_ROOT
 
@@ -105,7 +118,12 @@ class RecordingWindow:
             for blob in blobs
         )
         script = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
-        return _PAGE.format(script=script, commands=commands)
+        if overlay is None:
+            return _PAGE.format(script=script, commands=commands, overlay="", ism_script="window.ismReplayReady = true;")
+        css = {k: f"#{v:06x}" for k, v in (("mode1", MODE_COLOURS[1]), ("mode2", MODE_COLOURS[-1]),
+                                          ("reference", REFERENCE_COLOUR), ("actual", ACTUAL_COLOUR))}
+        return _PAGE.format(script=script, commands=commands, overlay=_OVERLAY.format(**css),
+                            ism_script=_ISM_SCRIPT % json.dumps(overlay))
 
 
 # The page meshcat's server writes, with the commands decoded synchronously (no fetch of data:
@@ -113,19 +131,83 @@ class RecordingWindow:
 _PAGE = """<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>ism_robot replay</title>
-<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#ism-overlay {{ position: absolute; left: 10px; top: 10px; padding: 8px 12px; background: rgba(255,255,255,0.88);
+  font: 14px/1.45 sans-serif; color: #222; border-radius: 4px; box-shadow: 0 1px 4px rgba(0,0,0,0.25); }}
+#ism-readout {{ font-weight: bold; font-size: 16px; margin-bottom: 4px; }}
+.ism-swatch {{ display: inline-block; width: 22px; height: 10px; margin-right: 6px; vertical-align: middle; }}
+</style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
+{overlay}
 <script>{script}</script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 {commands}
-window.ismReplayReady = true;
+{ism_script}
 </script>
 </body>
 </html>
 """
+
+_OVERLAY = """<div id="ism-overlay">
+<div id="ism-readout">t = 0.00 s</div>
+<div><span class="ism-swatch" style="background:{mode1}"></span>links: Mode 1 (decentralized)</div>
+<div><span class="ism-swatch" style="background:{mode2}"></span>links: Mode 2 (centralized)</div>
+<div><span class="ism-swatch" style="background:{reference}; opacity: 0.6; height: 8px"></span>reference tool path (wide, see-through)</div>
+<div><span class="ism-swatch" style="background:{actual}; height: 4px"></span>actual tool path (thin)</div>
+</div>"""
+
+# Reads the animation clock every frame: colours the links by the active mode, writes the readout.
+_ISM_SCRIPT = """(function () {
+  var ism = %s;
+  var links = [];
+  ism.links.forEach(function (path) {
+    viewer.scene_tree.find(path).object.traverse(function (o) {
+      if (o.material) { (Array.isArray(o.material) ? o.material : [o.material]).forEach(function (m) { links.push(m); }); }
+    });
+  });
+  var readout = document.getElementById("ism-readout");
+  var shown = null;
+  function frame() {
+    var actions = viewer.animator.actions;
+    var k = actions.length ? Math.round(actions[0].time * ism.fps) : 0;
+    return Math.max(0, Math.min(ism.times.length - 1, k));
+  }
+  function update() {
+    var k = frame(), mode = ism.modes[k];
+    if (mode !== shown) {
+      links.forEach(function (m) { m.color.setHex(ism.colours[String(mode)]); });
+      shown = mode;
+      viewer.set_dirty();
+    }
+    readout.textContent = "t = " + ism.times[k].toFixed(2) + " s \u00b7 " + ism.names[String(mode)];
+    window.ismMode = mode;
+    window.ismTime = ism.times[k];
+  }
+  function loop() { update(); requestAnimationFrame(loop); }
+  window.ismSeek = function (t) {
+    var k = 0;
+    while (k < ism.times.length - 1 && ism.times[k] < t) { k++; }
+    viewer.animator.pause();
+    viewer.animator.seek(k / ism.fps);
+    update();
+    return ism.times[k];
+  };
+  update();
+  loop();
+  // Restart the clock once the first frame is on screen, then report ready: set_animation started
+  // it while the scene was being decoded and the first (software) render can take seconds, so a
+  // screenshot "7 s after ready" showed 8.5 s, and a short clip could end before it was seen.
+  requestAnimationFrame(function () {
+    requestAnimationFrame(function () {
+      if (viewer.animator.actions.length) { viewer.animator.reset(); viewer.animator.play(); }
+      update();
+      window.ismReplayReady = true;
+    });
+  });
+})();"""
 
 
 @dataclass(frozen=True)
@@ -194,8 +276,49 @@ def _extent(robot: Robot, qs: np.ndarray, tool: np.ndarray) -> tuple[np.ndarray,
     return (low + high) / 2, float(np.linalg.norm(high - low))
 
 
-def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions) -> int:
+def tube(points: np.ndarray, radius: float, sides: int = 8, max_points: int = 400):
+    """A tube of ``radius`` along a polyline (shape (k, 3)) as one triangle mesh: vertices, faces.
+
+    The ring at each point is spanned by the normal of the plane of motion (y) and the in-plane
+    normal of the path, so it needs the path to lie in planes containing y (it does: x-z)."""
+    points = np.asarray(points, dtype=float)
+    points = points[np.unique(np.linspace(0, len(points) - 1, min(len(points), max_points)).astype(int))]
+    keep = np.concatenate(([True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9))
+    points = points[keep]
+    if len(points) < 2:
+        points = np.vstack([points[:1], points[:1] + [radius, 0.0, 0.0]])
+    tangent = np.gradient(points, axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    up = np.array([0.0, 1.0, 0.0])
+    side = np.cross(tangent, up)
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12)
+    angles = 2 * np.pi * np.arange(sides) / sides
+    ring = np.cos(angles)[None, :, None] * side[:, None, :] + np.sin(angles)[None, :, None] * up[None, None, :]
+    vertices = (points[:, None, :] + radius * ring).reshape(-1, 3)
+    i, k = np.meshgrid(np.arange(len(points) - 1), np.arange(sides), indexing="ij")
+    a, b = i * sides + k, i * sides + (k + 1) % sides
+    c, d = a + sides, b + sides
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    return vertices.astype(np.float32), faces.astype(np.uint32)
+
+
+def _link_nodes(robot: Robot, visual_model, viz) -> list[list[str]]:
+    """Scene paths of the links' visual geometry: those in the arm's colour, else every moving part."""
+    import pinocchio as pin
+
+    moving = [g for g in visual_model.geometryObjects if g.parentJoint > 0]
+    orange = [g for g in moving if np.allclose(np.asarray(g.meshColor)[:3], ARM_COLOUR, atol=0.03)]
+    return [["meshcat"] + viz.getViewerNodeName(g, pin.GeometryType.VISUAL).split("/") for g in (orange or moving)]
+
+
+def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions, overlay: dict | None = None) -> int:
     """Draw the arm, both tool paths and the animation into a meshcat visualizer.
+
+    Parameters
+    ----------
+    overlay
+        If given, filled with what the static page's script needs to colour the links by mode
+        and write the readout (keyframe times and modes, the clip's frame rate, the link paths).
 
     Returns
     -------
@@ -217,21 +340,25 @@ def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions) -> in
     idx = keyframes(result, options.max_fps)
     tool_ref = robot.tool_position(result["q_ref"][idx])
     tool_act = robot.tool_position(result["q"][idx])
-    for name, points, colour in (("reference", tool_ref, REFERENCE_COLOUR), ("actual", tool_act, ACTUAL_COLOUR)):
-        vis["paths"][name].set_object(
-            mg.Line(mg.PointsGeometry(points.T.astype(np.float32)), mg.LineBasicMaterial(color=colour, linewidth=3))
-        )
-    vis["paths"]["tool"].set_object(mg.Sphere(0.025), mg.MeshLambertMaterial(color=ACTUAL_COLOUR))
-
-    # The camera orbits the origin: shift the scene so that the arm's middle sits there, the
-    # and look at the plane of motion from the side (-y).
     centre, size = _extent(robot, result["q"][idx], tool_act)
+    for name, points, colour, radius in (("reference", tool_ref, REFERENCE_COLOUR, 0.007 * size),
+                                         ("actual", tool_act, ACTUAL_COLOUR, 0.0035 * size)):
+        vertices, faces = tube(points, radius)
+        see_through = dict(opacity=0.45, transparent=True) if name == "reference" else {}  # shows the actual inside
+        vis["paths"][name].set_object(mg.TriangularMeshGeometry(vertices, faces),
+                                      mg.MeshLambertMaterial(color=colour, **see_through))
+    vis["paths"]["tool"].set_object(mg.Sphere(0.012 * size), mg.MeshLambertMaterial(color=ACTUAL_COLOUR))
+
+    # The camera orbits the origin: shift the scene so that the arm's middle sits there, and look
+    # along y at the plane of motion (x-z), level with it.
     for node in (robot.name, "paths"):
         vis[node].set_transform(tf.translation_matrix(-centre))
     vis["/Grid"].set_property("visible", False)  # the floor grid would cut through the hanging arm
     vis["/Axes"].set_property("visible", False)
+    vis["/Background"].set_property("top_color", BACKGROUND[0])
+    vis["/Background"].set_property("bottom_color", BACKGROUND[1])
     # In the camera's frame (three.js, y up) "+z" is the world's -y.
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.1 * size, 1.1 * size + 0.3])
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.0, 1.1 * size + 0.3])
 
     sim_fps = 1.0 / (result.sample_time * _keyframe_step(result, options.max_fps))
     anim = Animation(default_framerate=sim_fps * options.speed)
@@ -245,6 +372,15 @@ def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions) -> in
     viz.viewer = vis
     viz.display(result["q"][0])
     vis.set_animation(anim, play=True, repetitions=options.loop)
+    if overlay is not None:
+        overlay.update(
+            times=[round(float(x), 5) for x in result["t"][idx]],
+            modes=[int(m) for m in result["mode_flag"][idx]],
+            fps=sim_fps * options.speed,
+            links=_link_nodes(robot, visual_model, viz),
+            colours={str(m): c for m, c in MODE_COLOURS.items()},
+            names={"1": "Mode 1 (decentralized)", "-1": "Mode 2 (centralized)"},
+        )
     return len(idx)
 
 
@@ -253,8 +389,9 @@ def replay_html(result: Result, options: ReplayOptions | None = None) -> str:
     import meshcat
 
     window = RecordingWindow()
-    build_scene(meshcat.Visualizer(window=window), result, robot_of(result), options or ReplayOptions())
-    return window.get_scene()
+    overlay: dict = {}
+    build_scene(meshcat.Visualizer(window=window), result, robot_of(result), options or ReplayOptions(), overlay)
+    return window.get_scene(overlay)
 
 
 def write_replay_html(result: Result, path: str | os.PathLike, options: ReplayOptions | None = None) -> Path:
