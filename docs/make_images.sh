@@ -5,6 +5,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-for s in sw dec cen; do ism-robot run --strategy "$s" --out "$work/$s.npz" --no-progress; done
+for s in sw dec cen; do ism-robot run --strategy "$s" --engine fast --out "$work/$s.npz" --no-progress; done
 ism-robot figures --out docs/images --formats png --runs "$work/sw.npz" "$work/dec.npz" "$work/cen.npz"
 ism-robot replay "$work/sw.npz" --html "$work/replay.html" --screenshot docs/images/replay.png --at 7
