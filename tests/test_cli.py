@@ -236,8 +236,11 @@ def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     campaign = tmp_path / "c.toml"
     campaign.write_text('strategies = ["sw"]\nhorizon_s = 10.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(64)))
     args, marker = {
-        "run": (["run", "--strategy", "sw", "--horizon", "30", "--out", str(tmp_path / "r.npz")], b"step/s"),
-        "compare": (["compare", "--horizon", "30", "--json", str(tmp_path / "c.json")], b"step/s"),
+        # The reference engine: minutes for 30 s (the compiled default could finish before the signal).
+        "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "30", "--out", str(tmp_path / "r.npz")],
+                b"step/s"),
+        "compare": (["compare", "--engine", "reference", "--horizon", "30", "--json", str(tmp_path / "c.json")],
+                    b"step/s"),
         "sweep": (["sweep", str(campaign), "--out", str(tmp_path / "out")], b"run/s"),
     }[command]
     code, stderr = _interrupt_once_running(args, marker)
