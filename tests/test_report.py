@@ -73,6 +73,8 @@ def test_report_opens_without_a_server_with_its_table_images_and_replay(report_d
             widths = page.evaluate("Array.from(document.querySelectorAll('img.figure')).map(i => i.naturalWidth)")
             assert len(widths) == 5 and min(widths) > 300  # every figure decoded
             replay = next(f for f in page.frames if f is not page.main_frame)
+            # Chromium does not draw frames of an iframe out of view; the replay starts on its first.
+            page.evaluate("document.getElementById('replay').scrollIntoView()")
             replay.wait_for_function("window.ismReplayReady === true", timeout=60_000)
             assert replay.evaluate("document.querySelectorAll('canvas').length") >= 1
             # Nothing fetched from a network: the page, its data URIs and the srcdoc only.
