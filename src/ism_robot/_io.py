@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import shutil
 import tempfile
 import tomllib
 from pathlib import Path
@@ -31,7 +33,12 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     target = Path(path)
     if not target.parent.is_dir():
         raise InputError(f"output folder does not exist: {target.parent}")
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    if target.is_dir():
+        raise InputError(f"output path is a folder, not a file: {target}")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise InputError(f"cannot write {target}: {exc.strerror or exc}") from exc
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -41,10 +48,76 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a result is an ordinary file
         os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
+            raise InputError(f"could not write {target}: {exc.strerror or exc}; nothing was written") from exc
         raise
+
+
+# What the file system, not the program, refuses: disk full, quota, file size limit, read-only, permissions.
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
+def check_writable_file(path: str | os.PathLike) -> Path:
+    """Refuse, before any work, an output file that cannot be written: a folder, or in a folder that is
+    missing or not writable (probed by creating and removing a temporary file, which also catches
+    read-only file systems and permissions that ``os.access`` misjudges)."""
+    target = Path(path)
+    if target.is_dir():
+        raise InputError(f"output path is a folder, not a file: {target}")
+    check_writable_folder(target.parent)
+    return target
+
+
+def check_writable_folder(folder: str | os.PathLike) -> Path:
+    """Refuse a folder that is missing, not a folder, or in which a file cannot be created."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"output folder is a file, not a folder: {folder}")
+    if not folder.is_dir():
+        raise InputError(f"output folder does not exist: {folder}")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".ism-robot-probe.", suffix=".tmp")
+    except OSError as exc:
+        raise InputError(f"cannot write in folder {folder}: {exc.strerror or exc}") from exc
+    os.close(fd)
+    os.unlink(probe)
+    return folder
+
+
+@contextlib.contextmanager
+def atomic_files(folder: str | os.PathLike) -> Iterator[Path]:
+    """A temporary folder inside ``folder`` whose files all move into ``folder`` on success, or none do.
+
+    ``folder`` may hold other files: they are left alone (a file of the same name as a new one is
+    replaced by it). If the body raises, or a move fails, the files already moved in are removed
+    again and the temporary folder goes, so a failed command never leaves a partial set.
+    """
+    folder = Path(folder)
+    try:
+        staging = Path(tempfile.mkdtemp(dir=folder, prefix=".ism-robot-", suffix=".tmp"))
+    except OSError as exc:
+        raise InputError(f"cannot write in folder {folder}: {exc.strerror or exc}") from exc
+    moved: list[Path] = []
+    try:
+        yield staging
+        for item in sorted(staging.iterdir()):
+            final = folder / item.name
+            if final.is_dir():
+                raise InputError(f"output path is a folder, not a file: {final}")
+            os.replace(item, final)
+            moved.append(final)
+    except BaseException as exc:
+        for final in moved:
+            with contextlib.suppress(OSError):
+                os.unlink(final)
+        if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
+            raise InputError(f"could not write into {folder}: {exc.strerror or exc}; nothing was written") from exc
+        raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def read_toml(path: str | os.PathLike, what: str) -> dict:
@@ -63,5 +136,9 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} {path} is not UTF-8 text (byte {exc.start}): a TOML file must be UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{what} {path} is not valid TOML: {exc}") from exc
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
