@@ -218,7 +218,12 @@ _POSITIVE = {
     "repeat",
 }
 _MAY_BE_EMPTY = {"durations"}
-_NON_NEGATIVE = {"reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_NON_NEGATIVE = {"seed", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+
+
+MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this
+MAX_REFERENCE_MOVES = 10_000  # reference.repeat x waypoints
+MAX_REFERENCE_HORIZONS = 10  # a sequence at most this many horizons long (plus one cycle)
 
 
 def _validate(scenario: Scenario) -> None:
@@ -242,6 +247,9 @@ def _validate(scenario: Scenario) -> None:
                 raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
             if f.name in ("friction_scale", "mass_scale") and not value > 0:
                 raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+            if f.name in ("friction_scale", "mass_scale") and value > MAX_MODEL_SCALE:
+                raise InputError(f"scenario key '{key}' must be at most {MAX_MODEL_SCALE:g} (a controller model "
+                                 f"that far from the plant is no model of it), got {value!r}")
 
     walk(scenario, "")
     if scenario.switching.initial_mode not in (1, 2):
@@ -266,6 +274,22 @@ def _validate(scenario: Scenario) -> None:
             raise InputError(f"scenario key '{mode}.law' must be 'sign', 'boundary_layer' or 'super_twisting', got {law!r}")
         if getattr(scenario, mode).mu_s < scenario.sample_time_s:
             raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
+        if getattr(scenario, mode).mu_s >= scenario.horizon_s:
+            raise InputError(f"scenario key '{mode}.mu_s' (the estimator's filter time constant) must be below "
+                             f"'horizon_s' ({scenario.horizon_s:g} s), got {getattr(scenario, mode).mu_s!r}")
+    if ref.waypoints:
+        cycle = sum(ref.durations) + len(ref.durations) * ref.pause_s
+        moves = ref.repeat * len(ref.waypoints)
+        if moves > MAX_REFERENCE_MOVES:
+            raise InputError(f"scenario key 'reference.repeat' = {ref.repeat} makes {moves} moves; at most "
+                             f"{MAX_REFERENCE_MOVES} (each costs time on every sample)")
+        longest = MAX_REFERENCE_HORIZONS * scenario.horizon_s + cycle
+        if ref.repeat * cycle > longest:
+            raise InputError(
+                f"scenario key 'reference.repeat' = {ref.repeat} makes the sequence {ref.repeat * cycle:.6g} s long, "
+                f"more than {MAX_REFERENCE_HORIZONS} x horizon_s plus one cycle ({longest:.6g} s): the run never "
+                "reaches the rest of it"
+            )
 
 
 def _coerce(value, hint, key: str):
