@@ -148,7 +148,11 @@ def mean_inertia_diagonal(model: pin.Model) -> np.ndarray:
 def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
     if key not in data:
         return None
-    value = np.asarray(data[key], dtype=float)
+    raw = data[key]
+    items = raw if isinstance(raw, list) else [raw]
+    if not isinstance(raw, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in items):
+        raise InputError(f"{source}: '{key}' must be an array of {n} numbers (one per joint), got {raw!r}")
+    value = np.asarray(raw, dtype=float)
     if value.shape != (n,):
         raise InputError(f"{source}: '{key}' must have {n} entries (one per joint), got shape {value.shape}")
     if not np.all(np.isfinite(value)):
@@ -161,18 +165,66 @@ def _read_data_file(path: Path) -> dict:
     unknown = sorted(set(data) - _DATA_KEYS)
     if unknown:
         raise InputError(f"robot data file {path}: unknown key(s) {unknown}; known: {sorted(_DATA_KEYS)}")
+    for key in ("urdf", "tool_frame"):
+        if key in data and not (isinstance(data[key], str) and data[key]):
+            raise InputError(f"robot data file {path}: '{key}' must be a non-empty string "
+                             f"({'a path to the URDF' if key == 'urdf' else 'a frame name'}), got {data[key]!r}")
+    if "provenance" in data and not isinstance(data["provenance"], dict):
+        raise InputError(f"robot data file {path}: 'provenance' must be a table, got {data['provenance']!r}")
     return data
 
 
 def _build_model(urdf: Path) -> pin.Model:
     if not urdf.is_file():
         raise InputError(f"URDF does not exist: {urdf}")
+    _check_no_mimic(urdf)
     try:
         model = pin.buildModelFromUrdf(str(urdf))
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
     _check_model(model, urdf)
     return model
+
+
+def _check_no_mimic(urdf: Path) -> None:
+    """Refuse mimic joints: Pinocchio's model ignores ``<mimic>``, so the joint would move freely."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None:
+            raise InputError(
+                f"URDF {urdf}: joint '{joint.get('name')}' mimics joint '{mimic.get('joint')}'; mimic joints are "
+                "not supported (the model would let the mimicking joint move freely): make it fixed or an "
+                "independent joint"
+            )
+
+
+def _check_inertia(model: pin.Model, source: Path) -> None:
+    """Every link mass non-negative and finite, and B(q) (armature included) positive definite."""
+    for i, inertia in enumerate(model.inertias[1:], start=1):
+        if not (np.isfinite(inertia.mass) and inertia.mass >= 0):
+            raise InputError(f"{source}: link of joint '{model.names[i]}' has mass {inertia.mass:g} kg; "
+                             "a mass must be finite and non-negative")
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(-np.pi, np.pi, model.nq)
+        B = pin.crba(model, data, q)
+        B = np.triu(B) + np.triu(B, 1).T
+        try:
+            np.linalg.cholesky(B)
+            ok = np.all(np.isfinite(B)) and np.linalg.cond(B) < 1e12
+        except np.linalg.LinAlgError:
+            ok = False
+        if not ok:
+            raise InputError(f"{source}: the mass matrix B(q) is singular or not positive definite at "
+                             f"q = {np.round(q, 3).tolist()}: a link without mass and inertia (and no armature) "
+                             "leaves its joint's acceleration undefined")
 
 
 def _check_model(model: pin.Model, urdf: Path) -> None:
@@ -223,6 +275,7 @@ def _example_robot(name: str) -> Robot:
         ids = [model.getJointId(j) for j in locked]
         model = pin.buildReducedModel(model, ids, pin.neutral(model))
     _check_model(model, urdf)
+    _check_inertia(model, urdf)
     n = model.nv
     effort = np.array(model.effortLimit, dtype=float)
     return Robot(
@@ -299,6 +352,7 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
         if np.any(armature < 0):
             raise InputError(f"{source}: 'armature' must be non-negative")
         model.armature = armature
+    _check_inertia(model, source)
     gear = _vector(values, "gear_ratio", n, source)
     if gear is None:
         gear = np.ones(n)
@@ -307,6 +361,13 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
     viscous = _vector(values, "viscous_friction", n, source)
     coulomb = _vector(values, "coulomb_friction", n, source)
     limit = _vector(values, "torque_limit", n, source)
+    for key, value in (("viscous_friction", viscous), ("coulomb_friction", coulomb)):
+        if value is not None and np.any(value < 0):
+            raise InputError(f"{source}: '{key}' must be non-negative, got {value.tolist()}")
+    if limit is not None and np.any(limit <= 0):
+        raise InputError(f"{source}: 'torque_limit' must be positive (a peak torque per joint), got {limit.tolist()}")
+    if limit is None and np.any(np.array(model.effortLimit) < 0):
+        raise InputError(f"{urdf_path}: a joint's effort limit is negative: {np.array(model.effortLimit).tolist()}")
     tool_frame = values.get("tool_frame", model.frames[len(model.frames) - 1].name)
     if not model.existFrame(tool_frame):
         raise InputError(f"{source}: tool_frame '{tool_frame}' is not a frame of {urdf_path}")
