@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import time
 import warnings
 from dataclasses import dataclass
@@ -109,6 +110,52 @@ class Setup:
         return strategy
 
 
+DEFAULT_MEMORY_LIMIT = 4 * 2**30  # bytes of full logs a command may hold (lifted by --max-memory)
+_memory_limit_override: int | None = None
+
+
+def set_memory_limit(limit_bytes: int | None) -> None:
+    """Set the limit :func:`simulate` applies when it is given none (``None``: back to the default)."""
+    global _memory_limit_override
+    _memory_limit_override = limit_bytes
+
+
+def memory_limit() -> int:
+    """The memory the full logs may take: the set limit, else 4 GiB or half the available memory if less."""
+    if _memory_limit_override is not None:
+        return _memory_limit_override
+    try:
+        available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # not every system reports it
+        return DEFAULT_MEMORY_LIMIT
+    return min(DEFAULT_MEMORY_LIMIT, available // 2) if available > 0 else DEFAULT_MEMORY_LIMIT
+
+
+def result_bytes(setup: "Setup") -> int:
+    """Memory of one full-log result of ``setup``: what :func:`simulate` allocates and returns.
+
+    Per sample: 8 loop series of n (q, dq, ddq, tau, sigma, Sigma, h_hat, h_true), the reference
+    (3 n), the errors (2 n), the tool point (2), t, p_sw, threshold, the controller time (float64
+    each) and the mode flag (1 byte).
+    """
+    n = setup.robot.nv
+    return setup.n_steps * ((13 * n + 6) * 8 + 1)
+
+
+def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) -> None:
+    """Refuse, before anything runs, ``runs`` full logs that would take more than the limit."""
+    limit = memory_limit() if limit_bytes is None else limit_bytes
+    need = runs * result_bytes(setup)
+    if need > limit:
+        what = f"{runs} runs of" if runs > 1 else "the run of"
+        raise InputError(
+            f"the full logs of {what} {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / "
+            f"sample_time_s {setup.dt:g}) would take about {need / 2**30:.3g} GB, over the limit of "
+            f"{limit / 2**30:.3g} GB: shorten the horizon, lengthen the sample time, or raise the limit with "
+            "--max-memory GB (a sweep keeps summaries only)"
+        )
+
+
 def _check_length(key: str, value: Sequence[float], n: int) -> None:
     if len(value) != n:
         raise InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
@@ -150,6 +197,14 @@ def build(scenario: Scenario) -> Setup:
             cruise_speed=ref_cfg.cruise_speed,
             t_start=ref_cfg.t_start,
         )
+    total_mass = float(sum(inertia.mass for inertia in robot.model.inertias))
+    payload_cap = MAX_PAYLOAD_RATIO * total_mass
+    if scenario.mismatch.payload_kg > payload_cap:
+        raise InputError(
+            f"scenario key 'mismatch.payload_kg' = {scenario.mismatch.payload_kg:g} kg is more than "
+            f"{MAX_PAYLOAD_RATIO:g} x the robot's total mass ({total_mass:.4g} kg), {payload_cap:.4g} kg: "
+            "the plant's mass matrix would be dominated by the point mass and its dynamics lose precision"
+        )
     if not scenario.plant.coulomb_friction:
         # The paper's model (eq. 2-3): viscous friction only; Fs stays in the robot data.
         robot = dataclasses.replace(robot, coulomb_friction=np.zeros(n))
@@ -167,6 +222,9 @@ def build(scenario: Scenario) -> Setup:
         dt=dt,
         n_steps=int(round(scenario.horizon_s / dt)),
     )
+
+
+MAX_PAYLOAD_RATIO = 1e3  # payload_kg at most this times the robot's total mass
 
 
 class Observer(Protocol):
@@ -189,6 +247,7 @@ def simulate(
     observers: Sequence[Observer] = (),
     chunk: int = 2000,
     engine: str = "reference",
+    max_memory: int | None = None,
 ) -> Result:
     """Run one strategy on one scenario and return the full result.
 
@@ -208,6 +267,9 @@ def simulate(
         with numba (:mod:`ism_robot.engine.fast`), tens of times faster; a strategy it does not
         implement falls back to the reference engine, and ``result.facts["engine"]`` says which
         ran.
+    max_memory
+        Bytes the result may take (:func:`result_bytes`); ``None``: :func:`memory_limit`. A
+        longer run is refused before it starts.
 
     Returns
     -------
@@ -217,12 +279,15 @@ def simulate(
     ------
     SimulationError
         If the state stops being finite.
+    InputError
+        If the result would take more memory than the limit.
     """
     if engine not in ENGINES:
         raise InputError(f"unknown engine '{engine}'; available: {', '.join(ENGINES)}")
     if isinstance(setup, Scenario):
         setup = build(setup)
     scenario = setup.scenario
+    check_memory(setup, 1, max_memory)
     ctrl = setup.new_strategy(strategy)
     rng = np.random.default_rng(np.random.SeedSequence(scenario.seed))
     sensor = setup.new_sensor(rng)
