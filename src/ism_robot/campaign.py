@@ -153,12 +153,17 @@ def _apply(base: Scenario, values: dict) -> Scenario:
             from .scenarios import with_speed_factor
 
             try:
+                if isinstance(value, (bool, str)):
+                    raise TypeError(value)
                 factor = float(value)
             except (TypeError, ValueError) as exc:
                 raise InputError(f"campaign parameter 'reference.speed_factor' must be a number, got {value!r}") from exc
             table = config_mod.to_dict(with_speed_factor(config_mod.from_dict(table, base=Scenario()), factor))
         elif key in ("mode1.K_scale", "mode2.K_scale"):
             mode = key.split(".")[0]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise InputError(f"campaign parameter '{key}' must be a positive number (it multiplies "
+                                 f"{mode}.K), got {value!r}")
             table[mode]["K"] = [float(value) * x for x in table[mode]["K"]]
         else:
             node = table

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .errors import InputError
 from .plant import friction_torque
 from .simulate import Setup
 
@@ -71,6 +72,15 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
     return {"t": t, "mode1": h1, "mode2": h2}
 
 
+def check_margin(margin) -> float:
+    """The design margin: a finite number >= 0 (K = (1 + margin) sup|h|)."""
+    import math
+
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin < 0:
+        raise InputError(f"margin (--margin) must be a finite number >= 0 (K = (1 + margin) sup|h|), got {margin!r}")
+    return float(margin)
+
+
 def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list[float]]]:
     """sup|h| per joint and mode along the reference, the configured K, and (1 + margin) sup|h|.
 
@@ -80,6 +90,7 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
         For ``"mode1"`` and ``"mode2"``: ``sup_abs_h``, ``K``, ``K_suggested`` and ``ok``
         (K > sup|h|), one entry per joint.
     """
+    margin = check_margin(margin)
     h = perturbation_along_reference(setup)
     out = {}
     for mode in ("mode1", "mode2"):
@@ -168,6 +179,7 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
         ``mode1_K``, ``mode2_K``, ``mu_s``, ``dwell_s``, ``t_max``, ``a_min``, ``toggle_free``,
         ``sup_abs_h`` and the index ranges, all JSON-ready.
     """
+    margin = check_margin(margin)
     h = perturbation_along_reference(setup)
     masses = _mass_matrices_along_reference(setup, h["t"])
     kp1, kd1 = _mode1_pd(setup, masses)
