@@ -436,6 +436,7 @@ def _start_loopback_server():
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         start_new_session=True,  # a Ctrl-C meant for us must not kill it before we clean up
+        env={**os.environ, "ISM_ROBOT_PARENT_PID": str(os.getpid())},  # it ends when we do, even by SIGKILL
     )
     try:
         line = ""
