@@ -8,20 +8,21 @@ into ``head``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
 
 from . import config as config_mod
-from ._io import atomic_open
+from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
 from .control import available, strategy_class
 from .errors import InputError
 from .checks import assess
 from .comparison import format_comparison, labels, run_comparison
 from .metrics import summarize
-from .simulate import SimulationError, build, simulate
+from .simulate import SimulationError, build, check_memory, set_memory_limit, simulate
 
 EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2
@@ -83,9 +84,29 @@ def _check_output(path: str | None, suffix: str) -> Path | None:
     out = Path(path)
     if out.suffix != suffix:
         raise InputError(f"output file must end in {suffix}: {out}")
-    if not out.parent.is_dir():
-        raise InputError(f"output folder does not exist: {out.parent}")
-    return out
+    return check_writable_file(out)
+
+
+def _strategy_names(text: str, option: str = "--strategies") -> list[str]:
+    """Registry names from a comma-separated list; at least one, each registered."""
+    names = [s.strip().lower() for s in text.split(",") if s.strip()]
+    if not names:
+        raise InputError(f"{option}: no strategy given in {text!r}; available: {', '.join(available())}")
+    for name in names:
+        strategy_class(name)
+    return names
+
+
+def _memory_limit(args) -> int | None:
+    """--max-memory GB as bytes (None: the default limit of :func:`ism_robot.simulate.memory_limit`)."""
+    value = getattr(args, "max_memory", None)
+    if value is None:
+        return None
+    import math
+
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"--max-memory must be a positive number of GB, got {value!r}")
+    return int(value * 2**30)
 
 
 def _write_json(path: Path, payload: dict) -> None:
@@ -97,9 +118,9 @@ def _write_json(path: Path, payload: dict) -> None:
 def cmd_compare(args) -> int:
     scenario = _scenario_from_args(args)
     out = _check_output(args.json, ".json")
-    names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
-    for name in names:
-        strategy_class(name)
+    names = _strategy_names(args.strategies)
+    check_memory(build(scenario), 1, _memory_limit(args))  # one full log at a time
+    set_memory_limit(_memory_limit(args))
     report = run_comparison(scenario, names, observers=[TqdmProgress(enabled=not args.no_progress)],
                             engine=args.engine)
     print(format_comparison(report))
@@ -114,7 +135,7 @@ def cmd_run(args) -> int:
     strategy_class(args.strategy)
     out = _check_output(args.out, ".npz")
     result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
-                      engine=args.engine)
+                      engine=args.engine, max_memory=_memory_limit(args))
     result.save(out)
     summary = summarize(result)
     times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])
@@ -136,6 +157,9 @@ def cmd_reproduce(args) -> int:
         raise InputError(f"reproduce compares with the paper's Table II: use a paper scenario "
                          f"({', '.join(PAPER_SCENARIOS)}), not '{scenario.name}'")
     out = check_folder(args.out)  # before the runs
+    check_writable_folder(out.parent)
+    check_memory(build(scenario), 3, _memory_limit(args))  # the report keeps the three runs
+    set_memory_limit(_memory_limit(args))
     report = run_comparison(scenario, ("sw", "dec", "cen"), observers=[TqdmProgress(enabled=not args.no_progress)],
                             keep_results=True, engine=args.engine)
     results = report.pop("results")
@@ -150,7 +174,9 @@ def cmd_reproduce(args) -> int:
 def cmd_scenario(args) -> int:
     scenario = config_mod.load(args.config) if args.config else Scenario()
     if args.check_gains:
-        from .design import gain_check
+        from .design import check_margin, gain_check
+
+        check_margin(args.margin)
 
         check = gain_check(build(scenario), margin=args.margin)
         for mode, entry in check.items():
@@ -192,8 +218,11 @@ def cmd_figures(args) -> int:
     formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
     check_formats(formats)
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out must be a folder, but it is an existing file: {out}")
     if not out.parent.is_dir():
         raise InputError(f"output folder's parent does not exist: {out.parent}")
+    check_writable_folder(out if out.is_dir() else out.parent)
     if args.runs:
         results, files = {}, {}
         for path in args.runs:
@@ -205,16 +234,26 @@ def cmd_figures(args) -> int:
             results[label], files[label] = result, path
     else:
         scenario = _scenario_from_args(args)
-        names = [s.strip().lower() for s in args.strategies.split(",") if s.strip()]
-        for name in names:
-            strategy_class(name)
+        names = _strategy_names(args.strategies)
         setup = build(scenario)
+        check_memory(setup, len(names), _memory_limit(args))  # the figures need every run at once
         results = {
-            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine)
+            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine,
+                            max_memory=_memory_limit(args))
             for name, label in labels(names).items()
         }
+    created = not out.exists()
     out.mkdir(exist_ok=True)
-    for path in write_all(results, out, formats=formats):
+    try:
+        # All the figures or none: written into a temporary folder inside out, moved in at the end.
+        with atomic_files(out) as staging:
+            written = [out / p.name for p in write_all(results, staging, formats=formats)]
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
+    for path in written:
         print(f"wrote {path}")
     return 0
 
@@ -222,7 +261,11 @@ def cmd_figures(args) -> int:
 def cmd_sweep(args) -> int:
     from .campaign import sweep
 
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be a positive integer, got {args.threads}")
     out = Path(args.out) if args.out else Path(args.campaign).with_suffix("")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"sweep output must be a folder, but it is an existing file: {out}")
     path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
                  echo=lambda line: print(line, flush=True))
     print(f"wrote {path} and {path.parent / 'summary.png'}")
@@ -252,8 +295,9 @@ def cmd_bench(args: list[str]) -> int:
 
 
 def cmd_design(args) -> int:
-    from .design import apply_design, design
+    from .design import apply_design, check_margin, design
 
+    check_margin(args.margin)  # before the robot is loaded
     if args.config:
         base = config_mod.load(args.config)
         if args.robot:  # the file's scenario on another robot (its vectors must fit it)
@@ -318,6 +362,9 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
     p.add_argument("--seed", type=int, help="override seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--max-memory", type=float, metavar="GB",
+                   help="memory the full logs of the runs may take (default: 4 GB, or half the available memory if "
+                        "less); a longer run is refused before it starts")
     p.add_argument("--engine", choices=["reference", "fast"], default="fast",
                    help="fast: the loop compiled with numba (default; a strategy it does not implement runs on the "
                         "reference engine, and says so); reference: Python + Pinocchio, step by step, and it measures "
