@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from . import config as config_mod
+from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
 from .control import available, strategy_class
@@ -266,6 +267,9 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path(args.campaign).with_suffix("")
     if out.exists() and not out.is_dir():
         raise InputError(f"sweep output must be a folder, but it is an existing file: {out}")
+    probe = out if out.is_dir() else out.parent
+    if probe.is_dir():  # (sweep creates missing parents)
+        check_writable_folder(probe)
     path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
                  echo=lambda line: print(line, flush=True))
     print(f"wrote {path} and {path.parent / 'summary.png'}")
@@ -461,6 +465,13 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as exc:
         print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
+    except OSError as exc:
+        if exc.errno not in WRITE_ERRNOS:
+            raise
+        # A full or read-only disk met outside the result writers (a library's cache, say).
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         # Output files are written atomically, so an interrupted command leaves none half-written.
         print("ism-robot: interrupted", file=sys.stderr)

@@ -222,6 +222,7 @@ _NON_NEGATIVE = {"seed", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg
 
 
 MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this
+MAX_MU_HORIZONS = 100  # mu_s at most this many horizons (short test runs keep the paper's mu)
 MAX_REFERENCE_MOVES = 10_000  # reference.repeat x waypoints
 MAX_REFERENCE_HORIZONS = 10  # a sequence at most this many horizons long (plus one cycle)
 
@@ -274,9 +275,10 @@ def _validate(scenario: Scenario) -> None:
             raise InputError(f"scenario key '{mode}.law' must be 'sign', 'boundary_layer' or 'super_twisting', got {law!r}")
         if getattr(scenario, mode).mu_s < scenario.sample_time_s:
             raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
-        if getattr(scenario, mode).mu_s >= scenario.horizon_s:
-            raise InputError(f"scenario key '{mode}.mu_s' (the estimator's filter time constant) must be below "
-                             f"'horizon_s' ({scenario.horizon_s:g} s), got {getattr(scenario, mode).mu_s!r}")
+        if getattr(scenario, mode).mu_s > MAX_MU_HORIZONS * scenario.horizon_s:
+            raise InputError(f"scenario key '{mode}.mu_s' (the estimator's filter time constant) must be at most "
+                             f"{MAX_MU_HORIZONS} x 'horizon_s' ({MAX_MU_HORIZONS * scenario.horizon_s:g} s): a filter "
+                             f"that slow estimates nothing; got {getattr(scenario, mode).mu_s!r}")
     if ref.waypoints:
         cycle = sum(ref.durations) + len(ref.durations) * ref.pause_s
         moves = ref.repeat * len(ref.waypoints)

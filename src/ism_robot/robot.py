@@ -366,8 +366,6 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
             raise InputError(f"{source}: '{key}' must be non-negative, got {value.tolist()}")
     if limit is not None and np.any(limit <= 0):
         raise InputError(f"{source}: 'torque_limit' must be positive (a peak torque per joint), got {limit.tolist()}")
-    if limit is None and np.any(np.array(model.effortLimit) < 0):
-        raise InputError(f"{urdf_path}: a joint's effort limit is negative: {np.array(model.effortLimit).tolist()}")
     tool_frame = values.get("tool_frame", model.frames[len(model.frames) - 1].name)
     if not model.existFrame(tool_frame):
         raise InputError(f"{source}: tool_frame '{tool_frame}' is not a frame of {urdf_path}")

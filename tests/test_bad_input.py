@@ -1,0 +1,371 @@
+"""Bad input through the console script: one named error line, exit 2, nothing written.
+
+Files (encoding, unwritable or wrong kind of output, a full disk), values (seed, mu, payload,
+repeat, robot data and URDFs, campaign factors, threads, strategies, margin), sizes (a run too
+long for memory) and the life of the live replay server.
+"""
+
+import os
+import re
+import resource
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.test_cli import EXE, cli
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "urdf" / "smart3s2.urdf"
+DATA = ROOT / "urdf" / "smart3s2.toml"
+
+
+def assert_refused(proc, *needles):
+    """Exit 2, one line 'ism-robot: error: ...' naming every needle, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ism-robot: error: "), proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+def leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+# ---------------------------------------------------------------- files
+
+
+def test_a_scenario_file_that_is_not_utf8_is_named(tmp_path):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('name = "Genève"\nhorizon_s = 0.05\n'.encode("latin-1"))
+    out = tmp_path / "r.npz"
+    assert_refused(cli("run", "--strategy", "sw", "--config", str(bad), "--out", str(out)), str(bad), "UTF-8")
+    assert leftovers(tmp_path) == ["latin1.toml"]
+
+
+def test_a_robot_data_file_that_is_not_utf8_is_named(tmp_path):
+    shutil.copy(URDF, tmp_path / "smart3s2.urdf")
+    data = tmp_path / "robot.toml"
+    data.write_bytes(DATA.read_bytes() + '\n# réglage\n'.encode("latin-1"))
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('horizon_s = 0.05\n[robot]\ndata = "robot.toml"\n')
+    assert_refused(cli("run", "--strategy", "sw", "--config", str(scenario), "--out", str(tmp_path / "r.npz")),
+                   "robot data file", "robot.toml", "UTF-8")
+    assert not (tmp_path / "r.npz").exists()
+
+
+def test_an_output_path_that_is_a_folder_is_refused_before_the_run(tmp_path):
+    (tmp_path / "r.npz").mkdir()
+    start = time.monotonic()
+    proc = cli("run", "--strategy", "sw", "--horizon", "500", "--out", str(tmp_path / "r.npz"))
+    assert_refused(proc, "r.npz", "folder")
+    assert time.monotonic() - start < 60  # refused up front: 500 s of simulation would take far longer
+    assert leftovers(tmp_path / "r.npz") == []
+    (tmp_path / "cmp.json").mkdir()
+    assert_refused(cli("compare", "--horizon", "500", "--json", str(tmp_path / "cmp.json")), "cmp.json", "folder")
+
+
+def test_an_output_folder_that_cannot_be_written_is_refused_before_the_run():
+    # /sys refuses new files even to root (for whom a chmod 555 folder is writable).
+    if os.access("/sys", os.W_OK):
+        try:
+            (Path("/sys") / "ism-robot-probe").touch()
+        except OSError:
+            pass
+        else:  # pragma: no cover
+            pytest.skip("/sys is writable here")
+    proc = cli("run", "--strategy", "sw", "--horizon", "500", "--out", "/sys/r.npz")
+    assert_refused(proc, "/sys")
+    assert not Path("/sys/r.npz").exists()
+    assert_refused(cli("figures", "--horizon", "500", "--out", "/sys/figs"), "/sys")
+    assert_refused(cli("reproduce", "--horizon", "500", "--out", "/sys/report"), "/sys")
+    assert_refused(cli("design", "--out", "/sys/d.toml"), "/sys")
+
+
+def _file_size_limit(limit_bytes):
+    """A child whose files cannot grow past limit_bytes: write() fails with EFBIG, as on a full disk
+    (Python ignores SIGXFSZ, so the write returns the error instead of killing the process)."""
+
+    def apply():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return apply
+
+
+def test_a_disk_that_fills_during_the_write_leaves_nothing_and_names_the_file(tmp_path):
+    # A first run fills the compiled engine's cache, so that the limit meets the result file.
+    assert cli("run", "--strategy", "sw", "--horizon", "0.05", "--out", str(tmp_path / "warm.npz")).returncode == 0
+    (tmp_path / "warm.npz").unlink()
+    out = tmp_path / "r.npz"
+    proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.2", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, preexec_fn=_file_size_limit(32 * 1024))
+    assert_refused(proc, str(out), "nothing was written")
+    assert leftovers(tmp_path) == []  # no result, no temporary file
+
+
+def test_a_full_disk_elsewhere_is_one_named_error_too(tmp_path):
+    # No cache yet in a fresh NUMBA_CACHE_DIR: the compiled engine's cache write meets the limit first.
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.05", "--out", str(tmp_path / "r.npz")],
+                          capture_output=True, text=True, timeout=600, env=env, preexec_fn=_file_size_limit(1024))
+    assert_refused(proc, "could not write", "File too large")
+    assert not (tmp_path / "r.npz").exists()
+
+
+def test_figures_on_a_full_disk_leave_none_of_the_figures(tmp_path):
+    run = tmp_path / "sw.npz"
+    assert cli("run", "--strategy", "sw", "--horizon", "0.2", "--out", str(run)).returncode == 0
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    (figs / "notes.txt").write_text("mine\n")  # a file of the user's, which must stay
+    # 200 kB: the small figures fit, the large ones do not, so a file-by-file writer would leave some.
+    proc = subprocess.run([EXE, "figures", "--runs", str(run), "--out", str(figs)], capture_output=True, text=True,
+                          timeout=600, preexec_fn=_file_size_limit(200 * 1024))
+    assert_refused(proc, "nothing was written")
+    assert leftovers(figs) == ["notes.txt"]
+    # Without the limit all of them appear, beside the user's file.
+    proc = cli("figures", "--runs", str(run), "--out", str(figs))
+    assert proc.returncode == 0, proc.stderr
+    names = leftovers(figs)
+    assert "notes.txt" in names and "fig2_overview.png" in names and "comparison.svg" in names
+    assert not [n for n in names if n.startswith(".")]
+
+
+def test_figures_and_sweep_refuse_an_out_that_is_a_file(tmp_path):
+    existing = tmp_path / "taken"
+    existing.write_text("x")
+    assert_refused(cli("figures", "--horizon", "500", "--out", str(existing)), str(existing), "file")
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\nseed = [0]\n')
+    assert_refused(cli("sweep", str(campaign), "--out", str(existing), "--no-progress"), str(existing), "file")
+    assert existing.read_text() == "x"
+
+
+# ---------------------------------------------------------------- values
+
+
+def _run_config(tmp_path, text, *needles):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(text)
+    out = tmp_path / "r.npz"
+    start = time.monotonic()
+    line = assert_refused(cli("run", "--strategy", "sw", "--config", str(scenario), "--out", str(out)), *needles)
+    assert time.monotonic() - start < 120
+    assert not out.exists()
+    return line
+
+
+def test_a_negative_seed_is_refused(tmp_path):
+    assert_refused(cli("run", "--strategy", "sw", "--seed", "-1", "--out", str(tmp_path / "r.npz")), "seed")
+    _run_config(tmp_path, "seed = -3\n", "seed", "non-negative")
+
+
+def test_mu_is_bounded_by_the_horizon(tmp_path):
+    _run_config(tmp_path, "horizon_s = 0.05\n[mode1]\nmu_s = 1e300\n", "mode1.mu_s", "horizon_s")
+    _run_config(tmp_path, "horizon_s = 0.05\n[mode2]\nmu_s = 5.01\n", "mode2.mu_s", "100 x")
+
+
+def test_an_absurd_payload_or_mass_scale_is_refused_with_a_reason(tmp_path):
+    line = _run_config(tmp_path, "horizon_s = 0.05\n[mismatch]\npayload_kg = 1e30\n", "mismatch.payload_kg",
+                       "total mass")
+    assert "44 kg" in line  # the SMART3-S2's links: 20 + 22 + 2 kg
+    _run_config(tmp_path, "horizon_s = 0.05\n[mismatch]\npayload_kg = -1.0\n", "mismatch.payload_kg")
+    _run_config(tmp_path, "horizon_s = 0.05\n[mismatch]\nmass_scale = 1e30\n", "mismatch.mass_scale")
+    _run_config(tmp_path, "horizon_s = 0.05\n[mismatch]\nmass_scale = -2.0\n", "mismatch.mass_scale")
+
+
+def test_a_reference_repeated_far_beyond_the_horizon_is_refused_quickly(tmp_path):
+    base = ("horizon_s = 0.05\n[reference]\nwaypoints = [[0.1, 0.1, 1.5], [0.0, 0.0, 1.5708]]\n"
+            "durations = [1.0, 1.0]\npause_s = 0.1\n")
+    _run_config(tmp_path, base + "repeat = 100000000\n", "reference.repeat")
+    _run_config(tmp_path, base + "repeat = 4000\n", "reference.repeat", "horizon")
+    # One cycle past the horizon is the sequence a run needs: still accepted.
+    scenario = tmp_path / "ok.toml"
+    scenario.write_text(base + "repeat = 1\n")
+    proc = cli("run", "--strategy", "sw", "--config", str(scenario), "--out", str(tmp_path / "ok.npz"))
+    assert proc.returncode == 0, proc.stderr
+
+
+def _robot_copy(tmp_path, *, urdf_edit=None, data_text=None):
+    """A copy of the bundled robot (URDF and data file) with edits; returns a scenario using it."""
+    text = URDF.read_text()
+    if urdf_edit:
+        text = urdf_edit(text)
+    (tmp_path / "robot.urdf").write_text(text)
+    data = DATA.read_text().replace('urdf = "smart3s2.urdf"', 'urdf = "robot.urdf"')
+    (tmp_path / "robot.toml").write_text(data if data_text is None else data_text(data))
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('horizon_s = 0.05\n[robot]\ndata = "robot.toml"\n')
+    return scenario
+
+
+def _refused_robot(tmp_path, scenario, *needles):
+    out = tmp_path / "r.npz"
+    line = assert_refused(cli("run", "--strategy", "sw", "--config", str(scenario), "--out", str(out)), *needles)
+    assert not out.exists()
+    return line
+
+
+LINK3_INERTIAL = '<mass value="2.0"/>\n      <inertia ixx="0.247277155" ixy="0" ixz="0" iyy="0.247277155" iyz="0" izz="0.01"/>'
+
+
+def test_a_massless_link_is_refused(tmp_path):
+    assert LINK3_INERTIAL in URDF.read_text()
+    massless = '<mass value="0.0"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>'
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace(LINK3_INERTIAL, massless))
+    _refused_robot(tmp_path, scenario, "robot.toml", "mass matrix", "singular")
+
+
+def test_a_negative_link_mass_is_refused(tmp_path):
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<mass value="2.0"/>', '<mass value="-2.0"/>'))
+    _refused_robot(tmp_path, scenario, "joint3", "mass -2")
+
+
+def test_robot_data_of_the_wrong_type_is_named(tmp_path):
+    scenario = _robot_copy(tmp_path, data_text=lambda d: re.sub(r"gear_ratio = .*", 'gear_ratio = "abc"', d))
+    _refused_robot(tmp_path, scenario, "robot.toml", "gear_ratio", "'abc'")
+    scenario = _robot_copy(tmp_path, data_text=lambda d: re.sub(r"gear_ratio = .*", 'gear_ratio = [1.0, "x", 2.0]', d))
+    _refused_robot(tmp_path, scenario, "gear_ratio")
+    scenario = _robot_copy(tmp_path, data_text=lambda d: d.replace('urdf = "robot.urdf"', "urdf = 3"))
+    _refused_robot(tmp_path, scenario, "robot.toml", "'urdf'", "3")
+    scenario = _robot_copy(tmp_path, data_text=lambda d: d.replace('tool_frame = "tool"', "tool_frame = 1.5"))
+    _refused_robot(tmp_path, scenario, "tool_frame")
+
+
+def test_a_negative_torque_limit_is_refused(tmp_path):
+    # Top-level keys go before the data file's [provenance] table.
+    scenario = _robot_copy(tmp_path, data_text=lambda d: d.replace(
+        "[provenance]", "torque_limit = [1000.0, -5.0, 39.0]\n\n[provenance]"))
+    _refused_robot(tmp_path, scenario, "torque_limit", "positive")
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('effort="39"', 'effort="-39"'))
+    _refused_robot(tmp_path, scenario, "robot.urdf", "effort")  # Pinocchio's parser refuses it, named
+
+
+def test_a_urdf_with_a_mimic_joint_is_refused_by_name(tmp_path):
+    mimic = '<dynamics damping="4.6565" friction="8.2911"/>\n    <mimic joint="joint2" multiplier="-1" offset="0"/>'
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<dynamics damping="4.6565" friction="8.2911"/>',
+                                                                    mimic))
+    assert "<mimic" in (tmp_path / "robot.urdf").read_text()
+    _refused_robot(tmp_path, scenario, "joint3", "joint2", "mimic")
+
+
+def test_campaign_factors_that_are_not_numbers_are_named(tmp_path):
+    for key, value in (("mode1.K_scale", '["a"]'), ("mode2.K_scale", "[true]"), ("reference.speed_factor", '["2"]')):
+        campaign = tmp_path / "c.toml"
+        campaign.write_text(f'strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\n"{key}" = {value}\n')
+        out = tmp_path / "out"
+        assert_refused(cli("sweep", str(campaign), "--out", str(out), "--no-progress"), key)
+        assert not (out / "results.parquet").exists()
+
+
+def test_threads_must_be_positive(tmp_path):
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\nseed = [0]\n')
+    for value in ("-1", "0"):
+        assert_refused(cli("sweep", str(campaign), "--out", str(tmp_path / "out"), "--threads", value), "--threads")
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_empty_strategy_list_is_refused(tmp_path):
+    assert_refused(cli("compare", "--horizon", "0.05", "--strategies", ","), "--strategies", "no strategy")
+    assert_refused(cli("compare", "--horizon", "0.05", "--strategies", " , ,"), "--strategies", "no strategy")
+    figs = tmp_path / "figs"
+    assert_refused(cli("figures", "--horizon", "0.05", "--strategies", ",", "--out", str(figs)), "--strategies")
+    assert not figs.exists()
+
+
+def test_the_design_margin_must_be_finite_and_non_negative(tmp_path):
+    out = tmp_path / "d.toml"
+    for value in ("-5", "nan", "inf"):
+        assert_refused(cli("design", "--margin", value, "--out", str(out)), "margin", value)
+        assert_refused(cli("scenario", "--check-gains", "--margin", value), "margin")
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------- size
+
+
+def test_a_run_too_long_for_memory_is_refused_before_it_starts(tmp_path):
+    out = tmp_path / "r.npz"
+    for horizon in ("1e7", "1e4"):
+        start = time.monotonic()
+        line = assert_refused(cli("run", "--strategy", "sw", "--horizon", horizon, "--out", str(out)),
+                              "GB", "--max-memory")
+        assert time.monotonic() - start < 60
+        assert re.search(r"about [0-9.e+]+ GB", line)
+    assert_refused(cli("compare", "--horizon", "1e4"), "GB")
+    assert_refused(cli("figures", "--horizon", "1e4", "--out", str(tmp_path / "figs")), "GB")
+    assert_refused(cli("reproduce", "--horizon", "1e4", "--out", str(tmp_path / "rep")), "GB")
+    assert leftovers(tmp_path) == []
+
+
+def test_max_memory_sets_the_limit(tmp_path):
+    # 0.1 s: 2000 samples of about 361 bytes, 0.7 MB: over 0.0001 GB, under 0.01 GB.
+    out = tmp_path / "r.npz"
+    assert_refused(cli("run", "--strategy", "sw", "--horizon", "0.1", "--max-memory", "0.0001", "--out", str(out)),
+                   "0.0001", "GB")
+    assert_refused(cli("compare", "--horizon", "0.1", "--max-memory", "0.0001"), "GB")
+    assert_refused(cli("run", "--strategy", "sw", "--horizon", "0.1", "--max-memory", "-1", "--out", str(out)),
+                   "--max-memory")
+    assert not out.exists()
+    proc = cli("run", "--strategy", "sw", "--horizon", "0.1", "--max-memory", "0.01", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert out.is_file()
+
+
+# ---------------------------------------------------------------- live replay
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_the_live_server_stops_when_its_parent_is_killed(tmp_path):
+    pytest.importorskip("meshcat")
+    run = tmp_path / "sw.npz"
+    assert cli("run", "--strategy", "sw", "--horizon", "0.05", "--out", str(run)).returncode == 0
+    parent = subprocess.Popen([EXE, "replay", str(run), "--live"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    server_pid = None
+    try:
+        port = None
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and (port is None or server_pid is None):
+            line = parent.stdout.readline()
+            if not line:
+                break
+            m = re.search(r"http://127\.0\.0\.1:(\d+)", line)
+            if m:
+                port = int(m.group(1))
+            m = re.search(r"server pid (\d+)", line)
+            if m:
+                server_pid = int(m.group(1))
+        assert port and server_pid, parent.stderr.read() if parent.poll() is not None else "no URL printed"
+        assert _listening(port)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and _listening(port):
+            time.sleep(0.2)
+        assert not _listening(port), "the meshcat server outlived its SIGKILLed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        if server_pid is not None:
+            try:
+                os.kill(server_pid, 0)
+            except ProcessLookupError:
+                pass
+            else:  # the test failed: do not leave it behind
+                os.kill(server_pid, signal.SIGKILL)
