@@ -465,13 +465,6 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as exc:
         print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
-    except OSError as exc:
-        if exc.errno not in WRITE_ERRNOS:
-            raise
-        # A full or read-only disk met outside the result writers (a library's cache, say).
-        where = f" {exc.filename}" if exc.filename else ""
-        print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         # Output files are written atomically, so an interrupted command leaves none half-written.
         print("ism-robot: interrupted", file=sys.stderr)
@@ -482,6 +475,13 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except OSError as exc:  # after BrokenPipeError, itself an OSError
+        if exc.errno not in WRITE_ERRNOS:
+            raise
+        # A full or read-only disk met outside the result writers (a library's cache, say).
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover
