@@ -266,7 +266,7 @@ def cmd_sweep(args) -> int:
         raise InputError(f"--threads must be a positive integer, got {args.threads}")
     out = Path(args.out) if args.out else Path(args.campaign).with_suffix("")
     if out.exists() and not out.is_dir():
-        raise InputError(f"sweep output must be a folder, but it is an existing file: {out}")
+        raise InputError(f"sweep output is a file, not a folder: {out}")
     probe = out if out.is_dir() else out.parent
     if probe.is_dir():  # (sweep creates missing parents)
         check_writable_folder(probe)
