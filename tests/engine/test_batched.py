@@ -85,3 +85,20 @@ def test_a_diverging_scenario_is_named():
     assert np.isfinite(run_batch([stable], "dec")["metrics"][0]["joints"][0]["e_rms"])
     with pytest.raises(SimulationError, match="scenario 1 of the batch: the state is not finite"):
         run_batch([stable, diverging], "dec")
+
+
+def test_metrics_only_memory_does_not_grow_with_the_horizon():
+    """What a metrics-only batch allocates is set by its chunk, not by its number of samples."""
+    import tracemalloc
+
+    def peak(horizon):
+        setups = [build(Scenario().replace(horizon_s=horizon, seed=s)) for s in range(4)]
+        run_batch(setups[:1], "sw", chunk=4096)  # compiled and warm before measuring
+        tracemalloc.start()
+        run_batch(setups, "sw", chunk=4096)
+        _, top = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return top
+
+    short, long = peak(1.5), peak(6.0)  # 30,000 and 120,000 samples: many chunks each
+    assert long < 1.05 * short, (short, long)
