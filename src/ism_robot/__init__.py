@@ -14,7 +14,8 @@ from .metrics import summarize
 from .reference import TrapezoidalProfile
 from .results import Result
 from .robot import Robot, load_robot
-from .simulate import Setup, SimulationError, build, simulate
+from .setup import Setup, SimulationError, build
+from .simulate import simulate
 
 try:
     from importlib.metadata import version as _version

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .engine import accumulate
+from .kernels import accumulate
 
 NOISE_SIGMAS = 6.0  # noise allowed in sigma: a Gaussian exceeds 6 std devs once in ~5e8 samples
 
@@ -102,7 +102,7 @@ def reaching_samples(reaching_s: float, dt: float) -> int:
 
 def run_bounds(setup, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What the streaming metrics need to judge one run: ``starts`` (2,) and ``bounds`` (3, n)
-    (layouts in :mod:`ism_robot.engine.accumulate`)."""
+    (layouts in :mod:`ism_robot.kernels.accumulate`)."""
     from .metrics import late_from
 
     starts = np.empty(2, dtype=np.int64)

@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from .errors import InputError
 from .plant import friction_torque
-from .simulate import Setup
+from .setup import Setup
 
 
 def mass_matrix(model: pin.Model, data, q: np.ndarray) -> np.ndarray:

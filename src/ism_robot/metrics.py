@@ -29,7 +29,7 @@ import numpy as np
 from .checks import reaching_samples
 from .config import ChecksConfig
 from .control.ism import EquivalentControlFilter
-from .engine import accumulate
+from .kernels import accumulate
 from .results import Result
 
 SETTLE_MU = 5.0  # filter time constants skipped after t0 and each switch
@@ -67,7 +67,7 @@ def filtered_true_h(result: Result) -> np.ndarray:
     """F[h_true]: the true perturbation through the estimator's filter, restarted per segment.
 
     Sample k holds the filter output before the update with h_true[k], as h_hat[k] does (the
-    same recursion as the streaming metrics of :mod:`ism_robot.engine.accumulate`).
+    same recursion as the streaming metrics of :mod:`ism_robot.kernels.accumulate`).
     """
     a1, a2 = _filter_gains(result)
     return _filter_segments(result["h_true"], result["mode_flag"], a1, a2, np.empty_like(result["h_true"]))

@@ -11,103 +11,22 @@ so the hot loop carries nothing it does not need.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import os
 import time
 import warnings
-from dataclasses import dataclass
 from typing import Protocol, Sequence
 
 import numpy as np
-import pinocchio as pin
 
 from . import config as config_mod
 from .config import Scenario
-from .control import MODE_DEC, Strategy, TorqueSaturation, make
+from .control import MODE_DEC, Strategy, make
 from .checks import strategy_band
 from .errors import InputError
-from .plant import Plant, PlantState, Sensor, with_mass_scale
-from .reference import SegmentedProfile, TrapezoidalProfile
+from .plant import PlantState, Sensor
 from .results import Result, library_versions
-from .robot import Robot, load_robot, mean_inertia_diagonal
-
-
-class SimulationError(RuntimeError):
-    """The simulation left the finite numbers (gains or step too large for the plant)."""
-
-
-@dataclass(frozen=True, eq=False)
-class Setup:
-    """A scenario made concrete: robot, reference, controller model and sizes.
-
-    Attributes
-    ----------
-    scenario
-        The scenario it was built from.
-    robot
-        The robot as the plant simulates it, before the payload: the loaded robot, with its
-        Coulomb friction zeroed unless the scenario's ``plant.coulomb_friction`` is on.
-    reference
-        The reference trajectory.
-    controller_model
-        The controllers' model (``pinocchio.Model``) with the scenario's mismatch.
-    controller_viscous_friction, controller_coulomb_friction
-        The controllers' friction model, shape (n,).
-    nominal_inertia
-        B-bar of the decentralized loop, shape (n,): the constant part of diag B of the
-        controller model (what the controller knows, mismatch included).
-    dt
-        Sample time T, s.
-    n_steps
-        Number of samples N = round(horizon / T).
-    """
-
-    scenario: Scenario
-    robot: Robot
-    reference: TrapezoidalProfile
-    controller_model: pin.Model
-    controller_viscous_friction: np.ndarray
-    controller_coulomb_friction: np.ndarray
-    nominal_inertia: np.ndarray
-    dt: float
-    n_steps: int
-
-    @functools.cached_property
-    def sliding_band(self) -> np.ndarray:
-        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.checks.sliding_band`)."""
-        from .checks import sliding_band
-
-        return sliding_band(self)
-
-    def new_plant(self) -> Plant:
-        """A fresh plant (the true robot, with the scenario's payload)."""
-        s = self.scenario
-        return Plant(
-            self.robot,
-            dt=self.dt,
-            payload_kg=s.mismatch.payload_kg,
-            coulomb_velocity=s.plant.coulomb_velocity,
-            substeps=s.plant.substeps,
-            payload_from_s=s.mismatch.payload_from_s,
-        )
-
-    def new_sensor(self, rng: np.random.Generator):
-        """A sensor drawing its noise from ``rng`` (velocity differentiated if the scenario says so)."""
-        sensor = Sensor(q_std=self.scenario.noise.q_std, dq_std=self.scenario.noise.dq_std, rng=rng, n=self.robot.nv)
-        if self.scenario.sensor.velocity == "levant":
-            from .plant import DifferentiatingSensor, LevantDifferentiator
-
-            diff = LevantDifferentiator(lipschitz=self.scenario.sensor.levant_lipschitz, dt=self.dt, n=self.robot.nv)
-            return DifferentiatingSensor(sensor, diff)
-        return sensor
-
-    def new_strategy(self, name: str) -> Strategy:
-        """The registered strategy ``name``, wrapped in torque saturation if the scenario asks."""
-        strategy = make(name, self)
-        if self.scenario.saturation.enabled:
-            strategy = TorqueSaturation(strategy, self.robot.torque_limit)
-        return strategy
+from .robot import Robot
+from .setup import MAX_PAYLOAD_RATIO, Setup, SimulationError, build  # noqa: F401  (re-exported)
 
 
 DEFAULT_MEMORY_LIMIT = 4 * 2**30  # bytes of full logs a command may hold (lifted by --max-memory)
@@ -156,77 +75,6 @@ def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) 
         )
 
 
-def _check_length(key: str, value: Sequence[float], n: int) -> None:
-    if len(value) != n:
-        raise InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
-
-
-def build(scenario: Scenario) -> Setup:
-    """Make a scenario concrete (loads the robot, checks every per-joint size).
-
-    Raises
-    ------
-    InputError
-        On a missing or bad robot file or an array of the wrong size.
-    """
-    rc = scenario.robot
-    if rc.urdf:
-        robot = load_robot(rc.urdf, data=rc.data or None)
-    elif rc.data:
-        robot = load_robot(rc.data)
-    else:
-        robot = load_robot()
-    n = robot.nv
-    ref_cfg = scenario.reference
-    for key in ("q_start", "q_end", "t_end", "cruise_speed"):
-        _check_length(f"reference.{key}", getattr(ref_cfg, key), n)
-    _check_length("initial.q", scenario.initial.q, n)
-    _check_length("initial.dq", scenario.initial.dq, n)
-    _check_length("mode1.K", scenario.mode1.K, n)
-    _check_length("mode2.K", scenario.mode2.K, n)
-    if ref_cfg.waypoints:
-        for i, point in enumerate(ref_cfg.waypoints):
-            _check_length(f"reference.waypoints[{i}]", point, n)
-        reference = SegmentedProfile(ref_cfg.q_start, ref_cfg.waypoints, ref_cfg.durations, pause=ref_cfg.pause_s,
-                                     repeat=ref_cfg.repeat, t_start=ref_cfg.t_start)
-    else:
-        reference = TrapezoidalProfile(
-            q_start=ref_cfg.q_start,
-            q_end=ref_cfg.q_end,
-            t_end=ref_cfg.t_end,
-            cruise_speed=ref_cfg.cruise_speed,
-            t_start=ref_cfg.t_start,
-        )
-    total_mass = float(sum(inertia.mass for inertia in robot.model.inertias))
-    payload_cap = MAX_PAYLOAD_RATIO * total_mass
-    if scenario.mismatch.payload_kg > payload_cap:
-        raise InputError(
-            f"scenario key 'mismatch.payload_kg' = {scenario.mismatch.payload_kg:g} kg is more than "
-            f"{MAX_PAYLOAD_RATIO:g} x the robot's total mass ({total_mass:.4g} kg), {payload_cap:.4g} kg: "
-            "the plant's mass matrix would be dominated by the point mass and its dynamics lose precision"
-        )
-    if not scenario.plant.coulomb_friction:
-        # The paper's model (eq. 2-3): viscous friction only; Fs stays in the robot data.
-        robot = dataclasses.replace(robot, coulomb_friction=np.zeros(n))
-    mismatch = scenario.mismatch
-    dt = scenario.sample_time_s
-    controller_model = with_mass_scale(robot.model, mismatch.mass_scale)
-    return Setup(
-        scenario=scenario,
-        robot=robot,
-        reference=reference,
-        controller_model=controller_model,
-        controller_viscous_friction=mismatch.friction_scale * robot.viscous_friction,
-        controller_coulomb_friction=mismatch.friction_scale * robot.coulomb_friction,
-        nominal_inertia=mean_inertia_diagonal(controller_model),
-        dt=dt,
-        n_steps=int(round(scenario.horizon_s / dt)),
-    )
-
-
-MAX_PAYLOAD_RATIO = 1e3  # payload_kg at most this times the robot's total mass
-
-
 class Observer(Protocol):
     """Progress and logging hooks, called by :func:`simulate` once per chunk of samples."""
 
@@ -246,7 +94,7 @@ def simulate(
     *,
     observers: Sequence[Observer] = (),
     chunk: int = 2000,
-    engine: str = "reference",
+    engine: str = "fast",
     max_memory: int | None = None,
 ) -> Result:
     """Run one strategy on one scenario and return the full result.
@@ -288,7 +136,7 @@ def simulate(
         setup = build(setup)
     scenario = setup.scenario
     check_memory(setup, 1, max_memory)
-    ctrl = setup.new_strategy(strategy)
+    ctrl = make(strategy, setup)
     rng = np.random.default_rng(np.random.SeedSequence(scenario.seed))
     sensor = setup.new_sensor(rng)
     N = setup.n_steps
@@ -307,9 +155,9 @@ def simulate(
             engine = "reference"
         else:
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
-            switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     if engine == "reference":
-        out, switch_times = _reference_loop(setup, ctrl, sensor, t, references, observers, chunk)
+        out = _reference_loop(setup, ctrl, sensor, t, references, observers, chunk)
+    switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     wall = out.pop("wall_s")
     q_ref, dq_ref, ddq_ref = references
     series = dict(out)
@@ -348,7 +196,7 @@ def simulate(
 
 def _tool_positions(robot: Robot, q: np.ndarray, engine: str) -> np.ndarray:
     if engine == "fast":
-        from .engine.chain import tool_positions
+        from .kernels.chain import tool_positions
 
         try:
             return tool_positions(robot, q)
@@ -398,5 +246,4 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
     for obs in observers:
         obs.on_end()
     out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns, wall_s=wall)
-    switch_times = getattr(cstate, "switch_times", None) or []
-    return out, switch_times
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import InputError
 
 if TYPE_CHECKING:
-    from ..simulate import Setup
+    from ..setup import Setup
 
 MODE_DEC = 1  # Mode 1, decentralized (flag +1 in the paper's Fig. 2)
 MODE_CEN = 2  # Mode 2, centralized (flag -1)
@@ -129,5 +129,11 @@ def strategy_class(name: str) -> type[Strategy]:
 
 
 def make(name: str, setup: "Setup") -> Strategy:
-    """Build the registered strategy ``name`` for ``setup``."""
-    return strategy_class(name).from_setup(setup)
+    """Build the registered strategy ``name`` for ``setup``, wrapped in torque saturation if the
+    scenario asks."""
+    strategy = strategy_class(name).from_setup(setup)
+    if setup.scenario.saturation.enabled:
+        from .wrappers import TorqueSaturation
+
+        strategy = TorqueSaturation(strategy, setup.robot.torque_limit)
+    return strategy

@@ -11,6 +11,7 @@ On the error model  de1/dt = e2,  de2/dt = v + h  (one entry per joint):
 - :class:`EquivalentControlFilter`:  mu du~/dt = u_ISM - u~, u~(t0) = 0, eq. (21): in sliding
   u~ follows the equivalent control -h, so h_hat = -u~ estimates the perturbation.
 
+Each class holds parameters; the arithmetic is compiled once in :mod:`ism_robot.kernels.pieces`.
 Eq. (22) of the paper, as printed, is sign-inconsistent (with it dSigma/dt would contain 2u and
 2u_ISM); we implement (19) and (21).
 
@@ -28,16 +29,15 @@ from functools import cached_property
 
 import numpy as np
 
+from ..kernels import pieces
+
 
 @dataclass(frozen=True)
 class NominalPD:
-    """Nominal controller u = -KP e1 - KD e2 (scalars or one entry per joint)."""
+    """Nominal controller u = -KP e1 - KD e2 (the compiled driver takes scalar gains)."""
 
-    kp: float | np.ndarray
-    kd: float | np.ndarray
-
-    def __call__(self, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
-        return -self.kp * e1 - self.kd * e2
+    kp: float
+    kd: float
 
 
 @dataclass(frozen=True)
@@ -46,32 +46,24 @@ class IntegralManifold:
 
     m: float = 1.0
 
-    def sigma(self, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
-        """Conventional sliding variable sigma = m e1 + e2."""
-        return self.m * e1 + e2
-
-    def phi_start(self, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
-        """phi(t0) = -sigma(t0), so that Sigma(t0) = 0."""
-        return -self.sigma(e1, e2)
-
-    def phi_rate(self, e2: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """dphi/dt = -(m e2 + u)."""
-        return -(self.m * e2 + u)
-
 
 @dataclass(frozen=True)
 class SignLaw:
-    """Discontinuous law u_ISM = -K sgn(Sigma), eq. (20)."""
+    """Discontinuous law u_ISM = -K sgn(Sigma), eq. (20) (:func:`~ism_robot.kernels.pieces.sign_law`)."""
 
     K: np.ndarray
+    function = staticmethod(pieces.sign_law)
 
-    def __call__(self, Sigma: np.ndarray, state: "IsmState | None" = None) -> np.ndarray:
-        return -self.K * np.sign(Sigma)
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """The law's per-joint parameters (a, b) of the compiled signature."""
+        zeros = np.zeros(np.shape(self.K))
+        return zeros, zeros
 
 
 @dataclass(frozen=True)
 class BoundaryLayerLaw:
-    """Saturated sign: u_ISM = -K sat(Sigma / width), continuous inside a boundary layer.
+    """Saturated sign: u_ISM = -K sat(Sigma / width), continuous inside a boundary layer
+    (:func:`~ism_robot.kernels.pieces.boundary_layer_law`).
 
     It trades the ideal sliding Sigma = 0 for |Sigma| <= width (practical sliding, Slotine) and
     removes the chattering at the sample rate.
@@ -79,15 +71,17 @@ class BoundaryLayerLaw:
 
     K: np.ndarray
     width: float
+    function = staticmethod(pieces.boundary_layer_law)
 
-    def __call__(self, Sigma: np.ndarray, state: "IsmState | None" = None) -> np.ndarray:
-        return -self.K * np.clip(Sigma / self.width, -1.0, 1.0)
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.full(np.shape(self.K), float(self.width)), np.zeros(np.shape(self.K))
 
 
 @dataclass(frozen=True)
 class SuperTwistingLaw:
     """Super-twisting (second-order) law: u_ISM = -alpha |Sigma|^(1/2) sgn(Sigma) + w,
-    dw/dt = -beta sgn(Sigma) (Levant). u_ISM is continuous; w integrates the switching.
+    dw/dt = -beta sgn(Sigma) (Levant; :func:`~ism_robot.kernels.pieces.super_twisting_law`).
+    u_ISM is continuous; w integrates the switching.
 
     With the usual choice alpha = 1.5 sqrt(L), beta = 1.1 L it reaches Sigma = dSigma/dt = 0 in
     finite time when |dh/dt| <= L. Here L is the mode's K.
@@ -96,6 +90,7 @@ class SuperTwistingLaw:
     alpha: np.ndarray
     beta: np.ndarray
     dt: float
+    function = staticmethod(pieces.super_twisting_law)
 
     @property
     def K(self) -> np.ndarray:
@@ -107,10 +102,34 @@ class SuperTwistingLaw:
         L = np.asarray(L, dtype=float)
         return cls(alpha=1.5 * np.sqrt(L), beta=1.1 * L, dt=dt)
 
-    def __call__(self, Sigma: np.ndarray, state: "IsmState") -> np.ndarray:
-        u = -self.alpha * np.sqrt(np.abs(Sigma)) * np.sign(Sigma) + state.w
-        state.w = state.w - self.dt * self.beta * np.sign(Sigma)
-        return u
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.alpha, dtype=float), np.asarray(self.beta, dtype=float)
+
+
+@dataclass(frozen=True)
+class CompiledLaw:
+    """A reaching law brought as a compiled function: the plug-in point for a new law.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit(ism_robot.kernels.pieces.LAW_SIGNATURE)`` function
+        ``law(Sigma, K, a, b, w, dt) -> (u_ism, w_next)`` for one joint.
+    K
+        Per-joint gain, shape (n,) (what the sliding checks read as the law's bound).
+    a, b
+        Per-joint parameters passed to ``function`` (zeros if omitted).
+    """
+
+    function: object
+    K: np.ndarray
+    a: np.ndarray | None = None
+    b: np.ndarray | None = None
+
+    def parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        zeros = np.zeros(np.shape(self.K))
+        return (zeros if self.a is None else np.broadcast_to(np.asarray(self.a, dtype=float), zeros.shape).copy(),
+                zeros if self.b is None else np.broadcast_to(np.asarray(self.b, dtype=float), zeros.shape).copy())
 
 
 @dataclass(frozen=True)
@@ -134,23 +153,39 @@ class EquivalentControlFilter:
         """alpha = 1 - exp(-T / mu): u~[k+1] = u~[k] + alpha (u_ISM[k] - u~[k])."""
         return -np.expm1(-self.dt / self.mu)
 
-    def update(self, filtered: np.ndarray, u_ism: np.ndarray) -> np.ndarray:
-        """The filter output one hold interval later."""
-        return filtered + self.gain * (u_ism - filtered)
-
 
 @dataclass
 class IsmState:
-    """Memory of one ISM loop and the diagnostics of its last step (shape (n,) each)."""
+    """Memory of one ISM loop and the outputs of its last step (shape (n,) each).
+
+    ``outputs`` is (5, n): v, sigma, Sigma, h_hat (-u~ at the last computed sample: the
+    perturbation estimate) and u_ISM, the rows of :func:`~ism_robot.kernels.pieces.ism_step`.
+    """
 
     phi: np.ndarray
     u_filtered: np.ndarray
-    sigma: np.ndarray
-    Sigma: np.ndarray
-    u: np.ndarray
-    u_ism: np.ndarray
-    h_hat: np.ndarray  # -u~ at the last computed sample: the perturbation estimate
-    w: np.ndarray  # integral state of the super-twisting law (unused by the others)
+    w: np.ndarray  # state of the law (the super-twisting integral; unused by the others)
+    outputs: np.ndarray
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.outputs[0]
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return self.outputs[1]
+
+    @property
+    def Sigma(self) -> np.ndarray:
+        return self.outputs[2]
+
+    @property
+    def h_hat(self) -> np.ndarray:
+        return self.outputs[3]
+
+    @property
+    def u_ism(self) -> np.ndarray:
+        return self.outputs[4]
 
 
 @dataclass(frozen=True)
@@ -160,12 +195,13 @@ class IntegralSlidingMode:
     Parameters
     ----------
     nominal, manifold, law, estimator
-        The pieces; see the module docstring.
+        The pieces; see the module docstring. The arithmetic is that of the compiled
+        :func:`~ism_robot.kernels.pieces.ism_step`, which the engines call too.
     """
 
     nominal: NominalPD
     manifold: IntegralManifold
-    law: SignLaw | BoundaryLayerLaw | SuperTwistingLaw
+    law: SignLaw | BoundaryLayerLaw | SuperTwistingLaw | CompiledLaw
     estimator: EquivalentControlFilter
 
     @classmethod
@@ -186,23 +222,35 @@ class IntegralSlidingMode:
             from ..errors import InputError
 
             raise InputError(f"unknown sliding law '{law}'; available: {', '.join(laws)}")
-        return cls(NominalPD(kp, kd), IntegralManifold(m), laws[law](), EquivalentControlFilter(mu, dt))
+        return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)), laws[law](),
+                   EquivalentControlFilter(mu, dt))
 
     @property
     def n(self) -> int:
         """Number of joints."""
         return np.shape(self.law.K)[0]
 
+    @cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a, b = self.law.parameters()
+        return (np.ascontiguousarray(self.law.K, dtype=float), np.ascontiguousarray(a, dtype=float),
+                np.ascontiguousarray(b, dtype=float))
+
+    def compile_into(self, program, mode: int) -> None:
+        """Write this loop as ``mode``'s loop of a :class:`~ism_robot.kernels.program.Program`."""
+        K, a, b = self._arrays
+        program.set_loop(mode, kp=self.nominal.kp, kd=self.nominal.kd, m=self.manifold.m, alpha=self.estimator.gain,
+                         dt=self.estimator.dt, K=K, a=a, b=b, law=self.law.function)
+
     def new_state(self) -> IsmState:
         """Fresh memory (call :meth:`start` before the first step)."""
-        zeros = [np.zeros(self.n) for _ in range(8)]
-        return IsmState(*zeros)
+        n = self.n
+        return IsmState(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((5, n)))
 
     def start(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> None:
         """Start (or restart, at a switch) at the current errors: Sigma = 0, u~ = 0."""
-        state.phi[:] = self.manifold.phi_start(e1, e2)
-        state.u_filtered[:] = 0.0
-        state.w = np.zeros(self.n)
+        pieces.ism_start(self.manifold.m, np.ascontiguousarray(e1, dtype=float), np.ascontiguousarray(e2, dtype=float),
+                         state.phi, state.u_filtered, state.w)
 
     def step(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
         """Control v at the current sample, then advance phi and u~ over the hold interval.
@@ -210,15 +258,10 @@ class IntegralSlidingMode:
         Returns
         -------
         numpy.ndarray
-            v, shape (n,).
+            v, shape (n,) (a view of ``state.outputs``).
         """
-        u = self.nominal(e1, e2)
-        sigma = self.manifold.sigma(e1, e2)
-        Sigma = sigma + state.phi
-        u_ism = self.law(Sigma, state)
-        state.u, state.sigma, state.Sigma, state.u_ism = u, sigma, Sigma, u_ism
-        # The estimate reported for this sample is the filter output before this update.
-        state.h_hat = -state.u_filtered
-        state.phi += self.estimator.dt * self.manifold.phi_rate(e2, u)
-        state.u_filtered = self.estimator.update(state.u_filtered, u_ism)
-        return u + u_ism
+        K, a, b = self._arrays
+        pieces.ism_step(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m), float(self.estimator.gain),
+                        float(self.estimator.dt), K, a, b, self.law.function, np.ascontiguousarray(e1, dtype=float),
+                        np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w, state.outputs)
+        return state.outputs[0]

@@ -11,19 +11,20 @@
 
 from __future__ import annotations
 
-from abc import abstractmethod
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
-from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, register
-from .ism import IntegralSlidingMode, IsmState
+from ..kernels import layout as L
+from ..kernels.chain import compile_model
+from .base import MODE_CEN, MODE_DEC, register
+from .compiled import CompiledStrategy
+from .ism import IntegralSlidingMode
 
 if TYPE_CHECKING:
     from ..config import IsmConfig
-    from ..simulate import Setup
+    from ..setup import Setup
 
 
 def ism_from_config(cfg: "IsmConfig", dt: float, n: int) -> IntegralSlidingMode:
@@ -36,16 +37,7 @@ def ism_from_config(cfg: "IsmConfig", dt: float, n: int) -> IntegralSlidingMode:
                                           width=cfg.boundary_width)
 
 
-@dataclass
-class ModeState:
-    """State of a single-mode strategy: its ISM memory, a Pinocchio workspace, the diagnostics."""
-
-    ism: IsmState
-    info: StepInfo
-    data: object = None  # pinocchio.Data of the controller model (Mode 2 only)
-
-
-class IsmModeStrategy(Strategy):
+class IsmModeStrategy(CompiledStrategy):
     """Shared behaviour of the single-mode strategies: errors -> ISM loop -> torque."""
 
     mode: int = MODE_DEC
@@ -58,33 +50,14 @@ class IsmModeStrategy(Strategy):
         """Number of joints."""
         return self.ism.n
 
-    @abstractmethod
-    def errors(self, q, dq, q_ref, dq_ref) -> tuple[np.ndarray, np.ndarray]:
-        """Error coordinates (e1, e2) of this mode."""
+    def compile_into(self, program) -> None:
+        """This mode's loop and torque, and the strategy fixed in this mode."""
+        self.compile_mode_into(program)
+        program.P[L.P_FIXED_MODE] = self.mode
 
-    @abstractmethod
-    def torque(self, state: ModeState, q: np.ndarray, dq: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Joint torque that realises the auxiliary input v."""
-
-    @property
-    @abstractmethod
-    def scale(self) -> np.ndarray:
-        """Error-coordinate scale (see :class:`~ism_robot.control.base.StepInfo`)."""
-
-    def new_state(self) -> ModeState:
-        info = StepInfo(self.n, mode=self.mode)
-        info.scale = self.scale
-        return ModeState(ism=self.ism.new_state(), info=info)
-
-    def start(self, state: ModeState, t, q, dq, q_ref, dq_ref) -> None:
-        self.ism.start(state.ism, *self.errors(q, dq, q_ref, dq_ref))
-
-    def compute(self, state: ModeState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
-        e1, e2 = self.errors(q, dq, q_ref, dq_ref)
-        v = self.ism.step(state.ism, e1, e2)
-        info, ism = state.info, state.ism
-        info.v, info.sigma, info.Sigma, info.h_hat = v, ism.sigma, ism.Sigma, ism.h_hat
-        return self.torque(state, q, dq, v)
+    def compile_mode_into(self, program) -> None:
+        """This mode's loop and torque (what the switched strategy composes)."""
+        self.ism.compile_into(program, self.mode)
 
 
 @register
@@ -123,13 +96,14 @@ class DecentralizedISM(IsmModeStrategy):
 
     @property
     def scale(self) -> np.ndarray:
+        """Error-coordinate scale (see :class:`~ism_robot.control.base.StepInfo`): Kr."""
         return self.gear_ratio
 
-    def errors(self, q, dq, q_ref, dq_ref):
-        return self.gear_ratio * (q_ref - q), self.gear_ratio * (dq_ref - dq)
-
-    def torque(self, state, q, dq, v):
-        return self.torque_per_v * v
+    def compile_mode_into(self, program) -> None:
+        super().compile_mode_into(program)
+        program.PJ[L.J_GEAR] = self.gear_ratio
+        program.PJ[L.J_TORQUE_PER_V] = self.torque_per_v
+        program.PJ[L.J_GRAVITY_TO_H] = self.gear_ratio / self.nominal_inertia
 
 
 @register
@@ -166,7 +140,6 @@ class CentralizedISM(IsmModeStrategy):
         self.viscous_friction = np.asarray(viscous_friction, dtype=float)
         self.coulomb_friction = np.asarray(coulomb_friction, dtype=float)
         self.coulomb_velocity = float(coulomb_velocity)
-        self._ones = np.ones(ism.n)
 
     @classmethod
     def from_setup(cls, setup: "Setup") -> "CentralizedISM":
@@ -180,16 +153,12 @@ class CentralizedISM(IsmModeStrategy):
 
     @property
     def scale(self) -> np.ndarray:
-        return self._ones
+        """Error-coordinate scale: ones (joint side)."""
+        return np.ones(self.n)
 
-    def new_state(self) -> ModeState:
-        state = super().new_state()
-        state.data = self.model.createData()
-        return state
-
-    def errors(self, q, dq, q_ref, dq_ref):
-        return q_ref - q, dq_ref - dq
-
-    def torque(self, state, q, dq, v):
-        friction = self.viscous_friction * dq + self.coulomb_friction * np.tanh(dq / self.coulomb_velocity)
-        return pin.rnea(self.model, state.data, q, dq, -v) + friction
+    def compile_mode_into(self, program) -> None:
+        super().compile_mode_into(program)
+        program.PJ[L.J_FV_HAT] = self.viscous_friction
+        program.PJ[L.J_FS_HAT] = self.coulomb_friction
+        program.P[L.P_VS] = self.coulomb_velocity
+        program.set_controller(compile_model(self.model).arrays())

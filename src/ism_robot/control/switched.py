@@ -10,7 +10,8 @@ eq. (13)-(15):
 At a switch the incoming loop restarts: phi is reset so that Sigma = 0 at the switch instant
 (sliding is kept across the switch) and its filter restarts from zero. A fresh filter reads
 h_hat ~ 0, so no switch is allowed until the dwell time has passed since t0 or the last switch.
-Only the active loop is computed, which is what makes the decentralized mode cheap.
+Only the active loop is computed, which is what makes the decentralized mode cheap. The block's
+sequence is compiled with the loops (:func:`ism_robot.kernels.driver.control`).
 """
 
 from __future__ import annotations
@@ -21,32 +22,34 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, register
-from .modes import CentralizedISM, DecentralizedISM, ModeState
+from ..kernels import layout as L
+from ..kernels.chain import compile_model
+from .base import MODE_CEN, MODE_DEC, register
+from .compiled import CompiledStrategy
+from .modes import CentralizedISM, DecentralizedISM
 
 if TYPE_CHECKING:
-    from ..simulate import Setup
+    from ..setup import Setup
 
 
 class RmsIndex:
-    """The paper's index: RMS over joints of the active loop's h_hat."""
+    """The paper's index: RMS over joints of the active loop's h_hat
+    (:func:`~ism_robot.kernels.pieces.rms`)."""
 
-    def new_workspace(self):
-        """Per-run workspace (none needed)."""
-        return None
-
-    def __call__(self, workspace, h_hat: np.ndarray, q: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(h_hat * h_hat)))
+    def compile_into(self, program, mode: int) -> None:
+        """Make this ``mode``'s index in the program."""
+        if mode == MODE_DEC:
+            program.P[L.P_GRAVITY_INDEX] = 0.0
 
 
 class RmsMinusGravityIndex(RmsIndex):
-    """RMS over joints of h_hat_dec minus the static load its nominal gravity explains.
+    """RMS over joints of h_hat_dec minus the static load its nominal gravity explains
+    (:func:`~ism_robot.kernels.pieces.rms_minus_gravity`).
 
     In Mode 1, h_dec contains Kr B-bar^-1 g(q): gravity holds it in the hundreds even at rest on
     the SMART3-S2, so the paper's plain RMS cannot tell demand from posture. This index
-    subtracts Kr B-bar^-1 g_hat(q) (the controller model's gravity, one Pinocchio call) before
-    taking the RMS, so it measures what moving asks of the loop: acceleration, coupling,
-    friction.
+    subtracts Kr B-bar^-1 g_hat(q) (the controller model's gravity, one RNEA) before taking the
+    RMS, so it measures what moving asks of the loop: acceleration, coupling, friction.
 
     Parameters
     ----------
@@ -58,14 +61,15 @@ class RmsMinusGravityIndex(RmsIndex):
 
     def __init__(self, model: pin.Model, gear_ratio: np.ndarray, nominal_inertia: np.ndarray) -> None:
         self.model = model
-        self._gravity_to_h = np.asarray(gear_ratio) / np.asarray(nominal_inertia)
+        self.gravity_to_h = np.asarray(gear_ratio, dtype=float) / np.asarray(nominal_inertia, dtype=float)
 
-    def new_workspace(self):
-        return self.model.createData()
-
-    def __call__(self, workspace, h_hat: np.ndarray, q: np.ndarray) -> float:
-        static = self._gravity_to_h * pin.computeGeneralizedGravity(self.model, workspace, q)
-        return super().__call__(None, h_hat - static, q)
+    def compile_into(self, program, mode: int) -> None:
+        if mode != MODE_DEC:
+            raise ValueError("the gravity index is Mode 1's")
+        program.P[L.P_GRAVITY_INDEX] = 1.0
+        program.PJ[L.J_GRAVITY_TO_H] = self.gravity_to_h
+        if program.controller is None:
+            program.set_controller(compile_model(self.model).arrays())
 
 
 @dataclass(frozen=True)
@@ -87,7 +91,7 @@ class SwitchingBlock:
     every
         The index is evaluated (and the rule applied) every ``every`` samples.
     mode1_index, mode2_index
-        Index callables for each mode.
+        The index of each mode (:class:`RmsIndex` or :class:`RmsMinusGravityIndex`).
     """
 
     t_max: float
@@ -108,29 +112,17 @@ class SwitchingBlock:
         """The threshold of eq. (15) for the active mode."""
         return self.t_max if mode == MODE_DEC else self.a_min
 
-    def wants_switch(self, mode: int, index: float) -> bool:
-        """The rule (13)-(15): does the active mode's index cross its threshold?"""
-        return index > self.t_max if mode == MODE_DEC else index < self.a_min
-
-
-@dataclass
-class SwitchedState:
-    """State of the switched strategy: both loops' memories, the block's memory."""
-
-    dec: ModeState
-    cen: ModeState
-    info: StepInfo
-    mode: int
-    last_switch_t: float
-    index_filtered: float
-    workspaces: tuple
-    samples_to_index: int = 0
-    pending_switch: bool = False
-    switch_times: list | None = None
+    def compile_into(self, program) -> None:
+        """The block's thresholds, dwell, smoothing, period and indices in the program."""
+        P = program.P
+        P[L.P_T_MAX], P[L.P_A_MIN], P[L.P_DWELL] = self.t_max, self.a_min, self.dwell
+        P[L.P_SMOOTHING], P[L.P_EVERY] = self.smoothing, self.every
+        self.mode1_index.compile_into(program, MODE_DEC)
+        self.mode2_index.compile_into(program, MODE_CEN)
 
 
 @register
-class SwitchedISM(Strategy):
+class SwitchedISM(CompiledStrategy):
     """The switched structure control scheme (strategy "Sw"): Mode 1 or Mode 2, chosen online.
 
     Parameters
@@ -149,7 +141,11 @@ class SwitchedISM(Strategy):
     def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC):
         self.dec, self.cen, self.block = dec, cen, block
         self.initial_mode = initial_mode
-        self._loops = {MODE_DEC: dec, MODE_CEN: cen}
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.dec.n
 
     @classmethod
     def from_setup(cls, setup: "Setup") -> "SwitchedISM":
@@ -172,58 +168,10 @@ class SwitchedISM(Strategy):
         )
         return cls(dec, cen, block, initial_mode=cfg.initial_mode)
 
-    def new_state(self) -> SwitchedState:
-        dec_state, cen_state = self.dec.new_state(), self.cen.new_state()
-        info = StepInfo(self.dec.n, mode=self.initial_mode)
-        workspaces = (self.block.mode1_index.new_workspace(), self.block.mode2_index.new_workspace())
-        return SwitchedState(dec_state, cen_state, info, self.initial_mode, 0.0, 0.0, workspaces)
-
-    def _sub(self, state: SwitchedState, mode: int) -> ModeState:
-        return state.dec if mode == MODE_DEC else state.cen
-
-    def _enter(self, state: SwitchedState, mode: int, t, q, dq, q_ref, dq_ref) -> None:
-        """Make ``mode`` active at t: its loop restarts (Sigma = 0, fresh filter), so does the index."""
-        state.mode = mode
-        state.last_switch_t = t
-        state.index_filtered = float("nan")
-        state.samples_to_index = 0
-        state.pending_switch = False
-        self._loops[mode].start(self._sub(state, mode), t, q, dq, q_ref, dq_ref)
-
-    def start(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> None:
-        state.switch_times = []
-        self._enter(state, self.initial_mode, t, q, dq, q_ref, dq_ref)
-
-    def compute(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
-        if state.pending_switch:
-            incoming = MODE_CEN if state.mode == MODE_DEC else MODE_DEC
-            self._enter(state, incoming, t, q, dq, q_ref, dq_ref)
-            state.switch_times.append(t)
-        loop, sub = self._loops[state.mode], self._sub(state, state.mode)
-        tau = loop.compute(sub, t, q, dq, q_ref, dq_ref)
-
-        block = self.block
-        if state.samples_to_index == 0:
-            state.samples_to_index = block.every
-            index_fn = block.mode1_index if state.mode == MODE_DEC else block.mode2_index
-            raw = index_fn(state.workspaces[state.mode - 1], sub.info.h_hat, q)
-            if np.isnan(state.index_filtered):
-                state.index_filtered = raw
-            else:
-                state.index_filtered += block.smoothing * (raw - state.index_filtered)
-            dwelt = t - state.last_switch_t >= block.dwell - 1e-12
-            if dwelt and block.wants_switch(state.mode, state.index_filtered):
-                state.pending_switch = True
-        state.samples_to_index -= 1
-
-        info = state.info
-        info.mode = state.mode
-        info.scale, info.v, info.sigma, info.Sigma, info.h_hat = (
-            sub.info.scale,
-            sub.info.v,
-            sub.info.sigma,
-            sub.info.Sigma,
-            sub.info.h_hat,
-        )
-        info.p_sw, info.threshold = state.index_filtered, block.threshold(state.mode)
-        return tau
+    def compile_into(self, program) -> None:
+        """Both loops with their torques, the block, and the mode active at t0."""
+        self.dec.compile_mode_into(program)
+        self.cen.compile_mode_into(program)
+        self.block.compile_into(program)
+        program.P[L.P_FIXED_MODE] = 0.0
+        program.P[L.P_INITIAL_MODE] = self.initial_mode

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kernels import layout as L
+from ..kernels.pieces import saturate
 from .base import Strategy
 
 
@@ -28,6 +30,18 @@ class TorqueSaturation(Strategy):
         self.name = inner.name
         self.modes = inner.modes
 
+    compiles_with_inner = True  # the compiled driver saturates whatever the inner strategy computes
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.limit.shape[0]
+
+    def compile_into(self, program) -> None:
+        """The inner strategy's program with the torque limits."""
+        self.inner.compile_into(program)
+        program.PJ[L.J_LIMIT] = self.limit
+
     @classmethod
     def from_setup(cls, setup):  # built by the simulator around a registered strategy
         raise TypeError("TorqueSaturation wraps a strategy; it is not built from a setup by itself")
@@ -39,5 +53,6 @@ class TorqueSaturation(Strategy):
         self.inner.start(state, t, q, dq, q_ref, dq_ref)
 
     def compute(self, state, t, q, dq, q_ref, dq_ref) -> np.ndarray:
-        tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref)
-        return np.clip(tau, -self.limit, self.limit)
+        tau = np.array(self.inner.compute(state, t, q, dq, q_ref, dq_ref), dtype=float)
+        saturate(self.limit, tau)
+        return tau

@@ -332,3 +332,10 @@ def tool_positions(robot, qs: np.ndarray) -> np.ndarray:
     out = np.empty((qs.shape[0], 3))
     return point_positions(chain.parent, chain.rotation, chain.translation, chain.axis, qs,
                            frame.parentJoint - 1, np.array(placement.translation, dtype=float), out)
+
+
+def empty_chain() -> tuple:
+    """The arrays of a chain of no joints: the controller argument of a strategy that evaluates
+    no model (Mode 1 with the plain index)."""
+    return (np.zeros(0, dtype=np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+            np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(3))

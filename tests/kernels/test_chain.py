@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from ism_robot import load_robot
-from ism_robot.engine.chain import compile_model, forward_dynamics, mass_matrix, rnea, tool_positions, workspace
+from ism_robot.kernels.chain import compile_model, forward_dynamics, mass_matrix, rnea, tool_positions, workspace
 from ism_robot.plant import with_mass_scale, with_payload
 
 

@@ -1,0 +1,108 @@
+"""Strategies composed of the compiled pieces: parameters here, arithmetic in the kernels.
+
+A :class:`CompiledStrategy` says which pieces it composes by filling a
+:class:`~ism_robot.kernels.program.Program` (:meth:`compile_into`). Its :meth:`compute` runs
+the compiled controller of :mod:`ism_robot.kernels.driver` on that program, the same function
+the compiled engines run sample by sample, so a strategy object stepped from Python and a
+compiled run share every formula. A subclass that overrides :meth:`compute` in Python is run in
+the Python loop instead, and the engines say so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..kernels import layout as L
+from ..kernels.chain import empty_chain, workspace
+from ..kernels.driver import control_sample
+from ..kernels.program import NotCompiled, Program
+from ..kernels.program import new_state as new_program_state
+from .base import StepInfo, Strategy
+
+
+@dataclass
+class CompiledState:
+    """State of a compiled strategy: the switching block's and the loops' memory (layouts of
+    :mod:`ism_robot.kernels.layout`), work vectors, the sample counter and the diagnostics."""
+
+    S: np.ndarray
+    X: np.ndarray
+    WK: np.ndarray
+    E: np.ndarray
+    W: np.ndarray
+    info: StepInfo
+    k: int = 0
+
+
+class CompiledStrategy(Strategy):
+    """A strategy whose :meth:`compute` is the compiled controller on its :meth:`program`."""
+
+    n: int
+
+    def compile_into(self, program: Program) -> None:
+        """Write the strategy's parameters and pieces into ``program`` (subclasses)."""
+        raise NotCompiled(f"{type(self).__name__} does not say which compiled pieces it composes")
+
+    def program(self) -> Program:
+        """The strategy as the compiled driver runs it (a fresh copy each call)."""
+        program = Program(self.n)
+        self.compile_into(program)
+        return program
+
+    @cached_property
+    def _program(self) -> Program:
+        program = self.program()
+        if program.controller is None:
+            program.controller = empty_chain()
+        return program
+
+    def new_state(self) -> CompiledState:
+        fresh = new_program_state(1, self.n)
+        E, W = workspace(self.n)[:2]
+        modes = getattr(self, "modes", ())
+        return CompiledState(fresh["S"][0], fresh["X"][0], fresh["WK"][0], E, W,
+                             StepInfo(self.n, mode=modes[0] if modes else 1))
+
+    def start(self, state: CompiledState, t, q, dq, q_ref, dq_ref) -> None:
+        """Reset the sample counter: the controller (re)starts its loop at sample 0."""
+        state.k = 0
+        state.S[:] = 0.0
+        state.X[:] = 0.0
+
+    def compute(self, state: CompiledState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
+        """The torque at the next sample (samples are consecutive from :meth:`start`; ``t`` is
+        ``k T``)."""
+        program, wk = self._program, state.WK
+        wk[L.W_QM] = q
+        wk[L.W_DQM] = dq
+        mode, p_sw, threshold = control_sample(
+            state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
+            np.ascontiguousarray(dq_ref, dtype=float), wk, state.E, state.W, program.controller, program.laws[0],
+            program.laws[1])
+        state.k += 1
+        info = state.info
+        info.mode = mode
+        info.scale = program.PJ[L.J_GEAR] if mode == 1 else wk[L.W_ONES]
+        ism = wk[L.W_ISM:]
+        info.v, info.sigma, info.Sigma, info.h_hat = (ism[L.ISM_V], ism[L.ISM_SIGMA], ism[L.ISM_SIGMA_INTEGRAL],
+                                                      ism[L.ISM_H_HAT])
+        info.p_sw, info.threshold = p_sw, threshold
+        return wk[L.W_TAU].copy()
+
+
+def runs_compiled(strategy: Strategy) -> str | None:
+    """``None`` if the compiled driver runs ``strategy`` as it is; else why not (the engines then
+    fall back to the Python loop and say so)."""
+    if not isinstance(strategy, CompiledStrategy):
+        inner = getattr(strategy, "inner", None)  # a wrapper (saturation) of a compiled strategy
+        if inner is not None and getattr(type(strategy), "compiles_with_inner", False):
+            return runs_compiled(inner)
+        return f"{type(strategy).__name__} has a Python compute(), not compiled pieces"
+    cls = type(strategy)
+    compute_owner = next(c for c in cls.__mro__ if "compute" in c.__dict__)
+    if compute_owner is not CompiledStrategy and issubclass(compute_owner, CompiledStrategy):
+        return f"{cls.__name__} overrides compute() in Python"
+    return None

@@ -1,0 +1,102 @@
+"""From strategy objects and setups to the compiled driver's arrays.
+
+The strategy fills its part of a :class:`~ism_robot.kernels.program.Program`
+(:meth:`~ism_robot.control.compiled.CompiledStrategy.compile_into`); this module adds the
+plant's rows (true friction, substeps) and the metrics' (torque limits, sliding bands, late
+windows), checks what the driver does not implement, and stacks B scenarios.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..checks import run_bounds
+from ..control.compiled import runs_compiled
+from ..kernels import layout as L
+from ..kernels.chain import compile_model, empty_chain
+from ..kernels.program import NotCompiled, Program
+from ..metrics import settle_samples
+
+FastPathUnavailable = NotCompiled  # the name the engines' callers catch
+
+
+@dataclass
+class Batch:
+    """B scenarios' parameters for :func:`ism_robot.kernels.driver.run_chunk` (batch first)."""
+
+    P: np.ndarray
+    PJ: np.ndarray
+    IP: np.ndarray
+    laws: tuple
+    plant: tuple
+    controller: tuple
+    n: int
+
+
+def program(setup, strategy) -> Program:
+    """The program of one built strategy on ``setup``, plant and metrics rows included.
+
+    Raises
+    ------
+    NotCompiled
+        For a strategy with a Python ``compute`` or a scenario the driver does not implement
+        (a differentiated velocity, a payload picked up mid-run).
+    """
+    why = runs_compiled(strategy)
+    if why:
+        raise NotCompiled(why)
+    scenario = setup.scenario
+    if scenario.sensor.velocity != "measured":
+        raise NotCompiled("a differentiated velocity is not in the compiled driver")
+    if scenario.mismatch.payload_kg > 0 and scenario.mismatch.payload_from_s > 0:
+        raise NotCompiled("a payload picked up mid-run is not in the compiled driver")
+    prog = Program(setup.robot.nv)
+    strategy.compile_into(prog)
+    if not np.isnan(prog.P[L.P_VS]) and prog.P[L.P_VS] != scenario.plant.coulomb_velocity:
+        raise NotCompiled("the compiled driver uses one Coulomb smoothing velocity for plant and controller")
+    prog.P[L.P_VS] = scenario.plant.coulomb_velocity
+    prog.P[L.P_SUBSTEPS] = scenario.plant.substeps
+    prog.P[L.P_DT] = setup.dt
+    prog.PJ[L.J_FV] = setup.robot.viscous_friction
+    prog.PJ[L.J_FS] = setup.robot.coulomb_friction
+    if prog.controller is None:
+        prog.controller = empty_chain()
+    return prog
+
+
+def metrics_rows(setup, prog: Program) -> np.ndarray:
+    """Fill the program's bounds rows for the streaming metrics; return its integer row IP."""
+    starts, bounds = run_bounds(setup, prog.PJ[L.J_LIMIT].copy())
+    prog.PJ[L.J_LIMIT:L.J_BAND + 2] = bounds
+    mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
+    ip = np.zeros(L.NIP, dtype=np.int64)
+    ip[L.I_STARTS:L.I_STARTS + 2] = starts
+    ip[L.I_SETTLE:L.I_SETTLE + 2] = [settle_samples(mu[0], setup.dt), settle_samples(mu[1], setup.dt)]
+    return ip
+
+
+def batch(setups, strategies) -> Batch:
+    """Stack the programs of ``strategies[b]`` on ``setups[b]`` (one robot, one strategy class).
+
+    Raises
+    ------
+    NotCompiled
+        As :func:`program`, or when the scenarios' laws differ (one compiled law per mode and batch).
+    """
+    n = setups[0].robot.nv
+    B = len(setups)
+    P, PJ, IP = np.zeros((B, L.NP)), np.zeros((B, L.NPJ, n)), np.zeros((B, L.NIP), dtype=np.int64)
+    laws = None
+    controller = None
+    for b, (setup, strategy) in enumerate(zip(setups, strategies)):
+        prog = program(setup, strategy)
+        IP[b] = metrics_rows(setup, prog)
+        P[b], PJ[b] = prog.P, prog.PJ
+        if laws is None:
+            laws, controller = tuple(prog.laws), prog.controller
+        elif tuple(prog.laws) != laws:
+            raise NotCompiled("the scenarios of one batch must share each mode's reaching law")
+    plant = compile_model(setups[0].new_plant().model).arrays()
+    return Batch(P, PJ, IP, laws, plant, controller, n)

@@ -1,0 +1,3 @@
+"""The compiled layer: rigid-body algorithms on flat model arrays, the control and plant pieces,
+their array layouts, the driver that sequences them, and the streaming metrics. Nothing here
+imports the rest of the package."""

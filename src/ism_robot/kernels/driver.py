@@ -1,0 +1,223 @@
+"""The compiled sampled-data loop, for one scenario or B scenarios: the pieces composed.
+
+At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run the switching
+block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
+torque, the switching index and rule, saturation; then the plant over the hold interval with the
+torque held, the true perturbation, and, for a metrics-only run, the sample folded into the
+scenario's streaming metrics. Every formula is a call into :mod:`.pieces` (or :mod:`.chain`,
+:mod:`.accumulate`); this module only sequences them.
+
+:func:`run_chunk` advances every scenario of a batch over a chunk of samples, each scenario
+start to end of the chunk on one worker (``prange`` over scenarios): there is no barrier per
+sample, so a loaded machine costs the batch its fair share of the cores, not a collapse. The
+array layouts are those of :mod:`.layout`.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+
+from . import accumulate
+from .chain import forward_dynamics
+from .layout import (
+    I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
+    J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
+    O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_A_MIN, P_ALPHA, P_DT, P_DWELL,
+    P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_SMOOTHING, P_SUBSTEPS, P_T_MAX,
+    P_VS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC,
+    W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
+)
+from .pieces import (
+    LAW, centralized_torque, decentralized_torque, friction, ism_start, ism_step, mode_errors, rms,
+    rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation, wants_switch,
+)
+
+_F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
+_I1, _I2, _I3 = (types.Array(types.int64, d, "C") for d in (1, 2, 3))
+CHAIN = types.Tuple((_I1, _F3, _F2, _F2, _F1, _F2, _F3, _F1, _F1))
+"""numba type of a compiled model (:meth:`ism_robot.kernels.chain.Chain.arrays`)."""
+DYNAMICS = types.Tuple((_F4, _F4, _F3, _F3, _F3))
+"""numba type of the dynamics scratch per scenario: E (B, n, 3, 3), W (B, n, 7, 3), M, L (B, n, n),
+(B, 5, n) (:func:`dynamics_workspace`)."""
+ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
+"""numba type of the streaming metrics (sums, counts, switches) of :func:`accumulate.new_state`."""
+
+
+def dynamics_workspace(batch: int, n: int) -> tuple:
+    """The dynamics scratch of :data:`DYNAMICS` for ``batch`` scenarios of ``n`` joints."""
+    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, n)), np.zeros((batch, n, n)),
+            np.zeros((batch, 5, n)))
+
+
+@numba.njit(cache=True)
+def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
+    """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
+    ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
+    returns ``(mode, p_sw, threshold)``."""
+    t = k * p[P_DT]
+    qm, dqm = wk[W_QM], wk[W_DQM]
+    fixed = int(p[P_FIXED_MODE])
+    # The switching block's entry: a pending switch (or t0) makes a mode active and restarts it.
+    if fixed == 0:
+        first = s[S_STARTED] == 0.0
+        if first:
+            s[S_MODE] = p[P_INITIAL_MODE]
+            s[S_STARTED] = 1.0
+            s[S_PENDING] = 1.0
+        restart = s[S_PENDING] != 0.0
+        if restart:
+            if not first:
+                s[S_MODE] = 2.0 if s[S_MODE] == 1.0 else 1.0
+            s[S_LAST_SWITCH] = t
+            s[S_INDEX] = np.nan
+            s[S_TO_INDEX] = 0.0
+            s[S_PENDING] = 0.0
+        mode = int(s[S_MODE])
+    else:
+        mode = fixed
+        restart = k == 0
+    r = mode - 1
+    scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
+    e1, e2 = wk[W_E1], wk[W_E2]
+    mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2)
+    phi, u_filtered, w = x[X_PHI + r], x[X_U_FILTERED + r], x[X_W + r]
+    if restart:
+        ism_start(p[P_M + r], e1, e2, phi, u_filtered, w)
+    ism = wk[W_ISM:]
+    law = law1 if mode == 1 else law2
+    ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_ALPHA + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
+             pj[J_LAW_B + r], law, e1, e2, phi, u_filtered, w, ism)
+    tau = wk[W_TAU]
+    if mode == 1:
+        decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
+    else:
+        cp, cr, ct, ca, cm, cc, ci, carm, cg = ctrl
+        centralized_torque(cp, cr, ct, ca, cm, cc, ci, carm, cg, qm, dqm, ism[ISM_V], pj[J_FV_HAT], pj[J_FS_HAT],
+                           p[P_VS], wk[W_MINUS_V], wk[W_FRIC], tau, E, W)
+    p_sw, threshold = np.nan, np.nan
+    if fixed == 0:
+        if s[S_TO_INDEX] == 0.0:
+            s[S_TO_INDEX] = p[P_EVERY]
+            if mode == 1 and p[P_GRAVITY_INDEX] != 0.0:
+                cp, cr, ct, ca, cm, cc, ci, carm, cg = ctrl
+                raw = rms_minus_gravity(cp, cr, ct, ca, cm, cc, ci, carm, cg, ism[ISM_H_HAT], qm, pj[J_GRAVITY_TO_H],
+                                        wk[W_ZERO], wk[W_GRAV], E, W)
+            else:
+                raw = rms(ism[ISM_H_HAT])
+            s[S_INDEX] = smoothed_index(s[S_INDEX], raw, p[P_SMOOTHING])
+            if wants_switch(mode, s[S_INDEX], t, s[S_LAST_SWITCH], p[P_DWELL], p[P_T_MAX], p[P_A_MIN]):
+                s[S_PENDING] = 1.0
+        s[S_TO_INDEX] -= 1.0
+        p_sw = s[S_INDEX]
+        threshold = p[P_T_MAX] if mode == 1 else p[P_A_MIN]
+    saturate(pj[J_LIMIT], tau)
+    return mode, p_sw, threshold
+
+
+@numba.njit(cache=True)
+def plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch):
+    """The plant over one hold interval with ``wk[W_TAU]`` held: ``substeps`` semi-implicit Euler
+    steps of the true dynamics with friction; ``wk[W_DDQ]`` is the acceleration at the sample."""
+    pp, pr, pt, pa, pm, pc, pi, parm, pg = plant
+    substeps = int(p[P_SUBSTEPS])
+    h = p[P_DT] / substeps
+    q, dq, tau, net, fric, ddq = x[X_Q], x[X_DQ], wk[W_TAU], wk[W_NET], wk[W_FRIC], wk[W_DDQ]
+    for sub in range(substeps):
+        friction(pj[J_FV], pj[J_FS], p[P_VS], dq, fric)
+        for j in range(q.shape[0]):
+            net[j] = tau[j] - fric[j]
+        # The first substep's acceleration is the sample's: keep it in W_DDQ, step with a copy.
+        target = ddq if sub == 0 else wk[W_DDQ_SUBSTEP]
+        forward_dynamics(pp, pr, pt, pa, pm, pc, pi, parm, pg, q, dq, net, target, E, W, M, L, scratch)
+        semi_implicit_euler(q, dq, target, h)
+
+
+@numba.njit(cache=True)
+def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
+           sums, counts, switches, plant, ctrl, law1, law2):
+    """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[slot]``)."""
+    E, W, M, L, scratch = dynamics
+    n = x.shape[1]
+    out = log[slot]
+    for j in range(n):
+        wk[W_QM, j] = x[X_Q, j] + noise[c, 0, j]
+        wk[W_DQM, j] = x[X_DQ, j] + noise[c, 1, j]
+        out[O_Q, j] = x[X_Q, j]
+        out[O_DQ, j] = x[X_DQ, j]
+        out[O_E, j] = q_ref[j] - x[X_Q, j]
+    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
+    ism = wk[W_ISM:]
+    plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch)
+    scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
+    true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], out[O_H_TRUE])
+    for j in range(n):
+        out[O_DDQ, j] = wk[W_DDQ, j]
+        out[O_TAU, j] = wk[W_TAU, j]
+        out[O_SIGMA, j] = ism[ISM_SIGMA, j]
+        out[O_SIGMA_INTEGRAL, j] = ism[ISM_SIGMA_INTEGRAL, j]
+        out[O_H_HAT, j] = ism[ISM_H_HAT, j]
+    logs[slot, L_P_SW] = p_sw
+    logs[slot, L_THRESHOLD] = threshold
+    logs[slot, L_MODE] = mode
+    if fold_metrics:
+        accumulate.fold(k, p[P_DT], ip[I_STARTS:I_STARTS + 2], p[P_ALPHA:P_ALPHA + 2], ip[I_SETTLE:I_SETTLE + 2],
+                        pj[J_LIMIT:J_BAND + 2], mode, out[O_E], out[O_TAU], out[O_H_TRUE], out[O_H_HAT],
+                        out[O_SIGMA_INTEGRAL], sums, counts, switches)
+
+
+DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
+                              _F4, _I1, _F3, DYNAMICS, _F4, _F3, ACCUMULATORS, CHAIN, CHAIN, LAW, LAW)
+
+
+@numba.njit(DRIVER_SIGNATURE, cache=True, parallel=True)
+def run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, dynamics, LOG, LOGS, accumulators,
+              plant, ctrl, law1, law2):
+    """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
+
+    Parameters
+    ----------
+    k0, count
+        The chunk's first global sample and its length.
+    full
+        Keep every sample's outputs (``LOG[:, c]``); otherwise only the last (slot 0).
+    fold_metrics
+        Fold each sample into the streaming metrics ``accumulators``.
+    P, PJ, IP, S, X, WK
+        Parameters, switching and loop state, work vectors (:mod:`.layout`), batch first.
+    NOISE
+        (B, count, 2, n) measurement noise of q and dq.
+    REF, RIDX
+        (3, count, U, n) the distinct references' q, dq, ddq; (B,) each scenario's reference.
+    dynamics
+        :func:`dynamics_workspace`.
+    LOG, LOGS
+        (B, slots, NLOG, n), (B, slots, NLOGS) outputs.
+    accumulators
+        (sums, counts, switches) of :func:`accumulate.new_state`.
+    plant, ctrl
+        The plant's and the controller's compiled models.
+    law1, law2
+        The reaching laws of Mode 1 and Mode 2 (:data:`~.pieces.LAW_SIGNATURE`).
+    """
+    E, W, M, L, SCR = dynamics
+    sums, counts, switches = accumulators
+    for b in numba.prange(P.shape[0]):
+        rb = RIDX[b]
+        dyn = (E[b], W[b], M[b], L[b], SCR[b])
+        for c in range(count):
+            sample(k0 + c, c, c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
+                   REF[2, c, rb], WK[b], dyn, LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
+                   ctrl, law1, law2)
+
+
+CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
+    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, _F3, _F3, CHAIN, LAW, LAW)
+
+
+@numba.njit(CONTROL_SIGNATURE, cache=True)
+def control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
+    """:func:`control` for one scenario, callable from Python (the strategy objects' ``compute``)
+    with any reaching law, compiled once."""
+    return control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)

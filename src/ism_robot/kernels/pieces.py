@@ -1,0 +1,220 @@
+"""The compiled pieces of the control loop and of the plant: each formula once.
+
+Every engine calls these functions: the strategy classes of :mod:`ism_robot.control` (one sample
+at a time, from Python), and the compiled driver of :mod:`ism_robot.kernels.driver` (one
+scenario or B scenarios, chunk by chunk). They work on one scenario's vectors of n joints,
+write into arrays they are given and allocate nothing.
+
+The reaching laws share one documented signature, :data:`LAW_SIGNATURE`::
+
+    law(Sigma, K, a, b, w, dt) -> (u_ism, w_next)
+
+for one joint: ``Sigma`` the integral sliding variable, ``K`` the joint's gain, ``a`` and ``b``
+two per-joint parameters of the law, ``w`` the law's own state (0 for a memoryless law) and
+``dt`` the sample time. A user's law compiled with ``@numba.njit(LAW_SIGNATURE)`` plugs into
+both drivers like the three built in (see :class:`ism_robot.control.ism.CompiledLaw`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+
+from .chain import rnea
+
+LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
+                                                 types.float64, types.float64)
+"""numba signature of a reaching law: (Sigma, K, a, b, w, dt) -> (u_ism, w_next)."""
+LAW = types.FunctionType(LAW_SIGNATURE)
+"""The numba type of a reaching law as an argument of the compiled functions."""
+
+
+@numba.njit(LAW_SIGNATURE, cache=True)
+def sign_law(Sigma, K, a, b, w, dt):
+    """u_ISM = -K sgn(Sigma), eq. (20)."""
+    return -K * np.sign(Sigma), w
+
+
+@numba.njit(LAW_SIGNATURE, cache=True)
+def boundary_layer_law(Sigma, K, a, b, w, dt):
+    """u_ISM = -K sat(Sigma / a): the saturated sign, continuous inside the layer |Sigma| <= a."""
+    x = Sigma / a
+    if x > 1.0:
+        x = 1.0
+    elif x < -1.0:
+        x = -1.0
+    return -K * x, w
+
+
+@numba.njit(LAW_SIGNATURE, cache=True)
+def super_twisting_law(Sigma, K, a, b, w, dt):
+    """u_ISM = -a |Sigma|^(1/2) sgn(Sigma) + w, dw/dt = -b sgn(Sigma) (Levant), w held over T."""
+    s = np.sign(Sigma)
+    return -a * np.sqrt(np.abs(Sigma)) * s + w, w - dt * b * s
+
+
+@numba.njit(cache=True, inline="always")
+def tanh(x):
+    """``np.tanh(x)``, skipping the libm call where the result is exactly ±1: for |x| ≥ 22,
+    1 − tanh|x| < 1.6e-19 is below half an ulp of 1. The Coulomb terms' tanh(dq / v_s), with
+    v_s = 1 mm/s, are there whenever a joint moves; the numbers are unchanged, bit for bit."""
+    if x >= 22.0:
+        return 1.0
+    if x <= -22.0:
+        return -1.0
+    return np.tanh(x)
+
+
+@numba.njit(cache=True)
+def friction(viscous, coulomb, velocity, dq, out):
+    """Fv dq + Fs tanh(dq / v_s) per joint, into ``out``: viscous plus smoothed Coulomb friction."""
+    for j in range(dq.shape[0]):
+        out[j] = viscous[j] * dq[j] + coulomb[j] * tanh(dq[j] / velocity)
+    return out
+
+
+@numba.njit(cache=True)
+def mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2):
+    """The mode's error coordinates e1 = s (q_ref - q), e2 = s (dq_ref - dq), into ``e1``, ``e2``:
+    s = Kr in Mode 1 (motor side), ones in Mode 2 (joint side)."""
+    for j in range(qm.shape[0]):
+        e1[j] = scale[j] * (q_ref[j] - qm[j])
+        e2[j] = scale[j] * (dq_ref[j] - dqm[j])
+
+
+@numba.njit(cache=True)
+def ism_start(m, e1, e2, phi, u_filtered, w):
+    """Start (or restart, at a switch) a loop at the current errors: phi = -sigma, so Sigma = 0,
+    eq. (19); the equivalent-control filter and the law's state from zero."""
+    for j in range(e1.shape[0]):
+        phi[j] = -(m * e1[j] + e2[j])
+        u_filtered[j] = 0.0
+        w[j] = 0.0
+
+
+@numba.njit(types.void(types.float64, types.float64, types.float64, types.float64, types.float64,
+                       types.float64[::1], types.float64[::1], types.float64[::1], LAW,
+                       types.float64[::1], types.float64[::1], types.float64[::1], types.float64[::1],
+                       types.float64[::1], types.float64[:, ::1]),
+            cache=True)
+def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
+    """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
+    interval.
+
+    u = -KP e1 - KD e2 (nominal PD); sigma = m e1 + e2; Sigma = sigma + phi, eq. (18);
+    u_ISM = law(Sigma), eq. (20); dphi/dt = -(m e2 + u), eq. (19), exact over the held interval;
+    u~ += alpha (u_ISM - u~), the exact discretisation of mu du~/dt = u_ISM - u~, eq. (21), with
+    alpha = 1 - exp(-T / mu). The estimate h_hat = -u~ is the filter's output before this update.
+
+    Parameters
+    ----------
+    kp, kd, m, alpha, dt
+        Nominal gains, manifold slope, filter gain, sample time.
+    K, a, b, law
+        The reaching law and its per-joint gain and parameters (:data:`LAW_SIGNATURE`).
+    e1, e2
+        The mode's error coordinates, (n,).
+    phi, u_filtered, w
+        The loop's memory, (n,), advanced in place.
+    out
+        (5, n), written: rows v, sigma, Sigma, h_hat, u_ism.
+    """
+    for j in range(e1.shape[0]):
+        u = -kp * e1[j] - kd * e2[j]
+        sigma = m * e1[j] + e2[j]
+        Sigma = sigma + phi[j]
+        u_ism, w_next = law(Sigma, K[j], a[j], b[j], w[j], dt)
+        w[j] = w_next
+        out[3, j] = -u_filtered[j]
+        phi[j] += dt * (-(m * e2[j] + u))
+        u_filtered[j] = u_filtered[j] + alpha * (u_ism - u_filtered[j])
+        out[0, j] = u + u_ism
+        out[1, j] = sigma
+        out[2, j] = Sigma
+        out[4, j] = u_ism
+
+
+@numba.njit(cache=True)
+def decentralized_torque(torque_per_v, v, tau):
+    """Mode 1: tau = -B-bar Kr^-1 v (diagonal), into ``tau``."""
+    for j in range(v.shape[0]):
+        tau[j] = torque_per_v[j] * v[j]
+
+
+@numba.njit(cache=True)
+def centralized_torque(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
+                       qm, dqm, v, viscous, coulomb, velocity, minus_v, fric, tau, E, W):
+    """Mode 2: tau = B(q)(-v) + C(q, dq) dq + g(q) + friction model, one RNEA of the controller's
+    chain, into ``tau``. ``minus_v``, ``fric`` (n,) and ``E``, ``W`` (RNEA's) are scratch."""
+    for j in range(v.shape[0]):
+        minus_v[j] = -v[j]
+    rnea(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qm, dqm, minus_v, True, tau, E, W)
+    friction(viscous, coulomb, velocity, dqm, fric)
+    for j in range(v.shape[0]):
+        tau[j] = tau[j] + fric[j]
+
+
+@numba.njit(cache=True)
+def rms(x):
+    """sqrt(mean(x^2)) over the joints: the paper's switching index p_sw, eq. (13)."""
+    acc = 0.0
+    for j in range(x.shape[0]):
+        acc += x[j] * x[j]
+    return np.sqrt(acc / x.shape[0])
+
+
+@numba.njit(cache=True)
+def rms_minus_gravity(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
+                      h_hat, qm, gravity_to_h, zero, grav, E, W):
+    """RMS over joints of h_hat - Kr B-bar^-1 g_hat(q): Mode 1's index without the static load its
+    nominal gravity explains. ``zero`` (n,) must be zeros; ``grav``, ``E``, ``W`` are scratch."""
+    rnea(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qm, zero, zero, True, grav, E, W)
+    acc = 0.0
+    for j in range(h_hat.shape[0]):
+        d = h_hat[j] - gravity_to_h[j] * grav[j]
+        acc += d * d
+    return np.sqrt(acc / h_hat.shape[0])
+
+
+@numba.njit(cache=True)
+def smoothed_index(previous, raw, smoothing):
+    """The index through the block's exponential window; it restarts (NaN) at each switch."""
+    if np.isnan(previous):
+        return raw
+    return previous + smoothing * (raw - previous)
+
+
+@numba.njit(cache=True)
+def wants_switch(mode, index, t, last_switch, dwell, t_max, a_min):
+    """The rule (13)-(15) with a dwell time: Mode 1 -> 2 when the index exceeds T_max, Mode 2 -> 1
+    when it falls below A_min, once ``dwell`` has passed since t0 or the last switch."""
+    dwelt = t - last_switch >= dwell - 1e-12
+    crosses = index > t_max if mode == 1 else index < a_min
+    return dwelt and crosses
+
+
+@numba.njit(cache=True)
+def saturate(limit, tau):
+    """Clip tau to ±limit per joint, in place."""
+    for j in range(tau.shape[0]):
+        if tau[j] > limit[j]:
+            tau[j] = limit[j]
+        elif tau[j] < -limit[j]:
+            tau[j] = -limit[j]
+
+
+@numba.njit(cache=True)
+def semi_implicit_euler(q, dq, ddq, h):
+    """dq += h ddq, then q += h dq (symplectic Euler), in place."""
+    for j in range(q.shape[0]):
+        dq[j] = dq[j] + h * ddq[j]
+        q[j] = q[j] + h * dq[j]
+
+
+@numba.njit(cache=True)
+def true_perturbation(scale, ddq_ref, ddq, v, out):
+    """h = s (ddq_ref - ddq) - v of the active mode, from the plant's true acceleration (only a
+    simulator knows it): the definition of h in de2/dt = v + h."""
+    for j in range(v.shape[0]):
+        out[j] = scale[j] * (ddq_ref[j] - ddq[j]) - v[j]

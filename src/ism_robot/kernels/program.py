@@ -1,0 +1,75 @@
+"""What the compiled driver runs for one scenario: the strategy's composition as arrays.
+
+A strategy object fills a :class:`Program` with its parameters
+(:meth:`ism_robot.control.base.Strategy.compile_into`); the engines add the plant's and the
+metrics' rows. The layouts are those of :mod:`.layout`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import layout as L
+from .pieces import sign_law
+
+
+class NotCompiled(NotImplementedError):
+    """The strategy (or the scenario) has a part the compiled driver does not implement."""
+
+
+@dataclass
+class Program:
+    """One scenario's parameters for the compiled driver.
+
+    Attributes
+    ----------
+    P, PJ
+        Scalar (NP,) and per-joint (NPJ, n) parameters.
+    laws
+        The reaching law of Mode 1 and of Mode 2 (compiled functions of
+        :data:`~.pieces.LAW_SIGNATURE`).
+    controller
+        The controller model's compiled chain (:meth:`~.chain.Chain.arrays`), for Mode 2 and the
+        gravity index; ``None`` if the strategy needs neither.
+    """
+
+    n: int
+    P: np.ndarray = field(init=False)
+    PJ: np.ndarray = field(init=False)
+    laws: list = field(init=False)
+    controller: tuple | None = None
+
+    def __post_init__(self) -> None:
+        self.P = np.zeros(L.NP)
+        self.P[L.P_SUBSTEPS] = 1.0
+        self.P[L.P_VS] = np.nan  # the controller's, if it has a friction model; the engine sets the plant's
+        self.P[L.P_ALPHA:L.P_ALPHA + 2] = 1.0
+        self.PJ = np.zeros((L.NPJ, self.n))
+        self.PJ[L.J_LIMIT] = np.inf
+        self.PJ[L.J_BAND:L.J_BAND + 2] = np.inf
+        self.PJ[L.J_GEAR] = 1.0
+        self.laws = [sign_law, sign_law]
+
+    def set_loop(self, mode: int, *, kp: float, kd: float, m: float, alpha: float, dt: float, K, a, b, law) -> None:
+        """The ISM loop of ``mode`` (1 or 2): gains, filter gain, and its reaching law."""
+        r = mode - 1
+        for name, value in (("kp", kp), ("kd", kd)):
+            if np.ndim(value):
+                raise NotCompiled(f"per-joint {name} gains are not in the compiled driver")
+        self.P[L.P_KP + r], self.P[L.P_KD + r], self.P[L.P_M + r], self.P[L.P_ALPHA + r] = kp, kd, m, alpha
+        self.P[L.P_DT] = dt
+        self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
+        self.laws[r] = law
+
+    def set_controller(self, chain_arrays: tuple) -> None:
+        """The controller model (compiled chain) Mode 2 and the gravity index evaluate."""
+        self.controller = chain_arrays
+
+
+def new_state(batch: int, n: int) -> dict:
+    """Zeroed switching state S, loop and plant state X and work vectors WK for ``batch`` scenarios."""
+    WK = np.zeros((batch, L.NWK, n))
+    WK[:, L.W_ONES] = 1.0
+    return {"S": np.zeros((batch, L.NS)), "X": np.zeros((batch, L.NX, n)), "WK": WK}
