@@ -13,13 +13,7 @@ those of the sampled sliding mode itself. With sample time T, gain K and H = sup
 import numpy as np
 import pytest
 
-from ism_robot.control import (
-    EquivalentControlFilter,
-    IntegralManifold,
-    IntegralSlidingMode,
-    NominalPD,
-    SignLaw,
-)
+from ism_robot.control import EquivalentControlFilter, IntegralSlidingMode
 
 T = 5e-5
 MU = 0.01
@@ -50,19 +44,34 @@ def smooth_h(t):
 
 
 def test_pieces_compute_their_formulas():
-    pd = NominalPD(kp=3.0, kd=2.0)
-    np.testing.assert_allclose(pd(np.array([1.0]), np.array([-2.0])), [-3.0 + 4.0])
-    manifold = IntegralManifold(m=2.0)
-    np.testing.assert_allclose(manifold.sigma(np.array([1.0]), np.array([0.5])), [2.5])
-    np.testing.assert_allclose(manifold.phi_rate(np.array([0.5]), np.array([1.0])), [-2.0])
-    np.testing.assert_allclose(SignLaw(np.array([4.0, 4.0]))(np.array([-0.1, 0.2])), [4.0, -4.0])
-    filt = EquivalentControlFilter(mu=0.01, dt=T)
-    assert filt.gain == pytest.approx(1 - np.exp(-T / 0.01))
+    from ism_robot.kernels import pieces
+
+    # One sample of the loop: u = -3*1 - 2*(-2) = 1, sigma = 2*1 - 2 = 0, Sigma = 0 + phi = -0.5.
+    K, a, b = np.array([4.0]), np.zeros(1), np.zeros(1)
+    phi, filt, w, out = np.array([-0.5]), np.array([0.25]), np.zeros(1), np.zeros((5, 1))
+    alpha = EquivalentControlFilter(mu=0.01, dt=T).gain
+    pieces.ism_step(3.0, 2.0, 2.0, alpha, T, K, a, b, pieces.sign_law, np.array([1.0]), np.array([-2.0]),
+                    phi, filt, w, out)
+    v, sigma, Sigma, h_hat, u_ism = out[:, 0]
+    assert (sigma, Sigma, u_ism, v, h_hat) == (0.0, -0.5, 4.0, 5.0, -0.25)
+    assert phi[0] == pytest.approx(-0.5 + T * -(2.0 * -2.0 + 1.0))  # dphi/dt = -(m e2 + u)
+    assert filt[0] == pytest.approx(0.25 + alpha * (4.0 - 0.25))
+    assert alpha == pytest.approx(1 - np.exp(-T / 0.01))
+    assert pieces.boundary_layer_law(0.05, 4.0, 0.1, 0.0, 0.0, T) == (-2.0, 0.0)
+    assert pieces.boundary_layer_law(-3.0, 4.0, 0.1, 0.0, 0.0, T) == (4.0, 0.0)
+    u, w_next = pieces.super_twisting_law(0.25, 0.0, 2.0, 10.0, 1.0, T)
+    assert (u, w_next) == (pytest.approx(-2.0 * 0.5 + 1.0), pytest.approx(1.0 - T * 10.0))
     # The filter is exact for a held input: after one mu it is at 1 - 1/e of a step.
-    y = np.zeros(1)
+    ism = IntegralSlidingMode.from_gains(kp=0.0, kd=0.0, K=[1.0], m=0.0, mu=0.01, dt=T)
+    state = ism.new_state()
+    ism.start(state, np.zeros(1), np.zeros(1))
     for _ in range(int(round(0.01 / T))):
-        y = filt.update(y, np.ones(1))
-    assert y[0] == pytest.approx(1 - np.exp(-1), rel=1e-9)
+        ism.step(state, np.zeros(1), np.zeros(1))  # Sigma = 0: sgn 0 = 0, u_ISM = 0: no input
+    assert state.u_filtered[0] == 0.0
+    state.phi[:] = -1.0  # Sigma = -1 from now on: u_ISM = +1 held
+    for _ in range(int(round(0.01 / T))):
+        ism.step(state, np.zeros(1), np.zeros(1))
+    assert state.u_filtered[0] == pytest.approx(1 - np.exp(-1), rel=1e-9)
 
 
 def test_sigma_is_zero_at_t0_and_sliding_is_kept_while_K_exceeds_sup_h():

@@ -15,28 +15,25 @@ from ism_robot.control import (
 )
 
 
-class ScriptedIndex(RmsIndex):
-    """An index that reads a fixed value, to drive the rule."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def __call__(self, workspace, h_hat, q):
-        return self.value
+def make_block(*, t_max=150.0, a_min=0.08, dwell=0.01, dt=5e-5, every=1, window=0.0, index1=None):
+    return SwitchingBlock(t_max=t_max, a_min=a_min, dwell=dwell, window=window, dt=dt,
+                          mode1_index=index1 or RmsIndex(), mode2_index=RmsIndex(), every=every)
 
 
-def make_block(index1, index2, *, dwell=0.01, dt=5e-5, every=1, window=0.0):
-    return SwitchingBlock(t_max=150.0, a_min=0.08, dwell=dwell, window=window, dt=dt,
-                          mode1_index=index1, mode2_index=index2, every=every)
+ALWAYS = dict(t_max=-1.0, a_min=np.inf)  # an index >= 0 always crosses: only the dwell holds the rule
+NEVER = dict(t_max=np.inf, a_min=-1.0)  # never crosses
 
 
 def test_hysteresis_each_mode_has_its_own_threshold():
-    block = make_block(RmsIndex(), RmsIndex())
-    assert block.wants_switch(MODE_DEC, 151.0)
-    assert not block.wants_switch(MODE_DEC, 100.0)  # inside the band: stay in Mode 1
-    assert block.wants_switch(MODE_CEN, 0.05)
-    assert not block.wants_switch(MODE_CEN, 100.0)  # inside the band: stay in Mode 2
-    assert block.threshold(MODE_DEC) == 150.0 and block.threshold(MODE_CEN) == 0.08
+    from ism_robot.kernels.pieces import wants_switch
+
+    args = dict(t=1.0, last_switch=0.0, dwell=0.01, t_max=150.0, a_min=0.08)
+    assert wants_switch(MODE_DEC, 151.0, *args.values())
+    assert not wants_switch(MODE_DEC, 100.0, *args.values())  # inside the band: stay in Mode 1
+    assert wants_switch(MODE_CEN, 0.05, *args.values())
+    assert not wants_switch(MODE_CEN, 100.0, *args.values())  # inside the band: stay in Mode 2
+    assert not wants_switch(MODE_DEC, 151.0, 0.005, 0.0, 0.01, 150.0, 0.08)  # not dwelt yet
+    assert make_block().threshold(MODE_DEC) == 150.0 and make_block().threshold(MODE_CEN) == 0.08
 
 
 def run_static(strategy, setup, n_steps, q_offset=0.01):
@@ -54,6 +51,10 @@ def run_static(strategy, setup, n_steps, q_offset=0.01):
     return state, log
 
 
+def switch_times(log):
+    return [log[k][0] for k in range(1, len(log)) if log[k][1] != log[k - 1][1]]
+
+
 @pytest.fixture
 def loops(short_setup):
     return DecentralizedISM.from_setup(short_setup), CentralizedISM.from_setup(short_setup)
@@ -61,11 +62,10 @@ def loops(short_setup):
 
 def test_dwell_time_limits_the_switching_rate(short_setup, loops):
     dwell = 0.01
-    # Both indices always ask for a switch: only the dwell time holds the rule back.
-    block = make_block(ScriptedIndex(1e6), ScriptedIndex(0.0), dwell=dwell, dt=short_setup.dt)
+    block = make_block(**ALWAYS, dwell=dwell, dt=short_setup.dt)
     sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
-    state, _ = run_static(sw, short_setup, 2000)
-    times = np.array(state.switch_times)
+    _, log = run_static(sw, short_setup, 2000)
+    times = np.array(switch_times(log))
     assert len(times) >= 8
     gaps = np.diff(np.concatenate(([0.0], times)))
     assert np.all(gaps >= dwell - 1e-12)
@@ -73,16 +73,16 @@ def test_dwell_time_limits_the_switching_rate(short_setup, loops):
 
 
 def test_no_switch_inside_the_hysteresis_band(short_setup, loops):
-    block = make_block(ScriptedIndex(100.0), ScriptedIndex(100.0), dt=short_setup.dt)
+    block = make_block(**NEVER, dt=short_setup.dt)
     for mode in (MODE_DEC, MODE_CEN):
         sw = SwitchedISM(*loops, block, initial_mode=mode)
-        state, log = run_static(sw, short_setup, 1000)
-        assert state.switch_times == []
+        _, log = run_static(sw, short_setup, 1000)
+        assert switch_times(log) == []
         assert {entry[1] for entry in log} == {mode}
 
 
 def test_phi_is_reset_so_that_Sigma_is_zero_at_the_switch(short_setup, loops):
-    block = make_block(ScriptedIndex(1e6), ScriptedIndex(0.0), dwell=0.01, dt=short_setup.dt)
+    block = make_block(**ALWAYS, dwell=0.01, dt=short_setup.dt)
     sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
     state, log = run_static(sw, short_setup, 1000)
     switch_samples = [k for k in range(1, len(log)) if log[k][1] != log[k - 1][1]]
@@ -94,33 +94,36 @@ def test_phi_is_reset_so_that_Sigma_is_zero_at_the_switch(short_setup, loops):
 
 
 def test_index_is_evaluated_at_its_own_period(short_setup, loops):
-    calls = []
-
-    class Counting(RmsIndex):
-        def __call__(self, workspace, h_hat, q):
-            calls.append(1)
-            return 100.0
-
-    block = make_block(Counting(), Counting(), dt=short_setup.dt, every=20)
+    block = make_block(**NEVER, dt=short_setup.dt, every=20)
     sw = SwitchedISM(*loops, block, initial_mode=MODE_DEC)
-    run_static(sw, short_setup, 200)
-    assert len(calls) == 10
+    _, log = run_static(sw, short_setup, 200)
+    p_sw = np.array([entry[4] for entry in log])
+    changes = np.flatnonzero(np.diff(p_sw) != 0) + 1
+    assert set(changes) <= set(range(0, 200, 20)) and len(changes) >= 5  # updated every 20 samples only
 
 
 def test_gravity_index_discounts_exactly_the_static_gravity_load(short_setup, loops):
     import pinocchio as pin
 
+    from ism_robot.kernels.chain import compile_model, workspace
+    from ism_robot.kernels.pieces import rms_minus_gravity
+
     dec, _ = loops
     index = RmsMinusGravityIndex(short_setup.controller_model, dec.gear_ratio, dec.nominal_inertia)
-    workspace = index.new_workspace()
     q = np.array([0.3, 0.2, 1.0])
     g = pin.computeGeneralizedGravity(short_setup.controller_model, short_setup.controller_model.createData(), q)
     static = dec.gear_ratio / dec.nominal_inertia * g
-    assert index(workspace, static, q) == pytest.approx(0.0, abs=1e-9)
-    assert index(workspace, static + 3.0, q) == pytest.approx(3.0)
+    chain = compile_model(short_setup.controller_model).arrays()
+    E, W = workspace(3)[:2]
+
+    def index_of(h_hat):
+        return rms_minus_gravity(*chain, h_hat, q, index.gravity_to_h, np.zeros(3), np.zeros(3), E, W)
+
+    assert index_of(static) == pytest.approx(0.0, abs=1e-9)
+    assert index_of(static + 3.0) == pytest.approx(3.0)
 
 
 def test_exponential_window_smooths_the_index():
-    block = make_block(RmsIndex(), RmsIndex(), window=0.01, dt=5e-5, every=20)
+    block = make_block(window=0.01, dt=5e-5, every=20)
     assert block.smoothing == pytest.approx(1 - np.exp(-20 * 5e-5 / 0.01))
-    assert make_block(RmsIndex(), RmsIndex()).smoothing == 1.0
+    assert make_block().smoothing == 1.0

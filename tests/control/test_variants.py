@@ -62,8 +62,6 @@ def test_variants_track_on_the_smart3s2_and_chatter_less(name):
         assert np.all(np.abs(r["Sigma"][late]) <= width[:, None] * 1.05)
 
 
-def test_variants_fall_back_to_the_reference_engine_and_say_so():
+def test_variants_run_compiled():
     setup = build(Scenario().replace(horizon_s=0.02))
-    with pytest.warns(UserWarning, match="fast engine unavailable"):
-        r = simulate(setup, "sw_bl", engine="fast")
-    assert r.facts["engine"] == "reference"
+    assert simulate(setup, "sw_bl", engine="fast").facts["engine"] == "fast"

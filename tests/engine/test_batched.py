@@ -20,10 +20,9 @@ def scenarios():
     return [build(config.from_dict(c, base=base)) for c in changes]
 
 
-@pytest.mark.parametrize("strategy, inverse_dynamics", [("sw", "kernel"), ("dec", "kernel"), ("cen", "kernel"),
-                                                       ("sw", "pinocchio")])
-def test_batch_equals_single_runs(scenarios, strategy, inverse_dynamics):
-    batch = run_batch(scenarios, strategy, full=True, chunk=1000, inverse_dynamics=inverse_dynamics)
+@pytest.mark.parametrize("strategy", ["sw", "dec", "cen"])
+def test_batch_equals_single_runs(scenarios, strategy):
+    batch = run_batch(scenarios, strategy, full=True, chunk=1000)
     for b, setup in enumerate(scenarios):
         single = simulate(setup, strategy)
         series = batch["series"][b]
@@ -62,11 +61,6 @@ def test_chunks_are_sized_by_memory():
     assert 1000 < long < 4096 and long * 256 * 2 * 3 * 8 <= CHUNK_BYTES  # the noise block fits
     assert chunk_for(4096, 4096, 3, full=True) == 250  # never shorter
     assert chunk_for(1, 1, 3, full=False) == 4096  # never longer
-
-
-def test_unknown_inverse_dynamics_is_named(scenarios):
-    with pytest.raises(InputError, match="inverse_dynamics"):
-        run_batch(scenarios[:1], "cen", inverse_dynamics="numpy")
 
 
 def test_mixed_models_are_refused(scenarios):

@@ -1,70 +1,85 @@
-"""The fast engine runs the reference engine's loop: same numbers, or an explicit fallback."""
-
-import warnings
+"""The compiled engines, single and batched, equal the oracle on every series; what does not\ncompile runs in the Python loop and says so."""
 
 import numpy as np
 import pytest
 
 from ism_robot import Scenario, build, config, simulate, summarize
 from ism_robot.control import DecentralizedISM, available, register
+from ism_robot.engine.batched import run_batch
+from ism_robot.engine.plan import FastPathUnavailable
+from tests import oracle
 
 
 @pytest.fixture(scope="module")
 def setup():
-    return build(Scenario().replace(horizon_s=0.6))
+    return build(Scenario().replace(horizon_s=0.3))
 
 
-@pytest.mark.parametrize("name", ["sw", "dec", "cen"])
-def test_fast_engine_agrees_with_the_reference_engine(setup, name):
-    ref = simulate(setup, name)
+SERIES = ("q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true")
+
+
+def assert_equals_oracle(series, expected, what):
+    """Every series to 1e-9 of its scale, the mode sequence exactly."""
+    np.testing.assert_array_equal(series["mode_flag"], expected["mode_flag"], err_msg=what)
+    for key in SERIES:
+        scale = max(1.0, float(np.max(np.abs(expected[key]))))
+        np.testing.assert_allclose(series[key], expected[key], rtol=0, atol=1e-9 * scale, err_msg=f"{what}: {key}")
+    np.testing.assert_allclose(series["p_sw"], expected["p_sw"], rtol=1e-9, atol=1e-9, equal_nan=True, err_msg=what)
+
+
+BUILT_IN = ["sw", "dec", "cen", "sw_bl", "dec_bl", "cen_bl", "sw_st", "dec_st", "cen_st"]
+
+
+def test_the_nine_built_in_strategies_are_all_registered():
+    assert set(BUILT_IN) <= set(available())
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_built_in_strategy_runs_compiled_and_equals_the_oracle(setup, name):
+    expected = oracle.run(setup, name)
     fast = simulate(setup, name, engine="fast")
-    assert fast.facts["engine"] == "fast" and ref.facts["engine"] == "reference"
-    # Same formulas in the same order: only the dynamics' rounding differs (numba's RNEA against
-    # Pinocchio's, ~1e-14), and no sign of Sigma flips over this horizon.
-    np.testing.assert_array_equal(np.sign(fast["Sigma"]), np.sign(ref["Sigma"]))
-    np.testing.assert_array_equal(fast["mode_flag"], ref["mode_flag"])
-    for key in ("q", "dq", "e"):
-        np.testing.assert_allclose(fast[key], ref[key], rtol=0, atol=1e-12)
-    scale = np.max(np.abs(ref["tau"]), axis=0)
-    np.testing.assert_allclose(fast["tau"], ref["tau"], rtol=0, atol=1e-12 * scale.max())
-    np.testing.assert_allclose(fast["h_hat"], ref["h_hat"], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(fast["p_sw"], ref["p_sw"], rtol=1e-12, atol=1e-12, equal_nan=True)
-    assert fast.facts["switch_times_s"] == pytest.approx(ref.facts["switch_times_s"])
-    a, b = summarize(fast), summarize(ref)
-    for ja, jb in zip(a["joints"], b["joints"]):
-        for key in ("e_rms", "tau_rms"):
-            assert ja[key] == pytest.approx(jb[key], rel=1e-9)
-    assert a["controller_us_per_step"] == {"mode1": None, "mode2": None}  # not measured there
+    python = simulate(setup, name, engine="reference")
+    assert fast.facts["engine"] == "fast" and "engine_note" not in fast.facts
+    assert_equals_oracle(fast.series, expected, f"{name}, compiled")
+    assert_equals_oracle(python.series, expected, f"{name}, strategy objects in the Python loop")
+    batch = run_batch([setup, build(setup.scenario.replace(seed=5))], name, full=True, chunk=250)
+    assert_equals_oracle(batch["series"][0], expected, f"{name}, batched")
+    assert_equals_oracle(batch["series"][1], oracle.run(build(setup.scenario.replace(seed=5)), name),
+                         f"{name}, batched, second scenario")
 
 
-def test_fast_engine_with_saturation_and_substeps():
-    scenario = config.from_dict({"horizon_s": 0.2, "saturation": {"enabled": True}, "plant": {"substeps": 2},
+def test_compiled_with_saturation_substeps_payload_and_mass_mismatch():
+    scenario = config.from_dict({"horizon_s": 0.2, "saturation": {"enabled": True}, "plant": {"substeps": 3},
                                  "mismatch": {"payload_kg": 2.0, "mass_scale": 1.05}})
     setup = build(scenario)
-    ref, fast = simulate(setup, "sw"), simulate(setup, "sw", engine="fast")
-    np.testing.assert_allclose(fast["q"], ref["q"], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(fast["mode_flag"], ref["mode_flag"])
+    expected = oracle.run(setup, "sw")
+    assert_equals_oracle(simulate(setup, "sw", engine="fast").series, expected, "single")
+    assert_equals_oracle(run_batch([setup], "sw", full=True)["series"][0], expected, "batched")
 
 
-def test_every_registered_strategy_runs_fast_or_says_it_falls_back(setup):
+def test_a_subclass_runs_compiled_and_a_python_compute_falls_back_and_says_so():
     @register
-    class Custom(DecentralizedISM):
-        """A subclass the kernel does not know."""
+    class Renamed(DecentralizedISM):
+        """A subclass composed of the same pieces."""
 
-        name = "test_custom_dec"
+        name = "test_renamed_dec"
+
+    @register
+    class Doubled(DecentralizedISM):
+        """A subclass with its own Python compute."""
+
+        name = "test_python_dec"
+
+        def compute(self, state, t, q, dq, q_ref, dq_ref):
+            return 0.5 * super().compute(state, t, q, dq, q_ref, dq_ref)
 
     short = build(Scenario().replace(horizon_s=0.05))
-    for name in available():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            result = simulate(short, name, engine="fast")
-        if result.facts["engine"] == "reference":
-            assert "fast engine unavailable" in result.facts["engine_note"]
-            assert any("fast engine unavailable" in str(w.message) for w in caught)
-        else:
-            assert result.facts["engine"] == "fast"
-    assert simulate(short, "test_custom_dec", engine="fast").facts["engine"] == "reference"
-    assert simulate(short, "sw", engine="fast").facts["engine"] == "fast"
+    assert simulate(short, "test_renamed_dec").facts["engine"] == "fast"
+    with pytest.warns(UserWarning, match="overrides compute"):
+        result = simulate(short, "test_python_dec", engine="fast")
+    assert result.facts["engine"] == "reference" and "overrides compute" in result.facts["engine_note"]
+    with pytest.raises(FastPathUnavailable, match="overrides compute"):
+        run_batch([short], "test_python_dec")
 
 
 def test_metrics_only_run_equals_the_summary_of_a_full_run(setup):

@@ -1,11 +1,11 @@
-"""Pieces of the compiled kernels."""
+"""The compiled pieces."""
 
 import numba
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ism_robot.engine.kernel import tanh
+from ism_robot.kernels.pieces import tanh
 
 
 @numba.njit
