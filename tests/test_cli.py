@@ -57,6 +57,19 @@ def test_run_saves_a_result_that_loads_back(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))
 
 
+@pytest.mark.parametrize("compress", [False, True])
+def test_run_stores_the_file_unless_asked_to_compress(tmp_path, compress):
+    import zipfile
+
+    out = tmp_path / "run.npz"
+    proc = cli("run", "--strategy", "sw", "--horizon", "0.05", "--out", str(out), *(["--compress"] * compress))
+    assert proc.returncode == 0, proc.stderr
+    with zipfile.ZipFile(out) as archive:
+        kinds = {info.compress_type for info in archive.infolist()}
+    assert kinds == {zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED}
+    assert Result.load(out).n_samples == 1000
+
+
 def test_run_takes_a_scenario_file(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text("horizon_s = 0.05\nseed = 3\n[mode2]\nK = [1.0, 1.0, 4.0]\n")

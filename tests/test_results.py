@@ -1,9 +1,13 @@
 """The result type: validation, save/load round trip, atomic writes."""
 
+import json as _json
+import zipfile
+
 import numpy as np
 import pytest
 
 from ism_robot import InputError, Result, simulate
+from ism_robot.results import SERIES
 
 
 @pytest.fixture(scope="module")
@@ -34,16 +38,60 @@ def test_inconsistent_series_are_rejected(result):
         Result(strategy="sw", series=series, scenario=result.scenario, seed=0)
 
 
-def test_failed_save_leaves_no_file(result, tmp_path, monkeypatch):
+@pytest.mark.parametrize("compress", [False, True])
+def test_failed_save_leaves_no_file(result, tmp_path, monkeypatch, compress):
+    from numpy.lib import format as npy
+
     target = tmp_path / "r.npz"
+    write_array = npy.write_array
+    written = []
 
-    def explode(*args, **kwargs):
-        raise RuntimeError("disk full")
+    def explode(*args, **kwargs):  # fails mid-archive, with members already in the temporary file
+        if len(written) == 3:
+            raise RuntimeError("disk full")
+        written.append(write_array(*args, **kwargs))
 
-    monkeypatch.setattr(np, "savez_compressed", explode)
+    monkeypatch.setattr(npy, "write_array", explode)
     with pytest.raises(RuntimeError):
-        result.save(target)
-    assert list(tmp_path.iterdir()) == []
+        result.save(target, compress=compress)
+    assert len(written) == 3 and list(tmp_path.iterdir()) == []
+
+
+def _assert_same(back, result):
+    assert back.metadata() == result.metadata()
+    for name, value in result.series.items():
+        assert back[name].dtype == value.dtype, name
+        np.testing.assert_array_equal(back[name], value)
+
+
+def test_default_save_stores_the_members_uncompressed_and_round_trips_exactly(result, tmp_path):
+    path = result.save(tmp_path / "r.npz")
+    with zipfile.ZipFile(path) as archive:
+        infos = archive.infolist()
+    assert {info.filename for info in infos} == {f"{name}.npy" for name in ["__metadata__", *SERIES]}
+    assert all(info.compress_type == zipfile.ZIP_STORED for info in infos)
+    assert all(info.compress_size == info.file_size for info in infos)
+    _assert_same(Result.load(path), result)
+    with np.load(path, allow_pickle=False) as archive:  # a plain npz, readable without us
+        np.testing.assert_array_equal(archive["q"], result["q"])
+
+
+def test_compressed_save_deflates_every_member_and_round_trips_exactly(result, tmp_path):
+    stored = result.save(tmp_path / "stored.npz")
+    path = result.save(tmp_path / "r.npz", compress=True)
+    with zipfile.ZipFile(path) as archive:
+        assert all(info.compress_type == zipfile.ZIP_DEFLATED for info in archive.infolist())
+    assert path.stat().st_size < stored.stat().st_size
+    _assert_same(Result.load(path), result)
+
+
+def test_a_file_of_earlier_versions_still_loads(result, tmp_path):
+    # What save wrote before it stored the members: np.savez_compressed (zlib's default level).
+    path = tmp_path / "old.npz"
+    np.savez_compressed(path, __metadata__=np.array(_json.dumps(result.metadata())), **result.series)
+    with zipfile.ZipFile(path) as archive:
+        assert all(info.compress_type == zipfile.ZIP_DEFLATED for info in archive.infolist())
+    _assert_same(Result.load(path), result)
 
 
 def test_loading_something_else_is_a_clear_error(tmp_path):
@@ -57,11 +105,9 @@ def test_loading_something_else_is_a_clear_error(tmp_path):
 
 # --- Damaged and crafted files ----------------------------------------------------------------
 
-import json as _json
 import subprocess
 import shutil
 import sys
-import zipfile
 
 
 def _rewrite(source, target, change):

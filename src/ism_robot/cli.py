@@ -137,7 +137,7 @@ def cmd_run(args) -> int:
     out = _check_output(args.out, ".npz")
     result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
                       engine=args.engine, max_memory=_memory_limit(args))
-    result.save(out)
+    result.save(out, compress=args.compress)
     summary = summarize(result)
     times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])
     more = f", ... ({summary['n_switches']} in all)" if summary["n_switches"] > 10 else ""
@@ -396,6 +396,8 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     p.add_argument("--strategy", required=True, help=f"registry name ({', '.join(available())})")
     p.add_argument("--out", required=True, metavar="PATH.npz", help="result file to write")
+    p.add_argument("--compress", action="store_true",
+                   help="deflate the file: about a third smaller, about ten times slower to write")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("scenario", help="print the default (or a given) scenario as TOML, or check its gains")

@@ -1,8 +1,10 @@
 """One result type for every run: labelled time series, the scenario, the seed and versions.
 
 Array convention: time is the first axis; per-joint series have shape (N, n).
-Saved as ``.npz`` (``allow_pickle=False``) with the metadata as a JSON string inside. Loading
-trusts nothing in the file: every member's npy header (shape, dtype) is read and checked against
+Saved as ``.npz`` (``allow_pickle=False``) with the metadata as a JSON string inside, its members
+stored without compression unless asked (``benchmarks/save.py``: a 10-s paper run is 72 MB stored
+in 0.2 s, 48 MB deflated in 2 s, since most of its series are float noise). Loading reads both
+kinds, and trusts nothing in the file: every member's npy header (shape, dtype) is read and checked against
 the metadata before any array data is, so a damaged or crafted file is an ``InputError`` naming
 it, never a huge allocation.
 """
@@ -134,25 +136,41 @@ class Result:
             "facts": self.facts,
         }
 
-    def save(self, path: str | Path) -> Path:
-        """Write the result to ``path`` (``.npz``) atomically.
+    def save(self, path: str | Path, *, compress: bool = False) -> Path:
+        """Write the result to ``path`` (``.npz``) atomically (temporary file, then rename).
+
+        Parameters
+        ----------
+        path
+            File to write; must end in ``.npz``.
+        compress
+            Deflate each member (zlib level 1). About a third smaller for the paper's runs, and
+            about ten times slower to write (``python -m benchmarks.save``); the default stores
+            the members as they are in memory.
 
         Returns
         -------
         pathlib.Path
             The path written.
+
+        Notes
+        -----
+        Either way the file is a plain npz that ``np.load(path, allow_pickle=False)`` reads.
         """
         path = Path(path)
         if path.suffix != ".npz":
             raise InputError(f"result file must end in .npz: {path}")
-        meta = np.array(json.dumps(self.metadata()))
+        members = {"__metadata__": np.array(json.dumps(self.metadata())), **self.series}
         with atomic_open(path, "wb") as handle:
-            np.savez_compressed(handle, __metadata__=meta, **self.series)
+            _write_npz(handle, members, compress=compress)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "Result":
         """Read a result written by :meth:`save`, checking everything in it.
+
+        Members may be stored or deflated, so files written with ``compress=True`` and those of
+        earlier versions (``np.savez_compressed``) load as well.
 
         Each member's npy header is read first, and its shape and dtype compared with what the
         metadata implies (N samples of the scenario, its joints) and the total with
@@ -235,6 +253,23 @@ class Result:
                 for j in range(value.shape[1]):
                     columns[f"{name}[{j}]"] = value[:, j]
         return pd.DataFrame(columns, index=pd.Index(self.series["t"], name="t"))
+
+
+def _write_npz(handle, members: dict[str, np.ndarray], *, compress: bool) -> None:
+    """Write ``members`` to the open binary ``handle`` as an npz archive, as ``np.savez`` does.
+
+    Written here rather than by ``np.savez``/``np.savez_compressed`` to choose the zlib level:
+    level 1 gives the default level 6's size on these series (float noise, the rest smooth) in
+    about half the time.
+    """
+    from numpy.lib import format as npy
+
+    compression = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(handle, "w", compression=compression, compresslevel=1 if compress else None) as archive:
+        for name, value in members.items():
+            # force_zip64 as numpy does: a member's size is not known before it is written.
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                npy.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 def _npy_header(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple:
