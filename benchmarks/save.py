@@ -9,10 +9,11 @@ not the disk's.
 
 Candidates:
 
-- npz with each member deflated (``np.savez_compressed``, zlib level 6): the format until now.
-- npz with the members stored (``np.savez``): the same archive without compression.
-- npz deflated at zlib level 1 (the fastest level; numpy offers no other codec, so written with
-  :mod:`zipfile` directly; :meth:`~ism_robot.Result.load` reads it like any npz).
+- npz with each member deflated by ``np.savez_compressed`` (zlib level 6): what
+  :meth:`~ism_robot.Result.save` wrote before it stored the members.
+- npz with the members stored: :meth:`~ism_robot.Result.save`, the default.
+- npz deflated at zlib level 1 (the fastest level; numpy offers no other codec):
+  ``Result.save(path, compress=True)``.
 - Arrow IPC files, uncompressed and with LZ4 or Zstandard buffers (pyarrow is an optional
   dependency, in the ``campaigns`` extra; skipped without it). Per-joint series are
   fixed-size-list columns, the metadata is the schema's.
@@ -32,7 +33,6 @@ import statistics
 import sys
 import tempfile
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -41,29 +41,10 @@ from ism_robot import Result, Scenario, build, simulate
 from ism_robot._io import atomic_open
 
 
-def _npz_writer(compression: int, level: int | None):
-    """An npz writer with the given zip compression, member by member as numpy writes them."""
-    from numpy.lib import format as npy
-
-    def write(result: Result, path: Path) -> None:
-        members = {"__metadata__": np.array(json.dumps(result.metadata())), **result.series}
-        with atomic_open(path, "wb") as handle:
-            with zipfile.ZipFile(handle, "w", compression=compression, compresslevel=level) as archive:
-                for name, value in members.items():
-                    with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                        npy.write_array(member, np.asanyarray(value), allow_pickle=False)
-
-    return write
-
-
-def _save_today(result: Result, path: Path) -> None:
+def _save_savez_compressed(result: Result, path: Path) -> None:
+    """The earlier ``Result.save``, atomic like it."""
     with atomic_open(path, "wb") as handle:
         np.savez_compressed(handle, __metadata__=np.array(json.dumps(result.metadata())), **result.series)
-
-
-def _save_stored(result: Result, path: Path) -> None:
-    with atomic_open(path, "wb") as handle:
-        np.savez(handle, __metadata__=np.array(json.dumps(result.metadata())), **result.series)
 
 
 def _load_npz_raw(path: Path) -> dict:
@@ -106,11 +87,11 @@ def _load_arrow(path: Path) -> dict:
 def candidates() -> list[dict]:
     """The containers measured: name, suffix, save, loads; Arrow only where pyarrow is installed."""
     rows = [
-        {"name": "npz deflate-6 (savez_compressed)", "suffix": ".npz", "save": _save_today,
+        {"name": "npz deflate-6 (savez_compressed)", "suffix": ".npz", "save": _save_savez_compressed,
          "load": Result.load, "raw_load": _load_npz_raw},
-        {"name": "npz stored (savez)", "suffix": ".npz", "save": _save_stored,
+        {"name": "npz stored (save, default)", "suffix": ".npz", "save": lambda r, p: r.save(p),
          "load": Result.load, "raw_load": _load_npz_raw},
-        {"name": "npz deflate-1", "suffix": ".npz", "save": _npz_writer(zipfile.ZIP_DEFLATED, 1),
+        {"name": "npz deflate-1 (save compress)", "suffix": ".npz", "save": lambda r, p: r.save(p, compress=True),
          "load": Result.load, "raw_load": _load_npz_raw},
     ]
     try:
