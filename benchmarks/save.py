@@ -62,9 +62,8 @@ def _arrow_writer(codec: str | None):
             columns[name] = flat if value.ndim == 1 else pa.FixedSizeListArray.from_arrays(flat, value.shape[1])
         table = pa.table(columns).replace_schema_metadata({"ism_robot": json.dumps(result.metadata())})
         options = pa.ipc.IpcWriteOptions(compression=codec)
-        with atomic_open(path, "wb") as handle:
-            with pa.ipc.new_file(handle, table.schema, options=options) as writer:
-                writer.write_table(table)
+        with atomic_open(path, "wb") as handle, pa.ipc.new_file(handle, table.schema, options=options) as writer:
+            writer.write_table(table)
 
     return write
 
@@ -105,11 +104,11 @@ def candidates() -> list[dict]:
     return rows
 
 
-def _median_time(fn, repetitions: int) -> float:
+def _median_time(repetitions: int, fn, *args) -> float:
     times = []
     for _ in range(repetitions):
         start = time.perf_counter()
-        fn()
+        fn(*args)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -120,7 +119,7 @@ def measure(result: Result, folder: Path, repetitions: int) -> list[dict]:
     for row in candidates():
         path = folder / f"run{row['suffix']}"
         row["save"](result, path)  # warm: imports, first-touch of the file system
-        save_s = _median_time(lambda: row["save"](result, path), repetitions)
+        save_s = _median_time(repetitions, row["save"], result, path)
         back = row["raw_load"](path)
         for name, value in result.series.items():  # a container that changes a number is no candidate
             np.testing.assert_array_equal(back[name], value, err_msg=f"{row['name']}: {name}")
@@ -128,8 +127,8 @@ def measure(result: Result, folder: Path, repetitions: int) -> list[dict]:
             "container": row["name"],
             "size_mb": path.stat().st_size / 1e6,
             "save_s": save_s,
-            "load_s": _median_time(lambda: row["load"](path), repetitions) if row["load"] else None,
-            "raw_load_s": _median_time(lambda: row["raw_load"](path), repetitions),
+            "load_s": _median_time(repetitions, row["load"], path) if row["load"] else None,
+            "raw_load_s": _median_time(repetitions, row["raw_load"], path),
         })
         path.unlink()
     return out
@@ -137,15 +136,15 @@ def measure(result: Result, folder: Path, repetitions: int) -> list[dict]:
 
 def format_table(rows: list[dict], result: Result, horizon: float, repetitions: int) -> str:
     in_memory = sum(v.nbytes for v in result.series.values()) / 1e6
-    lines = [f"One full-log result: switched strategy, paper scenario, {horizon:g} s = {result.n_samples} samples, "
-             f"{in_memory:.1f} MB in memory (median of {repetitions} repetitions)",
+    lines = [(f"One full-log result: switched strategy, paper scenario, {horizon:g} s = {result.n_samples} samples, "
+              f"{in_memory:.1f} MB in memory (median of {repetitions} repetitions)"),
              f"{'container':34}{'size MB':>9}{'ratio':>7}{'save s':>8}{'load s':>8}{'raw load s':>12}"]
     for r in rows:
         load = f"{r['load_s']:8.3f}" if r["load_s"] is not None else f"{'-':>8}"
         lines.append(f"{r['container']:34}{r['size_mb']:9.1f}{r['size_mb'] / in_memory:7.3f}{r['save_s']:8.3f}"
                      f"{load}{r['raw_load_s']:12.3f}")
-    lines += ["load: Result.load with all its checks (npz only); raw load: the container alone, no checks; "
-              "saves atomic (temporary file, fsync, rename)"]
+    lines += [("load: Result.load with all its checks (npz only); raw load: the container alone, no checks; "
+               "saves atomic (temporary file, fsync, rename)")]
     return "\n".join(lines)
 
 
