@@ -3,6 +3,7 @@
 from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, make, register, strategy_class
 from .ism import (
     BoundaryLayerLaw,
+    CompiledLaw,
     EquivalentControlFilter,
     IntegralManifold,
     IntegralSlidingMode,
@@ -11,6 +12,7 @@ from .ism import (
     SignLaw,
     SuperTwistingLaw,
 )
+from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
 from .switched import RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock
 from .wrappers import TorqueSaturation
@@ -18,6 +20,9 @@ from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
 __all__ = [
     "BoundaryLayerLaw",
+    "CompiledLaw",
+    "CompiledStrategy",
+    "runs_compiled",
     "SuperTwistingLaw",
     "MODE_CEN",
     "MODE_DEC",

@@ -1,0 +1,57 @@
+"""The README's plug-in (examples/plugin_law.py): a new compiled law runs compiled, single and
+batched, and equals the numpy oracle of the same law."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ism_robot import Scenario, build, simulate
+from ism_robot.engine.batched import run_batch
+from tests import oracle
+from tests.engine.test_fast import assert_equals_oracle
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_law.py"
+
+
+@pytest.fixture(scope="module")
+def plugin():
+    spec = importlib.util.spec_from_file_location("plugin_law_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class ProportionalRateOracle:
+    """-K sgn(Sigma) - a Sigma in numpy."""
+
+    def __init__(self, K, a):
+        self.K, self.a = np.asarray(K, dtype=float), a
+
+    def __call__(self, Sigma, state=None):
+        return -self.K * np.sign(Sigma) - self.a * Sigma
+
+
+def oracle_run(setup, rate):
+    import dataclasses
+
+    from ism_robot.simulate import _reference_loop
+
+    sw = oracle.make("sw", setup)
+    for loop in (sw.dec, sw.cen):
+        loop.ism = dataclasses.replace(loop.ism, law=ProportionalRateOracle(loop.ism.law.K, rate))
+    rng = np.random.default_rng(np.random.SeedSequence(setup.scenario.seed))
+    t = np.arange(setup.n_steps) * setup.dt
+    return _reference_loop(setup, sw, setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)
+
+
+def test_the_plugin_law_runs_compiled_and_equals_its_oracle(plugin):
+    setup = build(Scenario().replace(horizon_s=0.3))
+    expected = oracle_run(setup, plugin.RATE_PER_S)
+    single = simulate(setup, "sw_pr", engine="fast")
+    assert single.facts["engine"] == "fast" and "engine_note" not in single.facts
+    assert_equals_oracle(single.series, expected, "sw_pr, compiled")
+    assert_equals_oracle(run_batch([setup], "sw_pr", full=True)["series"][0], expected, "sw_pr, batched")
+    # A genuinely different law: the runs part from the sign law's.
+    assert np.max(np.abs(single["tau"] - simulate(setup, "sw")["tau"])) > 1.0
