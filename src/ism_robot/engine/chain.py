@@ -279,6 +279,212 @@ def forward_dynamics(parent, rotation, translation, axis, mass, com, inertia, ar
     return solve_spd(M, bias, ddq, L, scratch[3])
 
 
+def aba_workspace(n: int) -> tuple[np.ndarray, ...]:
+    """Scratch space of :func:`aba` for an n-joint chain, allocated once and reused.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(E, IA, velocity, bias_acceleration, bias_force, U, acceleration)``, per body i:
+
+        - ``E`` (n, 3, 3): joint rotations, as in :func:`workspace` (:func:`joint_rotations`).
+        - ``IA`` (n, 6, 6): articulated-body inertia about the joint origin in joint
+          coordinates; the backward pass overwrites it.
+        - ``velocity``, ``bias_acceleration`` (c = v x S qd), ``bias_force`` (articulated
+          p^A), ``U`` (I^A S), ``acceleration``: (n, 6) spatial vectors.
+
+        Spatial vectors and inertias are in (angular, linear) order, as in :func:`rnea`.
+    """
+    return (np.empty((n, 3, 3)), np.empty((n, 6, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)),
+            np.empty((n, 6)), np.empty((n, 6)))
+
+
+@numba.njit(cache=True, inline="always")
+def _force_to_parent(E, i, px, py, pz, nx, ny, nz, fx, fy, fz):
+    """A spatial force (moment n, force f) at joint i's origin in its coordinates, seen at the
+    parent's origin in the parent's coordinates: f_p = E_i^T f, n_p = E_i^T n + p x f_p."""
+    gx = E[i, 0, 0] * fx + E[i, 1, 0] * fy + E[i, 2, 0] * fz
+    gy = E[i, 0, 1] * fx + E[i, 1, 1] * fy + E[i, 2, 1] * fz
+    gz = E[i, 0, 2] * fx + E[i, 1, 2] * fy + E[i, 2, 2] * fz
+    mx = E[i, 0, 0] * nx + E[i, 1, 0] * ny + E[i, 2, 0] * nz + (py * gz - pz * gy)
+    my = E[i, 0, 1] * nx + E[i, 1, 1] * ny + E[i, 2, 1] * nz + (pz * gx - px * gz)
+    mz = E[i, 0, 2] * nx + E[i, 1, 2] * ny + E[i, 2, 2] * nz + (px * gy - py * gx)
+    return mx, my, mz, gx, gy, gz
+
+
+@numba.njit(cache=True, inline="always")
+def _motion_to_child(E, i, px, py, pz, wx, wy, wz, lx, ly, lz):
+    """A spatial motion (angular w, linear l) at the parent's origin in the parent's
+    coordinates, seen at joint i's origin in its coordinates: w_i = E_i w, l_i = E_i (l + w x p)."""
+    lx, ly, lz = lx + (wy * pz - wz * py), ly + (wz * px - wx * pz), lz + (wx * py - wy * px)
+    return (E[i, 0, 0] * wx + E[i, 0, 1] * wy + E[i, 0, 2] * wz,
+            E[i, 1, 0] * wx + E[i, 1, 1] * wy + E[i, 1, 2] * wz,
+            E[i, 2, 0] * wx + E[i, 2, 1] * wy + E[i, 2, 2] * wz,
+            E[i, 0, 0] * lx + E[i, 0, 1] * ly + E[i, 0, 2] * lz,
+            E[i, 1, 0] * lx + E[i, 1, 1] * ly + E[i, 1, 2] * lz,
+            E[i, 2, 0] * lx + E[i, 2, 1] * ly + E[i, 2, 2] * lz)
+
+
+@numba.njit(cache=True)
+def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, q, v, tau, ddq, WS):
+    """Forward dynamics ddq = M(q)^-1 (tau - C(q, v) v - g(q)) in O(n), into ``ddq``.
+
+    Featherstone's articulated-body algorithm, spatial vectors in joint coordinates, as
+    Pinocchio's ``aba``: the rotor inertia enters each joint's pivot,
+    D_i = S_i^T I^A_i S_i + armature_i, and gravity is the base's acceleration -g. The same
+    result as :func:`forward_dynamics` without forming or factorizing M.
+
+    Parameters
+    ----------
+    parent, rotation, translation, axis, mass, com, inertia, armature, gravity
+        The chain, :meth:`Chain.arrays`.
+    q, v, tau
+        (n,) joint positions, velocities and torques.
+    ddq
+        (n,) output; may be ``tau`` itself.
+    WS
+        Scratch from :func:`aba_workspace`. Nothing is allocated here.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``ddq``.
+    """
+    # Whole-array views are taken once; inside the loops everything is indexed directly, which
+    # measured ~12 % faster than taking per-body row views.
+    E, IA, velocity, bias_acceleration, bias_force, U, acceleration = WS
+    n = parent.shape[0]
+    joint_rotations(rotation, axis, q, E)
+    # Pass 1, base to tip: velocities, velocity-product accelerations c, rigid-body inertias and
+    # bias forces v x* I v.
+    for i in range(n):
+        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
+        px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
+        p = parent[i]
+        if p >= 0:
+            wx, wy, wz, vx, vy, vz = _motion_to_child(E, i, px, py, pz, velocity[p, 0], velocity[p, 1], velocity[p, 2],
+                                                      velocity[p, 3], velocity[p, 4], velocity[p, 5])
+        else:
+            wx = wy = wz = vx = vy = vz = 0.0
+        qd = v[i]
+        sx, sy, sz = ux * qd, uy * qd, uz * qd
+        wx, wy, wz = wx + sx, wy + sy, wz + sz
+        velocity[i, 0], velocity[i, 1], velocity[i, 2] = wx, wy, wz
+        velocity[i, 3], velocity[i, 4], velocity[i, 5] = vx, vy, vz
+        # c = (w, v) x (S qd, 0) = (w x s, v x s)
+        bias_acceleration[i, 0] = wy * sz - wz * sy
+        bias_acceleration[i, 1] = wz * sx - wx * sz
+        bias_acceleration[i, 2] = wx * sy - wy * sx
+        bias_acceleration[i, 3] = vy * sz - vz * sy
+        bias_acceleration[i, 4] = vz * sx - vx * sz
+        bias_acceleration[i, 5] = vx * sy - vy * sx
+        # Spatial inertia about the origin from (m, c, Ic), as in rnea:
+        #   [[Ic - m [c]x [c]x, m [c]x], [-m [c]x, m 1]]
+        m = mass[i]
+        cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
+        mcc = m * (cx * cx + cy * cy + cz * cz)
+        IA[i, 0, 0] = inertia[i, 0, 0] + mcc - m * cx * cx
+        IA[i, 1, 1] = inertia[i, 1, 1] + mcc - m * cy * cy
+        IA[i, 2, 2] = inertia[i, 2, 2] + mcc - m * cz * cz
+        IA[i, 0, 1], IA[i, 1, 0] = inertia[i, 0, 1] - m * cx * cy, inertia[i, 1, 0] - m * cy * cx
+        IA[i, 0, 2], IA[i, 2, 0] = inertia[i, 0, 2] - m * cx * cz, inertia[i, 2, 0] - m * cz * cx
+        IA[i, 1, 2], IA[i, 2, 1] = inertia[i, 1, 2] - m * cy * cz, inertia[i, 2, 1] - m * cz * cy
+        IA[i, 0, 3], IA[i, 0, 4], IA[i, 0, 5] = 0.0, -m * cz, m * cy
+        IA[i, 1, 3], IA[i, 1, 4], IA[i, 1, 5] = m * cz, 0.0, -m * cx
+        IA[i, 2, 3], IA[i, 2, 4], IA[i, 2, 5] = -m * cy, m * cx, 0.0
+        for r in range(3):
+            for k in range(3):
+                IA[i, k + 3, r] = IA[i, r, k + 3]
+                IA[i, r + 3, k + 3] = m if r == k else 0.0
+        # p^A = v x* (I v),  v x* (n, f) = (w x n + v x f, w x f)
+        tx, ty, tz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # w x c
+        fx, fy, fz = m * (vx + tx), m * (vy + ty), m * (vz + tz)
+        nx = (inertia[i, 0, 0] * wx + inertia[i, 0, 1] * wy + inertia[i, 0, 2] * wz
+              + m * ((cy * tz - cz * ty) + (cy * vz - cz * vy)))
+        ny = (inertia[i, 1, 0] * wx + inertia[i, 1, 1] * wy + inertia[i, 1, 2] * wz
+              + m * ((cz * tx - cx * tz) + (cz * vx - cx * vz)))
+        nz = (inertia[i, 2, 0] * wx + inertia[i, 2, 1] * wy + inertia[i, 2, 2] * wz
+              + m * ((cx * ty - cy * tx) + (cx * vy - cy * vx)))
+        bias_force[i, 0] = (wy * nz - wz * ny) + (vy * fz - vz * fy)
+        bias_force[i, 1] = (wz * nx - wx * nz) + (vz * fx - vx * fz)
+        bias_force[i, 2] = (wx * ny - wy * nx) + (vx * fy - vy * fx)
+        bias_force[i, 3] = wy * fz - wz * fy
+        bias_force[i, 4] = wz * fx - wx * fz
+        bias_force[i, 5] = wx * fy - wy * fx
+    # Pass 2, tip to base: articulated inertias and bias forces, each body's handed to its parent.
+    for i in range(n - 1, -1, -1):
+        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
+        for r in range(6):
+            U[i, r] = IA[i, r, 0] * ux + IA[i, r, 1] * uy + IA[i, r, 2] * uz  # S = (u, 0)
+        D = ux * U[i, 0] + uy * U[i, 1] + uz * U[i, 2] + armature[i]
+        u_i = tau[i] - (ux * bias_force[i, 0] + uy * bias_force[i, 1] + uz * bias_force[i, 2])
+        ddq[i] = u_i  # held here until pass 3 (tau[i] is read already, so ddq may alias tau)
+        p = parent[i]
+        if p < 0:
+            continue
+        # I^a = I^A - U U^T / D (in place), p^a = p^A + I^a c + U u / D
+        for r in range(6):
+            Ur = U[i, r] / D
+            for k in range(6):
+                IA[i, r, k] -= Ur * U[i, k]
+        for r in range(6):
+            bias_force[i, r] += (IA[i, r, 0] * bias_acceleration[i, 0] + IA[i, r, 1] * bias_acceleration[i, 1]
+                                 + IA[i, r, 2] * bias_acceleration[i, 2] + IA[i, r, 3] * bias_acceleration[i, 3]
+                                 + IA[i, r, 4] * bias_acceleration[i, 4] + IA[i, r, 5] * bias_acceleration[i, 5]
+                                 + U[i, r] * (u_i / D))
+        px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
+        nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, bias_force[i, 0], bias_force[i, 1],
+                                                  bias_force[i, 2], bias_force[i, 3], bias_force[i, 4],
+                                                  bias_force[i, 5])
+        bias_force[p, 0] += nx
+        bias_force[p, 1] += ny
+        bias_force[p, 2] += nz
+        bias_force[p, 3] += fx
+        bias_force[p, 4] += fy
+        bias_force[p, 5] += fz
+        # I^A_p += X^T I^a X, X the motion transform parent -> child. X^T is the force transform,
+        # so K = X^T I^a column by column (in place), then X^T K^T = X^T I^a X column by column,
+        # column j of K^T being row j of K.
+        for k in range(6):
+            nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, IA[i, 0, k], IA[i, 1, k], IA[i, 2, k],
+                                                      IA[i, 3, k], IA[i, 4, k], IA[i, 5, k])
+            IA[i, 0, k], IA[i, 1, k], IA[i, 2, k], IA[i, 3, k], IA[i, 4, k], IA[i, 5, k] = nx, ny, nz, fx, fy, fz
+        for j in range(6):
+            nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, IA[i, j, 0], IA[i, j, 1], IA[i, j, 2],
+                                                      IA[i, j, 3], IA[i, j, 4], IA[i, j, 5])
+            IA[p, 0, j] += nx
+            IA[p, 1, j] += ny
+            IA[p, 2, j] += nz
+            IA[p, 3, j] += fx
+            IA[p, 4, j] += fy
+            IA[p, 5, j] += fz
+    # Pass 3, base to tip: a_i = X a_parent + c_i + S qdd_i, the base accelerating at -g.
+    for i in range(n):
+        ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
+        px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
+        p = parent[i]
+        if p >= 0:
+            awx, awy, awz, alx, aly, alz = _motion_to_child(E, i, px, py, pz, acceleration[p, 0], acceleration[p, 1],
+                                                            acceleration[p, 2], acceleration[p, 3],
+                                                            acceleration[p, 4], acceleration[p, 5])
+        else:
+            awx, awy, awz, alx, aly, alz = _motion_to_child(E, i, px, py, pz, 0.0, 0.0, 0.0, -gravity[0], -gravity[1],
+                                                            -gravity[2])
+        awx += bias_acceleration[i, 0]
+        awy += bias_acceleration[i, 1]
+        awz += bias_acceleration[i, 2]
+        alx += bias_acceleration[i, 3]
+        aly += bias_acceleration[i, 4]
+        alz += bias_acceleration[i, 5]
+        D = ux * U[i, 0] + uy * U[i, 1] + uz * U[i, 2] + armature[i]  # as in pass 2, cheaper than storing
+        qdd = (ddq[i] - (U[i, 0] * awx + U[i, 1] * awy + U[i, 2] * awz + U[i, 3] * alx + U[i, 4] * aly
+                         + U[i, 5] * alz)) / D
+        ddq[i] = qdd
+        acceleration[i, 0], acceleration[i, 1], acceleration[i, 2] = awx + ux * qdd, awy + uy * qdd, awz + uz * qdd
+        acceleration[i, 3], acceleration[i, 4], acceleration[i, 5] = alx, aly, alz
+    return ddq
+
+
 @numba.njit(cache=True)
 def point_positions(parent, rotation, translation, axis, qs, joint, point, out):
     """World positions of a point fixed to joint ``joint``'s frame, for each row of ``qs``.
