@@ -2,9 +2,11 @@
 
 The fast engine runs its whole loop in numba, where Pinocchio cannot be called. It therefore
 takes the model apart once (joint placements, axes, inertias, armature, gravity) and evaluates
-the same recursive Newton-Euler algorithm on those numbers. The tests check RNEA, the mass
-matrix and the forward dynamics against Pinocchio to 1e-9 at random states; the reference
-engine (``ism_robot.simulate``) keeps calling Pinocchio itself.
+the same algorithms on those numbers: the recursive Newton-Euler algorithm (:func:`rnea`, and
+:func:`mass_matrix` from it), forward dynamics through M and Cholesky (:func:`forward_dynamics`)
+and, in O(n), the articulated-body algorithm (:func:`aba`). The tests check each against
+Pinocchio at random states of every bundled robot to 1e-12 relative to the numbers' size; the
+reference engine (``ism_robot.simulate``) keeps calling Pinocchio itself.
 
 Supported: fixed-base chains of 1-dof revolute joints (any axis), each joint's parent earlier
 in the list (Pinocchio's order). Anything else raises ``NotImplementedError`` so that callers
