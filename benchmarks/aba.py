@@ -48,13 +48,16 @@ def _loop_forward_dynamics(chain, qs, vs, taus, ddq, E, W, M, L, scratch):
     return checksum
 
 
-def _ns_per_call(run, calls: int, repetitions: int) -> dict:
-    times = []
+def _ns_per_call(runs: dict, calls: int, repetitions: int) -> dict:
+    """Median, min and max ns per call of each of ``runs``, taken in turn within every
+    repetition so that a burst of load from elsewhere falls on all of them alike."""
+    times: dict = {name: [] for name in runs}
     for _ in range(repetitions):
-        start = time.perf_counter()
-        run()
-        times.append((time.perf_counter() - start) / calls * 1e9)
-    return {"median": statistics.median(times), "min": min(times), "max": max(times)}
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            times[name].append((time.perf_counter() - start) / calls * 1e9)
+    return {name: {"median": statistics.median(t), "min": min(t), "max": max(t)} for name, t in times.items()}
 
 
 def measure(name: str, calls: int, repetitions: int) -> dict:
@@ -83,24 +86,23 @@ def measure(name: str, calls: int, repetitions: int) -> dict:
     def pinocchio_batch():
         pin.abaInParallel(1, pool, q_cols, v_cols, tau_cols, ddq_cols)
 
+    runs = {"aba": run_ours_aba, "forward_dynamics": run_forward_dynamics, "pin.aba": pinocchio_python,
+            "pin.abaInParallel(1)": pinocchio_batch}
     for run in (run_ours_aba, run_forward_dynamics, pinocchio_batch):  # compile and warm outside the clock
         run()
-    return {"n": n, "calls": calls, "repetitions": repetitions,
-            "aba": _ns_per_call(run_ours_aba, calls, repetitions),
-            "forward_dynamics": _ns_per_call(run_forward_dynamics, calls, repetitions),
-            "pin.aba": _ns_per_call(pinocchio_python, calls, repetitions),
-            "pin.abaInParallel(1)": _ns_per_call(pinocchio_batch, calls, repetitions)}
+    return {"n": n, "calls": calls, "repetitions": repetitions, **_ns_per_call(runs, calls, repetitions)}
 
 
 def format_table(rows: dict) -> str:
     columns = ("aba", "forward_dynamics", "pin.aba", "pin.abaInParallel(1)")
     first = next(iter(rows.values()))
-    lines = [(f"Forward dynamics, ns per call (median over {first['repetitions']} x {first['calls']} calls; "
-              "ratio = column / aba)"),
-             f"{'robot':10}{'n':>3}" + "".join(f"{c:>22}" for c in columns)]
+    lines = [(f"Forward dynamics, ns per call: median over {first['repetitions']} x {first['calls']} calls, "
+              "[min], (median / aba's median)"),
+             f"{'robot':10}{'n':>3}" + "".join(f"{c:>25}" for c in columns)]
     for name, row in rows.items():
         base = row["aba"]["median"]
-        cells = "".join(f"{row[c]['median']:>13.0f} ({row[c]['median'] / base:4.1f}x)" for c in columns)
+        cells = "".join(f"{row[c]['median']:>9.0f} [{row[c]['min']:>5.0f}] ({row[c]['median'] / base:4.1f}x)"
+                        for c in columns)
         lines.append(f"{name:10}{row['n']:>3}{cells}")
     lines += ["", "aba, forward_dynamics: ours, compiled loop.  pin.aba: one Python call each.",
               "pin.abaInParallel(1): Pinocchio's aba over all the states in one call, one thread."]
