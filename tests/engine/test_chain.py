@@ -91,10 +91,13 @@ def test_aba_matches_pinocchio_and_inverts_rnea(model):
 def _branched_tree(seed: int) -> pin.Model:
     """A random fixed-base tree (two branches off joint 2, a third off joint 1) of revolute
     joints about aligned and unaligned axes, with rotor inertia on every joint and a tilted,
-    non-standard gravity: what rnea and aba support beyond the bundled serial arms."""
+    non-standard gravity: what the kernels support beyond the bundled serial arms.
+
+    Numbered depth first, as Pinocchio numbers a URDF's joints: its crba assumes every subtree
+    is contiguous (ours do not, nor do Pinocchio's rnea and aba)."""
     rng = np.random.default_rng(seed)
     model = pin.Model()
-    parents = [0, 1, 2, 2, 3, 4, 1, 7]
+    parents = [0, 1, 2, 3, 2, 5, 1, 7]
     for k, parent in enumerate(parents):
         kind = k % 4
         if kind == 3:
@@ -113,20 +116,24 @@ def _branched_tree(seed: int) -> pin.Model:
     return model
 
 
-def test_aba_and_rnea_on_a_branched_tree_with_armature_everywhere():
+def test_dynamics_on_a_branched_tree_with_armature_everywhere():
     model = _branched_tree(seed=5)
     data = model.createData()
     chain = compile_model(model)
-    assert list(chain.parent) == [-1, 0, 1, 1, 2, 3, 0, 6]
+    assert list(chain.parent) == [-1, 0, 1, 2, 1, 4, 0, 6]
     assert np.all(chain.armature > 0)
     arrays, n = chain.arrays(), chain.n
-    E, W, _, _, _ = workspace(n)
+    E, W, M, L, S = workspace(n)
     WS = aba_workspace(n)
     for q, v, a in _states(n, 200, seed=13):
         tau = pin.rnea(model, data, q, v, a)
         assert_close_to_scale(rnea(*arrays, q, v, a, True, np.empty(n), E, W), tau)
-        assert_close_to_scale(aba(*arrays, q, v, tau, np.empty(n), WS), pin.aba(model, data, q, v, tau))
+        B = pin.crba(model, data, q)
+        assert_close_to_scale(mass_matrix(*arrays, q, np.empty((n, n)), E, W, S), np.triu(B) + np.triu(B, 1).T)
+        reference = pin.aba(model, data, q, v, tau)
+        assert_close_to_scale(aba(*arrays, q, v, tau, np.empty(n), WS), reference)
         assert_close_to_scale(aba(*arrays, q, v, tau, np.empty(n), WS), a)
+        assert_close_to_scale(forward_dynamics(*arrays, q, v, tau, np.empty(n), E, W, M, L, S), reference)
 
 
 def test_aba_ignores_stale_workspace_and_may_write_over_tau():
