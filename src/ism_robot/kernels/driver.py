@@ -20,7 +20,7 @@ import numpy as np
 from numba import types
 
 from . import accumulate
-from .chain import forward_dynamics
+from .chain import aba
 from .layout import (
     I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
     J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
@@ -38,17 +38,17 @@ _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
 _I1, _I2, _I3 = (types.Array(types.int64, d, "C") for d in (1, 2, 3))
 CHAIN = types.Tuple((_I1, _F3, _F2, _F2, _F1, _F2, _F3, _F1, _F1))
 """numba type of a compiled model (:meth:`ism_robot.kernels.chain.Chain.arrays`)."""
-DYNAMICS = types.Tuple((_F4, _F4, _F3, _F3, _F3))
-"""numba type of the dynamics scratch per scenario: E (B, n, 3, 3), W (B, n, 7, 3), M, L (B, n, n),
-(B, 5, n) (:func:`dynamics_workspace`)."""
+DYNAMICS = types.Tuple((_F4, _F4, _F4, _F3, _F3, _F3, _F3, _F3))
+"""numba type of the dynamics scratch, batch first: E (B, n, 3, 3) and W (B, n, 7, 3) of RNEA, and
+the articulated-body algorithm's IA (B, n, 6, 6) and five (B, n, 6) (:func:`dynamics_workspace`)."""
 ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
 """numba type of the streaming metrics (sums, counts, switches) of :func:`accumulate.new_state`."""
 
 
 def dynamics_workspace(batch: int, n: int) -> tuple:
     """The dynamics scratch of :data:`DYNAMICS` for ``batch`` scenarios of ``n`` joints."""
-    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, n)), np.zeros((batch, n, n)),
-            np.zeros((batch, 5, n)))
+    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, 6, 6)),
+            *(np.zeros((batch, n, 6)) for _ in range(5)))
 
 
 @numba.njit(cache=True)
@@ -117,9 +117,10 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
 
 
 @numba.njit(cache=True)
-def plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch):
+def plant_interval(p, pj, x, wk, plant, aba_workspace):
     """The plant over one hold interval with ``wk[W_TAU]`` held: ``substeps`` semi-implicit Euler
-    steps of the true dynamics with friction; ``wk[W_DDQ]`` is the acceleration at the sample."""
+    steps of the true dynamics with friction (the articulated-body algorithm on the plant's
+    chain); ``wk[W_DDQ]`` is the acceleration at the sample."""
     pp, pr, pt, pa, pm, pc, pi, parm, pg = plant
     substeps = int(p[P_SUBSTEPS])
     h = p[P_DT] / substeps
@@ -130,7 +131,7 @@ def plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch):
             net[j] = tau[j] - fric[j]
         # The first substep's acceleration is the sample's: keep it in W_DDQ, step with a copy.
         target = ddq if sub == 0 else wk[W_DDQ_SUBSTEP]
-        forward_dynamics(pp, pr, pt, pa, pm, pc, pi, parm, pg, q, dq, net, target, E, W, M, L, scratch)
+        aba(pp, pr, pt, pa, pm, pc, pi, parm, pg, q, dq, net, target, aba_workspace)
         semi_implicit_euler(q, dq, target, h)
 
 
@@ -138,7 +139,7 @@ def plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch):
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
            sums, counts, switches, plant, ctrl, law1, law2):
     """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[slot]``)."""
-    E, W, M, L, scratch = dynamics
+    E, W, IA, V, C, PA, U, A = dynamics
     n = x.shape[1]
     out = log[slot]
     for j in range(n):
@@ -149,7 +150,7 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynam
         out[O_E, j] = q_ref[j] - x[X_Q, j]
     mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
     ism = wk[W_ISM:]
-    plant_interval(p, pj, x, wk, plant, E, W, M, L, scratch)
+    plant_interval(p, pj, x, wk, plant, (E, IA, V, C, PA, U, A))
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
     true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], out[O_H_TRUE])
     for j in range(n):
@@ -201,11 +202,11 @@ def run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, 
     law1, law2
         The reaching laws of Mode 1 and Mode 2 (:data:`~.pieces.LAW_SIGNATURE`).
     """
-    E, W, M, L, SCR = dynamics
+    E, W, IA, V, C, PA, U, A = dynamics
     sums, counts, switches = accumulators
     for b in numba.prange(P.shape[0]):
         rb = RIDX[b]
-        dyn = (E[b], W[b], M[b], L[b], SCR[b])
+        dyn = (E[b], W[b], IA[b], V[b], C[b], PA[b], U[b], A[b])
         for c in range(count):
             sample(k0 + c, c, c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
                    REF[2, c, rb], WK[b], dyn, LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
