@@ -4,6 +4,8 @@ A campaign file (TOML)::
 
     name = "noise_and_payload"
     strategies = ["sw", "dec", "cen"]
+    imports = ["my_laws.py"]      # optional: modules registering strategies (dotted names, or .py
+                                  #   files relative to this file), imported here and on every worker
     base = "my_scenario.toml"     # optional, relative to this file; default: the paper's
     horizon_s = 2.0               # optional override of the base scenario's horizon
     sampling = "grid"             # or "random" (then: samples = 50, seed = 0)
@@ -23,7 +25,8 @@ Runs are grouped by chunk; each chunk runs on the batched engine (metrics only) 
 atomically as ``chunks/chunk-NNNNN.parquet`` under the output folder, so a killed campaign,
 rerun with the same file and folder, skips its finished chunks and ends with the same table.
 With a Dask scheduler address the chunks run as tasks on the cluster's workers (which must import
-ism_robot and see the output folder; both are checked before any chunk is sent).
+ism_robot and the campaign's ``imports``, know its strategies and see the output folder; all is
+checked before any chunk is sent).
 
 The folder's ``campaign.json`` holds a fingerprint of everything that decides the table's rows
 (every run's strategy and scenario, and the chunking), so a resume either ends with exactly the
@@ -37,6 +40,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,6 +50,7 @@ from . import config as config_mod
 from ._io import atomic_open, read_toml
 from .config import Scenario
 from .control import strategy_class
+from .control.base import import_strategy_modules
 from .errors import InputError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
@@ -56,8 +61,8 @@ SAMPLES_PER_S = 2.5e5  # batched engine, 2-core machine (examples/campaign_robus
 SCHEDULER_TIMEOUT_S = 5.0
 WORKER_WAIT_S = 10.0  # a scheduler without workers after this long is refused
 NO_WORKERS_GRACE_S = 30.0  # a campaign whose every worker is gone for this long stops
-TOP_KEYS = {"name", "strategies", "base", "horizon_s", "sampling", "samples", "seed", "chunk_runs", "parameters",
-            "objective"}
+TOP_KEYS = {"name", "strategies", "imports", "base", "horizon_s", "sampling", "samples", "seed", "chunk_runs",
+            "parameters", "objective"}
 OBJECTIVES = ("table_ii",)
 
 
@@ -81,6 +86,8 @@ class Campaign:
     runs: list[Run]
     chunk_runs: int
     source: dict = field(default_factory=dict)
+    imports: list[str] = field(default_factory=list)
+    """Modules that register the campaign's strategies (file paths absolute), imported by every worker."""
 
     @property
     def fingerprint(self) -> str:
@@ -222,7 +229,7 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
     table
         The parsed campaign file.
     folder
-        Folder that a relative ``base`` is relative to.
+        Folder that a relative ``base``, or a relative file path of ``imports``, is relative to.
     check
         Also build every distinct scenario (:meth:`Campaign.check`), so that a per-joint size
         that does not fit the robot fails here rather than in a chunk.
@@ -230,12 +237,18 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
     Raises
     ------
     InputError
-        On an unknown parameter, an empty range, a wrong type, a campaign too large (its size is
-        computed before its runs are made), or any run whose scenario is invalid, naming the key.
+        On an unknown parameter, an empty range, a wrong type, a module of ``imports`` that does not
+        import, a campaign too large (its size is computed before its runs are made), or any run
+        whose scenario is invalid, naming the key.
     """
     unknown = sorted(set(table) - TOP_KEYS)
     if unknown:
         raise InputError(f"unknown campaign key(s) {unknown}; known: {sorted(TOP_KEYS)}")
+    imports = table.get("imports", [])
+    if not isinstance(imports, list) or not all(isinstance(m, str) and m.strip() for m in imports):
+        raise InputError(f"campaign key 'imports' must be a list of module names or .py file paths, got {imports!r}")
+    # Before the strategies are checked: these modules register some of them.
+    imports = import_strategy_modules(imports, option="campaign key 'imports'", folder=folder)
     strategies = table.get("strategies", ["sw", "dec", "cen"])
     if not isinstance(strategies, list) or not strategies:
         raise InputError("campaign key 'strategies' must be a non-empty list of strategy names")
@@ -298,7 +311,8 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
         raise InputError(f"campaign asks for {samples:.3g} simulated samples ({_duration(samples)} at "
                          f"~{SAMPLES_PER_S:.2g} samples/s); at most {MAX_SAMPLES:.0e}: shorten the horizon "
                          "or split the campaign")
-    campaign = Campaign(str(table.get("name", "campaign")), strategies, names, runs, chunk_runs, source=table)
+    campaign = Campaign(str(table.get("name", "campaign")), strategies, names, runs, chunk_runs, source=table,
+                        imports=imports)
     if check:
         campaign.check()
     return campaign
@@ -400,26 +414,38 @@ def _write_chunk(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def compute_chunk(runs: list[Run], out_dir: str, index: int, threads: int | None = None) -> str:
+def compute_chunk(runs: list[Run], out_dir: str, index: int, threads: int | None = None,
+                  imports: Sequence[str] = ()) -> str:
     """Run one chunk and write it as chunk ``index`` of ``out_dir`` (the task a Dask worker runs).
 
     The runs travel with the task, so a worker needs neither the campaign file nor its base
-    scenario, and computes exactly the runs the client fingerprinted.
+    scenario, and computes exactly the runs the client fingerprinted. A worker is a process of
+    its own: it imports ``imports`` (the modules registering the strategies) itself.
     """
     out = Path(out_dir)
     if not (out / "campaign.json").is_file():
         raise InputError(f"the worker does not see the campaign's output folder {out} (not a shared path?)")
+    import_strategy_modules(imports, option="the campaign's imports")
     path = _chunk_path(out, index)
     _write_chunk(run_chunk(runs, threads=threads), path)
     return str(path)
 
 
-def worker_check(out_dir: str) -> bool:
+def worker_check(out_dir: str, imports: Sequence[str] = (), strategies: Sequence[str] = ()) -> bool:
     """Whether this process sees ``out_dir``'s ``campaign.json`` (run on every Dask worker first).
 
     Being a function of ism_robot, it also proves the worker imports ism_robot: a worker that
-    cannot unpickle it fails the check instead of crashing on the first chunk.
+    cannot unpickle it fails the check instead of crashing on the first chunk. So does a worker
+    that cannot import ``imports`` or resolve ``strategies`` (an installed plug-in missing there).
+
+    Raises
+    ------
+    InputError
+        Naming the module that does not import, or the strategy that is unknown, on this worker.
     """
+    import_strategy_modules(imports, option="the campaign's imports")
+    for name in strategies:
+        strategy_class(name)
     return (Path(out_dir) / "campaign.json").is_file()
 
 
@@ -655,10 +681,14 @@ def connect(address: str, *, timeout: float = SCHEDULER_TIMEOUT_S):
     return client
 
 
-def _check_workers(client, address: str, out_dir: Path) -> None:
-    """Every worker imports ism_robot and sees the output folder, or a named error."""
+def _check_workers(client, address: str, out_dir: Path, imports: Sequence[str] = (),
+                   strategies: Sequence[str] = ()) -> None:
+    """Every worker imports ism_robot and ``imports``, knows ``strategies`` and sees the output
+    folder, or a named error."""
     try:
-        seen = client.run(worker_check, str(out_dir))
+        seen = client.run(worker_check, str(out_dir), list(imports), list(strategies))
+    except InputError as exc:  # raised by worker_check on a worker, re-raised here
+        raise InputError(f"a worker of {address} cannot run the campaign's strategies: {exc}") from exc
     except Exception as exc:  # the worker's error, re-raised by client.run as a plain Exception
         raise InputError(f"a worker of {address} cannot run ism_robot ({exc}); every worker needs "
                          "ism_robot (this version) importable") from exc
@@ -669,14 +699,15 @@ def _check_workers(client, address: str, out_dir: Path) -> None:
 
 
 def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list[int], out_dir: Path, threads,
-                    on_done) -> None:
+                    on_done, imports: Sequence[str] = ()) -> None:
     """Submit the pending chunks and wait for them; a lost worker's chunk is rerun by Dask."""
     import contextlib
     import time
 
     from distributed import KilledWorker, wait
 
-    futures = {client.submit(compute_chunk, chunks[i], str(out_dir), i, threads, pure=False): i for i in pending}
+    futures = {client.submit(compute_chunk, chunks[i], str(out_dir), i, threads, list(imports), pure=False): i
+               for i in pending}
     left = set(futures)
     alone_since = None
     while left:
@@ -715,7 +746,7 @@ def _undo(out_dir: Path, made: list[Path]) -> None:
 
 
 def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | None = None,
-          threads: int | None = None, progress: bool = True, echo=print) -> Path:
+          threads: int | None = None, progress: bool = True, echo=print, imports: Sequence[str] = ()) -> Path:
     """Run a campaign (resuming in ``out_dir`` if it was started) and return the table's path.
 
     Parameters
@@ -728,6 +759,9 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
         ``tcp://HOST:PORT`` of a Dask scheduler: the chunks run on its workers.
     threads
         Threads of the batched engine per chunk.
+    imports
+        Modules registering strategies, besides the file's ``imports`` (``--import``); imported
+        here before the file is read, and on every worker.
 
     Raises
     ------
@@ -741,7 +775,9 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise InputError(f"threads (--threads) must be a positive integer, got {threads!r}")
     campaign_file = Path(campaign_file).resolve()
+    imports = import_strategy_modules(imports)  # (absolute paths: the workers run elsewhere)
     campaign = load(campaign_file)  # every run validated and built before any work
+    imports = list(dict.fromkeys([*imports, *campaign.imports]))
     out_dir = Path(out_dir).resolve()
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output folder {out_dir} is a file, not a folder")
@@ -751,7 +787,7 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     try:
         pending = prepare_output(campaign, out_dir)
         if client is not None:
-            _check_workers(client, scheduler, out_dir)
+            _check_workers(client, scheduler, out_dir, imports, campaign.strategies)
         chunks = campaign.chunks()
         echo(f"campaign '{campaign.name}': {len(campaign.runs)} runs in {len(chunks)} chunks; "
              f"{len(chunks) - len(pending)} finished chunk(s) skipped, {len(pending)} to run"
@@ -760,7 +796,7 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
                   disable=None if progress else True) as bar:
             if client is not None:
                 _run_on_cluster(client, scheduler, chunks, pending, out_dir, threads,
-                                lambda i: bar.update(len(chunks[i])))
+                                lambda i: bar.update(len(chunks[i])), imports)
             else:
                 for i in pending:
                     _write_chunk(run_chunk(chunks[i], threads=threads), _chunk_path(out_dir, i))
