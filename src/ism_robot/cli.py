@@ -12,6 +12,7 @@ import contextlib
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 
 from . import config as config_mod
@@ -19,6 +20,7 @@ from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
 from .control import available, strategy_class
+from .control.base import PluginWarning, import_strategy_modules
 from .errors import InputError
 from .checks import assess
 from .comparison import format_comparison, labels, run_comparison
@@ -271,7 +273,7 @@ def cmd_sweep(args) -> int:
     if probe.is_dir():  # (sweep creates missing parents)
         check_writable_folder(probe)
     path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
-                 echo=lambda line: print(line, flush=True))
+                 echo=lambda line: print(line, flush=True), imports=args.imports)
     print(f"wrote {path} and {path.parent / 'summary.png'}")
     ranking = path.parent / "ranking.csv"
     if ranking.is_file():
@@ -348,10 +350,20 @@ def cmd_design(args) -> int:
 
 
 def cmd_strategies(args) -> int:
-    for name in available():
-        doc = (strategy_class(name).__doc__ or "").strip().splitlines()[0]
-        print(f"{name:6} {doc}")
+    names = available()
+    width = max(map(len, names), default=0)
+    for name in names:
+        cls = strategy_class(name)
+        # A plug-in's class may have no docstring of its own: then say where it comes from.
+        lines = (cls.__doc__ or "").strip().splitlines()
+        print(f"{name:{width}} {lines[0] if lines else f'({cls.__module__}.{cls.__qualname__})'}")
     return 0
+
+
+def _add_import_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                   help="import this module first (a dotted name on the Python path, or the path of a .py file), so "
+                        "that the strategies it registers can be named; repeatable")
 
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
@@ -383,6 +395,7 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="the paper's comparison: Sw, Dec, Cen and Table II side by side")
     _add_scenario_options(p)
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
+    _add_import_option(p)
     p.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
     p.set_defaults(func=cmd_compare)
 
@@ -394,7 +407,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
     _add_scenario_options(p)
-    p.add_argument("--strategy", required=True, help=f"registry name ({', '.join(available())})")
+    p.add_argument("--strategy", required=True, help="registry name (ism-robot strategies lists them)")
+    _add_import_option(p)
     p.add_argument("--out", required=True, metavar="PATH.npz", help="result file to write")
     p.set_defaults(func=cmd_run)
 
@@ -422,6 +436,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", nargs="+", metavar="RUN.npz", help="saved runs to plot instead of running the comparison")
     p.add_argument("--formats", default="png,svg", help="comma-separated file formats (png, svg, pdf; default png,svg)")
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
+    _add_import_option(p)
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("sweep", help="a campaign over scenario parameters: one Parquet table, resumable")
@@ -431,6 +446,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, help="threads of the batched engine per chunk (a positive integer; "
                                                "default: the cores of the machine running the chunk)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_import_option(p)
     p.set_defaults(func=cmd_sweep)
 
     # Listed for the help text; main() hands its arguments to the benchmarks untouched.
@@ -443,19 +459,36 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
     p.set_defaults(func=cmd_design)
 
-    p = sub.add_parser("strategies", help="list the registered strategies")
+    p = sub.add_parser("strategies", help="list the registered strategies (the installed plug-ins' included)")
+    _add_import_option(p)
     p.set_defaults(func=cmd_strategies)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    argv = sys.argv[1:] if argv is None else list(argv)
+    with warnings.catch_warnings():  # puts warnings.showwarning back for a caller in the same process
+        default = warnings.showwarning
+
+        def show(message, category, *rest, **kwargs):
+            # A skipped plug-in as one line of ours; other warnings as Python shows them.
+            if issubclass(category, PluginWarning):
+                print(f"ism-robot: warning: {message}", file=sys.stderr)
+            else:
+                default(message, category, *rest, **kwargs)
+
+        warnings.showwarning = show
+        return _main(sys.argv[1:] if argv is None else list(argv))
+
+
+def _main(argv: list[str]) -> int:
     parser = make_parser()
     try:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
         args = parser.parse_args(argv)
+        if getattr(args, "imports", None):  # before any name is resolved; absolute paths, for Dask workers
+            args.imports = import_strategy_modules(args.imports)
         code = args.func(args)
         sys.stdout.flush()  # a closed pipe shows up here, where it is handled, not at exit
         return code
