@@ -44,8 +44,8 @@ def plugin_site(tmp_path, monkeypatch):
     monkeypatch.setattr(base, "_PLUGIN_ERRORS", None)
     written = []
 
-    def write(dist: str, entry_points: dict[str, str], modules: dict[str, str] = {}):  # noqa: B006 (read only)
-        for name, source in modules.items():
+    def write(dist: str, entry_points: dict[str, str], modules: dict[str, str] | None = None):
+        for name, source in (modules or {}).items():
             (site / f"{name}.py").write_text(textwrap.dedent(source))
             written.append(name)
         info = site / f"{dist.replace('-', '_')}-0.1.dist-info"

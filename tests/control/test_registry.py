@@ -141,7 +141,8 @@ def test_a_plugin_cannot_take_a_builtin_name(plugin_site):
 
     plugin_site("impostor", {"dec": "plug_impostor:Dec"}, {"plug_impostor": TWICE_DEC.replace(
         "TwiceDec", "Dec").replace('"dec_twice"', '"dec"')})
-    with pytest.warns(PluginWarning, match="'dec' = 'plug_impostor:Dec' of distribution 'impostor'.*already registered"):
+    culprit = "'dec' = 'plug_impostor:Dec' of distribution 'impostor' cannot be loaded: ValueError: strategy name 'dec'"
+    with pytest.warns(PluginWarning, match=f"{re.escape(culprit)} is already registered by DecentralizedISM"):
         available()
     assert strategy_class("dec") is DecentralizedISM
 
