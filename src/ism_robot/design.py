@@ -106,14 +106,22 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
 
 
 def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The switching block's two indices along perfect tracking (Mode 1 gravity-discounted)."""
-    model = setup.controller_model
-    data = model.createData()
+    """The switching block's two indices along perfect tracking, the run's own: Mode 1's as the
+    scenario's ``switching.mode1_index`` says (the compiled pieces the run evaluates)."""
+    from .kernels import pieces
+    from .kernels.chain import compile_model, workspace
+
+    n = setup.robot.nv
     q, _, _ = setup.reference.sample(h["t"])
-    g2h = setup.robot.gear_ratio / setup.nominal_inertia
-    static = np.array([g2h * pin.computeGeneralizedGravity(model, data, qk) for qk in q])
-    index1 = np.sqrt(np.mean((h["mode1"] - static) ** 2, axis=1))
-    index2 = np.sqrt(np.mean(h["mode2"] ** 2, axis=1))
+    chain = compile_model(setup.controller_model).arrays()
+    g2h = np.ascontiguousarray(setup.robot.gear_ratio / setup.nominal_inertia, dtype=float)
+    E, W = workspace(n)[:2]
+    zero, grav = np.zeros(n), np.zeros(n)
+    gravity_index = setup.scenario.switching.mode1_index == "rms_minus_gravity"
+    h1, h2 = np.ascontiguousarray(h["mode1"], dtype=float), np.ascontiguousarray(h["mode2"], dtype=float)
+    index1 = np.array([pieces.rms_minus_gravity(*chain, h1[k], np.ascontiguousarray(q[k]), g2h, zero, grav, E, W)
+                       if gravity_index else pieces.rms(h1[k]) for k in range(q.shape[0])])
+    index2 = np.array([pieces.rms(h2[k]) for k in range(q.shape[0])])
     return index1, index2
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .kernels import pieces
 from .robot import Robot
 
 
@@ -37,8 +38,11 @@ def with_mass_scale(model: pin.Model, scale: float) -> pin.Model:
 
 
 def friction_torque(dq: np.ndarray, viscous: np.ndarray, coulomb: np.ndarray, coulomb_velocity: float) -> np.ndarray:
-    """Fv dq + Fs tanh(dq / v_s): viscous plus smoothed Coulomb friction, shape (n,)."""
-    return viscous * dq + coulomb * np.tanh(dq / coulomb_velocity)
+    """Fv dq + Fs tanh(dq / v_s): viscous plus smoothed Coulomb friction, shape (n,)
+    (:func:`ism_robot.kernels.pieces.friction`, the engines' formula)."""
+    dq = np.ascontiguousarray(dq, dtype=float)
+    return pieces.friction(np.ascontiguousarray(viscous, dtype=float), np.ascontiguousarray(coulomb, dtype=float),
+                           float(coulomb_velocity), dq, np.empty(dq.shape[0]))
 
 
 @dataclass
@@ -101,12 +105,12 @@ class Plant:
         """
         h = self.dt / self.substeps
         first = None
+        state.q, state.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
         for _ in range(self.substeps):
             ddq = self.acceleration(state.q, state.dq, tau, t)
             if first is None:
                 first = ddq
-            state.dq = state.dq + h * ddq
-            state.q = state.q + h * state.dq
+            pieces.semi_implicit_euler(state.q, state.dq, ddq, h)
         return first
 
 
