@@ -497,3 +497,11 @@ def test_two_workers_writing_the_same_chunk_leave_one_whole_file(tmp_path):
     assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00001.parquet"]  # no temporary file left
     table = pd.read_parquet(written[0])
     assert list(table["run_id"]) == [2, 3] and table["e_rms_j1"].notna().all()
+
+
+def test_a_campaign_shorter_than_the_late_window_still_writes_its_summary(tmp_path):
+    # 10 ms: no sample after tau_rms_after_10ms's start, so that column is empty (None), not a crash.
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL.replace("horizon_s = 0.02", "horizon_s = 0.01"))
+    sweep(path, tmp_path / "out", progress=False, echo=lambda *_: None)
+    assert (tmp_path / "out" / "summary.png").stat().st_size > 0

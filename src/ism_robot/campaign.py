@@ -605,12 +605,15 @@ def summary_figure(table, campaign: Campaign, path: Path) -> Path:
     axes = fig.subplots(1, 2)
     numeric = [k for k in campaign.parameter_names if np.issubdtype(table[k].dtype, np.number)]
     x_key = next((k for k in numeric if k != "seed"), numeric[0] if numeric else "run_id")
+    import pandas as pd
+
     for strategy, rows in table.groupby("strategy"):
-        grouped = rows.groupby(x_key)
         for ax, column in zip(axes, ("e_rms_j1", "tau_rms_after_10ms_j1")):
-            mean = grouped[column].mean()
+            # A metric a short run cannot have (no sample after 10 ms) is None: not plotted.
+            grouped = pd.to_numeric(rows[column], errors="coerce").groupby(rows[x_key])
+            mean = grouped.mean()
             ax.plot(mean.index, mean.values, "o-", label=strategy)
-            ax.fill_between(mean.index, grouped[column].min().values, grouped[column].max().values, alpha=0.15)
+            ax.fill_between(mean.index, grouped.min().values, grouped.max().values, alpha=0.15)
     axes[0].set(xlabel=x_key, ylabel="e_RMS joint 1 [rad]", yscale="log")
     axes[1].set(xlabel=x_key, ylabel="τ_RMS after 10 ms, joint 1 [N m]")
     axes[0].legend()
