@@ -24,13 +24,12 @@ import numba
 import numpy as np
 
 from ism_robot.control import CompiledLaw, SwitchedISM, register
-from ism_robot.kernels.pieces import LAW_SIGNATURE
 
 RATE_PER_S = 2000.0
 """a, 1/s: the linear term's rate; a T = 0.1 at T = 50 us, well inside the discrete limit a T < 2."""
 
 
-@numba.njit(LAW_SIGNATURE)  # no cache: this file may be imported under several module names
+@numba.njit  # no cache: this file may be imported under several module names
 def proportional_rate_law(Sigma, K, a, b, w, dt):
     """u_ISM = -K sgn(Sigma) - a Sigma, for one joint; no state of its own."""
     return -K * np.sign(Sigma) - a * Sigma, w

@@ -261,7 +261,7 @@ class IntegralSlidingMode:
             v, shape (n,) (a view of ``state.outputs``).
         """
         K, a, b = self._arrays
-        pieces.ism_step(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m), float(self.estimator.gain),
+        pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m), float(self.estimator.gain),
                         float(self.estimator.dt), K, a, b, self.law.function, np.ascontiguousarray(e1, dtype=float),
                         np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w, state.outputs)
         return state.outputs[0]

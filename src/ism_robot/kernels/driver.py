@@ -30,7 +30,7 @@ from .layout import (
     W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
 )
 from .pieces import (
-    LAW, centralized_torque, decentralized_torque, friction, ism_start, ism_step, mode_errors, rms,
+    LAW, CompiledOnFirstCall, centralized_torque, decentralized_torque, friction, ism_start, ism_step, mode_errors, rms,
     rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation, wants_switch,
 )
 
@@ -172,8 +172,7 @@ DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boo
                               _F4, _I1, _F3, DYNAMICS, _F4, _F3, ACCUMULATORS, CHAIN, CHAIN, LAW, LAW)
 
 
-@numba.njit(DRIVER_SIGNATURE, cache=True, parallel=True)
-def run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, dynamics, LOG, LOGS, accumulators,
+def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, dynamics, LOG, LOGS, accumulators,
               plant, ctrl, law1, law2):
     """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
 
@@ -213,12 +212,19 @@ def run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, 
                    ctrl, law1, law2)
 
 
+run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True)
+"""The driver (see ``_run_chunk``): compiled with its signature on the first call, laws as
+function pointers, so one compiled driver serves every law."""
+
+
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
     types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, _F3, _F3, CHAIN, LAW, LAW)
 
 
-@numba.njit(CONTROL_SIGNATURE, cache=True)
-def control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
-    """:func:`control` for one scenario, callable from Python (the strategy objects' ``compute``)
-    with any reaching law, compiled once."""
+def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
     return control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
+
+
+control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)
+""":func:`control` for one scenario, callable from Python (the strategy objects' ``compute``)
+with any reaching law, compiled once."""

@@ -11,8 +11,14 @@ The reaching laws share one documented signature, :data:`LAW_SIGNATURE`::
 
 for one joint: ``Sigma`` the integral sliding variable, ``K`` the joint's gain, ``a`` and ``b``
 two per-joint parameters of the law, ``w`` the law's own state (0 for a memoryless law) and
-``dt`` the sample time. A user's law compiled with ``@numba.njit(LAW_SIGNATURE)`` plugs into
-both drivers like the three built in (see :class:`ism_robot.control.ism.CompiledLaw`).
+``dt`` the sample time. A user's law compiled with ``@numba.njit`` (or
+``@numba.njit(LAW_SIGNATURE)``) plugs into both drivers like the three built in (see
+:class:`ism_robot.control.ism.CompiledLaw`): they take the law as a function pointer of this
+signature, so a new law does not recompile them.
+
+Functions called from Python with a law (and the driver) are compiled on their first call, for
+that signature (:class:`CompiledOnFirstCall`), not when the package is imported: importing
+ism_robot compiles and writes nothing.
 """
 
 from __future__ import annotations
@@ -30,13 +36,33 @@ LAW = types.FunctionType(LAW_SIGNATURE)
 """The numba type of a reaching law as an argument of the compiled functions."""
 
 
-@numba.njit(LAW_SIGNATURE, cache=True)
+class CompiledOnFirstCall:
+    """``numba.njit(signature, cache=True, **options)(function)``, compiled (or loaded from the
+    cache) at the first call rather than at import."""
+
+    def __init__(self, function, signature, **options) -> None:
+        self.py_func, self.signature, self.options = function, signature, options
+        self._dispatcher = None
+        self.__doc__ = function.__doc__
+
+    @property
+    def dispatcher(self):
+        """The numba dispatcher (compiled on first use)."""
+        if self._dispatcher is None:
+            self._dispatcher = numba.njit(self.signature, cache=True, **self.options)(self.py_func)
+        return self._dispatcher
+
+    def __call__(self, *args):
+        return self.dispatcher(*args)
+
+
+@numba.njit(cache=True)
 def sign_law(Sigma, K, a, b, w, dt):
     """u_ISM = -K sgn(Sigma), eq. (20)."""
     return -K * np.sign(Sigma), w
 
 
-@numba.njit(LAW_SIGNATURE, cache=True)
+@numba.njit(cache=True)
 def boundary_layer_law(Sigma, K, a, b, w, dt):
     """u_ISM = -K sat(Sigma / a): the saturated sign, continuous inside the layer |Sigma| <= a."""
     x = Sigma / a
@@ -47,7 +73,7 @@ def boundary_layer_law(Sigma, K, a, b, w, dt):
     return -K * x, w
 
 
-@numba.njit(LAW_SIGNATURE, cache=True)
+@numba.njit(cache=True)
 def super_twisting_law(Sigma, K, a, b, w, dt):
     """u_ISM = -a |Sigma|^(1/2) sgn(Sigma) + w, dw/dt = -b sgn(Sigma) (Levant), w held over T."""
     s = np.sign(Sigma)
@@ -93,11 +119,7 @@ def ism_start(m, e1, e2, phi, u_filtered, w):
         w[j] = 0.0
 
 
-@numba.njit(types.void(types.float64, types.float64, types.float64, types.float64, types.float64,
-                       types.float64[::1], types.float64[::1], types.float64[::1], LAW,
-                       types.float64[::1], types.float64[::1], types.float64[::1], types.float64[::1],
-                       types.float64[::1], types.float64[:, ::1]),
-            cache=True)
+@numba.njit(cache=True)
 def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
     """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
     interval.
@@ -218,3 +240,14 @@ def true_perturbation(scale, ddq_ref, ddq, v, out):
     simulator knows it): the definition of h in de2/dt = v + h."""
     for j in range(v.shape[0]):
         out[j] = scale[j] * (ddq_ref[j] - ddq[j]) - v[j]
+
+
+def _ism_step_from_python(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
+    ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out)
+
+
+_V = types.float64[::1]
+ism_step_from_python = CompiledOnFirstCall(
+    _ism_step_from_python, types.void(types.float64, types.float64, types.float64, types.float64, types.float64,
+                                      _V, _V, _V, LAW, _V, _V, _V, _V, _V, types.float64[:, ::1]))
+""":func:`ism_step` for Python callers (any law, compiled once)."""
