@@ -51,7 +51,7 @@ def dynamics_workspace(batch: int, n: int) -> tuple:
             *(np.zeros((batch, n, 6)) for _ in range(5)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
     """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
     ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
@@ -116,7 +116,7 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
     return mode, p_sw, threshold
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def plant_interval(p, pj, x, wk, plant, aba_workspace):
     """The plant over one hold interval with ``wk[W_TAU]`` held: ``substeps`` semi-implicit Euler
     steps of the true dynamics with friction (the articulated-body algorithm on the plant's
@@ -135,7 +135,7 @@ def plant_interval(p, pj, x, wk, plant, aba_workspace):
         semi_implicit_euler(q, dq, target, h)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
            sums, counts, switches, plant, ctrl, law1, law2):
     """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[slot]``)."""

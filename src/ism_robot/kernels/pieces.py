@@ -92,7 +92,7 @@ def tanh(x):
     return np.tanh(x)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def friction(viscous, coulomb, velocity, dq, out):
     """Fv dq + Fs tanh(dq / v_s) per joint, into ``out``: viscous plus smoothed Coulomb friction."""
     for j in range(dq.shape[0]):
@@ -100,7 +100,7 @@ def friction(viscous, coulomb, velocity, dq, out):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2):
     """The mode's error coordinates e1 = s (q_ref - q), e2 = s (dq_ref - dq), into ``e1``, ``e2``:
     s = Kr in Mode 1 (motor side), ones in Mode 2 (joint side)."""
@@ -109,7 +109,7 @@ def mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2):
         e2[j] = scale[j] * (dq_ref[j] - dqm[j])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def ism_start(m, e1, e2, phi, u_filtered, w):
     """Start (or restart, at a switch) a loop at the current errors: phi = -sigma, so Sigma = 0,
     eq. (19); the equivalent-control filter and the law's state from zero."""
@@ -119,7 +119,7 @@ def ism_start(m, e1, e2, phi, u_filtered, w):
         w[j] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
     """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
     interval.
@@ -157,14 +157,14 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out
         out[4, j] = u_ism
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def decentralized_torque(torque_per_v, v, tau):
     """Mode 1: tau = -B-bar Kr^-1 v (diagonal), into ``tau``."""
     for j in range(v.shape[0]):
         tau[j] = torque_per_v[j] * v[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def centralized_torque(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
                        qm, dqm, v, viscous, coulomb, velocity, minus_v, fric, tau, E, W):
     """Mode 2: tau = B(q)(-v) + C(q, dq) dq + g(q) + friction model, one RNEA of the controller's
@@ -177,7 +177,7 @@ def centralized_torque(parent, rotation, translation, axis, mass, com, inertia, 
         tau[j] = tau[j] + fric[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rms(x):
     """sqrt(mean(x^2)) over the joints: the paper's switching index p_sw, eq. (13)."""
     acc = 0.0
@@ -186,7 +186,7 @@ def rms(x):
     return np.sqrt(acc / x.shape[0])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rms_minus_gravity(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
                       h_hat, qm, gravity_to_h, zero, grav, E, W):
     """RMS over joints of h_hat - Kr B-bar^-1 g_hat(q): Mode 1's index without the static load its
@@ -199,7 +199,7 @@ def rms_minus_gravity(parent, rotation, translation, axis, mass, com, inertia, a
     return np.sqrt(acc / h_hat.shape[0])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def smoothed_index(previous, raw, smoothing):
     """The index through the block's exponential window; it restarts (NaN) at each switch."""
     if np.isnan(previous):
@@ -207,7 +207,7 @@ def smoothed_index(previous, raw, smoothing):
     return previous + smoothing * (raw - previous)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def wants_switch(mode, index, t, last_switch, dwell, t_max, a_min):
     """The rule (13)-(15) with a dwell time: Mode 1 -> 2 when the index exceeds T_max, Mode 2 -> 1
     when it falls below A_min, once ``dwell`` has passed since t0 or the last switch."""
@@ -216,7 +216,7 @@ def wants_switch(mode, index, t, last_switch, dwell, t_max, a_min):
     return dwelt and crosses
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def saturate(limit, tau):
     """Clip tau to ±limit per joint, in place."""
     for j in range(tau.shape[0]):
@@ -226,7 +226,7 @@ def saturate(limit, tau):
             tau[j] = -limit[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def semi_implicit_euler(q, dq, ddq, h):
     """dq += h ddq, then q += h dq (symplectic Euler), in place."""
     for j in range(q.shape[0]):
@@ -234,7 +234,7 @@ def semi_implicit_euler(q, dq, ddq, h):
         q[j] = q[j] + h * dq[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def true_perturbation(scale, ddq_ref, ddq, v, out):
     """h = s (ddq_ref - ddq) - v of the active mode, from the plant's true acceleration (only a
     simulator knows it): the definition of h in de2/dt = v + h."""
