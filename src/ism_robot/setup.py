@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -23,6 +24,10 @@ from .robot import Robot, load_robot, mean_inertia_diagonal
 
 class SimulationError(RuntimeError):
     """The simulation left the finite numbers (gains or step too large for the plant)."""
+
+
+_BANDS: dict[str, np.ndarray] = {}  # sliding bands by scenario without its seed
+_MAX_BANDS = 512
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,10 +68,22 @@ class Setup:
 
     @functools.cached_property
     def sliding_band(self) -> np.ndarray:
-        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.checks.sliding_band`)."""
+        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.checks.sliding_band`).
+
+        It does not depend on the seed, so setups that differ only by it (a seed sweep) share
+        one evaluation (sup|h| along the reference costs about 0.1 s)."""
+        from . import config
         from .checks import sliding_band
 
-        return sliding_band(self)
+        values = config.to_dict(self.scenario)
+        values.pop("seed", None)
+        key = json.dumps(values, sort_keys=True, default=str)
+        band = _BANDS.get(key)
+        if band is None:
+            band = _BANDS[key] = sliding_band(self)
+            while len(_BANDS) > _MAX_BANDS:
+                _BANDS.pop(next(iter(_BANDS)))
+        return band.copy()
 
     def new_plant(self) -> Plant:
         """A fresh plant (the true robot, with the scenario's payload)."""

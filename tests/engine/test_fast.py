@@ -44,6 +44,12 @@ def test_every_built_in_strategy_runs_compiled_and_equals_the_oracle(setup, name
     assert_equals_oracle(python.series, expected, f"{name}, strategy objects in the Python loop")
     batch = run_batch([setup, build(setup.scenario.replace(seed=5))], name, full=True, chunk=250)
     assert_equals_oracle(batch["series"][0], expected, f"{name}, batched")
+    # The batch's streaming metrics judge sliding against the band of the laws the strategy runs,
+    # as the single run's summary does.
+    summary = summarize(fast)
+    for mode, ratios in summary["sigma_band_ratio"].items():
+        got = batch["metrics"][0]["sigma_band_ratio"][mode]
+        assert (ratios is None and got is None) or got == pytest.approx(ratios, rel=1e-9), (name, mode)
     assert_equals_oracle(batch["series"][1], oracle.run(build(setup.scenario.replace(seed=5)), name),
                          f"{name}, batched, second scenario")
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..checks import run_bounds
+from ..checks import run_bounds, strategy_band
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
 from ..kernels.chain import compile_model, empty_chain
@@ -66,10 +66,12 @@ def program(setup, strategy) -> Program:
     return prog
 
 
-def metrics_rows(setup, prog: Program) -> np.ndarray:
-    """Fill the program's bounds rows for the streaming metrics; return its integer row IP."""
+def metrics_rows(setup, strategy, prog: Program) -> np.ndarray:
+    """Fill the program's bounds rows for the streaming metrics (the band of the laws the
+    strategy runs, as a single run's summary uses); return its integer row IP."""
     starts, bounds = run_bounds(setup, prog.PJ[L.J_LIMIT].copy())
     prog.PJ[L.J_LIMIT:L.J_BAND + 2] = bounds
+    prog.PJ[L.J_BAND:L.J_BAND + 2] = strategy_band(setup, strategy)
     mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
     ip = np.zeros(L.NIP, dtype=np.int64)
     ip[L.I_STARTS:L.I_STARTS + 2] = starts
@@ -92,7 +94,7 @@ def batch(setups, strategies) -> Batch:
     controller = None
     for b, (setup, strategy) in enumerate(zip(setups, strategies)):
         prog = program(setup, strategy)
-        IP[b] = metrics_rows(setup, prog)
+        IP[b] = metrics_rows(setup, strategy, prog)
         P[b], PJ[b] = prog.P, prog.PJ
         if laws is None:
             laws, controller = tuple(prog.laws), prog.controller
