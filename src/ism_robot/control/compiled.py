@@ -57,6 +57,7 @@ class CompiledStrategy(Strategy):
         program = self.program()
         if program.controller is None:
             program.controller = empty_chain()
+        self._law_addresses = program.law_addresses()
         return program
 
     def new_state(self) -> CompiledState:
@@ -80,8 +81,7 @@ class CompiledStrategy(Strategy):
         wk[L.W_DQM] = dq
         mode, p_sw, threshold = control_sample(
             state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
-            np.ascontiguousarray(dq_ref, dtype=float), wk, state.E, state.W, program.controller, program.laws[0],
-            program.laws[1])
+            np.ascontiguousarray(dq_ref, dtype=float), wk, state.E, state.W, program.controller, *self._law_addresses)
         state.k += 1
         info = state.info
         info.mode = mode

@@ -231,6 +231,10 @@ class IntegralSlidingMode:
         return np.shape(self.law.K)[0]
 
     @cached_property
+    def _law_address(self) -> int:
+        return pieces.law_address(self.law.function)
+
+    @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.law.parameters()
         return (np.ascontiguousarray(self.law.K, dtype=float), np.ascontiguousarray(a, dtype=float),
@@ -262,6 +266,6 @@ class IntegralSlidingMode:
         """
         K, a, b = self._arrays
         pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m), float(self.estimator.gain),
-                        float(self.estimator.dt), K, a, b, self.law.function, np.ascontiguousarray(e1, dtype=float),
+                        float(self.estimator.dt), K, a, b, self._law_address, np.ascontiguousarray(e1, dtype=float),
                         np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w, state.outputs)
         return state.outputs[0]

@@ -33,6 +33,7 @@ class Batch:
     plant: tuple
     controller: tuple
     n: int
+    law_functions: tuple = ()  # kept alive while their addresses (``laws``) are in use
 
 
 def program(setup, strategy) -> Program:
@@ -101,4 +102,4 @@ def batch(setups, strategies) -> Batch:
         elif tuple(prog.laws) != laws:
             raise NotCompiled("the scenarios of one batch must share each mode's reaching law")
     plant = compile_model(setups[0].new_plant().model).arrays()
-    return Batch(P, PJ, IP, laws, plant, controller, n)
+    return Batch(P, PJ, IP, prog.law_addresses(), plant, controller, n, laws)

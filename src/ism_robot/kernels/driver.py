@@ -199,7 +199,7 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     plant, ctrl
         The plant's and the controller's compiled models.
     law1, law2
-        The reaching laws of Mode 1 and Mode 2 (:data:`~.pieces.LAW_SIGNATURE`).
+        The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
     """
     E, W, IA, V, C, PA, U, A = dynamics
     sums, counts, switches = accumulators
@@ -213,8 +213,8 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
 
 
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True)
-"""The driver (see ``_run_chunk``): compiled with its signature on the first call, laws as
-function pointers, so one compiled driver serves every law."""
+"""The driver (see ``_run_chunk``): compiled with its signature on the first call, the laws as
+addresses of their compiled code, so one compiled driver serves every law."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(

@@ -13,8 +13,8 @@ for one joint: ``Sigma`` the integral sliding variable, ``K`` the joint's gain, 
 two per-joint parameters of the law, ``w`` the law's own state (0 for a memoryless law) and
 ``dt`` the sample time. A user's law compiled with ``@numba.njit`` (or
 ``@numba.njit(LAW_SIGNATURE)``) plugs into both drivers like the three built in (see
-:class:`ism_robot.control.ism.CompiledLaw`): they take the law as a function pointer of this
-signature, so a new law does not recompile them.
+:class:`ism_robot.control.ism.CompiledLaw`): they take the law as the address of its compiled
+code (:func:`law_address`, :func:`call_law`), so a new law does not recompile them.
 
 Functions called from Python with a law (and the driver) are compiled on their first call, for
 that signature (:class:`CompiledOnFirstCall`), not when the package is imported: importing
@@ -26,14 +26,44 @@ from __future__ import annotations
 import numba
 import numpy as np
 from numba import types
+from numba.extending import intrinsic
 
 from .chain import rnea
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
                                                  types.float64, types.float64)
 """numba signature of a reaching law: (Sigma, K, a, b, w, dt) -> (u_ism, w_next)."""
-LAW = types.FunctionType(LAW_SIGNATURE)
-"""The numba type of a reaching law as an argument of the compiled functions."""
+LAW = types.intp
+"""The numba type of a reaching law as an argument of the compiled functions: the address of
+its compiled code (:func:`law_address`), called by :func:`call_law`. An address, not a numba
+first-class function, because numba converts a function argument at every call from Python at
+a cost of about 50-160 us, which a controller stepped from Python would pay at every sample."""
+
+
+def law_address(function) -> int:
+    """The address of a reaching law's compiled code for :data:`LAW_SIGNATURE` (compiled, or
+    loaded from the cache, on first use). The function object must stay alive while the address
+    is used: the programs keep it."""
+    function.compile(LAW_SIGNATURE)
+    result = function.overloads[LAW_SIGNATURE.args]
+    return int(result.library.get_pointer_to_function(result.fndesc.llvm_func_name))
+
+
+@intrinsic
+def call_law(typingctx, address, Sigma, K, a, b, w, dt):
+    """``law(Sigma, K, a, b, w, dt)`` for the law compiled at ``address`` (numba's own calling
+    convention, as numba calls a first-class function)."""
+    result = types.UniTuple(types.float64, 2)
+    args = (types.float64,) * 6
+    signature = result(types.intp, *args)
+
+    def codegen(context, builder, sig, llargs):
+        pointer_type = context.call_conv.get_function_type(result, args).as_pointer()
+        pointer = builder.inttoptr(llargs[0], pointer_type)
+        _, value = context.call_conv.call_function(builder, pointer, result, args, llargs[1:])
+        return value
+
+    return signature, codegen
 
 
 class CompiledOnFirstCall:
@@ -146,7 +176,7 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out
         u = -kp * e1[j] - kd * e2[j]
         sigma = m * e1[j] + e2[j]
         Sigma = sigma + phi[j]
-        u_ism, w_next = law(Sigma, K[j], a[j], b[j], w[j], dt)
+        u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
         w[j] = w_next
         out[3, j] = -u_filtered[j]
         phi[j] += dt * (-(m * e2[j] + u))

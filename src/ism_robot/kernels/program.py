@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import layout as L
-from .pieces import sign_law
+from .pieces import law_address, sign_law
 
 
 class NotCompiled(NotImplementedError):
@@ -62,6 +62,10 @@ class Program:
         self.P[L.P_DT] = dt
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
+
+    def law_addresses(self) -> tuple[int, int]:
+        """The addresses of the two laws' compiled code, the driver's law arguments."""
+        return law_address(self.laws[0]), law_address(self.laws[1])
 
     def set_controller(self, chain_arrays: tuple) -> None:
         """The controller model (compiled chain) Mode 2 and the gravity index evaluate."""
