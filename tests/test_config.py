@@ -74,3 +74,54 @@ def test_robot_paths_in_a_file_are_relative_to_it(tmp_path):
     assert s.robot.urdf == str((tmp_path / "robots" / "arm.urdf").resolve())
     with pytest.raises(InputError, match="arm.urdf"):
         build(s)
+
+
+def test_replace_of_top_level_keys_is_what_it_was():
+    s = Scenario().replace(horizon_s=1.0, seed=3, name="short")
+    assert (s.horizon_s, s.seed, s.name) == (1.0, 3, "short")
+    assert s == config.from_dict({"horizon_s": 1.0, "seed": 3, "name": "short"})
+    assert type(s.horizon_s) is float and type(s.seed) is int
+
+
+def test_replace_of_a_section_table_changes_only_its_keys():
+    base = Scenario().replace(robot={"urdf": "ur5", "data": "ur5_data"})
+    s = base.replace(robot={"urdf": "panda"})
+    assert s.robot == config.RobotConfig(urdf="panda", data="ur5_data")
+    assert Scenario().replace(noise=config.NoiseConfig(q_std=0.0)).noise == config.NoiseConfig(q_std=0.0)
+
+
+def test_dotted_keys_change_one_key_of_a_section():
+    import numpy as np
+
+    s = Scenario().with_changes({"mode1.K": np.array([900.0, 500.0, 400.0]), "noise.q_std": 0, "seed": np.int64(4)})
+    assert s.mode1.K == (900.0, 500.0, 400.0) and s.mode1.kp == Scenario().mode1.kp
+    assert s.noise.q_std == 0.0 and s.noise.dq_std == Scenario().noise.dq_std and s.seed == 4
+    assert Scenario().replace(**{"mode1.K": [900.0, 500.0, 400.0]}).mode1.K == (900.0, 500.0, 400.0)
+    both = Scenario().with_changes({"mode2.kp": 150.0, "mode2": {"kd": 90.0}})
+    assert (both.mode2.kp, both.mode2.kd) == (150.0, 90.0)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"horizon_s": "2"}, "'horizon_s' must be a number"),
+        ({"seed": 1.5}, "'seed' must be an integer"),
+        ({"seed": True}, "'seed' must be an integer"),
+        ({"robot": {"urdf": 5}}, "'robot.urdf' must be a string"),
+        ({"robot": "ur5"}, "'robot' must be a table"),
+        ({"robot.colour": "red"}, r"unknown scenario key\(s\) \['robot.colour'\]"),
+        ({"colour": 1}, r"unknown scenario key\(s\) \['colour'\]"),
+        ({"mode1.K": [1.0, "a", 2.0]}, r"'mode1.K\[1\]' must be a number"),
+        ({"mode1.K": [1.0, -1.0, 2.0]}, "'mode1.K' must be positive"),
+        ({"noise": config.NoiseConfig(q_std=-1.0)}, "'noise.q_std' must be non-negative"),
+        ({"horizon_s": 0.0}, "'horizon_s' must be positive"),
+        ({"mode1.K": [1.0, 1.0, 1.0], "mode1": {"K": [2.0, 2.0, 2.0]}}, "'mode1.K' is given twice"),
+        ({"mode1..K": [1.0]}, "'mode1..K' has an empty part"),
+    ],
+)
+def test_replace_checks_every_change_as_a_file_would(changes, message):
+    with pytest.raises(InputError, match=message):
+        Scenario().with_changes(changes)
+    if all(key.isidentifier() for key in changes):
+        with pytest.raises(InputError, match=message):
+            Scenario().replace(**changes)

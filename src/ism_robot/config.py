@@ -2,7 +2,9 @@
 
 A :class:`Scenario` is a tree of frozen dataclasses. :func:`from_dict` builds one from a parsed
 TOML table and rejects unknown keys and wrong types, naming the key; :func:`to_dict` is its
-inverse. Sizes that depend on the robot (one entry per joint) are checked when the scenario is
+inverse. :meth:`Scenario.replace` and :meth:`Scenario.with_changes` change keys of a scenario
+(top-level, section tables, dotted keys) through :func:`from_dict`, held to the same checks as a
+file. Sizes that depend on the robot (one entry per joint) are checked when the scenario is
 built into a simulation (:func:`ism_robot.simulate.build`).
 """
 
@@ -11,7 +13,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import sys
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -198,9 +203,57 @@ class Scenario:
     def __post_init__(self) -> None:
         _validate(self)
 
-    def replace(self, **changes) -> "Scenario":
-        """A copy with top-level fields changed (``horizon_s=1.0``, ``seed=3``, ...)."""
-        return dataclasses.replace(self, **changes)
+    def replace(self, **changes) -> Scenario:
+        """A copy with some keys changed, checked as a scenario file's keys are.
+
+        Parameters
+        ----------
+        **changes
+            Top-level keys (``horizon_s=1.0``, ``seed=3``); sections as a table of the keys to
+            change (``robot={"urdf": "ur5"}``: the section's other keys are kept) or as a whole
+            section object (``noise=NoiseConfig(q_std=0.0)``); dotted keys through a mapping
+            (``**{"mode1.K": [900.0, 500.0, 500.0]}``). See :meth:`with_changes`.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        InputError
+            On an unknown key, a wrong type or an out-of-range value, naming the key.
+        """
+        return self.with_changes(changes)
+
+    def with_changes(self, changes: Mapping[str, object]) -> Scenario:
+        """A copy with the keys of ``changes`` changed, each checked as in a scenario file.
+
+        Parameters
+        ----------
+        changes
+            Key -> value. A key is a top-level key (``"seed"``), a section (``"noise"``, with a
+            table of the keys to change or a section object) or a dotted key
+            (``"noise.q_std"``, ``"mode1.K"``). Values are what TOML holds (numbers, strings,
+            booleans, arrays, tables), or their Python forms (tuples, numpy arrays and scalars,
+            paths for the robot files).
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        InputError
+            On an unknown key, a wrong type or an out-of-range value, or a key given twice,
+            naming the key.
+
+        Examples
+        --------
+        >>> Scenario().with_changes({"mode1.K": [900.0, 500.0, 500.0], "noise.q_std": 0.0}).noise.q_std
+        0.0
+        """
+        # Through from_dict, so that a change is held to exactly what a TOML file is held to.
+        return from_dict(_changes_table(changes), base=self)
 
 
 _POSITIVE = {
@@ -341,6 +394,59 @@ def _build(cls, table: dict, prefix: str):
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise InputError(f"scenario key '{prefix}{f.name}' is required")
     return cls(**kwargs)
+
+
+def _plain(value, key: str):
+    """A Python value as TOML would hold it: section objects as tables, sequences as lists."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return to_dict(value)
+    if isinstance(value, Mapping):
+        if not all(isinstance(k, str) for k in value):
+            raise InputError(f"scenario key '{key}' must be a table with string keys, got {value!r}")
+        return {k: _plain(v, f"{key}.{k}") for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(x, f"{key}[{i}]") for i, x in enumerate(value)]
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    # numpy arrays and scalars (np.int64 is no int); imported only if the caller has them.
+    numpy = sys.modules.get("numpy")
+    if numpy is not None and isinstance(value, (numpy.ndarray, numpy.generic)):
+        return _plain(value.tolist(), key)
+    return value
+
+
+def _changes_table(changes: Mapping[str, object]) -> dict:
+    """``{"mode1.K": v, "seed": 3}`` -> ``{"mode1": {"K": v}, "seed": 3}``; a key given twice is refused."""
+
+    def leaves(parts: list[str], value):
+        # Tables down to their keys, so that "mode1.K" and mode1={"kp": ...} both land in mode1.
+        if isinstance(value, dict) and value:
+            for sub, item in value.items():
+                yield from leaves(parts + sub.split("."), item)
+        else:
+            yield parts, value
+
+    table: dict = {}
+    for key, value in changes.items():
+        if not isinstance(key, str):
+            raise InputError(f"scenario keys are strings, got {key!r}")
+        for parts, leaf in leaves(key.split("."), _plain(value, key)):
+            name = ".".join(parts)
+            if not all(parts):
+                raise InputError(f"scenario key '{name}' has an empty part")
+            # An empty table changes nothing, but its key is still checked (it must name a section).
+            inner = parts if leaf == {} else parts[:-1]
+            node = table
+            for i, part in enumerate(inner):
+                node = node.setdefault(part, {})
+                if not isinstance(node, dict):
+                    raise InputError(f"scenario key '{'.'.join(parts[:i + 1])}' is given twice")
+            if leaf == {}:
+                continue
+            if parts[-1] in node:
+                raise InputError(f"scenario key '{name}' is given twice")
+            node[parts[-1]] = leaf
+    return table
 
 
 def _merge(base: dict, override: dict) -> dict:
