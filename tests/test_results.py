@@ -25,6 +25,21 @@ def test_round_trip_keeps_arrays_scenario_seed_versions(result, tmp_path):
         np.testing.assert_array_equal(back[name], value)
 
 
+def test_printing_a_result_says_what_it_is_without_the_arrays(result):
+    n, switches = result.n_samples, len(result.facts["switch_times_s"])
+    text = str(result)
+    headline = (f"Result 'sw': {n} samples, horizon 0.3 s, engine {result.facts['engine']}, seed 0, "
+                f"{switches} switch{'es' if switches != 1 else ''}")
+    assert text.splitlines()[0] == headline
+    assert text.splitlines()[1:] == [
+        f"  series ({n},): t, p_sw, threshold, mode_flag, controller_ns",
+        f"  series ({n}, 3): q, dq, ddq, q_ref, dq_ref, ddq_ref, e, de, tau, sigma, Sigma, h_hat, h_true",
+        f"  series ({n}, 2): tool_xz",
+    ]
+    assert len(text) < 600 and "array" not in text and "e-" not in text
+    assert repr(result) == f"<{headline}, {len(SERIES)} series>"
+
+
 def test_time_is_the_first_axis_and_series_are_labelled(result):
     n = result.n_samples
     assert result["t"].shape == (n,) and result["q"].shape == (n, 3) and result["p_sw"].shape == (n,)

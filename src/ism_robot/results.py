@@ -73,7 +73,7 @@ def library_versions() -> dict[str, str]:
     return {"ism_robot": ours, "pinocchio": pinocchio.__version__, "numpy": numpy.__version__}
 
 
-@dataclass
+@dataclass(repr=False)
 class Result:
     """A run: time series (see :data:`SERIES`), scenario, seed, versions and run facts.
 
@@ -114,6 +114,28 @@ class Result:
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.series[name]
+
+    def _headline(self) -> str:
+        horizon = self.scenario.get("horizon_s")
+        horizon = f"{horizon:g} s" if isinstance(horizon, (int, float)) else "unknown"
+        engine = self.facts.get("engine", "unknown")
+        # From the mode flag, not the facts: a result built by hand may carry no facts.
+        switches = int(np.count_nonzero(np.diff(self.series["mode_flag"])))
+        return (f"Result '{self.strategy}': {self.n_samples} samples, horizon {horizon}, engine {engine}, "
+                f"seed {self.seed}, {switches} switch{'es' if switches != 1 else ''}")
+
+    def __repr__(self) -> str:
+        # The dataclass's repr would print every array; this says what the run is in one line.
+        return f"<{self._headline()}, {len(self.series)} series>"
+
+    def __str__(self) -> str:
+        """The headline, then the series' names grouped by shape."""
+        by_shape: dict[tuple, list[str]] = {}
+        for name in SERIES:  # in the documented order, however the dict was built
+            by_shape.setdefault(self.series[name].shape, []).append(name)
+        lines = [self._headline()]
+        lines += [f"  series {shape}: {', '.join(names)}" for shape, names in by_shape.items()]
+        return "\n".join(lines)
 
     @property
     def n_samples(self) -> int:
