@@ -21,6 +21,7 @@ import numpy as np
 from . import config as config_mod
 from .config import Scenario
 from .control import MODE_DEC, Strategy, make
+from .control.base import takes_ddq_ref
 from .checks import strategy_band
 from .errors import InputError
 from .plant import PlantState, Sensor
@@ -219,6 +220,7 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
     state = PlantState(q=np.array(scenario.initial.q, dtype=float), dq=np.array(scenario.initial.dq, dtype=float))
     cstate = ctrl.new_state()
     info = cstate.info
+    with_ddq_ref = takes_ddq_ref(ctrl)  # a strategy written before ddq_ref is called without it
     for obs in observers:
         obs.on_start(ctrl.name, N)
     wall0 = time.perf_counter()
@@ -228,7 +230,10 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
         if k == 0:
             ctrl.start(cstate, t[0], q_meas, dq_meas, q_ref[0], dq_ref[0])
         c0 = clock()
-        tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
+        if with_ddq_ref:
+            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k], ddq_ref=ddq_ref[k])
+        else:
+            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])

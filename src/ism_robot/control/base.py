@@ -89,7 +89,14 @@ class Strategy(ABC):
 
     @abstractmethod
     def compute(
-        self, state, t: float, q: np.ndarray, dq: np.ndarray, q_ref: np.ndarray, dq_ref: np.ndarray
+        self,
+        state,
+        t: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        q_ref: np.ndarray,
+        dq_ref: np.ndarray,
+        ddq_ref: np.ndarray | None = None,
     ) -> np.ndarray:
         """Joint torque, shape (n,), to hold over the next sample interval; updates ``state``.
 
@@ -103,7 +110,26 @@ class Strategy(ABC):
             Measured joint positions and velocities, shape (n,).
         q_ref, dq_ref
             Reference positions and velocities, shape (n,).
+        ddq_ref
+            Reference acceleration, shape (n,), for laws with a feed-forward (computed torque);
+            ``None`` when the caller has none. Passed by keyword. A strategy whose ``compute``
+            has no ``ddq_ref`` parameter (written before it existed) is called without it
+            (:func:`takes_ddq_ref`).
         """
+
+
+def takes_ddq_ref(strategy: Strategy) -> bool:
+    """Whether ``strategy.compute`` accepts ``ddq_ref`` by keyword (a parameter of that name or
+    ``**kwargs``); a strategy written before the argument existed does not, and is called without it.
+
+    Inspected once per run by the callers, not per sample.
+    """
+    try:
+        parameters = inspect.signature(strategy.compute).parameters.values()
+    except (TypeError, ValueError):  # no signature to read (a builtin, say): the original interface
+        return False
+    return any(p.kind is p.VAR_KEYWORD or (p.name == "ddq_ref" and p.kind is not p.POSITIONAL_ONLY)
+               for p in parameters)
 
 
 _REGISTRY: dict[str, type[Strategy]] = {}

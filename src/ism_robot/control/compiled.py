@@ -72,9 +72,10 @@ class CompiledStrategy(Strategy):
         state.S[:] = 0.0
         state.X[:] = 0.0
 
-    def compute(self, state: CompiledState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
+    def compute(self, state: CompiledState, t, q, dq, q_ref, dq_ref, ddq_ref=None) -> np.ndarray:
         """The torque at the next sample (samples are consecutive from :meth:`start`; ``t`` is
-        ``k T``)."""
+        ``k T``). ``ddq_ref`` is accepted and unused: the compiled controllers have no
+        feed-forward of the reference acceleration."""
         program, wk = self._program, state.WK
         wk[L.W_QM] = q
         wk[L.W_DQM] = dq

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..kernels import layout as L
 from ..kernels.pieces import saturate
-from .base import Strategy
+from .base import Strategy, takes_ddq_ref
 
 
 class TorqueSaturation(Strategy):
@@ -29,6 +29,7 @@ class TorqueSaturation(Strategy):
         self.limit = np.asarray(limit, dtype=float)
         self.name = inner.name
         self.modes = inner.modes
+        self._inner_takes_ddq_ref = takes_ddq_ref(inner)  # once, not per sample
 
     compiles_with_inner = True  # the compiled driver saturates whatever the inner strategy computes
 
@@ -52,7 +53,11 @@ class TorqueSaturation(Strategy):
     def start(self, state, t, q, dq, q_ref, dq_ref) -> None:
         self.inner.start(state, t, q, dq, q_ref, dq_ref)
 
-    def compute(self, state, t, q, dq, q_ref, dq_ref) -> np.ndarray:
-        tau = np.array(self.inner.compute(state, t, q, dq, q_ref, dq_ref), dtype=float)
+    def compute(self, state, t, q, dq, q_ref, dq_ref, ddq_ref=None) -> np.ndarray:
+        if self._inner_takes_ddq_ref:
+            tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref, ddq_ref=ddq_ref)
+        else:
+            tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref)
+        tau = np.array(tau, dtype=float)
         saturate(self.limit, tau)
         return tau
