@@ -274,6 +274,20 @@ def test_a_closed_stdout_is_not_a_traceback(args):
     assert stderr == ""
 
 
+def test_compare_into_a_closed_pipe_still_writes_its_json(tmp_path):
+    # `ism-robot compare --json x.json | head`: the table meets a closed pipe, the file is complete.
+    out = tmp_path / "c.json"
+    proc = subprocess.Popen([EXE, "compare", "--horizon", "0.01", "--no-progress", "--json", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, stderr
+    assert stderr == ""
+    report = json.loads(out.read_text())
+    assert report["horizon_s"] == 0.01 and set(report["strategies"]) == {"Sw", "Dec", "Cen"}
+    assert not list(tmp_path.glob(".*tmp"))
+
+
 def test_figures_of_two_runs_of_one_strategy_are_refused_by_name(tmp_path):
     from ism_robot import simulate
 

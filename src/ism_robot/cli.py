@@ -126,9 +126,10 @@ def cmd_compare(args) -> int:
     set_memory_limit(_memory_limit(args))
     report = run_comparison(scenario, names, observers=[TqdmProgress(enabled=not args.no_progress)],
                             engine=args.engine)
+    if out is not None:  # before printing: a reader that leaves early (| head) must not cost the file
+        _write_json(out, report)
     print(format_comparison(report))
     if out is not None:
-        _write_json(out, report)
         print(f"\nwrote {out}")
     return 0
 
