@@ -1,15 +1,20 @@
 """The command line, as a user runs it: the installed ``ism-robot`` console script."""
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 import tomllib
+from pathlib import Path
 
 import pytest
 
 from ism_robot import Result, Scenario, config
+from ism_robot.cli import BENCH_ELSEWHERE
 
 EXE = shutil.which("ism-robot")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli(*args, cwd=None):
@@ -192,13 +197,67 @@ def test_design_writes_a_scenario_that_runs(tmp_path):
 def test_design_of_a_file_on_a_robot_it_does_not_fit_is_named(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text("horizon_s = 1.0\n")
-    proc = cli("design", "--scenario", str(scenario), "--robot", "ur5")
+    proc = cli("design", "--config", str(scenario), "--robot", "ur5")
     assert proc.returncode == 2 and "reference" in proc.stderr and "6 joints" in proc.stderr
+
+
+def test_design_takes_a_file_by_config_and_a_name_by_scenario_as_compare_does(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("horizon_s = 1.0\n")
+    by_file = cli("design", "--config", str(scenario), "--out", str(tmp_path / "a.toml"))
+    assert by_file.returncode == 0, by_file.stderr
+    assert config.load(tmp_path / "a.toml").horizon_s == 1.0
+    by_name = cli("design", "--scenario", "fast:2", "--out", str(tmp_path / "b.toml"))
+    assert by_name.returncode == 0, by_name.stderr
+    assert config.load(tmp_path / "b.toml").name == "fast_x2" and by_name.stderr == ""
+    # The old spelling, --scenario FILE, still works and says what to type instead.
+    old = cli("design", "--scenario", str(scenario), "--out", str(tmp_path / "c.toml"))
+    assert old.returncode == 0, old.stderr
+    assert old.stderr.splitlines() == [f"ism-robot: warning: design --scenario FILE is deprecated; use --config {scenario}"]
+    assert (tmp_path / "c.toml").read_text() == (tmp_path / "a.toml").read_text()
+    both = cli("design", "--config", str(scenario), "--scenario", "paper", "--out", str(tmp_path / "d.toml"))
+    assert both.returncode == 2 and "not both" in both.stderr and not (tmp_path / "d.toml").exists()
+    help_text = cli("design", "--help").stdout
+    assert "--config FILE.toml" in help_text and "--scenario NAME" in help_text
+
+
+def _installed_copy(tmp_path):
+    """The package copied alone into a site folder, as a wheel installs it: no benchmarks/ beside it."""
+    import ism_robot
+
+    site = tmp_path / "lib" / "site-packages"
+    shutil.copytree(Path(ism_robot.__file__).parent, site / "ism_robot",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    return site
+
+
+def test_bench_outside_the_checkout_says_where_the_benchmarks_are(tmp_path):
+    site = _installed_copy(tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+
+    def bench(*args):
+        return subprocess.run([sys.executable, "-m", "ism_robot.cli", "bench", *args], capture_output=True,
+                              text=True, cwd=tmp_path, env=env, timeout=120)
+
+    helped = bench("--help")
+    assert helped.returncode == 0, helped.stderr
+    assert helped.stdout.startswith("usage: ism-robot bench") and "source checkout" in helped.stdout
+    assert helped.stderr == ""
+    for args in ((), ("--horizon", "1")):
+        proc = bench(*args)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.splitlines() == [f"ism-robot: error: {BENCH_ELSEWHERE}"] and proc.stdout == ""
+    assert "source checkout" in BENCH_ELSEWHERE
+
+
+def test_bench_help_in_the_checkout_is_the_benchmarks_own():
+    proc = cli("bench", "--help", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "--batch-sizes" in proc.stdout
 
 
 # --- Ctrl-C, a closed pipe, duplicate runs ----------------------------------------------------
 
-import os
 import pty
 import select
 import signal

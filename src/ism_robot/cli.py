@@ -286,8 +286,19 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def cmd_bench(args: list[str]) -> int:
-    """Delegate to ``benchmarks/`` of a source checkout (the peers are not part of the wheel)."""
+BENCH_ELSEWHERE = ("the benchmarks live in the source checkout of ism_robot (its benchmarks/ folder), not in the "
+                   "installed package: run 'ism-robot bench' or 'python -m benchmarks' from the checkout's root")
+BENCH_HELP = f"""usage: ism-robot bench [OPTIONS]
+
+Speed and memory against peer implementations, measured on this machine.
+
+{BENCH_ELSEWHERE}; there, 'ism-robot bench --help' lists the options.
+"""
+
+
+def _benchmarks_main():
+    """``benchmarks.run.main`` of a source checkout (the working directory's or this package's),
+    or ``None`` when there is none to import."""
     import importlib
 
     for root in (Path.cwd(), Path(__file__).resolve().parents[2]):
@@ -295,18 +306,46 @@ def cmd_bench(args: list[str]) -> int:
             sys.path.insert(0, str(root))
             break
     try:
-        bench = importlib.import_module("benchmarks.run")
-    except ImportError as exc:
-        raise InputError("the benchmarks live in the source checkout: run 'ism-robot bench' from its root") from exc
-    return bench.main(args)
+        return importlib.import_module("benchmarks.run").main
+    except ModuleNotFoundError as exc:
+        if exc.name in ("benchmarks", "benchmarks.run"):  # no checkout here (or another 'benchmarks')
+            return None
+        # The checkout is there but a library its benchmarks measure against is not.
+        raise InputError(f"the benchmarks need module '{exc.name}', which is not installed ({exc})") from exc
+
+
+def cmd_bench(args: list[str]) -> int:
+    """Delegate to ``benchmarks/`` of a source checkout (the peers are not part of the wheel)."""
+    bench = _benchmarks_main()
+    if bench is None:
+        if "-h" in args or "--help" in args:  # the help works anywhere, and says where the benchmarks are
+            sys.stdout.write(BENCH_HELP)
+            return 0
+        raise InputError(BENCH_ELSEWHERE)
+    return bench(args)
+
+
+def _design_command(args) -> int:
+    """``design``'s arguments as elsewhere: --config FILE, --scenario NAME (--scenario FILE: deprecated)."""
+    value = args.scenario
+    if value is not None and (value.endswith(".toml") or Path(value).is_file()):
+        # design's --scenario used to take the file that --config takes everywhere else.
+        if args.config:
+            raise InputError(f"design: --scenario {value} (a file, the deprecated spelling of --config) and "
+                             f"--config {args.config} both name a scenario file; give --config only")
+        print(f"ism-robot: warning: design --scenario FILE is deprecated; use --config {value}", file=sys.stderr)
+        args.config, args.scenario = value, None
+    if args.config and args.scenario:
+        raise InputError(f"design: give --config {args.config} or --scenario {args.scenario}, not both")
+    return cmd_design(args)
 
 
 def cmd_design(args) -> int:
     from .design import apply_design, check_margin, design
 
     check_margin(args.margin)  # before the robot is loaded
-    if args.config:
-        base = config_mod.load(args.config)
+    if args.config or args.scenario:
+        base = _base_scenario(args)
         if args.robot:  # the file's scenario on another robot (its vectors must fit it)
             base = config_mod.from_dict({"robot": {"urdf": args.robot, "data": ""}}, base=base)
     elif args.robot:
@@ -456,11 +495,18 @@ def make_parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", help="speed and memory against peer implementations (python -m benchmarks --help)")
 
     p = sub.add_parser("design", help="gains, mu and thresholds designed from the model; writes a scenario TOML")
-    p.add_argument("--scenario", dest="config", metavar="FILE.toml", help="scenario to design for (default: paper)")
+    # --config FILE and --scenario NAME as in compare, run, figures and reproduce.
+    p.add_argument("--config", metavar="FILE.toml", help="scenario file to design for (keys it omits keep the "
+                                                         "paper's values; default: the paper's scenario)")
+    from .scenarios import LIBRARY
+
+    p.add_argument("--scenario", metavar="NAME", help=f"a named scenario to design for: {', '.join(LIBRARY)} (fast:K "
+                                                      "for K times faster); a FILE.toml here is the deprecated "
+                                                      "spelling of --config FILE.toml")
     p.add_argument("--robot", metavar="NAME", help="design a move of this robot (ur5, panda, double_pendulum, ...)")
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
-    p.set_defaults(func=cmd_design)
+    p.set_defaults(func=_design_command)
 
     p = sub.add_parser("strategies", help="list the registered strategies (the installed plug-ins' included)")
     _add_import_option(p)
