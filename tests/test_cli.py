@@ -221,6 +221,37 @@ def test_design_takes_a_file_by_config_and_a_name_by_scenario_as_compare_does(tm
     assert "--config FILE.toml" in help_text and "--scenario NAME" in help_text
 
 
+PYTHON_DEC = """
+from ism_robot.control import DecentralizedISM, register
+
+
+@register
+class HalfDec(DecentralizedISM):
+    \"\"\"Dec at half its torque, computed in Python: the fast engine cannot run it.\"\"\"
+
+    name = "test_half_dec"
+
+    def compute(self, state, t, q, dq, q_ref, dq_ref, ddq_ref=None):
+        return 0.5 * super().compute(state, t, q, dq, q_ref, dq_ref)
+"""
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_a_fallback_to_the_reference_engine_is_one_line_of_ours(tmp_path, command):
+    plugin = tmp_path / "half_dec.py"
+    plugin.write_text(PYTHON_DEC)
+    args = {"run": ["run", "--strategy", "test_half_dec", "--out", str(tmp_path / "r.npz")],
+            "compare": ["compare", "--strategies", "test_half_dec,dec"]}[command]
+    proc = cli(*args, "--import", str(plugin), "--horizon", "0.02", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    # One line, ours; no "UserWarning", no path into the package, no source line.
+    assert proc.stderr.splitlines() == [
+        "ism-robot: warning: strategy 'test_half_dec': fast engine unavailable (HalfDec overrides compute() in "
+        "Python); ran the reference engine"]
+    if command == "run":
+        assert Result.load(tmp_path / "r.npz").facts["engine"] == "reference"
+
+
 def _installed_copy(tmp_path):
     """The package copied alone into a site folder, as a wheel installs it: no benchmarks/ beside it."""
     import ism_robot

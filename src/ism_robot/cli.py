@@ -25,7 +25,7 @@ from .errors import InputError
 from .checks import assess
 from .comparison import format_comparison, labels, run_comparison
 from .metrics import summarize
-from .simulate import SimulationError, build, check_memory, set_memory_limit, simulate
+from .simulate import EngineFallbackWarning, SimulationError, build, check_memory, set_memory_limit, simulate
 
 EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2
@@ -520,8 +520,9 @@ def main(argv: list[str] | None = None) -> int:
         default = warnings.showwarning
 
         def show(message, category, *rest, **kwargs):
-            # A skipped plug-in as one line of ours; other warnings as Python shows them.
-            if issubclass(category, PluginWarning):
+            # Ours (a skipped plug-in, a strategy the fast engine cannot run) as one line, with no
+            # source path, which would point into the package; other warnings as Python shows them.
+            if issubclass(category, (PluginWarning, EngineFallbackWarning)):
                 print(f"ism-robot: warning: {message}", file=sys.stderr)
             else:
                 default(message, category, *rest, **kwargs)

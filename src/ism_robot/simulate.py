@@ -89,6 +89,11 @@ class Observer(Protocol):
 ENGINES = ("reference", "fast")
 
 
+class EngineFallbackWarning(UserWarning):
+    """The fast engine cannot run a strategy (a Python ``compute``, say): it ran on the reference
+    engine. The message names the strategy and why; ``result.facts["engine_note"]`` says the same."""
+
+
 def simulate(
     setup: Setup | Scenario,
     strategy: str,
@@ -152,7 +157,7 @@ def simulate(
                       references=references)
         except FastPathUnavailable as exc:
             note = f"fast engine unavailable ({exc}); ran the reference engine"
-            warnings.warn(f"strategy '{ctrl.name}': {note}", stacklevel=2)
+            warnings.warn(f"strategy '{ctrl.name}': {note}", EngineFallbackWarning, stacklevel=2)
             engine = "reference"
         else:
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
