@@ -89,8 +89,9 @@ def test_run_and_compare_warn_through_the_console_script(tmp_path):
     proc = cli("run", "--strategy", "dec", "--engine", "fast", "--horizon", "1", "--config", str(scenario),
                "--out", str(tmp_path / "dec.npz"), "--no-progress")
     assert proc.returncode == 0, proc.stderr
-    assert "warning: dec: sliding lost in Mode 1 on joint 3" in proc.stdout
-    assert "warning: dec: K <= sup|h| in Mode 1 on joint 3" in proc.stdout
+    # Labelled as compare labels it (the paper's Dec), not by the registry name.
+    assert "warning: Dec: sliding lost in Mode 1 on joint 3" in proc.stdout
+    assert "warning: Dec: K <= sup|h| in Mode 1 on joint 3" in proc.stdout
     proc = cli("compare", "--engine", "fast", "--horizon", "1", "--strategies", "dec", "--config", str(scenario),
                "--no-progress")
     assert proc.returncode == 0, proc.stderr

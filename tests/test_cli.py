@@ -62,6 +62,28 @@ def test_run_saves_a_result_that_loads_back(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))
 
 
+def test_strategies_are_labelled_one_way_the_papers_and_their_variants():
+    from ism_robot.comparison import label, labels
+
+    assert labels(["sw", "dec", "cen"]) == {"sw": "Sw", "dec": "Dec", "cen": "Cen"}
+    assert [label(name) for name in ("sw_bl", "sw_st", "dec_bl", "dec_st", "cen_bl", "cen_st")] == \
+        ["Sw-BL", "Sw-ST", "Dec-BL", "Dec-ST", "Cen-BL", "Cen-ST"]
+    assert [label(name) for name in ("my_law", "sw_mine", "xsw_bl")] == ["my_law", "sw_mine", "xsw_bl"]  # plug-ins
+
+
+def test_compare_and_run_print_the_same_labels(tmp_path):
+    out = tmp_path / "c.json"
+    proc = cli("compare", "--strategies", "sw,sw_bl,dec_st", "--horizon", "0.01", "--no-progress", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    starts = {line.split(":")[0] for line in proc.stdout.splitlines() if ": " in line and not line.startswith(" ")}
+    assert {"Sw", "Sw-BL", "Dec-ST"} <= starts and not starts & {"sw", "sw_bl", "dec_st"}
+    assert set(json.loads(out.read_text())["strategies"]) == {"Sw", "Sw-BL", "Dec-ST"}
+    run = cli("run", "--strategy", "sw_bl", "--horizon", "0.01", "--no-progress", "--out", str(tmp_path / "r.npz"))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("Sw-BL: 200 samples")
+    assert Result.load(tmp_path / "r.npz").strategy == "sw_bl"  # the file keeps the registry name
+
+
 @pytest.mark.parametrize("compress", [False, True])
 def test_run_stores_the_file_unless_asked_to_compress(tmp_path, compress):
     import zipfile

@@ -23,7 +23,7 @@ from .control import available, strategy_class
 from .control.base import PluginWarning, import_strategy_modules
 from .errors import InputError
 from .checks import assess
-from .comparison import format_comparison, labels, run_comparison
+from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
 from .simulate import EngineFallbackWarning, SimulationError, build, check_memory, set_memory_limit, simulate
 
@@ -144,9 +144,10 @@ def cmd_run(args) -> int:
     summary = summarize(result)
     times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])
     more = f", ... ({summary['n_switches']} in all)" if summary["n_switches"] > 10 else ""
-    print(f"{result.strategy}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
+    shown = label(result.strategy)  # as compare and the figures call it
+    print(f"{shown}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
           f"{summary['n_switches']} switch(es) at [{times or 'none'}{more}] s")
-    for warning in assess(summary, result.scenario, label=result.strategy)["warnings"]:
+    for warning in assess(summary, result.scenario, label=shown)["warnings"]:
         print(f"warning: {warning}")
     print(f"wrote {out}")
     return 0
@@ -231,20 +232,20 @@ def cmd_figures(args) -> int:
         results, files = {}, {}
         for path in args.runs:
             result = Result.load(path)
-            label = labels([result.strategy])[result.strategy]
-            if label in results:  # the figures key runs by strategy: a second one would replace the first
-                raise InputError(f"--runs: {files[label]} and {path} are both runs of strategy '{result.strategy}'; "
+            shown = label(result.strategy)
+            if shown in results:  # the figures key runs by strategy: a second one would replace the first
+                raise InputError(f"--runs: {files[shown]} and {path} are both runs of strategy '{result.strategy}'; "
                                  "give one run per strategy")
-            results[label], files[label] = result, path
+            results[shown], files[shown] = result, path
     else:
         scenario = _scenario_from_args(args)
         names = _strategy_names(args.strategies)
         setup = build(scenario)
         check_memory(setup, len(names), _memory_limit(args))  # the figures need every run at once
         results = {
-            label: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine,
+            shown: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine,
                             max_memory=_memory_limit(args))
-            for name, label in labels(names).items()
+            for name, shown in labels(names).items()
         }
     created = not out.exists()
     out.mkdir(exist_ok=True)

@@ -96,10 +96,30 @@ def format_comparison(report: dict) -> str:
     return "\n".join(lines)
 
 
-def labels(names: Sequence[str]) -> dict[str, str]:
-    """Registry name -> the label it is reported under (Sw, Dec, Cen for the paper's)."""
+# Registry-name suffix of a law variant -> the suffix of its label (sw_bl -> Sw-BL).
+VARIANT_LABELS = {"_bl": "-BL", "_st": "-ST"}
+
+
+def label(name: str) -> str:
+    """The label a strategy is reported under, in text, tables and figure legends.
+
+    The paper's strategies by its labels (``sw`` -> Sw, ``dec`` -> Dec, ``cen`` -> Cen), their
+    law variants by the same with the law's initials (``sw_bl`` -> Sw-BL, ``cen_st`` -> Cen-ST),
+    any other strategy (a plug-in) by its registry name.
+    """
     by_name = {v: k for k, v in paper.LABELS.items()}
-    return {name: by_name.get(name, name) for name in names}
+    if name in by_name:
+        return by_name[name]
+    for suffix, shown in VARIANT_LABELS.items():
+        stem = name.removesuffix(suffix)
+        if stem != name and stem in by_name:
+            return by_name[stem] + shown
+    return name
+
+
+def labels(names: Sequence[str]) -> dict[str, str]:
+    """Registry name -> the label it is reported under (:func:`label`)."""
+    return {name: label(name) for name in names}
 
 
 def run_comparison(
