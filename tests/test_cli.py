@@ -1,15 +1,20 @@
 """The command line, as a user runs it: the installed ``ism-robot`` console script."""
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 import tomllib
+from pathlib import Path
 
 import pytest
 
 from ism_robot import Result, Scenario, config
+from ism_robot.cli import BENCH_ELSEWHERE
 
 EXE = shutil.which("ism-robot")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli(*args, cwd=None):
@@ -55,6 +60,28 @@ def test_run_saves_a_result_that_loads_back(tmp_path):
     assert r.n_samples == 2000 and r["q"].shape == (2000, 3) and r["tool_xz"].shape == (2000, 2)
     assert r.versions["pinocchio"]
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_strategies_are_labelled_one_way_the_papers_and_their_variants():
+    from ism_robot.comparison import label, labels
+
+    assert labels(["sw", "dec", "cen"]) == {"sw": "Sw", "dec": "Dec", "cen": "Cen"}
+    assert [label(name) for name in ("sw_bl", "sw_st", "dec_bl", "dec_st", "cen_bl", "cen_st")] == \
+        ["Sw-BL", "Sw-ST", "Dec-BL", "Dec-ST", "Cen-BL", "Cen-ST"]
+    assert [label(name) for name in ("my_law", "sw_mine", "xsw_bl")] == ["my_law", "sw_mine", "xsw_bl"]  # plug-ins
+
+
+def test_compare_and_run_print_the_same_labels(tmp_path):
+    out = tmp_path / "c.json"
+    proc = cli("compare", "--strategies", "sw,sw_bl,dec_st", "--horizon", "0.01", "--no-progress", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    starts = {line.split(":")[0] for line in proc.stdout.splitlines() if ": " in line and not line.startswith(" ")}
+    assert {"Sw", "Sw-BL", "Dec-ST"} <= starts and not starts & {"sw", "sw_bl", "dec_st"}
+    assert set(json.loads(out.read_text())["strategies"]) == {"Sw", "Sw-BL", "Dec-ST"}
+    run = cli("run", "--strategy", "sw_bl", "--horizon", "0.01", "--no-progress", "--out", str(tmp_path / "r.npz"))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("Sw-BL: 200 samples")
+    assert Result.load(tmp_path / "r.npz").strategy == "sw_bl"  # the file keeps the registry name
 
 
 @pytest.mark.parametrize("compress", [False, True])
@@ -192,13 +219,98 @@ def test_design_writes_a_scenario_that_runs(tmp_path):
 def test_design_of_a_file_on_a_robot_it_does_not_fit_is_named(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text("horizon_s = 1.0\n")
-    proc = cli("design", "--scenario", str(scenario), "--robot", "ur5")
+    proc = cli("design", "--config", str(scenario), "--robot", "ur5")
     assert proc.returncode == 2 and "reference" in proc.stderr and "6 joints" in proc.stderr
+
+
+def test_design_takes_a_file_by_config_and_a_name_by_scenario_as_compare_does(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("horizon_s = 1.0\n")
+    by_file = cli("design", "--config", str(scenario), "--out", str(tmp_path / "a.toml"))
+    assert by_file.returncode == 0, by_file.stderr
+    assert config.load(tmp_path / "a.toml").horizon_s == 1.0
+    by_name = cli("design", "--scenario", "fast:2", "--out", str(tmp_path / "b.toml"))
+    assert by_name.returncode == 0, by_name.stderr
+    assert config.load(tmp_path / "b.toml").name == "fast_x2" and by_name.stderr == ""
+    # The old spelling, --scenario FILE, still works and says what to type instead.
+    old = cli("design", "--scenario", str(scenario), "--out", str(tmp_path / "c.toml"))
+    assert old.returncode == 0, old.stderr
+    assert old.stderr.splitlines() == [f"ism-robot: warning: design --scenario FILE is deprecated; use --config {scenario}"]
+    assert (tmp_path / "c.toml").read_text() == (tmp_path / "a.toml").read_text()
+    both = cli("design", "--config", str(scenario), "--scenario", "paper", "--out", str(tmp_path / "d.toml"))
+    assert both.returncode == 2 and "not both" in both.stderr and not (tmp_path / "d.toml").exists()
+    help_text = cli("design", "--help").stdout
+    assert "--config FILE.toml" in help_text and "--scenario NAME" in help_text
+
+
+PYTHON_DEC = """
+from ism_robot.control import DecentralizedISM, register
+
+
+@register
+class HalfDec(DecentralizedISM):
+    \"\"\"Dec at half its torque, computed in Python: the fast engine cannot run it.\"\"\"
+
+    name = "test_half_dec"
+
+    def compute(self, state, t, q, dq, q_ref, dq_ref, ddq_ref=None):
+        return 0.5 * super().compute(state, t, q, dq, q_ref, dq_ref)
+"""
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_a_fallback_to_the_reference_engine_is_one_line_of_ours(tmp_path, command):
+    plugin = tmp_path / "half_dec.py"
+    plugin.write_text(PYTHON_DEC)
+    args = {"run": ["run", "--strategy", "test_half_dec", "--out", str(tmp_path / "r.npz")],
+            "compare": ["compare", "--strategies", "test_half_dec,dec"]}[command]
+    proc = cli(*args, "--import", str(plugin), "--horizon", "0.02", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    # One line, ours; no "UserWarning", no path into the package, no source line.
+    assert proc.stderr.splitlines() == [
+        "ism-robot: warning: strategy 'test_half_dec': fast engine unavailable (HalfDec overrides compute() in "
+        "Python); ran the reference engine"]
+    if command == "run":
+        assert Result.load(tmp_path / "r.npz").facts["engine"] == "reference"
+
+
+def _installed_copy(tmp_path):
+    """The package copied alone into a site folder, as a wheel installs it: no benchmarks/ beside it."""
+    import ism_robot
+
+    site = tmp_path / "lib" / "site-packages"
+    shutil.copytree(Path(ism_robot.__file__).parent, site / "ism_robot",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    return site
+
+
+def test_bench_outside_the_checkout_says_where_the_benchmarks_are(tmp_path):
+    site = _installed_copy(tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+
+    def bench(*args):
+        return subprocess.run([sys.executable, "-m", "ism_robot.cli", "bench", *args], capture_output=True,
+                              text=True, cwd=tmp_path, env=env, timeout=120)
+
+    helped = bench("--help")
+    assert helped.returncode == 0, helped.stderr
+    assert helped.stdout.startswith("usage: ism-robot bench") and "source checkout" in helped.stdout
+    assert helped.stderr == ""
+    for args in ((), ("--horizon", "1")):
+        proc = bench(*args)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.splitlines() == [f"ism-robot: error: {BENCH_ELSEWHERE}"] and proc.stdout == ""
+    assert "source checkout" in BENCH_ELSEWHERE
+
+
+def test_bench_help_in_the_checkout_is_the_benchmarks_own():
+    proc = cli("bench", "--help", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "--batch-sizes" in proc.stdout
 
 
 # --- Ctrl-C, a closed pipe, duplicate runs ----------------------------------------------------
 
-import os
 import pty
 import select
 import signal
@@ -272,6 +384,20 @@ def test_a_closed_stdout_is_not_a_traceback(args):
     stderr = proc.stderr.read().decode()
     assert proc.wait(timeout=300) == 141, stderr
     assert stderr == ""
+
+
+def test_compare_into_a_closed_pipe_still_writes_its_json(tmp_path):
+    # `ism-robot compare --json x.json | head`: the table meets a closed pipe, the file is complete.
+    out = tmp_path / "c.json"
+    proc = subprocess.Popen([EXE, "compare", "--horizon", "0.01", "--no-progress", "--json", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141, stderr
+    assert stderr == ""
+    report = json.loads(out.read_text())
+    assert report["horizon_s"] == 0.01 and set(report["strategies"]) == {"Sw", "Dec", "Cen"}
+    assert not list(tmp_path.glob(".*tmp"))
 
 
 def test_figures_of_two_runs_of_one_strategy_are_refused_by_name(tmp_path):

@@ -21,6 +21,7 @@ import numpy as np
 from . import config as config_mod
 from .config import Scenario
 from .control import MODE_DEC, Strategy, make
+from .control.base import takes_ddq_ref
 from .checks import strategy_band
 from .errors import InputError
 from .plant import PlantState, Sensor
@@ -88,6 +89,11 @@ class Observer(Protocol):
 ENGINES = ("reference", "fast")
 
 
+class EngineFallbackWarning(UserWarning):
+    """The fast engine cannot run a strategy (a Python ``compute``, say): it ran on the reference
+    engine. The message names the strategy and why; ``result.facts["engine_note"]`` says the same."""
+
+
 def simulate(
     setup: Setup | Scenario,
     strategy: str,
@@ -151,7 +157,7 @@ def simulate(
                       references=references)
         except FastPathUnavailable as exc:
             note = f"fast engine unavailable ({exc}); ran the reference engine"
-            warnings.warn(f"strategy '{ctrl.name}': {note}", stacklevel=2)
+            warnings.warn(f"strategy '{ctrl.name}': {note}", EngineFallbackWarning, stacklevel=2)
             engine = "reference"
         else:
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
@@ -219,6 +225,7 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
     state = PlantState(q=np.array(scenario.initial.q, dtype=float), dq=np.array(scenario.initial.dq, dtype=float))
     cstate = ctrl.new_state()
     info = cstate.info
+    with_ddq_ref = takes_ddq_ref(ctrl)  # a strategy written before ddq_ref is called without it
     for obs in observers:
         obs.on_start(ctrl.name, N)
     wall0 = time.perf_counter()
@@ -228,7 +235,10 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
         if k == 0:
             ctrl.start(cstate, t[0], q_meas, dq_meas, q_ref[0], dq_ref[0])
         c0 = clock()
-        tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
+        if with_ddq_ref:
+            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k], ddq_ref=ddq_ref[k])
+        else:
+            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])
