@@ -116,11 +116,12 @@ def simulate(
     chunk
         Samples between observer calls and finiteness checks.
     engine
-        ``"reference"``: the strategy objects and Pinocchio, step by step in Python (it also
-        measures the controller's compute time per step). ``"fast"``: the same loop compiled
-        with numba (:mod:`ism_robot.engine.fast`), tens of times faster; a strategy it does not
-        implement falls back to the reference engine, and ``result.facts["engine"]`` says which
-        ran.
+        ``"fast"`` (default): the compiled driver (:mod:`ism_robot.engine.fast`); a strategy it
+        does not compile (its own Python ``compute``) or a scenario it does not implement falls
+        back to the Python loop, with a warning, and ``result.facts["engine"]`` says which ran.
+        ``"reference"``: the Python loop, the strategy objects stepped one sample at a time
+        with Pinocchio's ``aba`` as the plant (it also measures the controller's compute time
+        per step from Python).
     max_memory
         Bytes the result may take (:func:`result_bytes`); ``None``: :func:`memory_limit`. A
         longer run is refused before it starts.

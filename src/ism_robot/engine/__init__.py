@@ -1,1 +1,3 @@
-"""Fast engines: the whole sampled-data loop compiled with numba, and a batched engine."""
+"""The engines over the compiled driver: one scenario (:mod:`.fast`) and B scenarios
+(:mod:`.batched`), fed chunk by chunk (:mod:`.drive`) from the strategy objects' programs
+(:mod:`.plan`)."""
