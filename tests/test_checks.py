@@ -67,6 +67,15 @@ def test_toggles_count_switches_a_dwell_apart():
     assert toggles([], 0.05, 5e-5) == 0
 
 
+def test_toggles_allow_for_the_index_period():
+    """A decision comes at the first evaluation of the index after the dwell: with a 23.85 ms
+    dwell and a 1 ms period the toggles of a designed scenario came 24.05 ms apart."""
+    times = [0.02405 * k for k in range(1, 6)]
+    assert toggles(times, 0.02385, 5e-5) == 0  # the period left out: none seen
+    assert toggles(times, 0.02385, 5e-5, 1e-3) == 4
+    assert toggles([0.05, 0.2], 0.02385, 5e-5, 1e-3) == 0
+
+
 def test_the_switched_run_on_the_paper_scenario_switches_a_few_times_without_toggling():
     r = simulate(Scenario(), "sw", engine="fast")
     m = summarize(r)

@@ -114,11 +114,19 @@ def run_bounds(setup, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return starts, bounds
 
 
-def toggles(switch_times: list[float], dwell_s: float, dt: float) -> int:
-    """Switches that come one dwell (plus two samples) or less after the previous one: a rule
-    that decides as soon as it is allowed to, again and again."""
+def toggles(switch_times: list[float], dwell_s: float, dt: float, index_period_s: float = 0.0) -> int:
+    """Switches that come at the first decision the dwell allows, or earlier: a rule that decides
+    as soon as it is allowed to, again and again.
+
+    The block evaluates the index every ``index_period_s`` (rounded to whole samples, at least
+    one), so its first decision after the dwell can come up to one period later; a gap of one
+    dwell, one period and two samples or less is a toggle. (Without the period, a dwell of
+    23.85 ms with the 1 ms period gave gaps of 24.05 ms that were not counted: 229 switches, 0
+    toggles.)
+    """
+    every = max(1, int(round(index_period_s / dt))) if index_period_s > 0 else 0
     gaps = np.diff(np.asarray(switch_times, dtype=float))
-    return int(np.count_nonzero(gaps <= dwell_s + 2 * dt))
+    return int(np.count_nonzero(gaps <= dwell_s + every * dt + 2 * dt))
 
 
 def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
@@ -151,7 +159,8 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
             if not k > h:
                 out["warnings"].append(f"{prefix}K <= sup|h| in {name} on joint {j + 1} after the reaching phase: "
                                        f"K = {k:.4g}, sup|F[h]| = {h:.4g}")
-    out["toggles"] = toggles(metrics["switch_times_s"], scenario["switching"]["dwell_s"], scenario["sample_time_s"])
+    out["toggles"] = toggles(metrics["switch_times_s"], scenario["switching"]["dwell_s"], scenario["sample_time_s"],
+                             scenario["switching"].get("index_period_s", 0.0))  # older files: no period
     if out["toggles"]:
         out["warnings"].append(f"{prefix}the switching rule toggled: {out['toggles']} switch(es) one dwell "
                                f"({scenario['switching']['dwell_s']:g} s) after the previous one")
