@@ -1,9 +1,13 @@
-"""The gain check: closed-form h along the reference against an independent evaluation."""
+"""The gain check: closed-form h along the reference against an independent evaluation; the
+design checked by closed-loop runs before it is printed."""
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
-from ism_robot import build, simulate
+from ism_robot import build, config, simulate
+from ism_robot import design as design_mod
+from ism_robot.cli import main
 from ism_robot.design import gain_check, perturbation_along_reference
 from ism_robot.metrics import filtered_true_h
 from ism_robot.plant import friction_torque
@@ -49,3 +53,91 @@ def test_table_i_satisfies_the_existence_condition_without_coulomb_friction_and_
     coulomb = gain_check(build(config.from_dict(table_i, base=scenarios.paper_coulomb())))
     assert coulomb["mode1"]["ok"] == [True, True, False]  # Kr3 Fs3 / B-bar3 ~ 1000 > 500
     assert all(gain_check(build(scenarios.paper_coulomb()))["mode1"]["ok"])
+
+
+# --- the design checks its proposal in closed loop (issue 12) ---------------------------------
+
+CHECK_S = 2.0  # check horizon of these tests: the reaching phase (0.3 s) and the Mode-2 transient
+
+
+@pytest.fixture(scope="module")
+def paper_verified():
+    from ism_robot import Scenario
+
+    return design_mod.verified_design(build(Scenario()), horizon_s=CHECK_S)
+
+
+def test_the_paper_design_passes_its_own_closed_loop_check(paper_verified):
+    v = paper_verified
+    assert v["verified"] and v["stopped"] == "passed" and v["evidence"]["passed"]
+    ev = v["evidence"]
+    assert ev["horizon_s"] == CHECK_S and not ev["full_horizon"] and ev["engine"] == "fast"
+    for label, run in ev["strategies"].items():
+        assert run["toggles"] == 0 and run["warnings"] == [], label
+        for mode, kept in run["sliding_kept"].items():
+            assert kept is None or all(kept), (label, mode)
+            ratio = run["sigma_band_ratio"][mode]
+            assert ratio is None or max(ratio) <= 1.0, (label, mode)
+    # What the model alone missed: the initial error's transient on Cen's joint 2 (issue 12).
+    first = v["rounds"][0]["failures"]
+    assert {"strategy": "Cen", "check": "sliding", "mode": "mode2", "joint": 2} in [
+        {k: f.get(k) for k in ("strategy", "check", "mode", "joint")} for f in first]
+    assert v["design"]["mode2_K"][1] > v["proposed"]["mode2_K"][1]
+    assert "0.3 s" in v["guarantee"] and "2 s (a check horizon shorter" in v["guarantee"]
+
+
+def test_a_design_with_k_forced_low_is_repaired(paper_verified):
+    from ism_robot import Scenario
+
+    bad = dict(paper_verified["proposed"], mode2_K=[0.02, 0.02, 0.02])
+    v = design_mod.verified_design(build(Scenario()), horizon_s=CHECK_S, start=bad)
+    failed = {(f["mode"], f["joint"]) for f in v["rounds"][0]["failures"] if f["check"] == "sliding"}
+    assert failed >= {("mode2", 1), ("mode2", 2), ("mode2", 3)}
+    assert v["verified"] and len(v["rounds"]) > 1
+    assert all(k > 0.02 for k in v["design"]["mode2_K"])
+
+
+def test_a_design_that_stays_unverified_is_refused_naming_joint_and_mode(tmp_path, monkeypatch, capsys):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(f"horizon_s = {CHECK_S}\n")
+    out = tmp_path / "designed.toml"
+    monkeypatch.setattr(design_mod, "MAX_REPAIRS", 0)  # the proposal alone: it fails on Cen's joint 2
+    code = main(["design", "--scenario", str(scenario), "--out", str(out)])
+    text = capsys.readouterr()
+    assert code == 1
+    assert "no verified design found" in text.out and "designed (verified)" not in text.out
+    assert "Cen: sliding lost in Mode 2 on joint 2" in text.out and "Mode 2 on joint 2" in text.err
+    assert not out.exists()
+
+
+def test_the_ur5_design_does_not_claim_toggle_free_when_the_closed_loop_toggles(tmp_path, monkeypatch, capsys):
+    """The UR5's proposal toggles in closed loop though it cannot along perfect tracking; the
+    output says which is which, and what it finally prints is what the last check measured."""
+    from ism_robot.scenarios import for_robot
+
+    scenario = tmp_path / "ur5.toml"
+    scenario.write_text(config.dumps(for_robot("ur5").replace(horizon_s=1.5)))
+    monkeypatch.setattr(design_mod, "MAX_REPAIRS", 1)  # short: two checks
+    code = main(["design", "--scenario", str(scenario)])
+    text = capsys.readouterr().out
+    assert "toggle-free along perfect tracking: True" in text and "toggle-free: True" not in text
+    first = text.split("closed-loop check 1")[1].split("closed-loop check 2")[0]
+    assert "Sw: the rule toggled" in first and "repair: T_max" in first
+    # identical sup|h_cen| on every joint: h_cen = ddq_ref (an exact model), explained
+    assert "h_cen along perfect tracking is ddq_ref itself" in text
+    last = text.split("closed-loop check 2")[1]
+    if code == 0:
+        assert "Sw: " in last and " 0 toggle(s)" in last.split("Sw: ")[1].split("\n")[0]
+    else:
+        assert code == 1 and "no verified design found" in text and "designed (verified)" not in text
+
+
+def test_the_dwell_waits_for_the_index_to_settle_from_a_restart():
+    """With the paper's 50-ms index window a dwell of 5 mu (24 ms) let the rule decide on the
+    restart itself; the designed dwell leaves at most e^-5 of it."""
+    from ism_robot import Scenario
+
+    d = design_mod.design(build(Scenario()))
+    assert design_mod.restart_residual(d["dwell_s"], d["mu_s"], 0.05) <= np.exp(-5) * (1 + 1e-9)
+    assert d["dwell_s"] > 5 * 0.05
+    assert design_mod.restart_residual(5 * d["mu_s"], d["mu_s"], 0.0) == pytest.approx(np.exp(-5))

@@ -301,7 +301,12 @@ def cmd_bench(args: list[str]) -> int:
 
 
 def cmd_design(args) -> int:
-    from .design import apply_design, check_margin, design
+    """Propose gains from the model, check them in closed loop, print only a verified design.
+
+    Exit 0 with the verified design (written with --out, its evidence in the file's header);
+    exit 1 when no verified design was found (which check failed, joint and mode, is printed;
+    nothing is written)."""
+    from .design import apply_design, check_margin, verified_design
 
     check_margin(args.margin)  # before the robot is loaded
     if args.config:
@@ -315,36 +320,87 @@ def cmd_design(args) -> int:
     else:
         base = Scenario()
     out = _check_output(args.out, ".toml")
-    designed = design(build(base), margin=args.margin)
-    scenario = apply_design(base, designed)
-    rows = [
-        ("Mode-1 KP", base.mode1.kp, designed["mode1_kp"]),
-        ("Mode-1 KD", base.mode1.kd, designed["mode1_kd"]),
-        ("Mode-1 K", base.mode1.K, designed["mode1_K"]),
-        ("Mode-2 K", base.mode2.K, designed["mode2_K"]),
-        ("mu [s]", (base.mode1.mu_s, base.mode2.mu_s), designed["mu_s"]),
-        ("dwell [s]", base.switching.dwell_s, designed["dwell_s"]),
-        ("T_max", base.switching.t_max, designed["t_max"]),
-        ("A_min", base.switching.a_min, designed["a_min"]),
-    ]
+    print(f"ism-robot design: the model's proposal, then closed-loop runs of Sw, Dec and Cen over "
+          f"{base.horizon_s:g} s (the scenario's horizon) to check it ...", file=sys.stderr, flush=True)
+    result = verified_design(build(base), margin=args.margin)
+    proposed, designed, evidence = result["proposed"], result["design"], result["evidence"]
 
     def show(value):
         if isinstance(value, (list, tuple)):
             return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"
         return f"{value:.4g}"
 
-    print(f"{'':12}{'scenario':>34}  {'designed':>34}")
-    for name, old, new in rows:
-        print(f"{name:12}{show(old):>34}  {show(new):>34}")
-    print(f"sup|h| along the reference: mode1 {show(designed['sup_abs_h']['mode1'])}, "
-          f"mode2 {show(designed['sup_abs_h']['mode2'])}; margin {args.margin}")
-    print(f"index along the reference: mode1 {show(designed['index_range']['mode1'])}, "
-          f"mode2 {show(designed['index_range']['mode2'])}; toggle-free: {designed['toggle_free']}")
+    keys = [("Mode-1 KP", "mode1_kp"), ("Mode-1 KD", "mode1_kd"), ("Mode-1 K", "mode1_K"), ("Mode-2 K", "mode2_K"),
+            ("mu [s]", "mu_s"), ("dwell [s]", "dwell_s"), ("T_max", "t_max"), ("A_min", "a_min")]
+    old = {"mode1_kp": base.mode1.kp, "mode1_kd": base.mode1.kd, "mode1_K": base.mode1.K, "mode2_K": base.mode2.K,
+           "mu_s": (base.mode1.mu_s, base.mode2.mu_s), "dwell_s": base.switching.dwell_s,
+           "t_max": base.switching.t_max, "a_min": base.switching.a_min}
+    columns = [("scenario", old), ("model's proposal", proposed)]
+    if result["verified"]:
+        columns.append(("designed (verified)", designed))
+    cells = [[show(col[key]) for _, col in columns] for _, key in keys]
+    widths = [max(len(title), *(len(row[i]) for row in cells)) for i, (title, _) in enumerate(columns)]
+    print(f"{'':12}" + "  ".join(f"{title:>{w}}" for (title, _), w in zip(columns, widths)))
+    for (name, _), row in zip(keys, cells):
+        print(f"{name:12}" + "  ".join(f"{cell:>{w}}" for cell, w in zip(row, widths)))
+    sup = proposed["sup_abs_h"]
+    margin = args.margin
+    print(f"\nsup|h| along perfect tracking: mode1 {show(sup['mode1'])}, mode2 {show(sup['mode2'])}")
+    print(f"(1 + {margin:g}) sup|h|: mode1 {show([(1 + margin) * x for x in sup['mode1']])}, "
+          f"mode2 {show([(1 + margin) * x for x in sup['mode2']])}")
+    print("  (what 'ism-robot scenario --check-gains' suggests: the existence condition alone, along perfect "
+          "tracking; the design's K is above it where the joints' coupling (Mode 1) or the closed loop needs more)")
     print(f"Mode-1 coupling of the joints' switching (spectral radius, < 1 guarantees sliding): "
-          f"{designed['mode1_coupling']:.3g}")
+          f"{proposed['mode1_coupling']:.3g}")
+    print(f"index along perfect tracking: mode1 {show(proposed['index_range']['mode1'])}, "
+          f"mode2 {show(proposed['index_range']['mode2'])}; toggle-free along perfect tracking: "
+          f"{proposed['toggle_free_along_reference']} (a closed loop can still toggle: checked below)")
+    if proposed["mode2_h_is_reference_acceleration"]:
+        same = max(sup["mode2"]) - min(sup["mode2"]) <= 1e-6 * max(max(sup["mode2"]), 1e-12)
+        print("note: the controller model is the plant's here (no mass error, no friction to scale), so h_cen along "
+              "perfect tracking is ddq_ref itself" + ("; every joint makes the same move in the same time, hence "
+                                                     "the same sup|h_cen| (and h_cen,RMS) on every joint" if same
+                                                     else ""))
+    horizon = f"{evidence['horizon_s']:g} s" + ("" if evidence["full_horizon"] else " (shorter than the scenario's)")
+    print()
+    for i, r in enumerate(result["rounds"], 1):
+        status = "passed" if not r["failures"] else f"failed ({len(r['failures'])} check(s))"
+        print(f"closed-loop check {i} (Sw, Dec, Cen over {horizon}): {status}")
+        for failure in r["failures"]:
+            print(f"    {failure['text']}")
+        for change in r["changes"]:
+            print(f"  repair: {change}")
+    for label, run in evidence["strategies"].items():
+        if "diverged" in run:
+            continue
+        ratios = "; ".join(f"{m} [" + ", ".join(f"{x:.2g}" for x in r) + "]"
+                           for m, r in run["sigma_band_ratio"].items() if r is not None)
+        print(f"  {label}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
+              f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: {ratios}")
+    if not result["verified"]:
+        why = {"no_rule": "no repair rule covers what failed",
+               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)"}[result["stopped"]]
+        print(f"\nno verified design found ({why}); the gains tried are not a design"
+              + (", nothing written" if out is not None else ""))
+        if not proposed["mode1_sliding_guaranteed"] and any(f.get("mode") == "mode1" for f in evidence["failures"]):
+            print(f"the joints' switching in Mode 1 couples more than it acts on this arm (spectral radius "
+                  f"{proposed['mode1_coupling']:.3g} >= 1): no constant K is guaranteed to keep Mode 1 sliding")
+        print(f"ism-robot: no verified design: {'; '.join(f['text'] for f in evidence['failures'])}", file=sys.stderr)
+        return EXIT_DIVERGED  # 1: the closed loop failed its checks
+    sw = evidence["strategies"].get("Sw")
+    if sw and "diverged" not in sw and sw["switches"] == 0:  # verified, but not as a switched scheme
+        print(f"note: Sw did not switch in the check: it ran in Mode {1 if sw['mode1_share'] == 1 else 2} "
+              "throughout, so the switching rule itself was not exercised on this motion")
+    print(f"\nguarantee: {result['guarantee']}")
     if out is not None:
+        header = [f"# designed by ism-robot design (margin {margin:g}); {result['guarantee']}"]
+        header += [f"# repair: {change}" for r in result["rounds"] for change in r["changes"]]
+        for label, run in evidence["strategies"].items():
+            header.append(f"# closed loop {label}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
+                          f"/ band " + ", ".join(f"{m} {max(r):.3g}" for m, r in run["sigma_band_ratio"].items()
+                                                 if r is not None))
         with atomic_open(out, "w") as handle:
-            handle.write(config_mod.dumps(scenario))
+            handle.write("\n".join(header) + "\n" + config_mod.dumps(apply_design(base, designed)))
         print(f"wrote {out}")
     return 0
 

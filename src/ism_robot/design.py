@@ -10,6 +10,19 @@ modes have closed forms:
 
 Their suprema are the existence condition of sliding, K > sup|h| (Section IV). They leave out
 the transient from the initial error and the noise, so a margin is added on top.
+
+What :func:`gain_check` and :func:`design` compute is a proposal from the model along perfect
+tracking; :func:`verified_design` runs it in closed loop (Sw, Dec, Cen, the checks of
+``compare``), repairs what fails from what the runs measured, and says whether it passed. With
+the paper's fitted noise and mismatch the proposal's Mode-2 K lost sliding on Cen's joint 2
+(max |Sigma| 71x the band: the initial error's transient lifts sup|F[h]| to 0.58 against a
+K of 0.18), which the check catches and the repair fixes.
+
+When the controller model is the plant's (no mass error, and no friction to scale, as with the
+UR5's URDF), h_cen along perfect tracking is ddq_ref itself; a move in which every joint goes
+the same distance in the same time then gives the same sup|h_cen| (and, in closed loop, the same
+h_cen,RMS) on every joint. Not a bug in h: a scenario with nothing for Mode 2 to reject beyond
+the reference's acceleration.
 """
 
 from __future__ import annotations
@@ -107,7 +120,11 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
 
 def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:
     """The switching block's two indices along perfect tracking, the run's own: Mode 1's as the
-    scenario's ``switching.mode1_index`` says (the compiled pieces the run evaluates)."""
+    scenario's ``switching.mode1_index`` says (the compiled pieces the run evaluates).
+
+    ``h``: ``"t"``, and the estimates ``"mode1"``, ``"mode2"`` at those instants (h along the
+    reference for the indices perfect tracking gives; zeros for what a restarted filter reads).
+    """
     from .kernels import pieces
     from .kernels.chain import compile_model, workspace
 
@@ -166,6 +183,47 @@ def _mode1_gains(setup: Setup, masses: list[np.ndarray], needed: np.ndarray) -> 
     return np.linalg.solve(np.eye(n) - R, needed / D), rho
 
 
+SETTLED = float(np.exp(-5.0))  # share of a restart transient left when the rule may first decide
+ARTEFACT_SHARE = 0.1  # Mode 1's restart artefact may be at most this share of T_max at that time
+
+
+def restart_residual(t: float, mu: float, window: float) -> float:
+    """Share of a restart transient still in the switching index ``t`` after a switch.
+
+    At a switch the incoming loop's estimator restarts from h_hat = 0 and settles with time
+    constant ``mu``; the index smoothed over ``window`` restarts at its first raw value and
+    follows with that lag. A step through the two lags leaves
+    (w e^(-t/w) - mu e^(-t/mu)) / (w - mu) of itself (e^(-t/mu) without a window, and
+    (1 + t/mu) e^(-t/mu) when w = mu), decreasing in t.
+    """
+    if window <= 0:
+        return float(np.exp(-t / mu))
+    if abs(window - mu) <= 1e-9 * mu:
+        return float((1 + t / mu) * np.exp(-t / mu))
+    return float((window * np.exp(-t / window) - mu * np.exp(-t / mu)) / (window - mu))
+
+
+def settling_dwell(mu: float, window: float, restart_index: float, t_max: float) -> float:
+    """The dwell after which the rule decides on a settled index, not on the restart.
+
+    Two things are left of a restart when the rule may first decide: the estimate is short of
+    h by :func:`restart_residual` (at most :data:`SETTLED`, e^-5, as after 5 mu without a
+    window), and Mode 1's gravity-corrected index reads, until h_hat has risen to the gravity
+    load, up to ``restart_index`` (that index at h_hat = 0, along the reference) times the
+    residual, which must stay within :data:`ARTEFACT_SHARE` of T_max. Without this, a 24-ms
+    dwell under the paper's 50-ms index window switched on the restart itself (229 switches in
+    10 s), and on the UR5 (no window) e^-5 of a gravity index of 12 is already T_max.
+    """
+    target = SETTLED if restart_index <= 0 else min(SETTLED, ARTEFACT_SHARE * t_max / restart_index)
+    lo, hi = 0.0, 5.0 * (mu + max(window, 0.0))
+    while restart_residual(hi, mu, window) > target:
+        hi *= 2.0
+    for _ in range(60):  # bisection: the residual decreases in t
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if restart_residual(mid, mu, window) > target else (lo, mid)
+    return hi
+
+
 def design(setup: Setup, *, margin: float = 0.3) -> dict:
     """Gains, filter constant and thresholds designed from the model along the reference.
 
@@ -174,18 +232,26 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
       condition K > sup|h| with a margin for noise and the tracking error), in Mode 1 raised for
       the joints' coupling (:func:`_mode1_gains`);
     - mu: the geometric mean of 20 T (enough samples to average the switching) and
-      min blend time / 20 (fast enough not to distort the reference's accelerations), and a
-      dwell of 5 mu;
+      min blend time / 20 (fast enough not to distort the reference's accelerations);
     - T_max: half the largest Mode-1 index along the reference (the cruise of the slowest
       joints stays below it, the demanding phases above); A_min: a quarter of the largest
-      Mode-2 index. The design then checks that the rule does not toggle: wherever the Mode-2
-      index is below A_min the Mode-1 index must be below T_max.
+      Mode-2 index. The design then checks that the rule does not toggle along the reference:
+      wherever the Mode-2 index is below A_min the Mode-1 index must be below T_max
+      (``toggle_free_along_reference``; a closed loop can still toggle, which
+      :func:`verified_design` checks);
+    - the dwell: long enough for the index to have settled from a restart
+      (:func:`settling_dwell`, with the scenario's index window), at least 5 mu.
+
+    This is a proposal from the model along perfect tracking; :func:`verified_design` checks
+    it in closed-loop runs and repairs what fails.
 
     Returns
     -------
     dict
-        ``mode1_K``, ``mode2_K``, ``mu_s``, ``dwell_s``, ``t_max``, ``a_min``, ``toggle_free``,
-        ``sup_abs_h`` and the index ranges, all JSON-ready.
+        ``mode1_K``, ``mode2_K``, ``mu_s``, ``dwell_s``, ``t_max``, ``a_min``,
+        ``toggle_free_along_reference`` (also as ``toggle_free``), ``sup_abs_h`` and the index
+        ranges, ``mode2_h_is_reference_acceleration`` (the controller model is the plant's
+        along the reference, so h_cen = ddq_ref), all JSON-ready.
     """
     margin = check_margin(margin)
     h = perturbation_along_reference(setup)
@@ -202,16 +268,26 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
     index1, index2 = _indices_along_reference(setup, h)
     t_max, a_min = 0.5 * float(np.max(index1)), 0.25 * float(np.max(index2))
     toggle_free = bool(np.all(index1[index2 < a_min] < t_max))
+    restarted = {"t": h["t"], "mode1": np.zeros_like(h["mode1"]), "mode2": h["mode2"]}
+    restart_index = float(np.max(_indices_along_reference(setup, restarted)[0]))
+    dwell = settling_dwell(mu, setup.scenario.switching.window_s, restart_index, t_max)
+    # With the plant's model in the controller, h_cen is the reference's acceleration only.
+    _, _, ddq_ref = setup.reference.sample(h["t"])
+    scale = max(float(np.max(np.abs(h["mode2"]))), 1e-12)
+    exact_model = bool(np.max(np.abs(h["mode2"] - ddq_ref)) <= 1e-9 * scale)
     return {
         "mode1_kp": kp1,
         "mode1_kd": kd1,
         "mode1_K": K1.tolist(),
         "mode2_K": K2.tolist(),
         "mu_s": mu,
-        "dwell_s": 5 * mu,
+        "dwell_s": dwell,
         "t_max": t_max,
         "a_min": a_min,
-        "toggle_free": toggle_free,
+        "toggle_free_along_reference": toggle_free,
+        "toggle_free": toggle_free,  # the older name: along the reference, not along a run
+        "mode1_restart_index": restart_index,
+        "mode2_h_is_reference_acceleration": exact_model,
         "mode1_coupling": rho,
         "mode1_sliding_guaranteed": bool(rho < 1.0),
         "margin": margin,
@@ -234,3 +310,277 @@ def apply_design(scenario, designed: dict):
         },
         base=scenario,
     )
+
+
+CHECKED_STRATEGIES = ("sw", "dec", "cen")
+MAX_REPAIRS = 6  # closed-loop checks after the first: each repair is one more run of the three
+
+
+def _toggle_decisions(result, limit_s: float) -> list[dict]:
+    """The switches of a toggle: each that came at the first chance after the previous one, and
+    that previous one (which started it); when, the mode left, and the index that made the rule
+    fire (at the sample before the switch)."""
+    times = result.facts["switch_times_s"]
+    toggled = [i for i in range(1, len(times)) if times[i] - times[i - 1] <= limit_s]
+    decisions = []
+    for i in sorted(set(toggled) | {i - 1 for i in toggled}):
+        k = int(round(times[i] / result.sample_time))
+        left = "mode1" if result["mode_flag"][k - 1] == 1 else "mode2"
+        decisions.append({"t_s": float(times[i]), "left": left, "index": float(result["p_sw"][k - 1]),
+                          "toggle": i in toggled})
+    return decisions
+
+
+def closed_loop_check(scenario, *, horizon_s: float | None = None,
+                      strategies: tuple[str, ...] = CHECKED_STRATEGIES) -> dict:
+    """Run a scenario with the compiled engine and judge it with the checks of ``compare``.
+
+    Each strategy runs once (the scenario's seed) and is judged as ``compare`` and ``sweep``
+    judge it, by :func:`ism_robot.checks.assess` and the estimator limit of
+    :func:`ism_robot.checks.inadmissible`: sliding kept after the reaching phase on every joint
+    of every mode it uses, K > sup|F[h]| there (the existence condition on the run's own
+    perturbation), no toggling, the estimators within :data:`~ism_robot.checks.ESTIMATOR_LIMIT`.
+    A run that diverges is a failure too.
+
+    Parameters
+    ----------
+    scenario
+        The scenario to check (a :class:`~ism_robot.config.Scenario`).
+    horizon_s
+        A shorter horizon for the check (``None``: the scenario's own).
+    strategies
+        Registry names.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``passed``, ``horizon_s``, ``full_horizon``, ``reaching_s``, ``seed``,
+        ``engine``, ``strategies`` (label -> the run's checks, switches, Mode 1 share,
+        max |Sigma| / band, sup|F[h]|, estimator errors, and for a switched run the decisions
+        that toggled) and ``failures`` (one dict per failed check: ``strategy``, ``check``
+        (``"sliding"``, ``"gain"``, ``"toggling"``, ``"estimator"`` or ``"diverged"``),
+        ``mode``, ``joint`` (from 1) where it applies, and ``text``).
+    """
+    from . import checks, paper
+    from .metrics import summarize
+    from .simulate import SimulationError, build, simulate
+
+    full = horizon_s is None or horizon_s >= scenario.horizon_s
+    if not full:
+        scenario = scenario.replace(horizon_s=float(horizon_s))
+    setup = build(scenario)
+    names = {"mode1": "Mode 1", "mode2": "Mode 2"}
+    by_name = {v: k for k, v in paper.LABELS.items()}
+    evidence = {"horizon_s": scenario.horizon_s, "full_horizon": full, "reaching_s": scenario.checks.reaching_s,
+                "seed": scenario.seed, "engine": "fast", "strategies": {}, "failures": []}
+    failures = evidence["failures"]
+    for name in strategies:
+        label = by_name.get(name, name)
+        try:
+            result = simulate(setup, name, engine="fast")
+        except SimulationError as exc:
+            failures.append({"strategy": label, "check": "diverged", "text": f"{label}: {exc}"})
+            evidence["strategies"][label] = {"diverged": str(exc)}
+            continue
+        metrics = summarize(result)
+        judged = checks.assess(metrics, result.scenario, label=label)
+        entry = {
+            "switches": metrics["n_switches"],
+            "mode1_share": metrics["mode1_share"],
+            "toggles": judged["toggles"],
+            "sliding_kept": judged["sliding_kept"],
+            "gain_ok": judged["gain_ok"],
+            "sigma_band_ratio": metrics["sigma_band_ratio"],
+            "sup_abs_filtered_h": metrics["sup_abs_filtered_h"],
+            "estimator_rel_error": metrics["estimator_rel_error"],
+            "warnings": judged["warnings"],
+        }
+        for mode, kept in judged["sliding_kept"].items():
+            for j, ok in enumerate(kept or []):
+                if not ok:
+                    ratio = metrics["sigma_band_ratio"][mode][j]
+                    shown = f"{ratio:.3g}" if ratio >= 1.005 else f"{ratio:.4f}"  # not "1 x" for a near miss
+                    failures.append({"strategy": label, "check": "sliding", "mode": mode, "joint": j + 1,
+                                     "ratio": ratio, "text": f"{label}: sliding lost in {names[mode]} on joint {j + 1} "
+                                                             f"after {scenario.checks.reaching_s:g} s (max |Sigma| "
+                                                             f"{shown} x the band)"})
+            for j, ok in enumerate(judged["gain_ok"][mode] or []):
+                if not ok:
+                    K, sup = getattr(scenario, mode).K[j], metrics["sup_abs_filtered_h"][mode][j]
+                    failures.append({"strategy": label, "check": "gain", "mode": mode, "joint": j + 1,
+                                     "text": f"{label}: K <= sup|F[h]| in {names[mode]} on joint {j + 1} after "
+                                             f"{scenario.checks.reaching_s:g} s (K = {K:.4g}, sup|F[h]| = {sup:.4g})"})
+        if judged["toggles"]:
+            sw = scenario.switching
+            limit = sw.dwell_s + (max(1, round(sw.index_period_s / setup.dt)) + 2) * setup.dt
+            entry["toggle_decisions"] = _toggle_decisions(result, limit)
+            failures.append({"strategy": label, "check": "toggling", "toggles": judged["toggles"],
+                             "text": f"{label}: the rule toggled {judged['toggles']} time(s) in "
+                                     f"{metrics['n_switches']} switches (dwell {sw.dwell_s:.4g} s)"})
+        for mode, error in metrics["estimator_rel_error"].items():
+            if error is not None and error > checks.ESTIMATOR_LIMIT:
+                failures.append({"strategy": label, "check": "estimator", "mode": mode,
+                                 "text": f"{label}: the {names[mode]} estimator is {100 * error:.0f} % off the "
+                                         f"filtered h (limit {100 * checks.ESTIMATOR_LIMIT:.0f} %)"})
+        evidence["strategies"][label] = entry
+    evidence["passed"] = not failures
+    return evidence
+
+
+def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict) -> tuple[dict, list[str]]:
+    """One round of repairs from what the closed loop measured; returns the new design and
+    what changed (one line each; none: no rule applies, so no repair can help).
+
+    - Sliding lost or K <= sup|F[h]| in a mode on a joint: the existence condition with the
+      run's own perturbation, K = (1 + margin) max(sup|h| along the reference, sup|F[h]| of
+      the runs), in Mode 1 through the joints' coupling (:func:`_mode1_gains`) when it is
+      diagonally dominant. A failing joint's K grows at least by its measured shortfall,
+      max |Sigma| over the band, within [1 + margin, 2] per round: the filtered h
+      underestimates brief peaks, and without diagonal dominance the joints' switching adds
+      to them, so K > sup|F[h]| alone can still lose sliding.
+    - The rule toggled: each switch of a toggle (the one at the first chance after the
+      previous, and that previous one) is compared with the index along perfect tracking at
+      that time. A switch to Mode 2 where the reference's Mode-1 index is below
+      T_max was the closed loop's index alone (chattering, a transient): T_max goes to
+      (1 + margin) times the largest such index. A switch to Mode 1 where the reference's
+      Mode-2 index is above A_min: A_min goes to the smallest such index / (1 + margin).
+      Both widen the hysteresis, which keeps the rule toggle-free along the reference. If the
+      reference itself asks for every one of the decisions, the dwell doubles.
+    - Estimator off or a run that diverged: no rule.
+    """
+    new = dict(designed)
+    changes = []
+    failures = evidence["failures"]
+    runs = evidence["strategies"].values()
+    masses = None
+    for mode in ("mode1", "mode2"):
+        failing = sorted({f["joint"] - 1 for f in failures if f.get("mode") == mode and f["check"] in ("sliding", "gain")})
+        if not failing:
+            continue
+        measured = np.zeros(setup.robot.nv)
+        for run in runs:
+            sup = run.get("sup_abs_filtered_h", {}).get(mode)
+            if sup is not None:
+                measured = np.maximum(measured, sup)
+        needed = (1 + margin) * np.maximum(np.max(np.abs(h[mode]), axis=0), measured)
+        K = np.asarray(designed[f"{mode}_K"], dtype=float)
+        if mode == "mode1":
+            masses = masses or _mass_matrices_along_reference(setup, h["t"])
+            target, rho = _mode1_gains(setup, masses, needed)
+        else:
+            target = needed
+        # A failing K grows by its measured shortfall, max |Sigma| / band (at least 1 + margin,
+        # at most 2 per round: a larger K also shortens the excursion it is measured on).
+        ratio = np.ones(len(K))
+        for f in failures:
+            if f.get("mode") == mode and f["check"] == "sliding":
+                ratio[f["joint"] - 1] = max(ratio[f["joint"] - 1], f["ratio"])
+        step = np.clip(ratio, 1 + margin, max(2.0, 1 + margin))
+        K_new = np.maximum(K, target)
+        K_new[failing] = np.maximum(K_new[failing], step[failing] * K[failing])
+        new[f"{mode}_K"] = K_new.tolist()
+        name = {"mode1": "Mode 1", "mode2": "Mode 2"}[mode]
+        raised = [f"joint {j + 1} {K[j]:.4g} -> {K_new[j]:.4g}" for j in range(len(K)) if K_new[j] != K[j]]
+        changes.append(f"{name} K raised to (1 + {margin:g}) x the larger of sup|h| along the reference and sup|F[h]| "
+                       f"of the runs{' through the coupling' if mode == 'mode1' and rho < 1 else ''}, failing "
+                       f"joints by max |Sigma| / band at least (x {1 + margin:g} to x 2): " + ", ".join(raised))
+    decisions = [d for run in runs for d in run.get("toggle_decisions", [])]
+    if decisions:
+        index1, index2 = _indices_along_reference(setup, h)
+        spurious = {"mode1": [], "mode2": []}
+        for d in decisions:
+            k = int(np.clip(np.searchsorted(h["t"], d["t_s"]), 0, len(h["t"]) - 1))
+            if d["left"] == "mode1" and not index1[k] > designed["t_max"]:
+                spurious["mode1"].append(d["index"])
+            elif d["left"] == "mode2" and not index2[k] < designed["a_min"]:
+                spurious["mode2"].append(d["index"])
+        if spurious["mode1"]:
+            new["t_max"] = max(designed["t_max"], (1 + margin) * max(spurious["mode1"]))
+            changes.append(f"T_max {designed['t_max']:.4g} -> {new['t_max']:.4g}: {len(spurious['mode1'])} switch(es) "
+                           "to Mode 2 on the closed loop's Mode-1 index alone (below T_max along the reference)")
+        if spurious["mode2"]:
+            new["a_min"] = min(designed["a_min"], min(spurious["mode2"]) / (1 + margin))
+            changes.append(f"A_min {designed['a_min']:.4g} -> {new['a_min']:.4g}: {len(spurious['mode2'])} switch(es) "
+                           "to Mode 1 on the closed loop's Mode-2 index alone (above A_min along the reference)")
+        if not spurious["mode1"] and not spurious["mode2"]:
+            new["dwell_s"] = 2 * designed["dwell_s"]
+            changes.append(f"dwell {designed['dwell_s']:.4g} -> {new['dwell_s']:.4g} s: the reference itself asks for "
+                           "the toggling decisions")
+    return new, changes
+
+
+def guarantee(verification: dict) -> str:
+    """What a verified design rests on, in one paragraph (:func:`verified_design`'s output)."""
+    ev, d = verification["evidence"], verification["design"]
+    repairs = len(verification["rounds"]) - 1
+    horizon = (f"{ev['horizon_s']:g} s (the scenario's horizon)" if ev["full_horizon"] else
+               f"{ev['horizon_s']:g} s (a check horizon shorter than the scenario's)")
+    first = verification["proposed"]
+    coupling = ("Mode 1 raised for the joints' coupling" if first["mode1_sliding_guaranteed"] else
+                f"in Mode 1 without a guarantee from the model: the joints' switching couples more than it acts, "
+                f"spectral radius {first['mode1_coupling']:.3g} >= 1, so Mode-1 sliding rests on the closed-loop "
+                "check alone")
+    built = f"K = (1 + {d['margin']:g}) sup|h| along perfect tracking of the reference ({coupling})"
+    if repairs:
+        built += f", then {repairs} repair round(s) from what the closed loop measured"
+    return (f"{built}. Verified: sliding kept after {ev['reaching_s']:g} s on every joint and mode, "
+            f"K > sup|F[h]| there, no toggling, estimators within 25 %, in one closed-loop run each of "
+            f"{', '.join(ev['strategies'])} over {horizon}, compiled engine, seed {ev['seed']}. "
+            "A check of these runs, not a proof: another seed, horizon or mismatch can still fail.")
+
+
+def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | None = None,
+                    max_repairs: int | None = None, start: dict | None = None) -> dict:
+    """:func:`design`, checked by closed-loop runs and repaired until it passes, or refused.
+
+    The proposal runs as Sw, Dec and Cen (:func:`closed_loop_check`); what fails is repaired
+    from what the runs measured (:func:`_repair`) and checked again, at most ``max_repairs``
+    times. Whatever is returned with ``verified`` False is not a design.
+
+    Parameters
+    ----------
+    setup
+        The scenario's setup (its gains are replaced; its motion, model and noise are kept).
+    margin
+        K = (1 + margin) sup|h|, and the step of every repair.
+    horizon_s
+        Horizon of the check runs (``None``: the scenario's).
+    max_repairs
+        Repair rounds allowed after the first check (``None``: :data:`MAX_REPAIRS`).
+    start
+        The design to check first (``None``: :func:`design`'s proposal), e.g. a proposal with
+        gains changed by hand.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``verified`` (bool), ``design`` (the last design: verified only if
+        ``verified``), ``stopped`` (``"passed"``, ``"max_repairs"`` or ``"no_rule"``: a
+        failure no repair rule covers), ``proposed`` (the first design checked), ``rounds``
+        (per check: its ``failures`` and the ``changes`` made after it), ``evidence`` (the last
+        check) and ``guarantee`` (text, or ``None`` when not verified).
+    """
+    margin = check_margin(margin)
+    max_repairs = MAX_REPAIRS if max_repairs is None else max_repairs
+    proposed = design(setup, margin=margin) if start is None else dict(start)
+    h = perturbation_along_reference(setup)
+    current, rounds = proposed, []
+    while True:
+        evidence = closed_loop_check(apply_design(setup.scenario, current), horizon_s=horizon_s)
+        rounds.append({"failures": evidence["failures"], "changes": []})
+        if evidence["passed"]:
+            stopped = "passed"
+            break
+        if len(rounds) > max_repairs:
+            stopped = "max_repairs"
+            break
+        current, changes = _repair(setup, current, evidence, margin, h)
+        rounds[-1]["changes"] = changes
+        if not changes:
+            stopped = "no_rule"
+            break
+    out = {"verified": evidence["passed"], "stopped": stopped, "design": current, "proposed": proposed,
+           "rounds": rounds, "evidence": evidence, "guarantee": None}
+    if out["verified"]:
+        out["guarantee"] = guarantee(out)
+    return out
