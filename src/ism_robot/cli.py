@@ -186,6 +186,9 @@ def cmd_scenario(args) -> int:
             print(f"{mode}: sup|h| along the reference = {[round(x, 4) for x in entry['sup_abs_h']]}")
             print(f"       K = {entry['K']}  K > sup|h|: {entry['ok']}")
             print(f"       (1 + {args.margin}) sup|h| = {[round(x, 4) for x in entry['K_suggested']]}")
+        print("note: this tests the given K against the existence condition alone, along perfect tracking (no initial-"
+              "error transient, no noise, no coupling of the joints' switching); 'ism-robot design' proposes K and "
+              "verifies it in closed-loop runs: trust its verified design")
         return 0
     sys.stdout.write(config_mod.dumps(scenario))
     return 0
