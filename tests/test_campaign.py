@@ -505,3 +505,51 @@ def test_a_campaign_shorter_than_the_late_window_still_writes_its_summary(tmp_pa
     path.write_text(SMALL.replace("horizon_s = 0.02", "horizon_s = 0.01"))
     sweep(path, tmp_path / "out", progress=False, echo=lambda *_: None)
     assert (tmp_path / "out" / "summary.png").stat().st_size > 0
+
+
+# --- The summary figure shows every swept parameter and marks the failures -------------------
+
+FAILING = """
+name = "facets"
+strategies = ["cen"]
+horizon_s = 0.1
+chunk_runs = 4
+[parameters]
+"mismatch.mass_scale" = [1.0, 1.5]
+"checks.reaching_s" = [0.05]
+"""
+
+
+def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path):
+    """A 50 % heavier controller model: Cen's h_cen exceeds K = 2, sliding is lost after the
+    reaching phase; the summary marks that run in every column, and only that run."""
+    import numpy as np
+
+    from ism_robot.campaign import _parameter_label, build_summary_figure, summary_metrics
+
+    path = tmp_path / "c.toml"
+    path.write_text(FAILING)
+    campaign = load(path)
+    table = pd.read_parquet(sweep(path, tmp_path / "out", progress=False, echo=lambda *_: None))
+    assert (tmp_path / "out" / "summary.png").stat().st_size > 0
+    failed = summary_metrics(table)["failed"]
+    heavy = (table["mismatch.mass_scale"] == 1.5).to_numpy()
+    assert list(failed) == list(heavy)  # the table's own verdict: sliding lost only with the heavy model
+    assert not table.loc[heavy, "admissible"].any() and "sliding lost" in table.loc[heavy, "inadmissible_because"].iloc[0]
+
+    fig = build_summary_figure(table, campaign)
+    axes = np.array(fig.axes).reshape(4, -1)
+    assert axes.shape[1] == len(campaign.parameter_names) == 2
+    assert [ax.get_xlabel() for ax in axes[-1]] == [_parameter_label(k) for k in campaign.parameter_names]
+    assert _parameter_label("mismatch.mass_scale") == "mismatch.mass_scale [–]"
+    assert _parameter_label("checks.reaching_s") == "checks.reaching_s [s]"
+    assert [ax.get_ylabel().split(",")[0] for ax in axes[:, 0]][:2] == ["e_RMS", "τ_RMS after 10 ms"]
+    ratios = [c for c in table.columns if c.startswith("sigma_band_ratio_")]
+    band = max(pd.to_numeric(table.loc[heavy, c]).iloc[0] for c in ratios if pd.notna(table.loc[heavy, c].iloc[0]))
+    for c, key in enumerate(campaign.parameter_names):
+        marks = [a for a in axes[0, c].collections if a.get_gid() == "failed"]
+        assert len(marks) == 1 and len(marks[0].get_offsets()) == 1  # the heavy run only
+        assert marks[0].get_offsets()[0][0] == table.loc[heavy, key].iloc[0]
+        row_band = next(a for a in axes[2, c].collections if a.get_gid() == "failed")
+        assert row_band.get_offsets()[0][1] == pytest.approx(band) and band > 1.0  # its worst joint and mode
+    assert fig.legends and any("sliding lost" in t.get_text() for t in fig.legends[0].get_texts())
