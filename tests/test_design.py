@@ -1,6 +1,8 @@
 """The gain check: closed-form h along the reference against an independent evaluation; the
 design checked by closed-loop runs before it is printed."""
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -117,19 +119,19 @@ def test_the_ur5_design_does_not_claim_toggle_free_when_the_closed_loop_toggles(
 
     scenario = tmp_path / "ur5.toml"
     scenario.write_text(config.dumps(for_robot("ur5").replace(horizon_s=1.5)))
-    monkeypatch.setattr(design_mod, "MAX_REPAIRS", 1)  # short: two checks
+    monkeypatch.setattr(design_mod, "MAX_REPAIRS", 1)  # short: two checks, too few for this arm
     code = main(["design", "--scenario", str(scenario)])
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "toggle-free along perfect tracking: True" in text and "toggle-free: True" not in text
     first = text.split("closed-loop check 1")[1].split("closed-loop check 2")[0]
     assert "Sw: the rule toggled" in first and "repair: T_max" in first
     # identical sup|h_cen| on every joint: h_cen = ddq_ref (an exact model), explained
     assert "h_cen along perfect tracking is ddq_ref itself" in text
-    last = text.split("closed-loop check 2")[1]
-    if code == 0:
-        assert "Sw: " in last and " 0 toggle(s)" in last.split("Sw: ")[1].split("\n")[0]
-    else:
-        assert code == 1 and "no verified design found" in text and "designed (verified)" not in text
+    # Mode 1 still loses sliding after one repair (no diagonal dominance): refused, by joint and mode
+    assert code == 1 and "no verified design found" in text and "designed (verified)" not in text
+    assert re.search(r"spectral radius 1\.\d+ >= 1\): no constant K", text)
+    assert "sliding lost in Mode 1 on joint" in captured.err
 
 
 def test_the_dwell_waits_for_the_index_to_settle_from_a_restart():

@@ -323,9 +323,10 @@ def cmd_design(args) -> int:
     else:
         base = Scenario()
     out = _check_output(args.out, ".toml")
+    setup = build(base)  # a scenario that does not fit its robot is refused before the message below
     print(f"ism-robot design: the model's proposal, then closed-loop runs of Sw, Dec and Cen over "
           f"{base.horizon_s:g} s (the scenario's horizon) to check it ...", file=sys.stderr, flush=True)
-    result = verified_design(build(base), margin=args.margin)
+    result = verified_design(setup, margin=args.margin)
     proposed, designed, evidence = result["proposed"], result["design"], result["evidence"]
 
     def show(value):

@@ -324,7 +324,7 @@ def _toggle_decisions(result, limit_s: float) -> list[dict]:
     toggled = [i for i in range(1, len(times)) if times[i] - times[i - 1] <= limit_s]
     decisions = []
     for i in sorted(set(toggled) | {i - 1 for i in toggled}):
-        k = int(round(times[i] / result.sample_time))
+        k = int(np.rint(times[i] / result.sample_time))
         left = "mode1" if result["mode_flag"][k - 1] == 1 else "mode2"
         decisions.append({"t_s": float(times[i]), "left": left, "index": float(result["p_sw"][k - 1]),
                           "toggle": i in toggled})
