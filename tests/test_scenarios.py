@@ -95,8 +95,7 @@ def test_payload_picked_up_mid_run_changes_the_plant_then_only():
 
     step = config.from_dict({"horizon_s": 0.4, "mismatch": {"payload_kg": 5.0, "payload_from_s": 0.2}})
     none = config.from_dict({"horizon_s": 0.4})
-    # The payload step runs in the Python loop (not compiled): compare it with the same loop.
-    a, b = simulate(build(step), "cen", engine="reference"), simulate(build(none), "cen", engine="reference")
+    a, b = simulate(build(step), "cen"), simulate(build(none), "cen")
     before, after = a["t"] < 0.2, a["t"] > 0.25
     np.testing.assert_array_equal(a["q"][before], b["q"][before])
     assert np.max(np.abs(a["h_true"][after] - b["h_true"][after])) > 0.1  # the unknown load shows in h

@@ -63,6 +63,16 @@ def test_compiled_with_saturation_substeps_payload_and_mass_mismatch():
     assert_equals_oracle(run_batch([setup], "sw", full=True)["series"][0], expected, "batched")
 
 
+def test_compiled_with_a_payload_picked_up_mid_run():
+    scenario = config.from_dict({"horizon_s": 0.3, "mismatch": {"payload_kg": 5.0, "payload_from_s": 0.12}})
+    setup = build(scenario)
+    expected = oracle.run(setup, "sw")
+    fast = simulate(setup, "sw")
+    assert fast.facts["engine"] == "fast"
+    assert_equals_oracle(fast.series, expected, "payload step, single")
+    assert_equals_oracle(run_batch([setup], "sw", full=True)["series"][0], expected, "payload step, batched")
+
+
 def test_a_subclass_runs_compiled_and_a_python_compute_falls_back_and_says_so():
     @register
     class Renamed(DecentralizedISM):

@@ -97,7 +97,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             _fill_noise(executor, sensors, count, NOISE)
             run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF,
                       np.ascontiguousarray(ridx, dtype=np.int64), WK, dynamics, LOG, LOGS, accumulators, batch.plant,
-                      batch.controller, batch.laws[0], batch.laws[1])
+                      batch.plant_before, batch.controller, batch.laws[0], batch.laws[1])
             finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))
             if not finite.all():
                 bad = int(np.flatnonzero(~finite)[0])

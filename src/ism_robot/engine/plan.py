@@ -31,6 +31,7 @@ class Batch:
     IP: np.ndarray
     laws: tuple
     plant: tuple
+    plant_before: tuple
     controller: tuple
     n: int
     law_functions: tuple = ()  # kept alive while their addresses (``laws``) are in use
@@ -43,7 +44,7 @@ def program(setup, strategy) -> Program:
     ------
     NotCompiled
         For a strategy with a Python ``compute`` or a scenario the driver does not implement
-        (a differentiated velocity, a payload picked up mid-run).
+        (a differentiated velocity).
     """
     why = runs_compiled(strategy)
     if why:
@@ -51,8 +52,6 @@ def program(setup, strategy) -> Program:
     scenario = setup.scenario
     if scenario.sensor.velocity != "measured":
         raise NotCompiled("a differentiated velocity is not in the compiled driver")
-    if scenario.mismatch.payload_kg > 0 and scenario.mismatch.payload_from_s > 0:
-        raise NotCompiled("a payload picked up mid-run is not in the compiled driver")
     prog = Program(setup.robot.nv)
     strategy.compile_into(prog)
     if not np.isnan(prog.P[L.P_VS]) and prog.P[L.P_VS] != scenario.plant.coulomb_velocity:
@@ -60,6 +59,7 @@ def program(setup, strategy) -> Program:
     prog.P[L.P_VS] = scenario.plant.coulomb_velocity
     prog.P[L.P_SUBSTEPS] = scenario.plant.substeps
     prog.P[L.P_DT] = setup.dt
+    prog.P[L.P_PAYLOAD_FROM] = scenario.mismatch.payload_from_s if scenario.mismatch.payload_kg > 0 else 0.0
     prog.PJ[L.J_FV] = setup.robot.viscous_friction
     prog.PJ[L.J_FS] = setup.robot.coulomb_friction
     if prog.controller is None:
@@ -101,5 +101,8 @@ def batch(setups, strategies) -> Batch:
             laws, controller = tuple(prog.laws), prog.controller
         elif tuple(prog.laws) != laws:
             raise NotCompiled("the scenarios of one batch must share each mode's reaching law")
-    plant = compile_model(setups[0].new_plant().model).arrays()
-    return Batch(P, PJ, IP, prog.law_addresses(), plant, controller, n, laws)
+    true_plant = setups[0].new_plant()
+    plant = compile_model(true_plant.model).arrays()
+    # Before a payload picked up mid-run: the robot without it (Plant keeps that model).
+    plant_before = compile_model(true_plant.model_before).arrays() if true_plant.payload_from_s > 0 else plant
+    return Batch(P, PJ, IP, prog.law_addresses(), plant, plant_before, controller, n, laws)

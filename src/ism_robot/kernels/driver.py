@@ -26,7 +26,7 @@ from .layout import (
     J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
     O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_A_MIN, P_ALPHA, P_DT, P_DWELL,
     P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_SMOOTHING, P_SUBSTEPS, P_T_MAX,
-    P_VS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC,
+    P_PAYLOAD_FROM, P_VS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC,
     W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
 )
 from .pieces import (
@@ -117,11 +117,15 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
 
 
 @numba.njit(cache=True, inline="always")
-def plant_interval(p, pj, x, wk, plant, aba_workspace):
-    """The plant over one hold interval with ``wk[W_TAU]`` held: ``substeps`` semi-implicit Euler
-    steps of the true dynamics with friction (the articulated-body algorithm on the plant's
-    chain); ``wk[W_DDQ]`` is the acceleration at the sample."""
-    pp, pr, pt, pa, pm, pc, pi, parm, pg = plant
+def plant_interval(t, p, pj, x, wk, plant, plant_before, aba_workspace):
+    """The plant over the hold interval from ``t`` with ``wk[W_TAU]`` held: ``substeps``
+    semi-implicit Euler steps of the true dynamics with friction (the articulated-body algorithm
+    on the plant's chain: ``plant_before`` until the payload is picked up at
+    ``p[P_PAYLOAD_FROM]``); ``wk[W_DDQ]`` is the acceleration at the sample."""
+    if t < p[P_PAYLOAD_FROM]:
+        pp, pr, pt, pa, pm, pc, pi, parm, pg = plant_before
+    else:
+        pp, pr, pt, pa, pm, pc, pi, parm, pg = plant
     substeps = int(p[P_SUBSTEPS])
     h = p[P_DT] / substeps
     q, dq, tau, net, fric, ddq = x[X_Q], x[X_DQ], wk[W_TAU], wk[W_NET], wk[W_FRIC], wk[W_DDQ]
@@ -137,7 +141,7 @@ def plant_interval(p, pj, x, wk, plant, aba_workspace):
 
 @numba.njit(cache=True, inline="always")
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
-           sums, counts, switches, plant, ctrl, law1, law2):
+           sums, counts, switches, plant, plant_before, ctrl, law1, law2):
     """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[slot]``)."""
     E, W, IA, V, C, PA, U, A = dynamics
     n = x.shape[1]
@@ -150,7 +154,7 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynam
         out[O_E, j] = q_ref[j] - x[X_Q, j]
     mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
     ism = wk[W_ISM:]
-    plant_interval(p, pj, x, wk, plant, (E, IA, V, C, PA, U, A))
+    plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before, (E, IA, V, C, PA, U, A))
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
     true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], out[O_H_TRUE])
     for j in range(n):
@@ -169,11 +173,11 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynam
 
 
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
-                              _F4, _I1, _F3, DYNAMICS, _F4, _F3, ACCUMULATORS, CHAIN, CHAIN, LAW, LAW)
+                              _F4, _I1, _F3, DYNAMICS, _F4, _F3, ACCUMULATORS, CHAIN, CHAIN, CHAIN, LAW, LAW)
 
 
 def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, dynamics, LOG, LOGS, accumulators,
-              plant, ctrl, law1, law2):
+              plant, plant_before, ctrl, law1, law2):
     """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
 
     Parameters
@@ -196,8 +200,9 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         (B, slots, NLOG, n), (B, slots, NLOGS) outputs.
     accumulators
         (sums, counts, switches) of :func:`accumulate.new_state`.
-    plant, ctrl
-        The plant's and the controller's compiled models.
+    plant, plant_before, ctrl
+        The plant's compiled model, the same before its payload is picked up (the same arrays
+        without a payload step), and the controller's.
     law1, law2
         The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
     """
@@ -209,7 +214,7 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         for c in range(count):
             sample(k0 + c, c, c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
                    REF[2, c, rb], WK[b], dyn, LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
-                   ctrl, law1, law2)
+                   plant_before, ctrl, law1, law2)
 
 
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True)

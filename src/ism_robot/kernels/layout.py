@@ -20,7 +20,8 @@ P_FIXED_MODE = 9  # 1 or 2 for a single-mode strategy, 0 for the switched one
 P_T_MAX, P_A_MIN, P_DWELL, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX = range(10, 17)
 P_VS = 17  # Coulomb smoothing velocity v_s (plant and controller model)
 P_SUBSTEPS = 18  # plant integration substeps per sample
-NP = 19
+P_PAYLOAD_FROM = 19  # the plant carries its payload from this time on (0: from the start)
+NP = 20
 
 # --- PJ (B, NPJ, n): per-joint parameters per scenario ---
 J_K, J_LAW_A, J_LAW_B = 0, 2, 4  # the reaching law's gain and two parameters, per mode
