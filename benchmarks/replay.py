@@ -67,11 +67,13 @@ def prepare(setup, strategy_name: str, result) -> dict:
     def c(a):
         return np.ascontiguousarray(a, dtype=float)
 
+    law1, law2 = prog.law_addresses()  # the law functions are module-level: alive while used
+
     return {
         "p": prog.P, "pj": prog.PJ, "s": state["S"][0], "x": state["X"][0],
         "qm": c(result["q"] + noise[:, 0]), "dqm": c(result["dq"] + noise[:, 1]),
         "q_ref": c(result["q_ref"]), "dq_ref": c(result["dq_ref"]),
-        "wk": state["WK"][0], "E": E, "W": W, "ctrl": prog.controller, "law1": prog.laws[0], "law2": prog.laws[1],
+        "wk": state["WK"][0], "E": E, "W": W, "ctrl": prog.controller, "law1": law1, "law2": law2,
         "tau_out": np.zeros((N, n)),
     }
 
