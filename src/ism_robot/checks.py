@@ -162,8 +162,9 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
     out["toggles"] = toggles(metrics["switch_times_s"], scenario["switching"]["dwell_s"], scenario["sample_time_s"],
                              scenario["switching"].get("index_period_s", 0.0))  # older files: no period
     if out["toggles"]:
-        out["warnings"].append(f"{prefix}the switching rule toggled: {out['toggles']} switch(es) one dwell "
-                               f"({scenario['switching']['dwell_s']:g} s) after the previous one")
+        out["warnings"].append(f"{prefix}the switching rule toggled: {out['toggles']} switch(es) at the first "
+                               f"decision the dwell ({scenario['switching']['dwell_s']:g} s) allowed after the "
+                               "previous one")
     return out
 
 
