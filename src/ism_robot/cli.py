@@ -1,8 +1,8 @@
 """Command line of ism_robot: compare, reproduce, run, replay, figures, sweep, bench, design, scenario, strategies.
 
-Exit codes: 0 success, 1 a simulation that diverged, 2 bad input (the message names the
-culprit; nothing is written), 130 interrupted (Ctrl-C), 141 standard output closed early (a pipe
-into ``head``).
+Exit codes: 0 success, 1 a simulation that diverged or a design that no closed-loop check
+passed, 2 bad input (the message names the culprit; nothing is written), 130 interrupted
+(Ctrl-C), 141 standard output closed early (a pipe into ``head``).
 """
 
 from __future__ import annotations
