@@ -231,11 +231,13 @@ def test_design_takes_a_file_by_config_and_a_name_by_scenario_as_compare_does(tm
     assert config.load(tmp_path / "a.toml").horizon_s == 1.0
     by_name = cli("design", "--scenario", "fast:2", "--out", str(tmp_path / "b.toml"))
     assert by_name.returncode == 0, by_name.stderr
-    assert config.load(tmp_path / "b.toml").name == "fast_x2" and by_name.stderr == ""
+    assert config.load(tmp_path / "b.toml").name == "fast_x2"
+    assert not [line for line in by_name.stderr.splitlines() if "warning" in line]  # progress lines only
     # The old spelling, --scenario FILE, still works and says what to type instead.
     old = cli("design", "--scenario", str(scenario), "--out", str(tmp_path / "c.toml"))
     assert old.returncode == 0, old.stderr
-    assert old.stderr.splitlines() == [f"ism-robot: warning: design --scenario FILE is deprecated; use --config {scenario}"]
+    assert [line for line in old.stderr.splitlines() if "warning" in line] == [
+        f"ism-robot: warning: design --scenario FILE is deprecated; use --config {scenario}"]
     assert (tmp_path / "c.toml").read_text() == (tmp_path / "a.toml").read_text()
     both = cli("design", "--config", str(scenario), "--scenario", "paper", "--out", str(tmp_path / "d.toml"))
     assert both.returncode == 2 and "not both" in both.stderr and not (tmp_path / "d.toml").exists()

@@ -17,10 +17,15 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_law.py"
 
 @pytest.fixture(scope="module")
 def plugin():
+    from ism_robot.control import base
+
+    registry = dict(base._REGISTRY)
     spec = importlib.util.spec_from_file_location("plugin_law_example", EXAMPLE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module
+    yield module
+    base._REGISTRY.clear()  # what the example registered does not reach the other tests
+    base._REGISTRY.update(registry)
 
 
 class ProportionalRateOracle:

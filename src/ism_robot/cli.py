@@ -613,6 +613,13 @@ def _main(argv: list[str]) -> int:
         # Output files are written atomically, so an interrupted command leaves none half-written.
         print("ism-robot: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except SystemError as exc:
+        # Ctrl-C while a compiled kernel runs from Python: the interpreter reports the pending
+        # KeyboardInterrupt as the cause of "returned a result with an exception set".
+        if not isinstance(exc.__cause__, KeyboardInterrupt):
+            raise
+        print("ism-robot: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         # https://docs.python.org/3/library/signal.html#note-on-sigpipe: point stdout at devnull so
         # that the interpreter's final flush does not raise (and print) the same error again.

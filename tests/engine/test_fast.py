@@ -73,7 +73,10 @@ def test_compiled_with_a_payload_picked_up_mid_run():
     assert_equals_oracle(run_batch([setup], "sw", full=True)["series"][0], expected, "payload step, batched")
 
 
-def test_a_subclass_runs_compiled_and_a_python_compute_falls_back_and_says_so():
+def test_a_subclass_runs_compiled_and_a_python_compute_falls_back_and_says_so(monkeypatch):
+    from ism_robot.control import base
+
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # the classes below stay here
     @register
     class Renamed(DecentralizedISM):
         """A subclass composed of the same pieces."""
