@@ -361,7 +361,8 @@ def _interrupt_once_running(args, marker, cwd=None):
 @pytest.mark.parametrize("command", ["run", "compare", "sweep"])
 def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     campaign = tmp_path / "c.toml"
-    campaign.write_text('strategies = ["sw"]\nhorizon_s = 10.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(64)))
+    # Minutes on the batched engine (about 1e6 scenario-steps/s here): 256 runs of 30 s.
+    campaign.write_text('strategies = ["sw"]\nhorizon_s = 30.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(256)))
     args, marker = {
         # The reference engine: minutes for 30 s (the compiled default could finish before the signal).
         "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "30", "--out", str(tmp_path / "r.npz")],
