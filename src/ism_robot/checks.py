@@ -100,9 +100,10 @@ def reaching_samples(reaching_s: float, dt: float) -> int:
     return int(np.ceil(reaching_s / dt - 1e-9))
 
 
-def run_bounds(setup, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def run_bounds(setup, limit: np.ndarray, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What the streaming metrics need to judge one run: ``starts`` (2,) and ``bounds`` (3, n)
-    (layouts in :mod:`ism_robot.kernels.accumulate`)."""
+    (layouts in :mod:`ism_robot.kernels.accumulate`), from the torque limits and the sliding band
+    of the laws the run's strategy runs (:func:`strategy_band`)."""
     from .metrics import late_from
 
     starts = np.empty(2, dtype=np.int64)
@@ -110,7 +111,7 @@ def run_bounds(setup, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     starts[accumulate.S_SLIDING] = reaching_samples(setup.scenario.checks.reaching_s, setup.dt)
     bounds = np.empty((accumulate.NBOUNDS, setup.robot.nv))
     bounds[accumulate.B_LIMIT] = limit
-    bounds[accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = setup.sliding_band
+    bounds[accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = band
     return starts, bounds
 
 
@@ -124,9 +125,15 @@ def toggles(switch_times: list[float], dwell_s: float, dt: float, index_period_s
     23.85 ms with the 1 ms period gave gaps of 24.05 ms that were not counted: 229 switches, 0
     toggles.)
     """
-    every = max(1, int(round(index_period_s / dt))) if index_period_s > 0 else 0
     gaps = np.diff(np.asarray(switch_times, dtype=float))
-    return int(np.count_nonzero(gaps <= dwell_s + every * dt + 2 * dt))
+    return int(np.count_nonzero(gaps <= toggle_gap(dwell_s, dt, index_period_s)))
+
+
+def toggle_gap(dwell_s: float, dt: float, index_period_s: float = 0.0) -> float:
+    """The longest gap between two switches that :func:`toggles` counts: one dwell, one index
+    period (whole samples, at least one; none for older files without a period) and two samples."""
+    every = max(1, int(round(index_period_s / dt))) if index_period_s > 0 else 0
+    return dwell_s + every * dt + 2 * dt
 
 
 def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:

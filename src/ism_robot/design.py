@@ -412,8 +412,8 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
                                              f"{scenario.checks.reaching_s:g} s (K = {K:.4g}, sup|F[h]| = {sup:.4g})"})
         if judged["toggles"]:
             sw = scenario.switching
-            limit = sw.dwell_s + (max(1, round(sw.index_period_s / setup.dt)) + 2) * setup.dt
-            entry["toggle_decisions"] = _toggle_decisions(result, limit)
+            entry["toggle_decisions"] = _toggle_decisions(result, checks.toggle_gap(sw.dwell_s, setup.dt,
+                                                                                    sw.index_period_s))
             failures.append({"strategy": label, "check": "toggling", "toggles": judged["toggles"],
                              "text": f"{label}: the rule toggled {judged['toggles']} time(s) in "
                                      f"{metrics['n_switches']} switches (dwell {sw.dwell_s:.4g} s)"})

@@ -57,8 +57,11 @@ class CompiledStrategy(Strategy):
         program = self.program()
         if program.controller is None:
             program.controller = empty_chain()
-        self._law_addresses = program.law_addresses()
         return program
+
+    @cached_property
+    def _law_addresses(self) -> tuple[int, int]:
+        return self._program.law_addresses()
 
     def new_state(self) -> CompiledState:
         fresh = new_program_state(1, self.n)

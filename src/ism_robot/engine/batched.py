@@ -18,11 +18,10 @@ import numpy as np
 
 from ..control import make
 from ..errors import InputError
-from ..kernels import accumulate
 from ..kernels import layout as L
 from ..reference import ProfileBatch
 from . import plan
-from .drive import advance
+from .drive import SeriesLog, advance, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 
 
@@ -81,40 +80,16 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
         raise InputError("a batch must share robot, payload, mass scale, sample time, horizon and substeps")
     batch = plan.batch(setups, [make(strategy, s) for s in setups])
     first = setups[0]
-    B, n, N, dt = len(setups), first.robot.nv, first.n_steps, first.dt
+    B, n, N = len(setups), first.robot.nv, first.n_steps
     threads = threads or os.cpu_count() or 1
     references = ProfileBatch(s.reference for s in setups)
     sensors = [s.new_sensor(np.random.default_rng(np.random.SeedSequence(s.scenario.seed))) for s in setups]
     size = chunk or chunk_for(B, references.distinct, n, full)
-    series = None
-    if full:
-        series = [{name: np.empty((N, n)) for name in L.SERIES} for _ in range(B)]
-        modes = np.empty((B, N))
-        for rec in series:
-            rec["p_sw"], rec["threshold"] = np.empty(N), np.empty(N)
-
-    def keep(start, LOG, LOGS, count):
-        for b, rec in enumerate(series):
-            for name, row in L.SERIES.items():
-                rec[name][start:start + count] = LOG[b, :count, row]
-            rec["p_sw"][start:start + count] = LOGS[b, :count, L.L_P_SW]
-            rec["threshold"][start:start + count] = LOGS[b, :count, L.L_THRESHOLD]
-            modes[b, start:start + count] = LOGS[b, :count, L.L_MODE]
-
+    log = SeriesLog(B, N, n) if full else None
     done = advance(batch, setups, sensors, references, chunk=size, full=full, fold_metrics=True, threads=threads,
-                   observers=observers, label=strategy, progress_scale=B, on_chunk=keep if full else None)
+                   observers=observers, label=strategy, progress_scale=B, on_chunk=log)
     wall = done["wall_s"]
-    sums, counts, switches = done["accumulators"]
-    metrics = []
-    for b, setup in enumerate(setups):
-        mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
-        m = accumulate.summary(sums[b], counts[b], switches[b], dt=dt, mu=mu)
-        m["controller_us_per_step"] = {"mode1": None, "mode2": None}
-        m["wall_s"] = wall / B
-        metrics.append(m)
-    out = {"metrics": metrics, "wall_s": wall}
+    out = {"metrics": summaries(setups, done["accumulators"], wall / B), "wall_s": wall}
     if full:
-        for b, rec in enumerate(series):
-            rec["mode_flag"] = L.mode_flag(modes[b])
-        out["series"] = series
+        out["series"] = log.finish()
     return out

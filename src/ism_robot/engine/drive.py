@@ -25,10 +25,9 @@ PARALLEL_CHUNKSIZE = 4
 process takes fewer, so the batch is not held back by it."""
 
 
-def _fill_noise(executor, sensors, count, out):
+def _fill_noise(executor, workers, sensors, count, out):
     """Each scenario's next ``count`` noise samples into ``out[b, :count]``, the scenarios split
-    across the executor's threads (numpy draws the variates without the GIL)."""
-    workers = executor._max_workers if executor is not None else 1
+    across the executor's ``workers`` threads (numpy draws the variates without the GIL)."""
     parts = [p for p in np.array_split(np.arange(len(sensors)), workers) if p.size]
 
     def fill(part):
@@ -39,6 +38,46 @@ def _fill_noise(executor, sensors, count, out):
         fill(parts[0])
     else:
         list(executor.map(fill, parts))
+
+
+class SeriesLog:
+    """The full time series of B scenarios (the keys of the Python loop's output), filled chunk
+    by chunk from the driver's log: pass it as :func:`advance`'s ``on_chunk``."""
+
+    def __init__(self, batch: int, n_steps: int, n: int) -> None:
+        self.records = [{name: np.empty((n_steps, n)) for name in L.SERIES} for _ in range(batch)]
+        for rec in self.records:
+            rec["p_sw"], rec["threshold"] = np.empty(n_steps), np.empty(n_steps)
+        self._modes = np.empty((batch, n_steps))
+
+    def __call__(self, start, LOG, LOGS, count) -> None:
+        stop = start + count
+        for b, rec in enumerate(self.records):
+            for name, row in L.SERIES.items():
+                rec[name][start:stop] = LOG[b, :count, row]
+            rec["p_sw"][start:stop] = LOGS[b, :count, L.L_P_SW]
+            rec["threshold"][start:stop] = LOGS[b, :count, L.L_THRESHOLD]
+            self._modes[b, start:stop] = LOGS[b, :count, L.L_MODE]
+
+    def finish(self) -> list[dict]:
+        """The records, each with its mode flag."""
+        for b, rec in enumerate(self.records):
+            rec["mode_flag"] = L.mode_flag(self._modes[b])
+        return self.records
+
+
+def summaries(setups, accumulators, wall_each: float) -> list[dict]:
+    """Each scenario's metrics from the streaming accumulators (as
+    :func:`ism_robot.metrics.summarize`, without controller timing)."""
+    sums, counts, switches = accumulators
+    out = []
+    for b, setup in enumerate(setups):
+        mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
+        metrics = accumulate.summary(sums[b], counts[b], switches[b], dt=setup.dt, mu=mu)
+        metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
+        metrics["wall_s"] = wall_each
+        out.append(metrics)
+    return out
 
 
 def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_metrics: bool, threads: int,
@@ -94,7 +133,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             count = stop - start
             sampled, ridx = references.sample_distinct(np.arange(start, stop) * dt)
             REF = np.ascontiguousarray(np.stack(sampled))  # (3, count, U, n)
-            _fill_noise(executor, sensors, count, NOISE)
+            _fill_noise(executor, threads if executor is not None else 1, sensors, count, NOISE)
             run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF,
                       np.ascontiguousarray(ridx, dtype=np.int64), WK, dynamics, LOG, LOGS, accumulators, batch.plant,
                       batch.plant_before, batch.controller, batch.laws[0], batch.laws[1])

@@ -12,10 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..control import make
-from ..kernels import accumulate
-from ..kernels import layout as L
 from . import plan
-from .drive import advance
+from .drive import SeriesLog, advance, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 
 CHUNK = 20_000
@@ -58,20 +56,10 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK, references
         ``mode_flag``) and ``"wall_s"``.
     """
     batch = plan.batch([setup], [strategy])
-    N, n = setup.n_steps, setup.robot.nv
-    out = {name: np.empty((N, n)) for name in L.SERIES}
-    out["p_sw"], out["threshold"], modes = np.empty(N), np.empty(N), np.empty(N)
-
-    def keep(start, LOG, LOGS, count):
-        for name, row in L.SERIES.items():
-            out[name][start:start + count] = LOG[0, :count, row]
-        out["p_sw"][start:start + count] = LOGS[0, :count, L.L_P_SW]
-        out["threshold"][start:start + count] = LOGS[0, :count, L.L_THRESHOLD]
-        modes[start:start + count] = LOGS[0, :count, L.L_MODE]
-
+    log = SeriesLog(1, setup.n_steps, setup.robot.nv)
     done = advance(batch, [setup], [sensor], _Single(setup.reference, setup.dt, references), chunk=chunk, full=True,
-                   fold_metrics=False, threads=1, observers=observers, label=strategy.name, on_chunk=keep)
-    out["mode_flag"] = L.mode_flag(modes)
+                   fold_metrics=False, threads=1, observers=observers, label=strategy.name, on_chunk=log)
+    out = log.finish()[0]
     out["wall_s"] = done["wall_s"]
     return out
 
@@ -91,9 +79,4 @@ def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = CHUNK) 
     batch = plan.batch([setup], [strategy])
     done = advance(batch, [setup], [sensor], _Single(setup.reference, setup.dt), chunk=chunk, full=False,
                    fold_metrics=True, threads=1, observers=observers, label=strategy.name)
-    sums, counts, switches = done["accumulators"]
-    mu = (scenario.mode1.mu_s, scenario.mode2.mu_s)
-    metrics = accumulate.summary(sums[0], counts[0], switches[0], dt=setup.dt, mu=mu)
-    metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
-    metrics["wall_s"] = done["wall_s"]
-    return metrics
+    return summaries([setup], done["accumulators"], done["wall_s"])[0]

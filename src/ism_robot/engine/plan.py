@@ -70,9 +70,8 @@ def program(setup, strategy) -> Program:
 def metrics_rows(setup, strategy, prog: Program) -> np.ndarray:
     """Fill the program's bounds rows for the streaming metrics (the band of the laws the
     strategy runs, as a single run's summary uses); return its integer row IP."""
-    starts, bounds = run_bounds(setup, prog.PJ[L.J_LIMIT].copy())
+    starts, bounds = run_bounds(setup, prog.PJ[L.J_LIMIT].copy(), strategy_band(setup, strategy))
     prog.PJ[L.J_LIMIT:L.J_BAND + 2] = bounds
-    prog.PJ[L.J_BAND:L.J_BAND + 2] = strategy_band(setup, strategy)
     mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
     ip = np.zeros(L.NIP, dtype=np.int64)
     ip[L.I_STARTS:L.I_STARTS + 2] = starts
