@@ -41,14 +41,10 @@ class ProportionalRateOracle:
 def oracle_run(setup, rate):
     import dataclasses
 
-    from ism_robot.simulate import _reference_loop
-
     sw = oracle.make("sw", setup)
     for loop in (sw.dec, sw.cen):
         loop.ism = dataclasses.replace(loop.ism, law=ProportionalRateOracle(loop.ism.law.K, rate))
-    rng = np.random.default_rng(np.random.SeedSequence(setup.scenario.seed))
-    t = np.arange(setup.n_steps) * setup.dt
-    return _reference_loop(setup, sw, setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)
+    return oracle.run(setup, "sw", strategy=sw)
 
 
 def test_the_plugin_law_runs_compiled_and_equals_its_oracle(plugin):

@@ -47,10 +47,12 @@ def make(name: str, setup: Setup):
     return strategy
 
 
-def run(setup: Setup, name: str) -> dict:
-    """The oracle's series of ``name`` on ``setup`` (the keys of the engines' outputs)."""
+def run(setup: Setup, name: str, strategy=None) -> dict:
+    """The oracle's series of ``name`` on ``setup`` (the keys of the engines' outputs), or of an
+    oracle ``strategy`` built by the caller."""
     from ism_robot.simulate import _reference_loop
 
     rng = np.random.default_rng(np.random.SeedSequence(setup.scenario.seed))
     t = np.arange(setup.n_steps) * setup.dt
-    return _reference_loop(setup, make(name, setup), setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)
+    strategy = strategy if strategy is not None else make(name, setup)
+    return _reference_loop(setup, strategy, setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)
