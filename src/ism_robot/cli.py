@@ -415,12 +415,12 @@ def cmd_design(args) -> int:
             print(f"    {failure['text']}")
         for change in r["changes"]:
             print(f"  repair: {change}")
-    for label, run in evidence["strategies"].items():
+    for shown, run in evidence["strategies"].items():
         if "diverged" in run:
             continue
         ratios = "; ".join(f"{m} [" + ", ".join(f"{x:.2g}" for x in r) + "]"
                            for m, r in run["sigma_band_ratio"].items() if r is not None)
-        print(f"  {label}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
+        print(f"  {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
               f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: {ratios}")
     if not result["verified"]:
         why = {"no_rule": "no repair rule covers what failed",
@@ -440,8 +440,8 @@ def cmd_design(args) -> int:
     if out is not None:
         header = [f"# designed by ism-robot design (margin {margin:g}); {result['guarantee']}"]
         header += [f"# repair: {change}" for r in result["rounds"] for change in r["changes"]]
-        for label, run in evidence["strategies"].items():
-            header.append(f"# closed loop {label}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
+        for shown, run in evidence["strategies"].items():
+            header.append(f"# closed loop {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
                           f"/ band " + ", ".join(f"{m} {max(r):.3g}" for m, r in run["sigma_band_ratio"].items()
                                                  if r is not None))
         with atomic_open(out, "w") as handle:
