@@ -24,6 +24,7 @@ from .control import MODE_DEC, Strategy, make
 from .control.base import takes_ddq_ref
 from .checks import strategy_band
 from .errors import InputError
+from .kernels import pieces
 from .plant import PlantState, Sensor
 from .results import Result, library_versions
 from .robot import Robot
@@ -244,7 +245,8 @@ def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray,
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])
         out["ddq"][k] = ddq
-        out["h_true"][k] = info.scale * (ddq_ref[k] - ddq) - info.v
+        pieces.true_perturbation(np.ascontiguousarray(info.scale, dtype=float), ddq_ref[k], ddq,
+                                 np.ascontiguousarray(info.v, dtype=float), out["h_true"][k])
         out["sigma"][k], out["Sigma"][k], out["h_hat"][k] = info.sigma, info.Sigma, info.h_hat
         p_sw[k], threshold[k] = info.p_sw, info.threshold
         mode_flag[k] = 1 if info.mode == MODE_DEC else -1
