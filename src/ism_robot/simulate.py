@@ -149,14 +149,12 @@ def simulate(
     sensor = setup.new_sensor(rng)
     N = setup.n_steps
     t = np.arange(N) * setup.dt
-    references = setup.reference.sample(t)
     note = None
     if engine == "fast":
         from .engine.fast import FastPathUnavailable, run
 
         try:
-            out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000),
-                      references=references)
+            out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000))
         except FastPathUnavailable as exc:
             note = f"fast engine unavailable ({exc}); ran the reference engine"
             warnings.warn(f"strategy '{ctrl.name}': {note}", EngineFallbackWarning, stacklevel=2)
@@ -164,20 +162,16 @@ def simulate(
         else:
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
     if engine == "reference":
+        references = setup.reference.sample(t)
         out = _reference_loop(setup, ctrl, sensor, t, references, observers, chunk)
+        out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references), tool=None)
     switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     wall = out.pop("wall_s")
-    q_ref, dq_ref, ddq_ref = references
+    tool = out.pop("tool")
+    if tool is None:
+        tool = setup.robot.tool_position(out["q"])
     series = dict(out)
-    series.update(
-        t=t,
-        q_ref=q_ref,
-        dq_ref=dq_ref,
-        ddq_ref=ddq_ref,
-        e=q_ref - out["q"],
-        de=dq_ref - out["dq"],
-        tool_xz=_tool_positions(setup.robot, out["q"], engine)[:, [0, 2]],
-    )
+    series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"], tool_xz=tool[:, [0, 2]])
     facts = {
         "wall_s": wall,
         "engine": engine,
@@ -200,17 +194,6 @@ def simulate(
         versions=library_versions(),
         facts=facts,
     )
-
-
-def _tool_positions(robot: Robot, q: np.ndarray, engine: str) -> np.ndarray:
-    if engine == "fast":
-        from .kernels.chain import tool_positions
-
-        try:
-            return tool_positions(robot, q)
-        except NotImplementedError:
-            pass
-    return robot.tool_position(q)
 
 
 def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references, observers, chunk: int):

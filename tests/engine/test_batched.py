@@ -57,10 +57,10 @@ def test_metrics_only_batch_gives_the_full_batch_metrics(scenarios):
 
 
 def test_chunks_are_sized_by_memory():
-    long = chunk_for(256, 1, 3, full=False)
+    long = chunk_for(256, 1, 3)
     assert 1000 < long < 4096 and long * 256 * 2 * 3 * 8 <= CHUNK_BYTES  # the noise block fits
-    assert chunk_for(4096, 4096, 3, full=True) == 250  # never shorter
-    assert chunk_for(1, 1, 3, full=False) == 4096  # never longer
+    assert chunk_for(8192, 4096, 3) == 250  # never shorter
+    assert chunk_for(1, 1, 3) == 4096  # never longer
 
 
 def test_mixed_models_are_refused(scenarios):

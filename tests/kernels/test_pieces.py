@@ -1,24 +1,35 @@
 """The compiled pieces."""
 
-import numba
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ism_robot.kernels.pieces import tanh
+from ism_robot.kernels.pieces import friction, tanh
 
-
-@numba.njit
-def _compiled_np_tanh(x):
-    return np.tanh(x)
+ULP_OF_ONE = np.spacing(1.0)
 
 
 @settings(max_examples=400, deadline=None)
-@given(st.one_of(st.floats(allow_nan=False), st.floats(-30.0, 30.0), st.sampled_from([22.0, -22.0, 21.999999999])))
-def test_tanh_is_np_tanh_bit_for_bit(x):
-    expected = _compiled_np_tanh(x)
-    # The kernels' np.tanh (libm's) unchanged; numpy's own vectorised tanh may differ by an ulp
-    # below the shortcut, which is why the engines are compared to the reference to 1e-12.
-    assert tanh(x) == expected and np.signbit(tanh(x)) == np.signbit(expected)
+@given(st.one_of(st.floats(allow_nan=False), st.floats(-30.0, 30.0), st.floats(-1e-6, 1e-6),
+                 st.sampled_from([0.0, -0.0, 22.0, -22.0, 21.999999999])))
+def test_tanh_is_np_tanh_to_an_ulp_of_one(x):
+    value = tanh(x)
+    assert abs(value - np.tanh(x)) <= ULP_OF_ONE
+    assert value == -tanh(-x)  # odd
+    assert -1.0 <= value <= 1.0
     if abs(x) >= 22.0:
-        assert tanh(x) == np.tanh(x)
+        assert value == np.sign(x)
+
+
+def test_tanh_error_over_a_dense_grid():
+    x = np.concatenate([np.linspace(-25.0, 25.0, 200_001), np.geomspace(1e-12, 1.0, 10_001)])
+    values = np.array([tanh(v) for v in x])
+    assert np.abs(values - np.tanh(x)).max() <= ULP_OF_ONE
+
+
+def test_friction_without_coulomb_is_viscous_only():
+    dq = np.array([0.3, -1e-4, 0.0])
+    out = friction(np.array([2.0, 3.0, 4.0]), np.zeros(3), 1e-3, dq, np.empty(3))
+    assert np.array_equal(out, np.array([2.0, 3.0, 4.0]) * dq)
+    with_coulomb = friction(np.array([2.0, 3.0, 4.0]), np.array([1.0, 1.0, 1.0]), 1e-3, dq, np.empty(3))
+    np.testing.assert_allclose(with_coulomb, [2.0 * 0.3 + 1.0, -3e-4 + np.tanh(-0.1), 0.0], rtol=0, atol=1e-15)

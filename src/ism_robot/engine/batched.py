@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..kernels import layout as L
 from ..reference import ProfileBatch
 from . import plan
-from .drive import SeriesLog, advance, summaries
+from .drive import advance, series, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 
 
@@ -35,14 +35,12 @@ def _model_key(setup):
 CHUNK_BYTES = 32 * 2**20
 
 
-def chunk_for(batch: int, distinct_references: int, n: int, full: bool) -> int:
+def chunk_for(batch: int, distinct_references: int, n: int) -> int:
     """Samples per chunk that keep its buffers near :data:`CHUNK_BYTES` (250 to 4096).
 
     Long chunks amortize the per-chunk work (noise draws, the one parallel region per chunk).
     """
     per_sample = batch * 2 * n * 8 + 3 * distinct_references * n * 8  # noise, reference
-    if full:
-        per_sample += batch * (L.NLOG * n * 8 + L.NLOGS * 8)
     return int(np.clip(CHUNK_BYTES // per_sample, 250, 4096))
 
 
@@ -61,8 +59,7 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     threads
         Workers (default: the machine's cores).
     chunk
-        Samples of noise and reference drawn at a time (and, with ``full``, the length of the
-        output buffers). Default: as many as fit in about 32 MB, at most 4096 (:func:`chunk_for`).
+        Samples of noise and reference drawn at a time. Default: as many as fit in about 32 MB, at most 4096 (:func:`chunk_for`).
     full
         Also return each scenario's full time series.
 
@@ -80,16 +77,15 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
         raise InputError("a batch must share robot, payload, mass scale, sample time, horizon and substeps")
     batch = plan.batch(setups, [make(strategy, s) for s in setups])
     first = setups[0]
-    B, n, N = len(setups), first.robot.nv, first.n_steps
+    B, n = len(setups), first.robot.nv
     threads = threads or os.cpu_count() or 1
     references = ProfileBatch(s.reference for s in setups)
     sensors = [s.new_sensor(np.random.default_rng(np.random.SeedSequence(s.scenario.seed))) for s in setups]
-    size = chunk or chunk_for(B, references.distinct, n, full)
-    log = SeriesLog(B, N, n) if full else None
+    size = chunk or chunk_for(B, references.distinct, n)
     done = advance(batch, setups, sensors, references, chunk=size, full=full, fold_metrics=True, threads=threads,
-                   observers=observers, label=strategy, progress_scale=B, on_chunk=log)
+                   observers=observers, label=strategy, progress_scale=B)
     wall = done["wall_s"]
     out = {"metrics": summaries(setups, done["accumulators"], wall / B), "wall_s": wall}
     if full:
-        out["series"] = log.finish()
+        out["series"] = [series(*done["log"], b) for b in range(B)]
     return out

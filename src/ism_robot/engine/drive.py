@@ -40,30 +40,13 @@ def _fill_noise(executor, workers, sensors, count, out):
         list(executor.map(fill, parts))
 
 
-class SeriesLog:
-    """The full time series of B scenarios (the keys of the Python loop's output), filled chunk
-    by chunk from the driver's log: pass it as :func:`advance`'s ``on_chunk``."""
-
-    def __init__(self, batch: int, n_steps: int, n: int) -> None:
-        self.records = [{name: np.empty((n_steps, n)) for name in L.SERIES} for _ in range(batch)]
-        for rec in self.records:
-            rec["p_sw"], rec["threshold"] = np.empty(n_steps), np.empty(n_steps)
-        self._modes = np.empty((batch, n_steps))
-
-    def __call__(self, start, LOG, LOGS, count) -> None:
-        stop = start + count
-        for b, rec in enumerate(self.records):
-            for name, row in L.SERIES.items():
-                rec[name][start:stop] = LOG[b, :count, row]
-            rec["p_sw"][start:stop] = LOGS[b, :count, L.L_P_SW]
-            rec["threshold"][start:stop] = LOGS[b, :count, L.L_THRESHOLD]
-            self._modes[b, start:stop] = LOGS[b, :count, L.L_MODE]
-
-    def finish(self) -> list[dict]:
-        """The records, each with its mode flag."""
-        for b, rec in enumerate(self.records):
-            rec["mode_flag"] = L.mode_flag(self._modes[b])
-        return self.records
+def series(LOG, LOGS, b: int) -> dict:
+    """Scenario ``b``'s full time series (the keys of the Python loop's output) as views of a
+    full run's log: the driver wrote each series contiguously, so nothing is copied."""
+    out = {name: LOG[b, row] for name, row in L.SERIES.items()}
+    out["p_sw"], out["threshold"] = LOGS[b, L.L_P_SW], LOGS[b, L.L_THRESHOLD]
+    out["mode_flag"] = L.mode_flag(LOGS[b, L.L_MODE])
+    return out
 
 
 def summaries(setups, accumulators, wall_each: float) -> list[dict]:
@@ -94,16 +77,22 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     chunk
         Samples per driver call.
     full
-        Keep every sample's outputs: ``on_chunk(start, LOG, LOGS, count)`` then sees the chunk's.
+        Keep every sample's outputs: the returned ``"log"`` spans the horizon.
     fold_metrics
         Fold every sample into the streaming metrics.
     threads
-        Workers of the driver (numba's threads) and of the noise draws.
+        Workers of the driver (numba's threads) and of the noise draws. With one, the loop runs
+        on one core while a helper thread draws the next chunk's reference and noise (in order,
+        so the numbers do not change) and runs ``on_chunk``.
+    on_chunk
+        ``on_chunk(log, start, count)``, after each chunk's samples are in ``log``, the
+        driver's ``(LOG, LOGS)``.
 
     Returns
     -------
     dict
-        ``"accumulators"`` (sums, counts, switches) and ``"wall_s"``.
+        ``"accumulators"`` (sums, counts, switches), ``"wall_s"``, and ``"log"``, the driver's
+        ``(LOG, LOGS)`` (:func:`series` reads a full run's).
     """
     B, n = len(setups), batch.n
     first = setups[0]
@@ -115,10 +104,12 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     dynamics = dynamics_workspace(B, n)
     accumulators = accumulate.new_state(B, n) if fold_metrics else accumulate.new_state(B, n, max_switches=1)
     size = min(chunk, N)
-    slots = size if full else 1
-    LOG = np.empty((B, slots, L.NLOG, n))
-    LOGS = np.empty((B, slots, L.NLOGS))
-    NOISE = np.empty((B, size, 2, n))
+    slots = N if full else 1
+    LOG = np.empty((B, L.NLOG, slots, n))
+    LOGS = np.empty((B, L.NLOGS, slots))
+    starts = list(range(0, N, size))
+    pipelined = threads == 1 and len(starts) > 1
+    noise_buffers = [np.empty((B, size, 2, n)) for _ in range(2 if pipelined else 1)]
     previous_threads = numba.get_num_threads()
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     previous_chunksize = numba.get_parallel_chunksize()
@@ -126,32 +117,53 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     for obs in observers:
         obs.on_start(label, N * progress_scale)
     wall0 = time.perf_counter()
-    executor = ThreadPoolExecutor(max_workers=threads) if threads > 1 and B > 1 else None
+    noise_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 and B > 1 else None
+    helper = ThreadPoolExecutor(max_workers=1) if pipelined else None
+
+    def inputs(i):
+        """Chunk ``i``'s references (3, count, U, n), their index (B,) and noise."""
+        start = starts[i]
+        count = min(size, N - start)
+        sampled, ridx = references.sample_distinct(np.arange(start, start + count) * dt)
+        noise = noise_buffers[i % len(noise_buffers)]
+        _fill_noise(noise_pool, threads if noise_pool is not None else 1, sensors, count, noise)
+        return np.ascontiguousarray(np.stack(sampled)), np.ascontiguousarray(ridx, dtype=np.int64), noise
+
+    pending = []
     try:
-        for start in range(0, N, size):
-            stop = min(start + size, N)
-            count = stop - start
-            sampled, ridx = references.sample_distinct(np.arange(start, stop) * dt)
-            REF = np.ascontiguousarray(np.stack(sampled))  # (3, count, U, n)
-            _fill_noise(executor, threads if executor is not None else 1, sensors, count, NOISE)
-            run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF,
-                      np.ascontiguousarray(ridx, dtype=np.int64), WK, dynamics, LOG, LOGS, accumulators, batch.plant,
-                      batch.plant_before, batch.controller, batch.laws[0], batch.laws[1])
+        ready = inputs(0)
+        for i, start in enumerate(starts):
+            REF, RIDX, NOISE = ready
+            count = REF.shape[1]
+            upcoming = helper.submit(inputs, i + 1) if pipelined and i + 1 < len(starts) else None
+            run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
+                      dynamics, LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
+                      batch.laws[0], batch.laws[1])
+            stop = start + count
             finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))
             if not finite.all():
                 bad = int(np.flatnonzero(~finite)[0])
                 where = f"scenario {bad} of the batch" if B > 1 else f"strategy '{label}'"
                 raise SimulationError(f"{where}: the state is not finite at t = {(stop - 1) * dt:.6g} s")
-            if on_chunk is not None:
-                on_chunk(start, LOG, LOGS, count)
+            if upcoming is not None:
+                ready = upcoming.result()
+            elif i + 1 < len(starts):
+                ready = inputs(i + 1)
+            if on_chunk is not None and pipelined:
+                pending.append(helper.submit(on_chunk, (LOG, LOGS), start, count))
+            elif on_chunk is not None:
+                on_chunk((LOG, LOGS), start, count)
             for obs in observers:
                 obs.on_progress(stop * progress_scale)
+        for future in pending:
+            future.result()
     finally:
-        if executor is not None:
-            executor.shutdown()
+        for pool in (noise_pool, helper):
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
         numba.set_num_threads(previous_threads)
         numba.set_parallel_chunksize(previous_chunksize)
     wall = time.perf_counter() - wall0
     for obs in observers:
         obs.on_end()
-    return {"accumulators": accumulators, "wall_s": wall}
+    return {"accumulators": accumulators, "wall_s": wall, "log": (LOG, LOGS)}

@@ -13,29 +13,37 @@ import numpy as np
 
 from ..control import make
 from . import plan
-from .drive import SeriesLog, advance, summaries
+from ..kernels import layout as L
+from ..kernels.chain import tool_tracker
+from .drive import advance, series, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 
 CHUNK = 20_000
 
 
 class _Single:
-    """One scenario's references as :meth:`~ism_robot.reference.ProfileBatch.sample_distinct` gives them."""
+    """One scenario's reference as :meth:`~ism_robot.reference.ProfileBatch.sample_distinct`
+    gives it, sampled chunk by chunk; with ``keep=(N, n)`` also kept over the whole horizon
+    (``q``, ``dq``, ``ddq``), the rows of each chunk written as it is sampled."""
 
-    def __init__(self, reference, dt: float, sampled=None) -> None:
-        self.reference, self.dt, self.sampled = reference, dt, sampled
+    def __init__(self, reference, dt: float, keep: tuple | None = None) -> None:
+        self.reference, self.dt = reference, dt
+        self.kept = None if keep is None else tuple(np.empty(keep) for _ in range(3))
 
     def sample_distinct(self, t: np.ndarray):
-        if self.sampled is None:
-            q, dq, ddq = self.reference.sample(t)
-        else:
+        sampled = self.reference.sample(t)
+        if self.kept is not None:
             start = int(round(t[0] / self.dt))
-            q, dq, ddq = (r[start:start + t.size] for r in self.sampled)
-        return (q[:, None], dq[:, None], ddq[:, None]), np.zeros(1, dtype=np.int64)
+            for whole, part in zip(self.kept, sampled):
+                whole[start:start + t.size] = part
+        return tuple(x[:, None] for x in sampled), np.zeros(1, dtype=np.int64)
 
 
-def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK, references=None) -> dict:
+def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
     """Run a built strategy over the setup's horizon with the full log.
+
+    The loop runs on one core; meanwhile a helper thread draws the next chunk's reference and
+    noise and computes the last chunk's tool positions (:func:`~.drive.advance`).
 
     Parameters
     ----------
@@ -45,21 +53,33 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK, references
         The run's :class:`~ism_robot.plant.Sensor` (its noise sequence).
     chunk
         Samples per driver call.
-    references
-        ``(q_ref, dq_ref, ddq_ref)`` over the whole horizon, if the caller has them already.
 
     Returns
     -------
     dict
         The series of :class:`~ism_robot.results.Result` the loop produces (``q``, ``dq``,
         ``ddq``, ``tau``, ``sigma``, ``Sigma``, ``h_hat``, ``h_true``, ``p_sw``, ``threshold``,
-        ``mode_flag``) and ``"wall_s"``.
+        ``mode_flag``), the reference ``q_ref``, ``dq_ref``, ``ddq_ref``, the tool point's
+        path ``tool`` (N, 3; ``None`` if the chain has no compiled tool frame) and ``"wall_s"``.
     """
+    N, n = setup.n_steps, setup.robot.nv
     batch = plan.batch([setup], [strategy])
-    log = SeriesLog(1, setup.n_steps, setup.robot.nv)
-    done = advance(batch, [setup], [sensor], _Single(setup.reference, setup.dt, references), chunk=chunk, full=True,
-                   fold_metrics=False, threads=1, observers=observers, label=strategy.name, on_chunk=log)
-    out = log.finish()[0]
+    references = _Single(setup.reference, setup.dt, keep=(N, n))
+    try:
+        track = tool_tracker(setup.robot)
+    except NotImplementedError:
+        track = None
+    tool = np.empty((N, 3)) if track is not None else None
+
+    def tool_rows(log, start, count):
+        q = log[0][0, L.O_Q]
+        track(q[start:start + count], tool[start:start + count])
+
+    done = advance(batch, [setup], [sensor], references, chunk=chunk, full=True, fold_metrics=False, threads=1,
+                   observers=observers, label=strategy.name, on_chunk=tool_rows if track is not None else None)
+    out = series(*done["log"], 0)
+    out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references.kept))
+    out["tool"] = tool
     out["wall_s"] = done["wall_s"]
     return out
 

@@ -487,7 +487,7 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
     return ddq
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def point_positions(parent, rotation, translation, axis, qs, joint, point, out):
     """World positions of a point fixed to joint ``joint``'s frame, for each row of ``qs``.
 
@@ -529,17 +529,31 @@ def point_positions(parent, rotation, translation, axis, qs, joint, point, out):
     return out
 
 
-def tool_positions(robot, qs: np.ndarray) -> np.ndarray:
-    """Tool-point positions for many configurations, (N, 3), with the compiled chain."""
+def tool_tracker(robot):
+    """``track(qs, out)``: the tool point's world positions (N, 3) for the configurations ``qs``
+    (N, n, C-contiguous) into ``out``, with the robot's compiled chain (built once here).
+
+    Raises
+    ------
+    NotImplementedError
+        If the chain does not compile or the tool frame is not attached to a joint.
+    """
     chain = compile_model(robot.model)
     frame = robot.model.frames[robot.tool_frame_id]
-    placement = frame.placement
     if frame.parentJoint < 1:
         raise NotImplementedError("the tool frame is not attached to a joint")
+    joint, point = frame.parentJoint - 1, np.array(frame.placement.translation, dtype=float)
+
+    def track(qs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        return point_positions(chain.parent, chain.rotation, chain.translation, chain.axis, qs, joint, point, out)
+
+    return track
+
+
+def tool_positions(robot, qs: np.ndarray) -> np.ndarray:
+    """Tool-point positions for many configurations, (N, 3), with the compiled chain."""
     qs = np.ascontiguousarray(qs, dtype=float)
-    out = np.empty((qs.shape[0], 3))
-    return point_positions(chain.parent, chain.rotation, chain.translation, chain.axis, qs,
-                           frame.parentJoint - 1, np.array(placement.translation, dtype=float), out)
+    return tool_tracker(robot)(qs, np.empty((qs.shape[0], 3)))
 
 
 def empty_chain() -> tuple:

@@ -142,34 +142,33 @@ def plant_interval(t, p, pj, x, wk, plant, plant_before, aba_workspace):
 @numba.njit(cache=True, inline="always")
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
            sums, counts, switches, plant, plant_before, ctrl, law1, law2):
-    """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[slot]``)."""
+    """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[:, slot]``)."""
     E, W, IA, V, C, PA, U, A = dynamics
     n = x.shape[1]
-    out = log[slot]
     for j in range(n):
         wk[W_QM, j] = x[X_Q, j] + noise[c, 0, j]
         wk[W_DQM, j] = x[X_DQ, j] + noise[c, 1, j]
-        out[O_Q, j] = x[X_Q, j]
-        out[O_DQ, j] = x[X_DQ, j]
-        out[O_E, j] = q_ref[j] - x[X_Q, j]
+        log[O_Q, slot, j] = x[X_Q, j]
+        log[O_DQ, slot, j] = x[X_DQ, j]
+        log[O_E, slot, j] = q_ref[j] - x[X_Q, j]
     mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
     ism = wk[W_ISM:]
     plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before, (E, IA, V, C, PA, U, A))
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
-    true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], out[O_H_TRUE])
+    true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], log[O_H_TRUE, slot])
     for j in range(n):
-        out[O_DDQ, j] = wk[W_DDQ, j]
-        out[O_TAU, j] = wk[W_TAU, j]
-        out[O_SIGMA, j] = ism[ISM_SIGMA, j]
-        out[O_SIGMA_INTEGRAL, j] = ism[ISM_SIGMA_INTEGRAL, j]
-        out[O_H_HAT, j] = ism[ISM_H_HAT, j]
-    logs[slot, L_P_SW] = p_sw
-    logs[slot, L_THRESHOLD] = threshold
-    logs[slot, L_MODE] = mode
+        log[O_DDQ, slot, j] = wk[W_DDQ, j]
+        log[O_TAU, slot, j] = wk[W_TAU, j]
+        log[O_SIGMA, slot, j] = ism[ISM_SIGMA, j]
+        log[O_SIGMA_INTEGRAL, slot, j] = ism[ISM_SIGMA_INTEGRAL, j]
+        log[O_H_HAT, slot, j] = ism[ISM_H_HAT, j]
+    logs[L_P_SW, slot] = p_sw
+    logs[L_THRESHOLD, slot] = threshold
+    logs[L_MODE, slot] = mode
     if fold_metrics:
         accumulate.fold(k, p[P_DT], ip[I_STARTS:I_STARTS + 2], p[P_ALPHA:P_ALPHA + 2], ip[I_SETTLE:I_SETTLE + 2],
-                        pj[J_LIMIT:J_BAND + 2], mode, out[O_E], out[O_TAU], out[O_H_TRUE], out[O_H_HAT],
-                        out[O_SIGMA_INTEGRAL], sums, counts, switches)
+                        pj[J_LIMIT:J_BAND + 2], mode, log[O_E, slot], log[O_TAU, slot], log[O_H_TRUE, slot],
+                        log[O_H_HAT, slot], log[O_SIGMA_INTEGRAL, slot], sums, counts, switches)
 
 
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
@@ -185,7 +184,8 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     k0, count
         The chunk's first global sample and its length.
     full
-        Keep every sample's outputs (``LOG[:, c]``); otherwise only the last (slot 0).
+        Keep every sample's outputs: ``LOG`` and ``LOGS`` span the horizon and sample k goes to
+        slot k; otherwise they hold one slot, the last sample's.
     fold_metrics
         Fold each sample into the streaming metrics ``accumulators``.
     P, PJ, IP, S, X, WK
@@ -197,7 +197,8 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     dynamics
         :func:`dynamics_workspace`.
     LOG, LOGS
-        (B, slots, NLOG, n), (B, slots, NLOGS) outputs.
+        (B, NLOG, slots, n), (B, NLOGS, slots) outputs: each series contiguous, so that a full
+        run's series are views of them (no copy).
     accumulators
         (sums, counts, switches) of :func:`accumulate.new_state`.
     plant, plant_before, ctrl
@@ -212,14 +213,15 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         rb = RIDX[b]
         dyn = (E[b], W[b], IA[b], V[b], C[b], PA[b], U[b], A[b])
         for c in range(count):
-            sample(k0 + c, c, c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
+            sample(k0 + c, c, k0 + c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
                    REF[2, c, rb], WK[b], dyn, LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
                    plant_before, ctrl, law1, law2)
 
 
-run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True)
+run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
 """The driver (see ``_run_chunk``): compiled with its signature on the first call, the laws as
-addresses of their compiled code, so one compiled driver serves every law."""
+addresses of their compiled code, so one compiled driver serves every law. It releases the GIL,
+so a single run's next inputs are drawn on another core meanwhile (:mod:`ism_robot.engine.drive`)."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(

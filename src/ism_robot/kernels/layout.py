@@ -55,7 +55,7 @@ W_ISM = 13  # 5 rows written by pieces.ism_step: v, sigma, Sigma, h_hat, u_ism
 ISM_V, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_H_HAT, ISM_U = range(5)
 NWK = 18
 
-# --- LOG (B, slots, NLOG, n) and LOGS (B, slots, NLOGS): outputs per sample ---
+# --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---
 O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIGMA_INTEGRAL, O_H_HAT, O_H_TRUE, O_E = range(9)
 NLOG = 9
 L_P_SW, L_THRESHOLD, L_MODE = range(3)

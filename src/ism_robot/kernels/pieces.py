@@ -112,21 +112,31 @@ def super_twisting_law(Sigma, K, a, b, w, dt):
 
 @numba.njit(cache=True, inline="always")
 def tanh(x):
-    """``np.tanh(x)``, skipping the libm call where the result is exactly ±1: for |x| ≥ 22,
-    1 − tanh|x| < 1.6e-19 is below half an ulp of 1. The Coulomb terms' tanh(dq / v_s), with
-    v_s = 1 mm/s, are there whenever a joint moves; the numbers are unchanged, bit for bit."""
+    """tanh(x) = sgn(x) (1 − e) / (1 + e) with e = exp(−2|x|), exactly ±1 for |x| ≥ 22.
+
+    The Coulomb terms take six per sample (plant and Mode 2's model), and libm's ``tanh``
+    (through ``expm1``) measured 26 ns a call here against 9 ns for this form. Its absolute
+    error against ``np.tanh`` is at most 2.3e-16 (one ulp of 1; measured over 10^7 points of
+    |x| < 22), which friction of a few N·m turns into 1e-15 N·m. For |x| ≥ 22,
+    1 − tanh|x| < 1.6e-19 is below half an ulp of 1."""
     if x >= 22.0:
         return 1.0
     if x <= -22.0:
         return -1.0
-    return np.tanh(x)
+    e = np.exp(-2.0 * abs(x))
+    magnitude = (1.0 - e) / (1.0 + e)
+    return magnitude if x >= 0.0 else -magnitude
 
 
 @numba.njit(cache=True, inline="always")
 def friction(viscous, coulomb, velocity, dq, out):
-    """Fv dq + Fs tanh(dq / v_s) per joint, into ``out``: viscous plus smoothed Coulomb friction."""
+    """Fv dq + Fs tanh(dq / v_s) per joint, into ``out``: viscous plus smoothed Coulomb friction
+    (the tanh skipped where Fs = 0, as in the paper's model: the same numbers)."""
     for j in range(dq.shape[0]):
-        out[j] = viscous[j] * dq[j] + coulomb[j] * tanh(dq[j] / velocity)
+        f = viscous[j] * dq[j]
+        if coulomb[j] != 0.0:
+            f += coulomb[j] * tanh(dq[j] / velocity)
+        out[j] = f
     return out
 
 
