@@ -290,41 +290,74 @@ def aba_workspace(n: int) -> tuple[np.ndarray, ...]:
         ``(E, IA, velocity, bias_acceleration, bias_force, U, acceleration)``, per body i:
 
         - ``E`` (n, 3, 3): joint rotations, as in :func:`workspace` (:func:`joint_rotations`).
-        - ``IA`` (n, 6, 6): articulated-body inertia about the joint origin in joint
-          coordinates; the backward pass overwrites it.
+        - ``IA`` (n, 21): articulated-body inertia about the joint origin in joint coordinates,
+          its three 3x3 blocks [[A, B], [B^T, C]] stored as A (symmetric, 6), B (row-major, 9)
+          and C (symmetric, 6); symmetric blocks as (xx, yy, zz, xy, xz, yz). The backward pass
+          overwrites it.
         - ``velocity``, ``bias_acceleration`` (c = v x S qd), ``bias_force`` (articulated
           p^A), ``U`` (I^A S), ``acceleration``: (n, 6) spatial vectors.
 
         Spatial vectors and inertias are in (angular, linear) order, as in :func:`rnea`.
     """
-    return (np.empty((n, 3, 3)), np.empty((n, 6, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)),
+    return (np.empty((n, 3, 3)), np.empty((n, 21)), np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)),
             np.empty((n, 6)), np.empty((n, 6)))
 
 
+# Small fixed-size algebra on tuples of floats: numba keeps them in registers, where the same
+# arithmetic on rows of the scratch arrays is loaded and stored at every step.
+
 @numba.njit(cache=True, inline="always")
-def _force_to_parent(E, i, px, py, pz, nx, ny, nz, fx, fy, fz):
-    """A spatial force (moment n, force f) at joint i's origin in its coordinates, seen at the
-    parent's origin in the parent's coordinates: f_p = E_i^T f, n_p = E_i^T n + p x f_p."""
-    gx = E[i, 0, 0] * fx + E[i, 1, 0] * fy + E[i, 2, 0] * fz
-    gy = E[i, 0, 1] * fx + E[i, 1, 1] * fy + E[i, 2, 1] * fz
-    gz = E[i, 0, 2] * fx + E[i, 1, 2] * fy + E[i, 2, 2] * fz
-    mx = E[i, 0, 0] * nx + E[i, 1, 0] * ny + E[i, 2, 0] * nz + (py * gz - pz * gy)
-    my = E[i, 0, 1] * nx + E[i, 1, 1] * ny + E[i, 2, 1] * nz + (pz * gx - px * gz)
-    mz = E[i, 0, 2] * nx + E[i, 1, 2] * ny + E[i, 2, 2] * nz + (px * gy - py * gx)
-    return mx, my, mz, gx, gy, gz
+def _cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @numba.njit(cache=True, inline="always")
-def _motion_to_child(E, i, px, py, pz, wx, wy, wz, lx, ly, lz):
-    """A spatial motion (angular w, linear l) at the parent's origin in the parent's
-    coordinates, seen at joint i's origin in its coordinates: w_i = E_i w, l_i = E_i (l + w x p)."""
-    lx, ly, lz = lx + (wy * pz - wz * py), ly + (wz * px - wx * pz), lz + (wx * py - wy * px)
-    return (E[i, 0, 0] * wx + E[i, 0, 1] * wy + E[i, 0, 2] * wz,
-            E[i, 1, 0] * wx + E[i, 1, 1] * wy + E[i, 1, 2] * wz,
-            E[i, 2, 0] * wx + E[i, 2, 1] * wy + E[i, 2, 2] * wz,
-            E[i, 0, 0] * lx + E[i, 0, 1] * ly + E[i, 0, 2] * lz,
-            E[i, 1, 0] * lx + E[i, 1, 1] * ly + E[i, 1, 2] * lz,
-            E[i, 2, 0] * lx + E[i, 2, 1] * ly + E[i, 2, 2] * lz)
+def _rotation(E, i):
+    """E[i] as a row-major 9-tuple."""
+    return (E[i, 0, 0], E[i, 0, 1], E[i, 0, 2], E[i, 1, 0], E[i, 1, 1], E[i, 1, 2], E[i, 2, 0], E[i, 2, 1],
+            E[i, 2, 2])
+
+
+@numba.njit(cache=True, inline="always")
+def _times(M, x, y, z):
+    """M (x, y, z) for M a row-major 9-tuple."""
+    return M[0] * x + M[1] * y + M[2] * z, M[3] * x + M[4] * y + M[5] * z, M[6] * x + M[7] * y + M[8] * z
+
+
+@numba.njit(cache=True, inline="always")
+def _transpose_times(M, x, y, z):
+    """M^T (x, y, z)."""
+    return M[0] * x + M[3] * y + M[6] * z, M[1] * x + M[4] * y + M[7] * z, M[2] * x + M[5] * y + M[8] * z
+
+
+@numba.njit(cache=True, inline="always")
+def _symmetric_times(S, x, y, z):
+    """S (x, y, z) for S symmetric as (xx, yy, zz, xy, xz, yz)."""
+    return S[0] * x + S[3] * y + S[4] * z, S[3] * x + S[1] * y + S[5] * z, S[4] * x + S[5] * y + S[2] * z
+
+
+@numba.njit(cache=True, inline="always")
+def _rotate_symmetric(R, S):
+    """R^T S R for S symmetric, as (xx, yy, zz, xy, xz, yz)."""
+    a0 = _symmetric_times(S, R[0], R[3], R[6])  # S times the columns of R
+    a1 = _symmetric_times(S, R[1], R[4], R[7])
+    a2 = _symmetric_times(S, R[2], R[5], R[8])
+    return (R[0] * a0[0] + R[3] * a0[1] + R[6] * a0[2], R[1] * a1[0] + R[4] * a1[1] + R[7] * a1[2],
+            R[2] * a2[0] + R[5] * a2[1] + R[8] * a2[2], R[0] * a1[0] + R[3] * a1[1] + R[6] * a1[2],
+            R[0] * a2[0] + R[3] * a2[1] + R[6] * a2[2], R[1] * a2[0] + R[4] * a2[1] + R[7] * a2[2])
+
+
+@numba.njit(cache=True, inline="always")
+def _rotate(R, M):
+    """R^T M R, row-major."""
+    a0 = _times(M, R[0], R[3], R[6])
+    a1 = _times(M, R[1], R[4], R[7])
+    a2 = _times(M, R[2], R[5], R[8])
+    return (R[0] * a0[0] + R[3] * a0[1] + R[6] * a0[2], R[0] * a1[0] + R[3] * a1[1] + R[6] * a1[2],
+            R[0] * a2[0] + R[3] * a2[1] + R[6] * a2[2], R[1] * a0[0] + R[4] * a0[1] + R[7] * a0[2],
+            R[1] * a1[0] + R[4] * a1[1] + R[7] * a1[2], R[1] * a2[0] + R[4] * a2[1] + R[7] * a2[2],
+            R[2] * a0[0] + R[5] * a0[1] + R[8] * a0[2], R[2] * a1[0] + R[5] * a1[1] + R[8] * a1[2],
+            R[2] * a2[0] + R[5] * a2[1] + R[8] * a2[2])
 
 
 @numba.njit(cache=True)
@@ -334,7 +367,10 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
     Featherstone's articulated-body algorithm, spatial vectors in joint coordinates, as
     Pinocchio's ``aba``: the rotor inertia enters each joint's pivot,
     D_i = S_i^T I^A_i S_i + armature_i, and gravity is the base's acceleration -g. The same
-    result as :func:`forward_dynamics` without forming or factorizing M.
+    result as :func:`forward_dynamics` without forming or factorizing M. The articulated
+    inertias are handled as their three 3x3 blocks (two of them symmetric), so each is handed to
+    the parent by rotating the blocks and shifting them by the joint's offset, not by a 6x6
+    congruence.
 
     Parameters
     ----------
@@ -352,20 +388,21 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
     numpy.ndarray
         ``ddq``.
     """
-    # Whole-array views are taken once; inside the loops everything is indexed directly, which
-    # measured ~12 % faster than taking per-body row views.
-    E, IA, velocity, bias_acceleration, bias_force, U, acceleration = WS
+    E, IA, velocity, c_, pA, U, acc = WS
     n = parent.shape[0]
     joint_rotations(rotation, axis, q, E)
     # Pass 1, base to tip: velocities, velocity-product accelerations c, rigid-body inertias and
     # bias forces v x* I v.
     for i in range(n):
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
-        px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
         p = parent[i]
         if p >= 0:
-            wx, wy, wz, vx, vy, vz = _motion_to_child(E, i, px, py, pz, velocity[p, 0], velocity[p, 1], velocity[p, 2],
-                                                      velocity[p, 3], velocity[p, 4], velocity[p, 5])
+            R = _rotation(E, i)
+            px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
+            w0, w1, w2 = velocity[p, 0], velocity[p, 1], velocity[p, 2]
+            t0, t1, t2 = _cross(w0, w1, w2, px, py, pz)  # parent's velocity at this origin: v + w x p
+            wx, wy, wz = _times(R, w0, w1, w2)
+            vx, vy, vz = _times(R, velocity[p, 3] + t0, velocity[p, 4] + t1, velocity[p, 5] + t2)
         else:
             wx = wy = wz = vx = vy = vz = 0.0
         qd = v[i]
@@ -374,116 +411,126 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
         velocity[i, 0], velocity[i, 1], velocity[i, 2] = wx, wy, wz
         velocity[i, 3], velocity[i, 4], velocity[i, 5] = vx, vy, vz
         # c = (w, v) x (S qd, 0) = (w x s, v x s)
-        bias_acceleration[i, 0] = wy * sz - wz * sy
-        bias_acceleration[i, 1] = wz * sx - wx * sz
-        bias_acceleration[i, 2] = wx * sy - wy * sx
-        bias_acceleration[i, 3] = vy * sz - vz * sy
-        bias_acceleration[i, 4] = vz * sx - vx * sz
-        bias_acceleration[i, 5] = vx * sy - vy * sx
-        # Spatial inertia about the origin from (m, c, Ic), as in rnea:
-        #   [[Ic - m [c]x [c]x, m [c]x], [-m [c]x, m 1]]
+        c_[i, 0], c_[i, 1], c_[i, 2] = _cross(wx, wy, wz, sx, sy, sz)
+        c_[i, 3], c_[i, 4], c_[i, 5] = _cross(vx, vy, vz, sx, sy, sz)
+        # The rigid body about the origin: A = Ic + m (|c|^2 1 - c c^T), B = m [c]x, C = m 1.
         m = mass[i]
         cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
-        mcc = m * (cx * cx + cy * cy + cz * cz)
-        IA[i, 0, 0] = inertia[i, 0, 0] + mcc - m * cx * cx
-        IA[i, 1, 1] = inertia[i, 1, 1] + mcc - m * cy * cy
-        IA[i, 2, 2] = inertia[i, 2, 2] + mcc - m * cz * cz
-        IA[i, 0, 1], IA[i, 1, 0] = inertia[i, 0, 1] - m * cx * cy, inertia[i, 1, 0] - m * cy * cx
-        IA[i, 0, 2], IA[i, 2, 0] = inertia[i, 0, 2] - m * cx * cz, inertia[i, 2, 0] - m * cz * cx
-        IA[i, 1, 2], IA[i, 2, 1] = inertia[i, 1, 2] - m * cy * cz, inertia[i, 2, 1] - m * cz * cy
-        IA[i, 0, 3], IA[i, 0, 4], IA[i, 0, 5] = 0.0, -m * cz, m * cy
-        IA[i, 1, 3], IA[i, 1, 4], IA[i, 1, 5] = m * cz, 0.0, -m * cx
-        IA[i, 2, 3], IA[i, 2, 4], IA[i, 2, 5] = -m * cy, m * cx, 0.0
-        for r in range(3):
-            for k in range(3):
-                IA[i, k + 3, r] = IA[i, r, k + 3]
-                IA[i, r + 3, k + 3] = m if r == k else 0.0
-        # p^A = v x* (I v),  v x* (n, f) = (w x n + v x f, w x f)
-        tx, ty, tz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # w x c
+        mx, my, mz = m * cx, m * cy, m * cz
+        IA[i, 0] = inertia[i, 0, 0] + (my * cy + mz * cz)
+        IA[i, 1] = inertia[i, 1, 1] + (mx * cx + mz * cz)
+        IA[i, 2] = inertia[i, 2, 2] + (mx * cx + my * cy)
+        IA[i, 3] = inertia[i, 0, 1] - mx * cy
+        IA[i, 4] = inertia[i, 0, 2] - mx * cz
+        IA[i, 5] = inertia[i, 1, 2] - my * cz
+        IA[i, 6], IA[i, 7], IA[i, 8] = 0.0, -mz, my
+        IA[i, 9], IA[i, 10], IA[i, 11] = mz, 0.0, -mx
+        IA[i, 12], IA[i, 13], IA[i, 14] = -my, mx, 0.0
+        IA[i, 15], IA[i, 16], IA[i, 17], IA[i, 18], IA[i, 19], IA[i, 20] = m, m, m, 0.0, 0.0, 0.0
+        # p^A = v x* (I v), I v = (Ic w + m c x (w x c + v), m (v + w x c)),
+        # v x* (n, f) = (w x n + v x f, w x f)
+        tx, ty, tz = _cross(wx, wy, wz, cx, cy, cz)
         fx, fy, fz = m * (vx + tx), m * (vy + ty), m * (vz + tz)
-        nx = (inertia[i, 0, 0] * wx + inertia[i, 0, 1] * wy + inertia[i, 0, 2] * wz
-              + m * ((cy * tz - cz * ty) + (cy * vz - cz * vy)))
-        ny = (inertia[i, 1, 0] * wx + inertia[i, 1, 1] * wy + inertia[i, 1, 2] * wz
-              + m * ((cz * tx - cx * tz) + (cz * vx - cx * vz)))
-        nz = (inertia[i, 2, 0] * wx + inertia[i, 2, 1] * wy + inertia[i, 2, 2] * wz
-              + m * ((cx * ty - cy * tx) + (cx * vy - cy * vx)))
-        bias_force[i, 0] = (wy * nz - wz * ny) + (vy * fz - vz * fy)
-        bias_force[i, 1] = (wz * nx - wx * nz) + (vz * fx - vx * fz)
-        bias_force[i, 2] = (wx * ny - wy * nx) + (vx * fy - vy * fx)
-        bias_force[i, 3] = wy * fz - wz * fy
-        bias_force[i, 4] = wz * fx - wx * fz
-        bias_force[i, 5] = wx * fy - wy * fx
+        a0, a1, a2 = _cross(cx, cy, cz, tx + vx, ty + vy, tz + vz)
+        nx = inertia[i, 0, 0] * wx + inertia[i, 0, 1] * wy + inertia[i, 0, 2] * wz + m * a0
+        ny = inertia[i, 1, 0] * wx + inertia[i, 1, 1] * wy + inertia[i, 1, 2] * wz + m * a1
+        nz = inertia[i, 2, 0] * wx + inertia[i, 2, 1] * wy + inertia[i, 2, 2] * wz + m * a2
+        e0, e1, e2 = _cross(wx, wy, wz, nx, ny, nz)
+        g0, g1, g2 = _cross(vx, vy, vz, fx, fy, fz)
+        pA[i, 0], pA[i, 1], pA[i, 2] = e0 + g0, e1 + g1, e2 + g2
+        pA[i, 3], pA[i, 4], pA[i, 5] = _cross(wx, wy, wz, fx, fy, fz)
     # Pass 2, tip to base: articulated inertias and bias forces, each body's handed to its parent.
     for i in range(n - 1, -1, -1):
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
-        for r in range(6):
-            U[i, r] = IA[i, r, 0] * ux + IA[i, r, 1] * uy + IA[i, r, 2] * uz  # S = (u, 0)
-        D = ux * U[i, 0] + uy * U[i, 1] + uz * U[i, 2] + armature[i]
-        u_i = tau[i] - (ux * bias_force[i, 0] + uy * bias_force[i, 1] + uz * bias_force[i, 2])
+        A = (IA[i, 0], IA[i, 1], IA[i, 2], IA[i, 3], IA[i, 4], IA[i, 5])
+        B = (IA[i, 6], IA[i, 7], IA[i, 8], IA[i, 9], IA[i, 10], IA[i, 11], IA[i, 12], IA[i, 13], IA[i, 14])
+        C = (IA[i, 15], IA[i, 16], IA[i, 17], IA[i, 18], IA[i, 19], IA[i, 20])
+        U0, U1, U2 = _symmetric_times(A, ux, uy, uz)  # U = I^A S, S = (u, 0)
+        U3, U4, U5 = _transpose_times(B, ux, uy, uz)
+        U[i, 0], U[i, 1], U[i, 2], U[i, 3], U[i, 4], U[i, 5] = U0, U1, U2, U3, U4, U5
+        D = ux * U0 + uy * U1 + uz * U2 + armature[i]
+        u_i = tau[i] - (ux * pA[i, 0] + uy * pA[i, 1] + uz * pA[i, 2])
         ddq[i] = u_i  # held here until pass 3 (tau[i] is read already, so ddq may alias tau)
         p = parent[i]
         if p < 0:
             continue
-        # I^a = I^A - U U^T / D (in place), p^a = p^A + I^a c + U u / D
-        for r in range(6):
-            Ur = U[i, r] / D
-            for k in range(6):
-                IA[i, r, k] -= Ur * U[i, k]
-        for r in range(6):
-            bias_force[i, r] += (IA[i, r, 0] * bias_acceleration[i, 0] + IA[i, r, 1] * bias_acceleration[i, 1]
-                                 + IA[i, r, 2] * bias_acceleration[i, 2] + IA[i, r, 3] * bias_acceleration[i, 3]
-                                 + IA[i, r, 4] * bias_acceleration[i, 4] + IA[i, r, 5] * bias_acceleration[i, 5]
-                                 + U[i, r] * (u_i / D))
+        # I^a = I^A - U U^T / D, p^a = p^A + I^a c + U u / D
+        V0, V1, V2, V3, V4, V5 = U0 / D, U1 / D, U2 / D, U3 / D, U4 / D, U5 / D
+        A = (A[0] - V0 * U0, A[1] - V1 * U1, A[2] - V2 * U2, A[3] - V0 * U1, A[4] - V0 * U2, A[5] - V1 * U2)
+        B = (B[0] - V0 * U3, B[1] - V0 * U4, B[2] - V0 * U5, B[3] - V1 * U3, B[4] - V1 * U4, B[5] - V1 * U5,
+             B[6] - V2 * U3, B[7] - V2 * U4, B[8] - V2 * U5)
+        C = (C[0] - V3 * U3, C[1] - V4 * U4, C[2] - V5 * U5, C[3] - V3 * U4, C[4] - V3 * U5, C[5] - V4 * U5)
+        c0, c1, c2, c3, c4, c5 = c_[i, 0], c_[i, 1], c_[i, 2], c_[i, 3], c_[i, 4], c_[i, 5]
+        k = u_i / D
+        a0, a1, a2 = _symmetric_times(A, c0, c1, c2)
+        b0, b1, b2 = _times(B, c3, c4, c5)
+        d0, d1, d2 = _transpose_times(B, c0, c1, c2)
+        e0, e1, e2 = _symmetric_times(C, c3, c4, c5)
+        n0, n1, n2 = pA[i, 0] + a0 + b0 + U0 * k, pA[i, 1] + a1 + b1 + U1 * k, pA[i, 2] + a2 + b2 + U2 * k
+        f0, f1, f2 = pA[i, 3] + d0 + e0 + U3 * k, pA[i, 4] + d1 + e1 + U4 * k, pA[i, 5] + d2 + e2 + U5 * k
+        # To the parent: f_p = R^T f, n_p = R^T n + p x f_p.
+        R = _rotation(E, i)
         px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
-        nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, bias_force[i, 0], bias_force[i, 1],
-                                                  bias_force[i, 2], bias_force[i, 3], bias_force[i, 4],
-                                                  bias_force[i, 5])
-        bias_force[p, 0] += nx
-        bias_force[p, 1] += ny
-        bias_force[p, 2] += nz
-        bias_force[p, 3] += fx
-        bias_force[p, 4] += fy
-        bias_force[p, 5] += fz
-        # I^A_p += X^T I^a X, X the motion transform parent -> child. X^T is the force transform,
-        # so K = X^T I^a column by column (in place), then X^T K^T = X^T I^a X column by column,
-        # column j of K^T being row j of K.
-        for k in range(6):
-            nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, IA[i, 0, k], IA[i, 1, k], IA[i, 2, k],
-                                                      IA[i, 3, k], IA[i, 4, k], IA[i, 5, k])
-            IA[i, 0, k], IA[i, 1, k], IA[i, 2, k], IA[i, 3, k], IA[i, 4, k], IA[i, 5, k] = nx, ny, nz, fx, fy, fz
-        for j in range(6):
-            nx, ny, nz, fx, fy, fz = _force_to_parent(E, i, px, py, pz, IA[i, j, 0], IA[i, j, 1], IA[i, j, 2],
-                                                      IA[i, j, 3], IA[i, j, 4], IA[i, j, 5])
-            IA[p, 0, j] += nx
-            IA[p, 1, j] += ny
-            IA[p, 2, j] += nz
-            IA[p, 3, j] += fx
-            IA[p, 4, j] += fy
-            IA[p, 5, j] += fz
+        g0, g1, g2 = _transpose_times(R, f0, f1, f2)
+        m0, m1, m2 = _transpose_times(R, n0, n1, n2)
+        t0, t1, t2 = _cross(px, py, pz, g0, g1, g2)
+        pA[p, 0] += m0 + t0
+        pA[p, 1] += m1 + t1
+        pA[p, 2] += m2 + t2
+        pA[p, 3] += g0
+        pA[p, 4] += g1
+        pA[p, 5] += g2
+        # I^A_p += X^T I^a X, X = [[R, 0], [-R P, R]] the motion transform parent -> child,
+        # P = [p]x: rotate the blocks (A', B', C' = R^T . R), then shift by p:
+        #   C_p += C',  B_p += B' + P C',  A_p += A' + Q + Q^T - P C' P,  Q = P B'^T.
+        Ar, Br, Cr = _rotate_symmetric(R, A), _rotate(R, B), _rotate_symmetric(R, C)
+        q00, q10, q20 = _cross(px, py, pz, Cr[0], Cr[3], Cr[4])  # P C', column by column
+        q01, q11, q21 = _cross(px, py, pz, Cr[3], Cr[1], Cr[5])
+        q02, q12, q22 = _cross(px, py, pz, Cr[4], Cr[5], Cr[2])
+        h00, h10, h20 = _cross(px, py, pz, Br[0], Br[1], Br[2])  # Q = P B'^T: p x the rows of B'
+        h01, h11, h21 = _cross(px, py, pz, Br[3], Br[4], Br[5])
+        h02, h12, h22 = _cross(px, py, pz, Br[6], Br[7], Br[8])
+        g00, g10, g20 = _cross(px, py, pz, q00, q01, q02)  # P (P C')^T = -P C' P
+        g01, g11, g21 = _cross(px, py, pz, q10, q11, q12)
+        g02, g12, g22 = _cross(px, py, pz, q20, q21, q22)
+        IA[p, 0] += Ar[0] + 2.0 * h00 + g00
+        IA[p, 1] += Ar[1] + 2.0 * h11 + g11
+        IA[p, 2] += Ar[2] + 2.0 * h22 + g22
+        IA[p, 3] += Ar[3] + (h01 + h10) + g01
+        IA[p, 4] += Ar[4] + (h02 + h20) + g02
+        IA[p, 5] += Ar[5] + (h12 + h21) + g12
+        IA[p, 6] += Br[0] + q00
+        IA[p, 7] += Br[1] + q01
+        IA[p, 8] += Br[2] + q02
+        IA[p, 9] += Br[3] + q10
+        IA[p, 10] += Br[4] + q11
+        IA[p, 11] += Br[5] + q12
+        IA[p, 12] += Br[6] + q20
+        IA[p, 13] += Br[7] + q21
+        IA[p, 14] += Br[8] + q22
+        for r in range(6):
+            IA[p, 15 + r] += Cr[r]
     # Pass 3, base to tip: a_i = X a_parent + c_i + S qdd_i, the base accelerating at -g.
     for i in range(n):
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
         px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
+        R = _rotation(E, i)
         p = parent[i]
         if p >= 0:
-            awx, awy, awz, alx, aly, alz = _motion_to_child(E, i, px, py, pz, acceleration[p, 0], acceleration[p, 1],
-                                                            acceleration[p, 2], acceleration[p, 3],
-                                                            acceleration[p, 4], acceleration[p, 5])
+            w0, w1, w2, l0, l1, l2 = acc[p, 0], acc[p, 1], acc[p, 2], acc[p, 3], acc[p, 4], acc[p, 5]
         else:
-            awx, awy, awz, alx, aly, alz = _motion_to_child(E, i, px, py, pz, 0.0, 0.0, 0.0, -gravity[0], -gravity[1],
-                                                            -gravity[2])
-        awx += bias_acceleration[i, 0]
-        awy += bias_acceleration[i, 1]
-        awz += bias_acceleration[i, 2]
-        alx += bias_acceleration[i, 3]
-        aly += bias_acceleration[i, 4]
-        alz += bias_acceleration[i, 5]
+            w0, w1, w2, l0, l1, l2 = 0.0, 0.0, 0.0, -gravity[0], -gravity[1], -gravity[2]
+        t0, t1, t2 = _cross(w0, w1, w2, px, py, pz)
+        aw0, aw1, aw2 = _times(R, w0, w1, w2)
+        al0, al1, al2 = _times(R, l0 + t0, l1 + t1, l2 + t2)
+        aw0, aw1, aw2 = aw0 + c_[i, 0], aw1 + c_[i, 1], aw2 + c_[i, 2]
+        al0, al1, al2 = al0 + c_[i, 3], al1 + c_[i, 4], al2 + c_[i, 5]
         D = ux * U[i, 0] + uy * U[i, 1] + uz * U[i, 2] + armature[i]  # as in pass 2, cheaper than storing
-        qdd = (ddq[i] - (U[i, 0] * awx + U[i, 1] * awy + U[i, 2] * awz + U[i, 3] * alx + U[i, 4] * aly
-                         + U[i, 5] * alz)) / D
+        qdd = (ddq[i] - (U[i, 0] * aw0 + U[i, 1] * aw1 + U[i, 2] * aw2 + U[i, 3] * al0 + U[i, 4] * al1
+                         + U[i, 5] * al2)) / D
         ddq[i] = qdd
-        acceleration[i, 0], acceleration[i, 1], acceleration[i, 2] = awx + ux * qdd, awy + uy * qdd, awz + uz * qdd
-        acceleration[i, 3], acceleration[i, 4], acceleration[i, 5] = alx, aly, alz
+        acc[i, 0], acc[i, 1], acc[i, 2] = aw0 + ux * qdd, aw1 + uy * qdd, aw2 + uz * qdd
+        acc[i, 3], acc[i, 4], acc[i, 5] = al0, al1, al2
     return ddq
 
 

@@ -38,16 +38,16 @@ _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
 _I1, _I2, _I3 = (types.Array(types.int64, d, "C") for d in (1, 2, 3))
 CHAIN = types.Tuple((_I1, _F3, _F2, _F2, _F1, _F2, _F3, _F1, _F1))
 """numba type of a compiled model (:meth:`ism_robot.kernels.chain.Chain.arrays`)."""
-DYNAMICS = types.Tuple((_F4, _F4, _F4, _F3, _F3, _F3, _F3, _F3))
+DYNAMICS = types.Tuple((_F4, _F4, _F3, _F3, _F3, _F3, _F3, _F3))
 """numba type of the dynamics scratch, batch first: E (B, n, 3, 3) and W (B, n, 7, 3) of RNEA, and
-the articulated-body algorithm's IA (B, n, 6, 6) and five (B, n, 6) (:func:`dynamics_workspace`)."""
+the articulated-body algorithm's IA (B, n, 21) and five (B, n, 6) (:func:`dynamics_workspace`)."""
 ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
 """numba type of the streaming metrics (sums, counts, switches) of :func:`accumulate.new_state`."""
 
 
 def dynamics_workspace(batch: int, n: int) -> tuple:
     """The dynamics scratch of :data:`DYNAMICS` for ``batch`` scenarios of ``n`` joints."""
-    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, 6, 6)),
+    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, 21)),
             *(np.zeros((batch, n, 6)) for _ in range(5)))
 
 
