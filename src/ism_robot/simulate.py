@@ -27,7 +27,6 @@ from .errors import InputError
 from .kernels import pieces
 from .plant import PlantState, Sensor
 from .results import Result, library_versions
-from .robot import Robot
 from .setup import MAX_PAYLOAD_RATIO, Setup, SimulationError, build  # noqa: F401  (re-exported)
 
 

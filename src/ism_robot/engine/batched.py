@@ -18,7 +18,6 @@ import numpy as np
 
 from ..control import make
 from ..errors import InputError
-from ..kernels import layout as L
 from ..reference import ProfileBatch
 from . import plan
 from .drive import advance, series, summaries
@@ -59,7 +58,8 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     threads
         Workers (default: the machine's cores).
     chunk
-        Samples of noise and reference drawn at a time. Default: as many as fit in about 32 MB, at most 4096 (:func:`chunk_for`).
+        Samples of noise and reference drawn at a time. Default: as many as fit in about 32 MB,
+        at most 4096 (:func:`chunk_for`).
     full
         Also return each scenario's full time series.
 
