@@ -8,6 +8,15 @@ import pytest
 
 from ism_robot import load_robot
 from ism_robot.kernels.chain import (
+    _frame_for_axis,
+    _rotate,
+    _rotate_symmetric,
+    _rotate_symmetric_z,
+    _rotate_z,
+    _times,
+    _times_z,
+    _transpose_times,
+    _transpose_times_z,
     aba,
     aba_workspace,
     compile_model,
@@ -192,3 +201,37 @@ def test_unsupported_joints_are_refused():
     model = pin.buildSampleModelHumanoidRandom()  # has a free-flyer root
     with pytest.raises(NotImplementedError):
         compile_model(model)
+
+
+@pytest.mark.parametrize("axis", [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1),
+                                  (0.6, 0.0, -0.8), (0.2, -0.3, 0.9)])
+def test_each_joint_frame_is_turned_to_its_axis(axis):
+    u = np.array(axis, dtype=float) / np.linalg.norm(axis)
+    Q = _frame_for_axis(u)
+    np.testing.assert_allclose(Q @ [0.0, 0.0, 1.0], u, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(3), rtol=0, atol=1e-15)
+    assert np.linalg.det(Q) == pytest.approx(1.0, abs=1e-15)
+    if np.count_nonzero(axis) == 1:  # a signed permutation: the chain's numbers are Pinocchio's, exactly
+        assert set(np.abs(Q).ravel()) == {0.0, 1.0}
+
+
+def test_compiled_chains_turn_about_z_and_planar_arms_need_no_rotation():
+    for name in available_robots():
+        chain = compile_model(load_robot(name).model)
+        assert np.array_equal(chain.axis, np.tile([0.0, 0.0, 1.0], (chain.n, 1)))
+    # The SMART3-S2's joints all turn about its -y: each placement after the first (from the world
+    # to joint 1) is a pure offset, the kernels' fast path.
+    smart = compile_model(load_robot().model)
+    assert all(np.array_equal(R, np.eye(3)) for R in smart.rotation[1:])
+
+
+def test_the_rotations_about_z_equal_the_general_ones():
+    rng = np.random.default_rng(7)
+    for angle in rng.uniform(-np.pi, np.pi, 20):
+        c, s = np.cos(angle), np.sin(angle)
+        R = (c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0)  # E = Rz(q)^T, row-major
+        S, M, x = tuple(rng.normal(size=6)), tuple(rng.normal(size=9)), rng.normal(size=3)
+        np.testing.assert_allclose(_rotate_symmetric_z(c, s, S), _rotate_symmetric(R, S), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(_rotate_z(c, s, M), _rotate(R, M), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(_times_z(c, s, *x), _times(R, *x), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(_transpose_times_z(c, s, *x), _transpose_times(R, *x), rtol=0, atol=1e-15)

@@ -9,7 +9,9 @@ Pinocchio at random states of every bundled robot to 1e-12 relative to the numbe
 reference engine (``ism_robot.simulate``) keeps calling Pinocchio itself.
 
 Supported: fixed-base chains of 1-dof revolute joints (any axis), each joint's parent earlier
-in the list (Pinocchio's order). Anything else raises ``NotImplementedError`` so that callers
+in the list (Pinocchio's order). :func:`compile_model` turns each joint frame so that the joint
+turns about its z axis; where, in addition, a joint's placement is a pure offset (as along a
+planar arm), the kernels rotate about z only instead of by a general rotation. Anything else raises ``NotImplementedError`` so that callers
 fall back to the reference engine.
 """
 
@@ -41,6 +43,11 @@ class Chain:
         (n,) rotor inertia added to the diagonal.
     gravity
         (3,) gravity vector in the world frame.
+    frame
+        (n, 3, 3): each joint frame of the chain in Pinocchio's joint frame (x_pinocchio =
+        frame x_chain). :func:`compile_model` turns every joint frame so that its axis is +z
+        (exactly, by a signed permutation, for axes along x, y or z), which the kernels' fast
+        path for a joint turning about z in its parent's axes uses; ``None``: the same frames.
     """
 
     parent: np.ndarray
@@ -52,6 +59,7 @@ class Chain:
     inertia: np.ndarray
     armature: np.ndarray
     gravity: np.ndarray
+    frame: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -95,8 +103,38 @@ def compile_model(model: pin.Model) -> Chain:
         rotation[i - 1], translation[i - 1] = placement.rotation, placement.translation
         body = model.inertias[i]
         mass[i - 1], com[i - 1], inertia[i - 1] = body.mass, body.lever, body.inertia
+    # Turn each joint frame so that its axis is +z: x_old = Q x_new, Q e_z = axis. The joint's
+    # rotation is then Rz(q) (Q^T R_u(q) Q = Rz(q)), placements become Q_parent^T R Q and
+    # Q_parent^T p, and the body's centre of mass and inertia Q^T c and Q^T I Q.
+    frame = np.stack([_frame_for_axis(u) for u in axis])
+    for i in range(n):
+        turn_parent = frame[parent[i]] if parent[i] >= 0 else np.eye(3)
+        rotation[i] = turn_parent.T @ rotation[i] @ frame[i]
+        translation[i] = turn_parent.T @ translation[i]
+        com[i] = frame[i].T @ com[i]
+        inertia[i] = frame[i].T @ inertia[i] @ frame[i]
+    axis[:] = (0.0, 0.0, 1.0)
     return Chain(parent, rotation, translation, axis, mass, com, inertia,
-                 np.array(model.armature, dtype=float), np.array(model.gravity.linear, dtype=float))
+                 np.array(model.armature, dtype=float), np.array(model.gravity.linear, dtype=float), frame)
+
+
+def _frame_for_axis(axis: np.ndarray) -> np.ndarray:
+    """A rotation Q with Q e_z = ``axis`` (unit): a signed permutation, exact, for +-x, +-y, +-z."""
+    u = np.asarray(axis, dtype=float)
+    principal = np.flatnonzero(u)
+    if principal.size == 1 and abs(u[principal[0]]) == 1.0:
+        k = int(principal[0])
+        a, b = np.zeros(3), np.zeros(3)
+        if u[k] > 0:  # (e_k+1, e_k+2, e_k), cyclic
+            a[(k + 1) % 3], b[(k + 2) % 3] = 1.0, 1.0
+        else:  # (e_k+2, e_k+1, -e_k)
+            a[(k + 2) % 3], b[(k + 1) % 3] = 1.0, 1.0
+        return np.column_stack([a, b, u])
+    u = u / np.linalg.norm(u)
+    helper = np.eye(3)[int(np.argmin(np.abs(u)))]
+    a = np.cross(helper, u)
+    a /= np.linalg.norm(a)
+    return np.column_stack([a, np.cross(u, a), u])
 
 
 def workspace(n: int) -> tuple[np.ndarray, ...]:
@@ -110,11 +148,17 @@ def joint_rotations(rotation, axis, q, E):
     for i in range(axis.shape[0]):
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
         c, s = np.cos(q[i]), np.sin(q[i])
+        RT = rotation[i]
+        if ux == 0.0 and uy == 0.0 and uz == 1.0:  # R_J = Rz(q): E's rows are R_T Rz's columns
+            for k in range(3):
+                E[i, 0, k] = c * RT[k, 0] + s * RT[k, 1]
+                E[i, 1, k] = c * RT[k, 1] - s * RT[k, 0]
+                E[i, 2, k] = RT[k, 2]
+            continue
         t = 1.0 - c
         j00, j01, j02 = t * ux * ux + c, t * ux * uy - s * uz, t * ux * uz + s * uy
         j10, j11, j12 = t * ux * uy + s * uz, t * uy * uy + c, t * uy * uz - s * ux
         j20, j21, j22 = t * ux * uz - s * uy, t * uy * uz + s * ux, t * uz * uz + c
-        RT = rotation[i]
         for row in range(3):
             r0, r1, r2 = RT[row, 0], RT[row, 1], RT[row, 2]
             E[i, 0, row] = r0 * j00 + r1 * j10 + r2 * j20
@@ -154,21 +198,25 @@ def rnea(parent, rotation, translation, axis, mass, com, inertia, armature, grav
         # parent quantities moved to this origin (parent coordinates): v + w x r, a + dw x r
         lx, ly, lz = plx + pwy * pz - pwz * py, ply + pwz * px - pwx * pz, plz + pwx * py - pwy * px
         ax_, ay_, az_ = pax + pdy * pz - pdz * py, pay + pdz * px - pdx * pz, paz + pdx * py - pdy * px
-        Ei = E[i]
         qd, qdd = v[i], a[i]
-        wx = Ei[0, 0] * pwx + Ei[0, 1] * pwy + Ei[0, 2] * pwz + ux * qd
-        wy = Ei[1, 0] * pwx + Ei[1, 1] * pwy + Ei[1, 2] * pwz + uy * qd
-        wz = Ei[2, 0] * pwx + Ei[2, 1] * pwy + Ei[2, 2] * pwz + uz * qd
-        vx = Ei[0, 0] * lx + Ei[0, 1] * ly + Ei[0, 2] * lz
-        vy = Ei[1, 0] * lx + Ei[1, 1] * ly + Ei[1, 2] * lz
-        vz = Ei[2, 0] * lx + Ei[2, 1] * ly + Ei[2, 2] * lz
+        # The parent's quantities in this joint's axes (E_i), then this joint's motion added.
+        if _turns_about_z(rotation, axis, i):
+            c, s = E[i, 0, 0], E[i, 0, 1]
+            wx, wy, wz = _times_z(c, s, pwx, pwy, pwz)
+            vx, vy, vz = _times_z(c, s, lx, ly, lz)
+            dwx, dwy, dwz = _times_z(c, s, pdx, pdy, pdz)
+            alx, aly, alz = _times_z(c, s, ax_, ay_, az_)
+        else:
+            R = _rotation(E, i)
+            wx, wy, wz = _times(R, pwx, pwy, pwz)
+            vx, vy, vz = _times(R, lx, ly, lz)
+            dwx, dwy, dwz = _times(R, pdx, pdy, pdz)
+            alx, aly, alz = _times(R, ax_, ay_, az_)
+        wx, wy, wz = wx + ux * qd, wy + uy * qd, wz + uz * qd
         sx, sy, sz = ux * qd, uy * qd, uz * qd
-        dwx = Ei[0, 0] * pdx + Ei[0, 1] * pdy + Ei[0, 2] * pdz + ux * qdd + (wy * sz - wz * sy)
-        dwy = Ei[1, 0] * pdx + Ei[1, 1] * pdy + Ei[1, 2] * pdz + uy * qdd + (wz * sx - wx * sz)
-        dwz = Ei[2, 0] * pdx + Ei[2, 1] * pdy + Ei[2, 2] * pdz + uz * qdd + (wx * sy - wy * sx)
-        alx = Ei[0, 0] * ax_ + Ei[0, 1] * ay_ + Ei[0, 2] * az_ + (vy * sz - vz * sy)
-        aly = Ei[1, 0] * ax_ + Ei[1, 1] * ay_ + Ei[1, 2] * az_ + (vz * sx - vx * sz)
-        alz = Ei[2, 0] * ax_ + Ei[2, 1] * ay_ + Ei[2, 2] * az_ + (vx * sy - vy * sx)
+        dwx, dwy, dwz = dwx + ux * qdd + (wy * sz - wz * sy), dwy + uy * qdd + (wz * sx - wx * sz), \
+            dwz + uz * qdd + (wx * sy - wy * sx)
+        alx, aly, alz = alx + (vy * sz - vz * sy), aly + (vz * sx - vx * sz), alz + (vx * sy - vy * sx)
         W[i, 0, 0], W[i, 0, 1], W[i, 0, 2] = wx, wy, wz
         W[i, 1, 0], W[i, 1, 1], W[i, 1, 2] = vx, vy, vz
         W[i, 2, 0], W[i, 2, 1], W[i, 2, 2] = dwx, dwy, dwz
@@ -201,14 +249,15 @@ def rnea(parent, rotation, translation, axis, mass, com, inertia, armature, grav
         tau[i] = axis[i, 0] * W[i, 4, 0] + axis[i, 1] * W[i, 4, 1] + axis[i, 2] * W[i, 4, 2] + armature[i] * a[i]
         p = parent[i]
         if p >= 0:
-            Ei = E[i]
             # child -> parent: f_p = E^T f, n_p = E^T n + r x f_p
-            fx = Ei[0, 0] * W[i, 5, 0] + Ei[1, 0] * W[i, 5, 1] + Ei[2, 0] * W[i, 5, 2]
-            fy = Ei[0, 1] * W[i, 5, 0] + Ei[1, 1] * W[i, 5, 1] + Ei[2, 1] * W[i, 5, 2]
-            fz = Ei[0, 2] * W[i, 5, 0] + Ei[1, 2] * W[i, 5, 1] + Ei[2, 2] * W[i, 5, 2]
-            nx = Ei[0, 0] * W[i, 4, 0] + Ei[1, 0] * W[i, 4, 1] + Ei[2, 0] * W[i, 4, 2]
-            ny = Ei[0, 1] * W[i, 4, 0] + Ei[1, 1] * W[i, 4, 1] + Ei[2, 1] * W[i, 4, 2]
-            nz = Ei[0, 2] * W[i, 4, 0] + Ei[1, 2] * W[i, 4, 1] + Ei[2, 2] * W[i, 4, 2]
+            if _turns_about_z(rotation, axis, i):
+                c, s = E[i, 0, 0], E[i, 0, 1]
+                fx, fy, fz = _transpose_times_z(c, s, W[i, 5, 0], W[i, 5, 1], W[i, 5, 2])
+                nx, ny, nz = _transpose_times_z(c, s, W[i, 4, 0], W[i, 4, 1], W[i, 4, 2])
+            else:
+                R = _rotation(E, i)
+                fx, fy, fz = _transpose_times(R, W[i, 5, 0], W[i, 5, 1], W[i, 5, 2])
+                nx, ny, nz = _transpose_times(R, W[i, 4, 0], W[i, 4, 1], W[i, 4, 2])
             px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
             W[p, 5, 0] += fx
             W[p, 5, 1] += fy
@@ -360,6 +409,46 @@ def _rotate(R, M):
             R[2] * a2[0] + R[5] * a2[1] + R[8] * a2[2])
 
 
+# The same for a joint whose placement is a pure offset (R_T = 1, as every joint of a planar arm
+# after compile_model): E = Rz(q)^T = [[c, s, 0], [-s, c, 0], [0, 0, 1]].
+
+@numba.njit(cache=True, inline="always")
+def _turns_about_z(rotation, axis, i):
+    """Joint i turns about z in its parent's axes: axis +z and R_T = 1 (an orthogonal matrix with
+    a unit diagonal is the identity)."""
+    return (axis[i, 2] == 1.0 and rotation[i, 0, 0] == 1.0 and rotation[i, 1, 1] == 1.0
+            and rotation[i, 2, 2] == 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _times_z(c, s, x, y, z):
+    """E (x, y, z) for E = Rz(q)^T."""
+    return c * x + s * y, c * y - s * x, z
+
+
+@numba.njit(cache=True, inline="always")
+def _transpose_times_z(c, s, x, y, z):
+    """E^T (x, y, z) for E = Rz(q)^T."""
+    return c * x - s * y, s * x + c * y, z
+
+
+@numba.njit(cache=True, inline="always")
+def _rotate_symmetric_z(c, s, S):
+    """E^T S E for E = Rz(q)^T and S symmetric (as :func:`_rotate_symmetric`)."""
+    t1, t2 = S[0] * c - S[3] * s, S[3] * c - S[1] * s  # S E, first column (x, y)
+    u1, u2 = S[0] * s + S[3] * c, S[3] * s + S[1] * c  # second column
+    return (c * t1 - s * t2, s * u1 + c * u2, S[2], c * u1 - s * u2, c * S[4] - s * S[5], s * S[4] + c * S[5])
+
+
+@numba.njit(cache=True, inline="always")
+def _rotate_z(c, s, M):
+    """E^T M E for E = Rz(q)^T, row-major (as :func:`_rotate`)."""
+    a0, a1, a2 = M[0] * c - M[1] * s, M[3] * c - M[4] * s, M[6] * c - M[7] * s  # M E, first column
+    b0, b1, b2 = M[0] * s + M[1] * c, M[3] * s + M[4] * c, M[6] * s + M[7] * c  # second column
+    return (c * a0 - s * a1, c * b0 - s * b1, c * M[2] - s * M[5], s * a0 + c * a1, s * b0 + c * b1,
+            s * M[2] + c * M[5], a2, b2, M[8])
+
+
 @numba.njit(cache=True)
 def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, q, v, tau, ddq, WS):
     """Forward dynamics ddq = M(q)^-1 (tau - C(q, v) v - g(q)) in O(n), into ``ddq``.
@@ -397,12 +486,17 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
         p = parent[i]
         if p >= 0:
-            R = _rotation(E, i)
             px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
             w0, w1, w2 = velocity[p, 0], velocity[p, 1], velocity[p, 2]
             t0, t1, t2 = _cross(w0, w1, w2, px, py, pz)  # parent's velocity at this origin: v + w x p
-            wx, wy, wz = _times(R, w0, w1, w2)
-            vx, vy, vz = _times(R, velocity[p, 3] + t0, velocity[p, 4] + t1, velocity[p, 5] + t2)
+            if _turns_about_z(rotation, axis, i):
+                c, s = E[i, 0, 0], E[i, 0, 1]
+                wx, wy, wz = _times_z(c, s, w0, w1, w2)
+                vx, vy, vz = _times_z(c, s, velocity[p, 3] + t0, velocity[p, 4] + t1, velocity[p, 5] + t2)
+            else:
+                R = _rotation(E, i)
+                wx, wy, wz = _times(R, w0, w1, w2)
+                vx, vy, vz = _times(R, velocity[p, 3] + t0, velocity[p, 4] + t1, velocity[p, 5] + t2)
         else:
             wx = wy = wz = vx = vy = vz = 0.0
         qd = v[i]
@@ -469,10 +563,18 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
         n0, n1, n2 = pA[i, 0] + a0 + b0 + U0 * k, pA[i, 1] + a1 + b1 + U1 * k, pA[i, 2] + a2 + b2 + U2 * k
         f0, f1, f2 = pA[i, 3] + d0 + e0 + U3 * k, pA[i, 4] + d1 + e1 + U4 * k, pA[i, 5] + d2 + e2 + U5 * k
         # To the parent: f_p = R^T f, n_p = R^T n + p x f_p.
-        R = _rotation(E, i)
         px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
-        g0, g1, g2 = _transpose_times(R, f0, f1, f2)
-        m0, m1, m2 = _transpose_times(R, n0, n1, n2)
+        about_z = _turns_about_z(rotation, axis, i)
+        if about_z:
+            c, s = E[i, 0, 0], E[i, 0, 1]
+            g0, g1, g2 = _transpose_times_z(c, s, f0, f1, f2)
+            m0, m1, m2 = _transpose_times_z(c, s, n0, n1, n2)
+            Ar, Br, Cr = _rotate_symmetric_z(c, s, A), _rotate_z(c, s, B), _rotate_symmetric_z(c, s, C)
+        else:
+            R = _rotation(E, i)
+            g0, g1, g2 = _transpose_times(R, f0, f1, f2)
+            m0, m1, m2 = _transpose_times(R, n0, n1, n2)
+            Ar, Br, Cr = _rotate_symmetric(R, A), _rotate(R, B), _rotate_symmetric(R, C)
         t0, t1, t2 = _cross(px, py, pz, g0, g1, g2)
         pA[p, 0] += m0 + t0
         pA[p, 1] += m1 + t1
@@ -483,7 +585,6 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
         # I^A_p += X^T I^a X, X = [[R, 0], [-R P, R]] the motion transform parent -> child,
         # P = [p]x: rotate the blocks (A', B', C' = R^T . R), then shift by p:
         #   C_p += C',  B_p += B' + P C',  A_p += A' + Q + Q^T - P C' P,  Q = P B'^T.
-        Ar, Br, Cr = _rotate_symmetric(R, A), _rotate(R, B), _rotate_symmetric(R, C)
         q00, q10, q20 = _cross(px, py, pz, Cr[0], Cr[3], Cr[4])  # P C', column by column
         q01, q11, q21 = _cross(px, py, pz, Cr[3], Cr[1], Cr[5])
         q02, q12, q22 = _cross(px, py, pz, Cr[4], Cr[5], Cr[2])
@@ -514,15 +615,20 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
     for i in range(n):
         ux, uy, uz = axis[i, 0], axis[i, 1], axis[i, 2]
         px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
-        R = _rotation(E, i)
         p = parent[i]
         if p >= 0:
             w0, w1, w2, l0, l1, l2 = acc[p, 0], acc[p, 1], acc[p, 2], acc[p, 3], acc[p, 4], acc[p, 5]
         else:
             w0, w1, w2, l0, l1, l2 = 0.0, 0.0, 0.0, -gravity[0], -gravity[1], -gravity[2]
         t0, t1, t2 = _cross(w0, w1, w2, px, py, pz)
-        aw0, aw1, aw2 = _times(R, w0, w1, w2)
-        al0, al1, al2 = _times(R, l0 + t0, l1 + t1, l2 + t2)
+        if _turns_about_z(rotation, axis, i):
+            c, s = E[i, 0, 0], E[i, 0, 1]
+            aw0, aw1, aw2 = _times_z(c, s, w0, w1, w2)
+            al0, al1, al2 = _times_z(c, s, l0 + t0, l1 + t1, l2 + t2)
+        else:
+            R = _rotation(E, i)
+            aw0, aw1, aw2 = _times(R, w0, w1, w2)
+            al0, al1, al2 = _times(R, l0 + t0, l1 + t1, l2 + t2)
         aw0, aw1, aw2 = aw0 + c_[i, 0], aw1 + c_[i, 1], aw2 + c_[i, 2]
         al0, al1, al2 = al0 + c_[i, 3], al1 + c_[i, 4], al2 + c_[i, 5]
         D = ux * U[i, 0] + uy * U[i, 1] + uz * U[i, 2] + armature[i]  # as in pass 2, cheaper than storing
@@ -589,7 +695,8 @@ def tool_tracker(robot):
     frame = robot.model.frames[robot.tool_frame_id]
     if frame.parentJoint < 1:
         raise NotImplementedError("the tool frame is not attached to a joint")
-    joint, point = frame.parentJoint - 1, np.array(frame.placement.translation, dtype=float)
+    joint = frame.parentJoint - 1
+    point = chain.frame[joint].T @ np.array(frame.placement.translation, dtype=float)  # in the chain's frame
 
     def track(qs: np.ndarray, out: np.ndarray) -> np.ndarray:
         return point_positions(chain.parent, chain.rotation, chain.translation, chain.axis, qs, joint, point, out)
