@@ -215,7 +215,17 @@ def cmd_replay(args) -> int:
             screenshots(out, [args.at], [shot])
             print(f"wrote {shot}")
     if args.live:
-        serve_live(result, options, on_url=lambda line: print(line, flush=True))
+        readout = None
+        if sys.stdout.isatty():  # the time and mode, rewritten in place on the terminal
+            from .viz.replay import MODE_NAMES
+
+            def readout(t, mode):
+                sys.stdout.write(f"\r  t = {t:6.2f} s   links: {MODE_NAMES[mode]}   ")
+                sys.stdout.flush()
+
+        serve_live(result, options, on_url=lambda line: print(line, flush=True), readout=readout)
+        if readout is not None:
+            print()
     return 0
 
 
@@ -525,10 +535,11 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="watch a saved run in the browser (meshcat)")
     p.add_argument("run", metavar="RUN.npz", help="a result file from 'ism-robot run'")
     p.add_argument("--html", metavar="OUT.html", help="write one self-contained HTML file (no server, no network)")
-    p.add_argument("--live", action="store_true", help="serve on a meshcat server at 127.0.0.1 until Ctrl-C")
+    p.add_argument("--live", action="store_true",
+                   help="serve on a meshcat server at 127.0.0.1 and play it, links coloured by mode, until Ctrl-C")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     p.add_argument("--fps", type=float, default=60.0, help="keyframes per second of simulated time (at most 60)")
-    p.add_argument("--repetitions", type=int, default=1, help="times the animation plays")
+    p.add_argument("--repetitions", type=int, default=1, help="times the --html animation plays (--live repeats)")
     p.add_argument("--screenshot", metavar="PNG", help="with --html: also take a screenshot in headless Chromium")
     p.add_argument("--at", type=float, default=1.0, metavar="S", help="when to take the screenshot, s after load")
     p.set_defaults(func=cmd_replay)

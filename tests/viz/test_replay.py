@@ -65,6 +65,48 @@ def test_notebook_inline_uses_srcdoc(run_file):
     assert "<iframe srcdoc=" in shown.data and "MeshCat" in shown.data
 
 
+class _Commands:
+    """Stands in for meshcat's window: keeps what is sent."""
+
+    def __init__(self) -> None:
+        self.sent = []
+
+    def send(self, command) -> None:
+        self.sent.append(command.lower())
+
+
+def test_live_playback_poses_the_arm_and_colours_the_links_by_mode(run_file):
+    import meshcat
+
+    from ism_robot.viz.replay import build_scene, play, robot_of
+
+    result = Result.load(run_file)
+    window = _Commands()
+    vis = meshcat.Visualizer(window=window)
+    scene = build_scene(vis, result, robot_of(result), ReplayOptions(), animate=False)
+    assert not any(c["type"] == "set_animation" for c in window.sent)  # the live scene is played, not animated
+    window.sent.clear()
+    total = len(scene.keyframes) + 3  # one pass and the start of the next
+    frames, modes, slept = [], [], []
+    count = play(vis, scene, result, stop=lambda: len(frames) >= total,
+                 readout=lambda t, mode: (frames.append(t), modes.append(mode)), clock=lambda: 0.0,
+                 sleep=slept.append)
+    assert count == total
+    keyframe_modes = result["mode_flag"][scene.keyframes]
+    assert modes == [int(m) for m in np.concatenate([keyframe_modes, keyframe_modes[:3]])]
+    assert set(modes) == {1, -1}  # the run switches: both modes are shown
+    colours = [(c["path"], tuple(c["value"])) for c in window.sent
+               if c["type"] == "set_property" and c["property"] == "color"]
+    expected = []
+    for mode in [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]:
+        rgba = tuple([((MODE_COLOURS[mode] >> k) & 0xFF) / 255 for k in (16, 8, 0)] + [1.0])
+        expected += [(f"/meshcat/{path}", rgba) for path in scene.links]
+    assert colours == expected  # every link, at each change of mode, and only then
+    posed = [c for c in window.sent if c["type"] == "set_transform" and c["path"].endswith("/paths/tool")]
+    assert len(posed) == total  # the tool point moved every frame
+    assert all(d > 0 for d in slept)  # paced at the scene's frame rate (a frozen clock: every frame waits)
+
+
 def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
     exe = shutil.which("ism-robot")
     proc = subprocess.Popen([exe, "replay", str(run_file), "--live"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -11,6 +11,11 @@ and mode in an overlay with a legend. meshcat's own animation tracks cannot do t
 meshcat-dev/meshcat#105), so the page does it itself. ``window.ismSeek(t)`` pauses the
 animation at simulated time ``t`` (the browser test uses it).
 
+The live server serves meshcat's own page, which runs no script of ours: there this process
+plays the replay (:func:`play`), posing the arm frame by frame and setting the links' colour
+(meshcat's ``color`` property) when the mode changes; the terminal gets the legend and, on a
+tty, the time and mode.
+
 Static export does not need a server: :class:`RecordingWindow` takes the place of meshcat's
 ZMQ window and keeps the scene tree exactly as meshcat's server does, then writes the same
 self-contained page (meshcat's JavaScript inlined, the scene as embedded data), which opens with
@@ -41,6 +46,9 @@ from ..robot import Robot
 MAX_FPS = 60.0
 ARM_COLOUR = (0.93, 0.45, 0.05)  # the URDF's comau_orange; the browser test looks for it
 MODE_COLOURS = {1: 0xED730D, -1: 0x1F77B4}  # links in Mode 1 (the URDF's orange) and Mode 2 (blue)
+MODE_NAMES = {1: "Mode 1 (decentralized)", -1: "Mode 2 (centralized)"}
+LEGEND = ("links: orange = Mode 1 (decentralized), blue = Mode 2 (centralized); tool path: wide green = reference, "
+          "thin purple = actual")
 REFERENCE_COLOUR = 0x2CA02C  # wide green tube
 ACTUAL_COLOUR = 0x7B2FBE  # thin purple tube inside it, and the tool point
 BACKGROUND = ([1.0, 1.0, 1.0], [0.80, 0.82, 0.85])  # top, bottom: light, so both link colours stand out
@@ -311,19 +319,57 @@ def _link_nodes(robot: Robot, visual_model, viz) -> list[list[str]]:
     return [["meshcat"] + viz.getViewerNodeName(g, pin.GeometryType.VISUAL).split("/") for g in (orange or moving)]
 
 
-def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions, overlay: dict | None = None) -> int:
-    """Draw the arm, both tool paths and the animation into a meshcat visualizer.
+@dataclass
+class Scene:
+    """A drawn replay: the keyframes and how to show one (:func:`build_scene`).
+
+    Attributes
+    ----------
+    keyframes
+        The run's sample indices shown, in order.
+    fps
+        Keyframes per wall-clock second at the options' speed.
+    links
+        Scene paths of the links' visual geometry (what the mode colours).
+    """
+
+    keyframes: np.ndarray
+    fps: float
+    links: list[str]
+    _viz: object
+    _robot: Robot
+    _q: np.ndarray
+
+    def show(self, vis, frame: int) -> None:
+        """Pose the arm and the tool point at keyframe ``frame`` in ``vis`` (a visualizer, or
+        an animation frame)."""
+        import meshcat.transformations as tf
+        import pinocchio as pin
+
+        q = self._q[self.keyframes[frame]]
+        self._viz.viewer = vis
+        self._viz.display(q)
+        tool_id = self._robot.tool_frame_id
+        pin.updateFramePlacement(self._robot.model, self._viz.data, tool_id)
+        vis["paths"]["tool"].set_transform(tf.translation_matrix(self._viz.data.oMf[tool_id].translation))
+
+
+def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions, overlay: dict | None = None, *,
+                animate: bool = True) -> Scene:
+    """Draw the arm, both tool paths and (with ``animate``) the animation into a meshcat visualizer.
 
     Parameters
     ----------
     overlay
         If given, filled with what the static page's script needs to colour the links by mode
         and write the readout (keyframe times and modes, the clip's frame rate, the link paths).
+    animate
+        Send the keyframes as a meshcat animation (the static page). Without it the arm stands
+        at the first keyframe, and :func:`play` moves it.
 
     Returns
     -------
-    int
-        Number of animation keyframes.
+    Scene
     """
     import pinocchio as pin
     from pinocchio.visualize import MeshcatVisualizer
@@ -361,27 +407,67 @@ def build_scene(vis, result: Result, robot: Robot, options: ReplayOptions, overl
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.0, 1.1 * size + 0.3])
 
     sim_fps = 1.0 / (result.sample_time * _keyframe_step(result, options.max_fps))
-    anim = Animation(default_framerate=sim_fps * options.speed)
-    tool_id = robot.tool_frame_id
-    for frame, k in enumerate(idx):
-        with anim.at_frame(vis, frame) as frame_vis:
-            viz.viewer = frame_vis
-            viz.display(result["q"][k])
-            pin.updateFramePlacement(robot.model, viz.data, tool_id)
-            frame_vis["paths"]["tool"].set_transform(tf.translation_matrix(viz.data.oMf[tool_id].translation))
-    viz.viewer = vis
-    viz.display(result["q"][0])
-    vis.set_animation(anim, play=True, repetitions=options.loop)
+    links = _link_nodes(robot, visual_model, viz)
+    scene = Scene(keyframes=idx, fps=sim_fps * options.speed, links=["/".join(path[1:]) for path in links],
+                  _viz=viz, _robot=robot, _q=result["q"])
+    if animate:
+        anim = Animation(default_framerate=scene.fps)
+        for frame in range(len(idx)):
+            with anim.at_frame(vis, frame) as frame_vis:
+                scene.show(frame_vis, frame)
+    scene.show(vis, 0)
+    if animate:
+        vis.set_animation(anim, play=True, repetitions=options.loop)
     if overlay is not None:
         overlay.update(
             times=[round(float(x), 5) for x in result["t"][idx]],
             modes=[int(m) for m in result["mode_flag"][idx]],
-            fps=sim_fps * options.speed,
-            links=_link_nodes(robot, visual_model, viz),
+            fps=scene.fps,
+            links=links,
             colours={str(m): c for m, c in MODE_COLOURS.items()},
-            names={"1": "Mode 1 (decentralized)", "-1": "Mode 2 (centralized)"},
+            names={str(m): name for m, name in MODE_NAMES.items()},
         )
-    return len(idx)
+    return scene
+
+
+def _rgba(colour: int) -> list[float]:
+    return [((colour >> shift) & 0xFF) / 255.0 for shift in (16, 8, 0)] + [1.0]
+
+
+def play(vis, scene: Scene, result: Result, *, stop, readout=None, clock=time.monotonic, sleep=time.sleep) -> int:
+    """Play the keyframes into ``vis`` at ``scene.fps`` from this process, from the start again at
+    the end, until ``stop()``: the arm posed frame by frame and its links coloured by the active
+    mode (:data:`MODE_COLOURS`) whenever it changes. ``readout(t, mode)`` is called each frame.
+
+    The live server cannot run the static page's script, so the colours come from here.
+
+    Returns
+    -------
+    int
+        Frames shown.
+    """
+    modes = np.asarray(result["mode_flag"])
+    times = np.asarray(result["t"])
+    shown, frames, frame = None, 0, 0
+    start = clock()
+    while not stop():
+        k = scene.keyframes[frame]
+        mode = int(modes[k])
+        scene.show(vis, frame)
+        if mode != shown:
+            for path in scene.links:
+                vis[path].set_property("color", _rgba(MODE_COLOURS[mode]))
+            shown = mode
+        if readout is not None:
+            readout(float(times[k]), mode)
+        frames += 1
+        frame += 1
+        if frame == len(scene.keyframes):
+            frame, start = 0, clock() + 1.0 / scene.fps
+        delay = start + frame / scene.fps - clock()
+        if delay > 0:
+            sleep(delay)
+    return frames
 
 
 def replay_html(result: Result, options: ReplayOptions | None = None) -> str:
@@ -451,24 +537,29 @@ def _start_loopback_server():
         raise
 
 
-def serve_live(result: Result, options: ReplayOptions | None = None, *, on_url=print, stop_after: float | None = None) -> None:
+def serve_live(result: Result, options: ReplayOptions | None = None, *, on_url=print, stop_after: float | None = None,
+               readout=None) -> None:
     """Serve the replay on a meshcat server bound to 127.0.0.1 until Ctrl-C (or ``stop_after`` s).
 
-    The server process is always stopped before returning.
+    This process plays it (:func:`play`): the links take the active mode's colour, and
+    ``readout(t, mode)`` hears the time and mode of each frame. ``on_url`` gets the viewer's
+    address, the server's pid and the colours' legend. The server process is always stopped
+    before returning.
     """
     import meshcat
 
     server, zmq_url = _start_loopback_server()
     try:
         vis = meshcat.Visualizer(zmq_url=zmq_url)
-        build_scene(vis, result, robot_of(result), options or ReplayOptions())
+        scene = build_scene(vis, result, robot_of(result), options or ReplayOptions(), animate=False)
         on_url(vis.url())
         on_url(f"meshcat server pid {server.pid}; Ctrl-C to stop")
+        on_url(LEGEND)
         deadline = None if stop_after is None else time.monotonic() + stop_after
         previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill stops as cleanly as Ctrl-C
         try:
-            while deadline is None or time.monotonic() < deadline:
-                time.sleep(0.2)
+            play(vis, scene, result, stop=lambda: deadline is not None and time.monotonic() >= deadline,
+                 readout=readout)
         except KeyboardInterrupt:
             pass
         finally:
