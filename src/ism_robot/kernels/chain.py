@@ -9,10 +9,10 @@ Pinocchio at random states of every bundled robot to 1e-12 relative to the numbe
 reference engine (``ism_robot.simulate``) keeps calling Pinocchio itself.
 
 Supported: fixed-base chains of 1-dof revolute joints (any axis), each joint's parent earlier
-in the list (Pinocchio's order). :func:`compile_model` turns each joint frame so that the joint
-turns about its z axis; where, in addition, a joint's placement is a pure offset (as along a
-planar arm), the kernels rotate about z only instead of by a general rotation. Anything else raises ``NotImplementedError`` so that callers
-fall back to the reference engine.
+in the list (Pinocchio's order). Anything else raises ``NotImplementedError`` so that callers
+fall back to the reference engine. :func:`compile_model` turns each joint frame so that the
+joint turns about its z axis; where, in addition, a joint's placement is a pure offset (as along
+a planar arm), the kernels rotate about z only instead of by a general rotation.
 """
 
 from __future__ import annotations
