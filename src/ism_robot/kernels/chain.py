@@ -47,7 +47,7 @@ class Chain:
         (n, 3, 3): each joint frame of the chain in Pinocchio's joint frame (x_pinocchio =
         frame x_chain). :func:`compile_model` turns every joint frame so that its axis is +z
         (exactly, by a signed permutation, for axes along x, y or z), which the kernels' fast
-        path for a joint turning about z in its parent's axes uses; ``None``: the same frames.
+        path for a joint turning about z in its parent's axes uses.
     """
 
     parent: np.ndarray
@@ -59,7 +59,7 @@ class Chain:
     inertia: np.ndarray
     armature: np.ndarray
     gravity: np.ndarray
-    frame: np.ndarray | None = None
+    frame: np.ndarray
 
     @property
     def n(self) -> int:
@@ -564,8 +564,7 @@ def aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravi
         f0, f1, f2 = pA[i, 3] + d0 + e0 + U3 * k, pA[i, 4] + d1 + e1 + U4 * k, pA[i, 5] + d2 + e2 + U5 * k
         # To the parent: f_p = R^T f, n_p = R^T n + p x f_p.
         px, py, pz = translation[i, 0], translation[i, 1], translation[i, 2]
-        about_z = _turns_about_z(rotation, axis, i)
-        if about_z:
+        if _turns_about_z(rotation, axis, i):
             c, s = E[i, 0, 0], E[i, 0, 1]
             g0, g1, g2 = _transpose_times_z(c, s, f0, f1, f2)
             m0, m1, m2 = _transpose_times_z(c, s, n0, n1, n2)

@@ -47,7 +47,7 @@ MAX_FPS = 60.0
 ARM_COLOUR = (0.93, 0.45, 0.05)  # the URDF's comau_orange; the browser test looks for it
 MODE_COLOURS = {1: 0xED730D, -1: 0x1F77B4}  # links in Mode 1 (the URDF's orange) and Mode 2 (blue)
 MODE_NAMES = {1: "Mode 1 (decentralized)", -1: "Mode 2 (centralized)"}
-LEGEND = ("links: orange = Mode 1 (decentralized), blue = Mode 2 (centralized); tool path: wide green = reference, "
+LEGEND = (f"links: orange = {MODE_NAMES[1]}, blue = {MODE_NAMES[-1]}; tool path: wide green = reference, "
           "thin purple = actual")
 REFERENCE_COLOUR = 0x2CA02C  # wide green tube
 ACTUAL_COLOUR = 0x7B2FBE  # thin purple tube inside it, and the tool point
@@ -130,8 +130,8 @@ class RecordingWindow:
             return _PAGE.format(script=script, commands=commands, overlay="", ism_script="window.ismReplayReady = true;")
         css = {k: f"#{v:06x}" for k, v in (("mode1", MODE_COLOURS[1]), ("mode2", MODE_COLOURS[-1]),
                                           ("reference", REFERENCE_COLOUR), ("actual", ACTUAL_COLOUR))}
-        return _PAGE.format(script=script, commands=commands, overlay=_OVERLAY.format(**css),
-                            ism_script=_ISM_SCRIPT % json.dumps(overlay))
+        legend = _OVERLAY.format(**css, mode1_name=MODE_NAMES[1], mode2_name=MODE_NAMES[-1])
+        return _PAGE.format(script=script, commands=commands, overlay=legend, ism_script=_ISM_SCRIPT % json.dumps(overlay))
 
 
 # The page meshcat's server writes, with the commands decoded synchronously (no fetch of data:
@@ -161,8 +161,8 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 
 _OVERLAY = """<div id="ism-overlay">
 <div id="ism-readout">t = 0.00 s</div>
-<div><span class="ism-swatch" style="background:{mode1}"></span>links: Mode 1 (decentralized)</div>
-<div><span class="ism-swatch" style="background:{mode2}"></span>links: Mode 2 (centralized)</div>
+<div><span class="ism-swatch" style="background:{mode1}"></span>links: {mode1_name}</div>
+<div><span class="ism-swatch" style="background:{mode2}"></span>links: {mode2_name}</div>
 <div><span class="ism-swatch" style="background:{reference}; opacity: 0.6; height: 8px"></span>reference tool path (wide, see-through)</div>
 <div><span class="ism-swatch" style="background:{actual}; height: 4px"></span>actual tool path (thin)</div>
 </div>"""
