@@ -1,19 +1,21 @@
-"""``python -m benchmarks.aba``: time per forward-dynamics call of the compiled chain's O(n)
-``aba`` against its ``forward_dynamics`` (mass matrix from n RNEA passes + Cholesky) and
-Pinocchio's ``aba``.
+"""``python -m benchmarks.aba``: time per call of the generated ``aba`` and ``rnea``
+(:mod:`ism_robot.kernels.dynamics`) against Pinocchio's ``aba``, and the time to generate and
+compile them with an empty cache.
 
 Measured, never asserted: every figure is a median over repetitions, each repetition timing
-``--calls`` calls at distinct random states. Ours run in a compiled loop (the way the engine
-calls them); ``pin.aba`` once per Python call (the way the reference engine calls it), and,
-to separate Pinocchio's own work from the call overhead, over the same states in one
-``abaInParallel`` call on one thread.
+``--calls`` calls at distinct random states. Ours run in a compiled loop, called through their
+addresses (the way the drivers call them); ``pin.aba`` once per Python call (the way the
+reference engine calls it), and, to separate Pinocchio's own work from the call overhead, over
+the same states in one ``abaInParallel`` call on one thread.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+import tempfile
 import time
 
 import numba
@@ -21,30 +23,17 @@ import numpy as np
 import pinocchio as pin
 
 from ism_robot import load_robot
-from ism_robot.kernels.chain import aba, aba_workspace, compile_model, forward_dynamics, workspace
+from ism_robot.kernels.dynamics import call_dynamics, for_model
 
 ROBOTS = ("smart3s2", "ur5", "panda")
 
 
 @numba.njit
-def _loop_aba(chain, qs, vs, taus, ddq, WS):
-    parent, rotation, translation, axis, mass, com, inertia, armature, gravity = chain
+def _loop(function, P, qs, vs, xs, out):
     checksum = 0.0  # uses every result, so the calls cannot be optimized away
     for k in range(qs.shape[0]):
-        aba(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qs[k], vs[k], taus[k], ddq,
-            WS)
-        checksum += ddq[0]
-    return checksum
-
-
-@numba.njit
-def _loop_forward_dynamics(chain, qs, vs, taus, ddq, E, W, M, L, scratch):
-    parent, rotation, translation, axis, mass, com, inertia, armature, gravity = chain
-    checksum = 0.0
-    for k in range(qs.shape[0]):
-        forward_dynamics(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qs[k], vs[k],
-                         taus[k], ddq, E, W, M, L, scratch)
-        checksum += ddq[0]
+        call_dynamics(function, P, qs[k], vs[k], xs[k], out)
+        checksum += out[0]
     return checksum
 
 
@@ -61,14 +50,24 @@ def _ns_per_call(runs: dict, calls: int, repetitions: int) -> dict:
 
 
 def measure(name: str, calls: int, repetitions: int) -> dict:
-    """ns per call of each implementation for robot ``name``."""
+    """ns per call of each implementation for robot ``name``, and the seconds to generate and
+    compile its dynamics into an empty cache folder (this process's first use of the robot)."""
     model = load_robot(name).model
+    previous = os.environ.get("ISM_ROBOT_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as empty:
+        os.environ["ISM_ROBOT_CACHE_DIR"] = empty
+        start = time.perf_counter()
+        aba, rnea, P = for_model(model).arguments()
+        cold = time.perf_counter() - start
+        if previous is None:
+            del os.environ["ISM_ROBOT_CACHE_DIR"]
+        else:
+            os.environ["ISM_ROBOT_CACHE_DIR"] = previous
     data = model.createData()
-    chain = compile_model(model).arrays()
     n = model.nv
     rng = np.random.default_rng(0)
     qs, vs, taus = rng.uniform(-np.pi, np.pi, (calls, n)), rng.uniform(-5, 5, (calls, n)), rng.uniform(-50, 50, (calls, n))
-    ddq, WS, (E, W, M, L, scratch) = np.empty(n), aba_workspace(n), workspace(n)
+    out = np.empty(n)
     pool = pin.ModelPool(model, 1)
     q_cols, v_cols, tau_cols = (np.asfortranarray(x.T) for x in (qs, vs, taus))
     ddq_cols = np.zeros_like(q_cols, order="F")
@@ -77,35 +76,32 @@ def measure(name: str, calls: int, repetitions: int) -> dict:
         for q, v, tau in zip(qs, vs, taus):
             pin.aba(model, data, q, v, tau)
 
-    def run_ours_aba():
-        _loop_aba(chain, qs, vs, taus, ddq, WS)
-
-    def run_forward_dynamics():
-        _loop_forward_dynamics(chain, qs, vs, taus, ddq, E, W, M, L, scratch)
-
     def pinocchio_batch():
         pin.abaInParallel(1, pool, q_cols, v_cols, tau_cols, ddq_cols)
 
-    runs = {"aba": run_ours_aba, "forward_dynamics": run_forward_dynamics, "pin.aba": pinocchio_python,
-            "pin.abaInParallel(1)": pinocchio_batch}
-    for run in (run_ours_aba, run_forward_dynamics, pinocchio_batch):  # compile and warm outside the clock
-        run()
-    return {"n": n, "calls": calls, "repetitions": repetitions, **_ns_per_call(runs, calls, repetitions)}
+    runs = {"aba": lambda: _loop(aba, P, qs, vs, taus, out), "rnea": lambda: _loop(rnea, P, qs, vs, taus, out),
+            "pin.aba": pinocchio_python, "pin.abaInParallel(1)": pinocchio_batch}
+    for label in ("aba", "rnea", "pin.abaInParallel(1)"):  # compile and warm outside the clock
+        runs[label]()
+    return {"n": n, "calls": calls, "repetitions": repetitions, "generate_and_compile_s": cold,
+            **_ns_per_call(runs, calls, repetitions)}
 
 
 def format_table(rows: dict) -> str:
-    columns = ("aba", "forward_dynamics", "pin.aba", "pin.abaInParallel(1)")
+    columns = ("aba", "rnea", "pin.aba", "pin.abaInParallel(1)")
     first = next(iter(rows.values()))
     lines = [(f"Forward dynamics, ns per call: median over {first['repetitions']} x {first['calls']} calls, "
               "[min], (median / aba's median)"),
-             f"{'robot':10}{'n':>3}" + "".join(f"{c:>25}" for c in columns)]
+             f"{'robot':10}{'n':>3}" + "".join(f"{c:>25}" for c in columns) + f"{'generate+compile':>18}"]
     for name, row in rows.items():
         base = row["aba"]["median"]
         cells = "".join(f"{row[c]['median']:>9.0f} [{row[c]['min']:>5.0f}] ({row[c]['median'] / base:4.1f}x)"
                         for c in columns)
-        lines.append(f"{name:10}{row['n']:>3}{cells}")
-    lines += ["", "aba, forward_dynamics: ours, compiled loop.  pin.aba: one Python call each.",
-              "pin.abaInParallel(1): Pinocchio's aba over all the states in one call, one thread."]
+        lines.append(f"{name:10}{row['n']:>3}{cells}{row['generate_and_compile_s']:>16.1f} s")
+    lines += ["", "aba, rnea: ours (generated), a compiled loop calling them through their addresses.",
+              "pin.aba: one Python call each.",
+              "pin.abaInParallel(1): Pinocchio's aba over all the states in one call, one thread.",
+              "generate+compile: ours, both functions, into an empty cache folder (later runs load them)."]
     return "\n".join(lines)
 
 

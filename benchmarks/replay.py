@@ -15,18 +15,18 @@ import numba
 import numpy as np
 from numba import types
 
-from ism_robot.kernels.driver import CHAIN, control
+from ism_robot.kernels.driver import control
+from ism_robot.kernels.dynamics import MODEL
 from ism_robot.kernels.layout import W_DQM, W_QM, W_TAU
 from ism_robot.kernels.pieces import LAW
 
-_F1, _F2, _F3 = (types.Array(types.float64, d, "C") for d in (1, 2, 3))
+_F1, _F2 = (types.Array(types.float64, d, "C") for d in (1, 2))
 
-REPLAY_SIGNATURE = types.float64(types.int64, _F1, _F2, _F1, _F2, _F2, _F2, _F2, _F2, _F2, _F3, _F3, CHAIN, LAW, LAW,
-                                 _F2)
+REPLAY_SIGNATURE = types.float64(types.int64, _F1, _F2, _F1, _F2, _F2, _F2, _F2, _F2, _F2, MODEL, LAW, LAW, _F2)
 
 
 @numba.njit(REPLAY_SIGNATURE, cache=True)
-def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, E, W, ctrl, law1, law2, tau_out):
+def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law2, tau_out):
     """``repetitions`` passes of :func:`control` over the recorded samples (``qm``, ``dqm``,
     ``q_ref``, ``dq_ref``: (N, n)); the last pass's torques go to ``tau_out``. Returns the sum of
     the last pass's torques (kept, so that nothing is optimized away)."""
@@ -40,7 +40,7 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, E, W, ctrl, law
             for j in range(n):
                 wk[W_QM, j] = qm[k, j]
                 wk[W_DQM, j] = dqm[k, j]
-            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, E, W, ctrl, law1, law2)
+            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, ctrl, law1, law2)
             for j in range(n):
                 tau_out[k, j] = wk[W_TAU, j]
                 total += wk[W_TAU, j]
@@ -54,13 +54,11 @@ def prepare(setup, strategy_name: str, result) -> dict:
     scenario's seed, the sequence every engine draws)."""
     from ism_robot.control import make
     from ism_robot.engine import plan
-    from ism_robot.kernels.chain import workspace
     from ism_robot.kernels.program import new_state
 
     prog = plan.program(setup, make(strategy_name, setup))
     n, N = setup.robot.nv, result["q"].shape[0]
     state = new_state(1, n)
-    E, W = workspace(n)[:2]
     sensor = setup.new_sensor(np.random.default_rng(np.random.SeedSequence(setup.scenario.seed)))
     noise = sensor.noise(N)
 
@@ -73,7 +71,7 @@ def prepare(setup, strategy_name: str, result) -> dict:
         "p": prog.P, "pj": prog.PJ, "s": state["S"][0], "x": state["X"][0],
         "qm": c(result["q"] + noise[:, 0]), "dqm": c(result["dq"] + noise[:, 1]),
         "q_ref": c(result["q_ref"]), "dq_ref": c(result["dq_ref"]),
-        "wk": state["WK"][0], "E": E, "W": W, "ctrl": prog.controller, "law1": law1, "law2": law2,
+        "wk": state["WK"][0], "ctrl": prog.controller, "law1": law1, "law2": law2,
         "tau_out": np.zeros((N, n)),
     }
 
@@ -82,4 +80,4 @@ def call(args: dict, repetitions: int) -> float:
     """One :func:`replay` call on :func:`prepare`'s arguments."""
     a = args
     return replay(repetitions, a["p"], a["pj"], a["s"], a["x"], a["qm"], a["dqm"], a["q_ref"], a["dq_ref"], a["wk"],
-                  a["E"], a["W"], a["ctrl"], a["law1"], a["law2"], a["tau_out"])
+                  a["ctrl"], a["law1"], a["law2"], a["tau_out"])

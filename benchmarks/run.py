@@ -359,22 +359,23 @@ def controller_cost(robots: list[str], horizon: float, target_s: float, rounds: 
 
 
 def first_run(horizon: float, warm_repetitions: int) -> dict:
-    """``ism-robot run`` in a fresh process with an empty numba cache (``NUMBA_CACHE_DIR`` a new
-    temporary folder: what the first run after an installation compiles), then again with the
-    cache that run left."""
+    """``ism-robot run`` in a fresh process with empty caches (``NUMBA_CACHE_DIR`` and
+    ``ISM_ROBOT_CACHE_DIR``, the generated dynamics' folder, new temporary folders: what the
+    first run after an installation compiles), then again with the caches that run left."""
     args = [*_run_args(horizon, "first.npz"), "--no-progress"]
     if "--horizon" not in args:
         args += ["--horizon", f"{horizon:g}"]
     with tempfile.TemporaryDirectory(prefix="ism-bench-cache-") as tmp:
-        cache = Path(tmp) / "numba"
-        cache.mkdir()
-        env = _env(NUMBA_CACHE_DIR=str(cache))
+        caches = [Path(tmp) / "numba", Path(tmp) / "generated"]
+        for cache in caches:
+            cache.mkdir()
+        env = _env(NUMBA_CACHE_DIR=str(caches[0]), ISM_ROBOT_CACHE_DIR=str(caches[1]))
         cmd = [sys.executable, "-c", _ENTRY_POINT, *args]
         cold = _wall(cmd, env, Path(tmp))
-        cache_mb = sum(f.stat().st_size for f in cache.rglob("*") if f.is_file()) / 2**20
+        cache_mb = sum(f.stat().st_size for cache in caches for f in cache.rglob("*") if f.is_file()) / 2**20
         warm = _stats([_wall(cmd, env, Path(tmp)) for _ in range(warm_repetitions)])
-    return {"command": "NUMBA_CACHE_DIR=<empty> ism-robot " + " ".join(args), "cold_s": cold, "warm": warm,
-            "cache_mb": cache_mb}
+    return {"command": "NUMBA_CACHE_DIR=<empty> ISM_ROBOT_CACHE_DIR=<empty> ism-robot " + " ".join(args),
+            "cold_s": cold, "warm": warm, "cache_mb": cache_mb}
 
 
 def machine() -> dict:
@@ -510,7 +511,7 @@ def format_report(r: dict) -> str:
     lines.append("")
     if f:
         lines += [f"First run after a fresh install: {f['command']}",
-                  (f"  cold (empty numba cache): {f['cold_s']:.1f} s   warm (its cache): {f['warm']['median']:.1f} s "
+                  (f"  cold (empty caches): {f['cold_s']:.1f} s   warm (their caches): {f['warm']['median']:.1f} s "
                   f"[{f['warm']['min']:.1f}, {f['warm']['max']:.1f}]   cache {f['cache_mb']:.1f} MB")]
     else:
         lines.append(_skipped("First run after a fresh install"))

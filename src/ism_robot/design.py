@@ -126,17 +126,16 @@ def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndar
     reference for the indices perfect tracking gives; zeros for what a restarted filter reads).
     """
     from .kernels import pieces
-    from .kernels.chain import compile_model, workspace
+    from .kernels.dynamics import for_model
 
     n = setup.robot.nv
     q, _, _ = setup.reference.sample(h["t"])
-    chain = compile_model(setup.controller_model).arrays()
+    model = for_model(setup.controller_model).arguments()
     g2h = np.ascontiguousarray(setup.robot.gear_ratio / setup.nominal_inertia, dtype=float)
-    E, W = workspace(n)[:2]
     zero, grav = np.zeros(n), np.zeros(n)
     gravity_index = setup.scenario.switching.mode1_index == "rms_minus_gravity"
     h1, h2 = np.ascontiguousarray(h["mode1"], dtype=float), np.ascontiguousarray(h["mode2"], dtype=float)
-    index1 = np.array([pieces.rms_minus_gravity(*chain, h1[k], np.ascontiguousarray(q[k]), g2h, zero, grav, E, W)
+    index1 = np.array([pieces.rms_minus_gravity(model, h1[k], np.ascontiguousarray(q[k]), g2h, zero, grav)
                        if gravity_index else pieces.rms(h1[k]) for k in range(q.shape[0])])
     index2 = np.array([pieces.rms(h2[k]) for k in range(q.shape[0])])
     return index1, index2

@@ -105,7 +105,7 @@ def test_index_is_evaluated_at_its_own_period(short_setup, loops):
 def test_gravity_index_discounts_exactly_the_static_gravity_load(short_setup, loops):
     import pinocchio as pin
 
-    from ism_robot.kernels.chain import compile_model, workspace
+    from ism_robot.kernels.dynamics import for_model
     from ism_robot.kernels.pieces import rms_minus_gravity
 
     dec, _ = loops
@@ -113,11 +113,10 @@ def test_gravity_index_discounts_exactly_the_static_gravity_load(short_setup, lo
     q = np.array([0.3, 0.2, 1.0])
     g = pin.computeGeneralizedGravity(short_setup.controller_model, short_setup.controller_model.createData(), q)
     static = dec.gear_ratio / dec.nominal_inertia * g
-    chain = compile_model(short_setup.controller_model).arrays()
-    E, W = workspace(3)[:2]
+    model = for_model(short_setup.controller_model).arguments()
 
     def index_of(h_hat):
-        return rms_minus_gravity(*chain, h_hat, q, index.gravity_to_h, np.zeros(3), np.zeros(3), E, W)
+        return rms_minus_gravity(model, h_hat, q, index.gravity_to_h, np.zeros(3), np.zeros(3))
 
     assert index_of(static) == pytest.approx(0.0, abs=1e-9)
     assert index_of(static + 3.0) == pytest.approx(3.0)

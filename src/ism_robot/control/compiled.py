@@ -16,7 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from ..kernels import layout as L
-from ..kernels.chain import empty_chain, workspace
+from ..kernels.dynamics import no_dynamics
 from ..kernels.driver import control_sample
 from ..kernels.program import NotCompiled, Program
 from ..kernels.program import new_state as new_program_state
@@ -31,8 +31,6 @@ class CompiledState:
     S: np.ndarray
     X: np.ndarray
     WK: np.ndarray
-    E: np.ndarray
-    W: np.ndarray
     info: StepInfo
     k: int = 0
 
@@ -56,7 +54,7 @@ class CompiledStrategy(Strategy):
     def _program(self) -> Program:
         program = self.program()
         if program.controller is None:
-            program.controller = empty_chain()
+            program.controller = no_dynamics()
         return program
 
     @cached_property
@@ -65,9 +63,8 @@ class CompiledStrategy(Strategy):
 
     def new_state(self) -> CompiledState:
         fresh = new_program_state(1, self.n)
-        E, W = workspace(self.n)[:2]
         modes = getattr(self, "modes", ())
-        return CompiledState(fresh["S"][0], fresh["X"][0], fresh["WK"][0], E, W,
+        return CompiledState(fresh["S"][0], fresh["X"][0], fresh["WK"][0],
                              StepInfo(self.n, mode=modes[0] if modes else 1))
 
     def start(self, state: CompiledState, t, q, dq, q_ref, dq_ref) -> None:
@@ -85,7 +82,7 @@ class CompiledStrategy(Strategy):
         wk[L.W_DQM] = dq
         mode, p_sw, threshold = control_sample(
             state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
-            np.ascontiguousarray(dq_ref, dtype=float), wk, state.E, state.W, program.controller, *self._law_addresses)
+            np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, *self._law_addresses)
         state.k += 1
         info = state.info
         info.mode = mode

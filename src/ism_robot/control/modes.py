@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..kernels import layout as L
-from ..kernels.chain import compile_model
+from ..kernels.dynamics import for_model
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .ism import IntegralSlidingMode
@@ -161,4 +161,4 @@ class CentralizedISM(IsmModeStrategy):
         program.PJ[L.J_FV_HAT] = self.viscous_friction
         program.PJ[L.J_FS_HAT] = self.coulomb_friction
         program.P[L.P_VS] = self.coulomb_velocity
-        program.set_controller(compile_model(self.model).arrays())
+        program.set_controller(for_model(self.model).arguments())

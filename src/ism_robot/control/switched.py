@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..kernels import layout as L
-from ..kernels.chain import compile_model
+from ..kernels.dynamics import for_model
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .modes import CentralizedISM, DecentralizedISM
@@ -69,7 +69,7 @@ class RmsMinusGravityIndex(RmsIndex):
         program.P[L.P_GRAVITY_INDEX] = 1.0
         program.PJ[L.J_GRAVITY_TO_H] = self.gravity_to_h
         if program.controller is None:
-            program.set_controller(compile_model(self.model).arrays())
+            program.set_controller(for_model(self.model).arguments())
 
 
 @dataclass(frozen=True)

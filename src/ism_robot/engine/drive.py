@@ -16,7 +16,7 @@ import numpy as np
 
 from ..kernels import accumulate
 from ..kernels import layout as L
-from ..kernels.driver import dynamics_workspace, run_chunk
+from ..kernels.driver import run_chunk
 from ..kernels.program import new_state
 from ..setup import SimulationError
 
@@ -101,7 +101,6 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     S, X, WK = state["S"], state["X"], state["WK"]
     X[:, L.X_Q] = [s.scenario.initial.q for s in setups]
     X[:, L.X_DQ] = [s.scenario.initial.dq for s in setups]
-    dynamics = dynamics_workspace(B, n)
     accumulators = accumulate.new_state(B, n) if fold_metrics else accumulate.new_state(B, n, max_switches=1)
     size = min(chunk, N)
     slots = N if full else 1
@@ -137,7 +136,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             count = REF.shape[1]
             upcoming = helper.submit(inputs, i + 1) if pipelined and i + 1 < len(starts) else None
             run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
-                      dynamics, LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
+                      LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
                       batch.laws[0], batch.laws[1])
             stop = start + count
             finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))

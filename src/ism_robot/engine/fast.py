@@ -14,7 +14,7 @@ import numpy as np
 from ..control import make
 from . import plan
 from ..kernels import layout as L
-from ..kernels.chain import tool_tracker
+from ..kernels.dynamics import tool_tracker
 from .drive import advance, series, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 

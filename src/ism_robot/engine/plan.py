@@ -15,7 +15,7 @@ import numpy as np
 from ..checks import run_bounds, strategy_band
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
-from ..kernels.chain import compile_model, empty_chain
+from ..kernels.dynamics import for_model, no_dynamics
 from ..kernels.program import NotCompiled, Program
 from ..metrics import settle_samples
 
@@ -63,7 +63,7 @@ def program(setup, strategy) -> Program:
     prog.PJ[L.J_FV] = setup.robot.viscous_friction
     prog.PJ[L.J_FS] = setup.robot.coulomb_friction
     if prog.controller is None:
-        prog.controller = empty_chain()
+        prog.controller = no_dynamics()
     return prog
 
 
@@ -101,7 +101,7 @@ def batch(setups, strategies) -> Batch:
         elif tuple(prog.laws) != laws:
             raise NotCompiled("the scenarios of one batch must share each mode's reaching law")
     true_plant = setups[0].new_plant()
-    plant = compile_model(true_plant.model).arrays()
+    plant = for_model(true_plant.model).arguments()
     # Before a payload picked up mid-run: the robot without it (Plant keeps that model).
-    plant_before = compile_model(true_plant.model_before).arrays() if true_plant.payload_from_s > 0 else plant
+    plant_before = for_model(true_plant.model_before).arguments() if true_plant.payload_from_s > 0 else plant
     return Batch(P, PJ, IP, prog.law_addresses(), plant, plant_before, controller, n, laws)

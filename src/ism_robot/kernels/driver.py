@@ -4,7 +4,7 @@ At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run 
 block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
 torque, the switching index and rule, saturation; then the plant over the hold interval with the
 torque held, the true perturbation, and, for a metrics-only run, the sample folded into the
-scenario's streaming metrics. Every formula is a call into :mod:`.pieces` (or :mod:`.chain`,
+scenario's streaming metrics. Every formula is a call into :mod:`.pieces` (or :mod:`.dynamics`,
 :mod:`.accumulate`); this module only sequences them.
 
 :func:`run_chunk` advances every scenario of a batch over a chunk of samples, each scenario
@@ -20,7 +20,7 @@ import numpy as np
 from numba import types
 
 from . import accumulate
-from .chain import aba
+from .dynamics import MODEL, call_dynamics
 from .layout import (
     I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
     J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
@@ -35,24 +35,13 @@ from .pieces import (
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
-_I1, _I2, _I3 = (types.Array(types.int64, d, "C") for d in (1, 2, 3))
-CHAIN = types.Tuple((_I1, _F3, _F2, _F2, _F1, _F2, _F3, _F1, _F1))
-"""numba type of a compiled model (:meth:`ism_robot.kernels.chain.Chain.arrays`)."""
-DYNAMICS = types.Tuple((_F4, _F4, _F3, _F3, _F3, _F3, _F3, _F3))
-"""numba type of the dynamics scratch, batch first: E (B, n, 3, 3) and W (B, n, 7, 3) of RNEA, and
-the articulated-body algorithm's IA (B, n, 21) and five (B, n, 6) (:func:`dynamics_workspace`)."""
+_I1, _I2 = (types.Array(types.int64, d, "C") for d in (1, 2))
 ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
 """numba type of the streaming metrics (sums, counts, switches) of :func:`accumulate.new_state`."""
 
 
-def dynamics_workspace(batch: int, n: int) -> tuple:
-    """The dynamics scratch of :data:`DYNAMICS` for ``batch`` scenarios of ``n`` joints."""
-    return (np.zeros((batch, n, 3, 3)), np.zeros((batch, n, 7, 3)), np.zeros((batch, n, 21)),
-            *(np.zeros((batch, n, 6)) for _ in range(5)))
-
-
 @numba.njit(cache=True, inline="always")
-def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
+def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
     """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
     ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
     returns ``(mode, p_sw, threshold)``."""
@@ -93,17 +82,14 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
     if mode == 1:
         decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
     else:
-        cp, cr, ct, ca, cm, cc, ci, carm, cg = ctrl
-        centralized_torque(cp, cr, ct, ca, cm, cc, ci, carm, cg, qm, dqm, ism[ISM_V], pj[J_FV_HAT], pj[J_FS_HAT],
-                           p[P_VS], wk[W_MINUS_V], wk[W_FRIC], tau, E, W)
+        centralized_torque(ctrl, qm, dqm, ism[ISM_V], pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], wk[W_MINUS_V], wk[W_FRIC],
+                           tau)
     p_sw, threshold = np.nan, np.nan
     if fixed == 0:
         if s[S_TO_INDEX] == 0.0:
             s[S_TO_INDEX] = p[P_EVERY]
             if mode == 1 and p[P_GRAVITY_INDEX] != 0.0:
-                cp, cr, ct, ca, cm, cc, ci, carm, cg = ctrl
-                raw = rms_minus_gravity(cp, cr, ct, ca, cm, cc, ci, carm, cg, ism[ISM_H_HAT], qm, pj[J_GRAVITY_TO_H],
-                                        wk[W_ZERO], wk[W_GRAV], E, W)
+                raw = rms_minus_gravity(ctrl, ism[ISM_H_HAT], qm, pj[J_GRAVITY_TO_H], wk[W_ZERO], wk[W_GRAV])
             else:
                 raw = rms(ism[ISM_H_HAT])
             s[S_INDEX] = smoothed_index(s[S_INDEX], raw, p[P_SMOOTHING])
@@ -117,15 +103,12 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
 
 
 @numba.njit(cache=True, inline="always")
-def plant_interval(t, p, pj, x, wk, plant, plant_before, aba_workspace):
+def plant_interval(t, p, pj, x, wk, plant, plant_before):
     """The plant over the hold interval from ``t`` with ``wk[W_TAU]`` held: ``substeps``
     semi-implicit Euler steps of the true dynamics with friction (the articulated-body algorithm
     on the plant's chain: ``plant_before`` until the payload is picked up at
     ``p[P_PAYLOAD_FROM]``); ``wk[W_DDQ]`` is the acceleration at the sample."""
-    if t < p[P_PAYLOAD_FROM]:
-        pp, pr, pt, pa, pm, pc, pi, parm, pg = plant_before
-    else:
-        pp, pr, pt, pa, pm, pc, pi, parm, pg = plant
+    aba, _, parameters = plant_before if t < p[P_PAYLOAD_FROM] else plant
     substeps = int(p[P_SUBSTEPS])
     h = p[P_DT] / substeps
     q, dq, tau, net, fric, ddq = x[X_Q], x[X_DQ], wk[W_TAU], wk[W_NET], wk[W_FRIC], wk[W_DDQ]
@@ -135,15 +118,14 @@ def plant_interval(t, p, pj, x, wk, plant, plant_before, aba_workspace):
             net[j] = tau[j] - fric[j]
         # The first substep's acceleration is the sample's: keep it in W_DDQ, step with a copy.
         target = ddq if sub == 0 else wk[W_DDQ_SUBSTEP]
-        aba(pp, pr, pt, pa, pm, pc, pi, parm, pg, q, dq, net, target, aba_workspace)
+        call_dynamics(aba, parameters, q, dq, net, target)
         semi_implicit_euler(q, dq, target, h)
 
 
 @numba.njit(cache=True, inline="always")
-def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynamics, log, logs, fold_metrics,
-           sums, counts, switches, plant, plant_before, ctrl, law1, law2):
+def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, logs, fold_metrics, sums, counts,
+           switches, plant, plant_before, ctrl, law1, law2):
     """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[:, slot]``)."""
-    E, W, IA, V, C, PA, U, A = dynamics
     n = x.shape[1]
     for j in range(n):
         wk[W_QM, j] = x[X_Q, j] + noise[c, 0, j]
@@ -151,9 +133,9 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynam
         log[O_Q, slot, j] = x[X_Q, j]
         log[O_DQ, slot, j] = x[X_DQ, j]
         log[O_E, slot, j] = q_ref[j] - x[X_Q, j]
-    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
+    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2)
     ism = wk[W_ISM:]
-    plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before, (E, IA, V, C, PA, U, A))
+    plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before)
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
     true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], log[O_H_TRUE, slot])
     for j in range(n):
@@ -172,11 +154,11 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, dynam
 
 
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
-                              _F4, _I1, _F3, DYNAMICS, _F4, _F3, ACCUMULATORS, CHAIN, CHAIN, CHAIN, LAW, LAW)
+                              _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, LAW, LAW)
 
 
-def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, dynamics, LOG, LOGS, accumulators,
-              plant, plant_before, ctrl, law1, law2):
+def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, LOG, LOGS, accumulators, plant,
+               plant_before, ctrl, law1, law2):
     """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
 
     Parameters
@@ -194,27 +176,23 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         (B, count, 2, n) measurement noise of q and dq.
     REF, RIDX
         (3, count, U, n) the distinct references' q, dq, ddq; (B,) each scenario's reference.
-    dynamics
-        :func:`dynamics_workspace`.
     LOG, LOGS
         (B, NLOG, slots, n), (B, NLOGS, slots) outputs: each series contiguous, so that a full
         run's series are views of them (no copy).
     accumulators
         (sums, counts, switches) of :func:`accumulate.new_state`.
     plant, plant_before, ctrl
-        The plant's compiled model, the same before its payload is picked up (the same arrays
-        without a payload step), and the controller's.
+        The plant's model, the same before its payload is picked up (the same as ``plant``
+        without a payload step), and the controller's, as :data:`~.dynamics.MODEL`.
     law1, law2
         The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
     """
-    E, W, IA, V, C, PA, U, A = dynamics
     sums, counts, switches = accumulators
     for b in numba.prange(P.shape[0]):
         rb = RIDX[b]
-        dyn = (E[b], W[b], IA[b], V[b], C[b], PA[b], U[b], A[b])
         for c in range(count):
             sample(k0 + c, c, k0 + c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
-                   REF[2, c, rb], WK[b], dyn, LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
+                   REF[2, c, rb], WK[b], LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
                    plant_before, ctrl, law1, law2)
 
 
@@ -225,11 +203,11 @@ so a single run's next inputs are drawn on another core meanwhile (:mod:`ism_rob
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
-    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, _F3, _F3, CHAIN, LAW, LAW)
+    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, MODEL, LAW, LAW)
 
 
-def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2):
-    return control(k, p, pj, s, x, q_ref, dq_ref, wk, E, W, ctrl, law1, law2)
+def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
+    return control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2)
 
 
 control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)

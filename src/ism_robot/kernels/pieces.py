@@ -28,7 +28,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from .chain import rnea
+from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
                                                  types.float64, types.float64)
@@ -205,13 +205,13 @@ def decentralized_torque(torque_per_v, v, tau):
 
 
 @numba.njit(cache=True, inline="always")
-def centralized_torque(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
-                       qm, dqm, v, viscous, coulomb, velocity, minus_v, fric, tau, E, W):
+def centralized_torque(model, qm, dqm, v, viscous, coulomb, velocity, minus_v, fric, tau):
     """Mode 2: tau = B(q)(-v) + C(q, dq) dq + g(q) + friction model, one RNEA of the controller's
-    chain, into ``tau``. ``minus_v``, ``fric`` (n,) and ``E``, ``W`` (RNEA's) are scratch."""
+    model (:data:`~.dynamics.MODEL`), into ``tau``. ``minus_v``, ``fric`` (n,) are scratch."""
     for j in range(v.shape[0]):
         minus_v[j] = -v[j]
-    rnea(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qm, dqm, minus_v, True, tau, E, W)
+    _, rnea, parameters = model
+    call_dynamics(rnea, parameters, qm, dqm, minus_v, tau)
     friction(viscous, coulomb, velocity, dqm, fric)
     for j in range(v.shape[0]):
         tau[j] = tau[j] + fric[j]
@@ -227,11 +227,12 @@ def rms(x):
 
 
 @numba.njit(cache=True, inline="always")
-def rms_minus_gravity(parent, rotation, translation, axis, mass, com, inertia, armature, gravity,
-                      h_hat, qm, gravity_to_h, zero, grav, E, W):
+def rms_minus_gravity(model, h_hat, qm, gravity_to_h, zero, grav):
     """RMS over joints of h_hat - Kr B-bar^-1 g_hat(q): Mode 1's index without the static load its
-    nominal gravity explains. ``zero`` (n,) must be zeros; ``grav``, ``E``, ``W`` are scratch."""
-    rnea(parent, rotation, translation, axis, mass, com, inertia, armature, gravity, qm, zero, zero, True, grav, E, W)
+    nominal gravity explains (g_hat from the controller's model, :data:`~.dynamics.MODEL`).
+    ``zero`` (n,) must be zeros; ``grav`` is scratch."""
+    _, rnea, parameters = model
+    call_dynamics(rnea, parameters, qm, zero, zero, grav)
     acc = 0.0
     for j in range(h_hat.shape[0]):
         d = h_hat[j] - gravity_to_h[j] * grav[j]
