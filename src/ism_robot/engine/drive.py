@@ -81,9 +81,11 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     fold_metrics
         Fold every sample into the streaming metrics.
     threads
-        Workers of the driver (numba's threads) and of the noise draws. With one, the loop runs
-        on one core while a helper thread draws the next chunk's reference and noise (in order,
-        so the numbers do not change) and runs ``on_chunk``.
+        Workers of the driver (numba's threads). Over several chunks, while the driver runs a
+        chunk, a helper thread draws the next chunk's reference and noise (in order, so the
+        numbers do not change) and runs ``on_chunk``: with one worker on the other core, with
+        more beside them (the draws are a sixth of the work or less, and numba's dynamic schedule
+        gives the helper's share back). A single chunk draws its noise on ``threads`` threads.
     on_chunk
         ``on_chunk(log, start, count)``, after each chunk's samples are in ``log``, the
         driver's ``(LOG, LOGS)``.
@@ -107,7 +109,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     LOG = np.empty((B, L.NLOG, slots, n))
     LOGS = np.empty((B, L.NLOGS, slots))
     starts = list(range(0, N, size))
-    pipelined = threads == 1 and len(starts) > 1
+    pipelined = len(starts) > 1
     noise_buffers = [np.empty((B, size, 2, n)) for _ in range(2 if pipelined else 1)]
     previous_threads = numba.get_num_threads()
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
@@ -116,7 +118,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     for obs in observers:
         obs.on_start(label, N * progress_scale)
     wall0 = time.perf_counter()
-    noise_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 and B > 1 else None
+    noise_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 and B > 1 and not pipelined else None
     helper = ThreadPoolExecutor(max_workers=1) if pipelined else None
 
     def inputs(i):

@@ -199,7 +199,7 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
 """The driver (see ``_run_chunk``): compiled with its signature on the first call, the laws as
 addresses of their compiled code, so one compiled driver serves every law. It releases the GIL,
-so a single run's next inputs are drawn on another core meanwhile (:mod:`ism_robot.engine.drive`)."""
+so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
