@@ -1,18 +1,20 @@
 """Rigid-body dynamics of a compiled chain as straight-line numba code, specialised to its structure.
 
-The recursive Newton-Euler algorithm (:func:`rnea_program`) and the articulated-body algorithm
-(:func:`aba_program`) are written here once, over scalars. :func:`dynamics_of` runs them on
-:class:`Traced` values that record every operation instead of computing it, with the chain's
-kinematics (parents, placements) as numbers: what is known to be 0 or 1 folds away before any
-code exists, so a planar arm's out-of-plane motion, a pure offset's rotation or a diagonal
-inertia's products cost nothing. The record is emitted as one numba function per algorithm,
-loop-free and allocation-free (the approach of Pinocchio's code generation, without a C++
-compiler). The inertial parameters stay run-time inputs (:meth:`Dynamics.parameters`), so a
-payload or a mass scale reuses the code of its robot: only their zero pattern is built in.
+The recursive Newton-Euler algorithm (:func:`rnea_program`), the articulated-body algorithm
+(:func:`aba_program`) and the forward kinematics of a point (:func:`point_program`) are written
+here once, over scalars. :func:`generate` runs them on :class:`Traced` values that record every
+operation instead of computing it, with the chain's kinematics (parents, placements) as numbers:
+what is known to be 0 or 1 folds away before any code exists, so a planar arm's out-of-plane
+motion, a pure offset's rotation or a diagonal inertia's products cost nothing. The record is
+emitted as one numba function per algorithm, loop-free and allocation-free (the approach of
+Pinocchio's code generation, without a C++ compiler). The inertial parameters stay run-time
+inputs (:func:`parameters`), so a payload or a mass scale reuses the code of its robot: only
+their zero pattern is built in. On plain floats the same programs compute the same numbers, to
+the last bit (the tests check it).
 
-The compiled functions are called from the drivers through their addresses
-(:func:`call_aba`, :func:`call_rnea`), as the reaching laws are, so one compiled driver serves
-every robot. The generated source is written once per structure to a cache folder
+The compiled drivers call the functions through their addresses (:data:`MODEL`,
+:func:`call_dynamics`), as they call the reaching laws, so one compiled driver serves every
+robot. The generated source is written once per structure to a cache folder
 (:func:`cache_folder`) and numba caches its machine code beside it.
 
 Conventions, as :mod:`.chain`: spatial vectors in joint coordinates, (angular, linear) order;
