@@ -1,10 +1,11 @@
 """The compiled pieces."""
 
+import numba
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ism_robot.kernels.pieces import friction, tanh
+from ism_robot.kernels.pieces import borrow, friction, tanh
 
 ULP_OF_ONE = np.spacing(1.0)
 
@@ -33,3 +34,20 @@ def test_friction_without_coulomb_is_viscous_only():
     assert np.array_equal(out, np.array([2.0, 3.0, 4.0]) * dq)
     with_coulomb = friction(np.array([2.0, 3.0, 4.0]), np.array([1.0, 1.0, 1.0]), 1e-3, dq, np.empty(3))
     np.testing.assert_allclose(with_coulomb, [2.0 * 0.3 + 1.0, -3e-4 + np.tanh(-0.1), 0.0], rtol=0, atol=1e-15)
+
+
+@numba.njit
+def _write_rows_through_borrowed(array):
+    view = borrow(array)
+    for i in range(view.shape[0]):
+        row = view[i]  # a view of a borrowed array: the same memory, no reference count
+        for j in range(row.shape[0]):
+            row[j] = 10.0 * i + j
+    return view.sum()
+
+
+def test_a_borrowed_array_is_the_same_memory():
+    array = np.zeros((3, 4))
+    total = _write_rows_through_borrowed(array)
+    np.testing.assert_array_equal(array, 10.0 * np.arange(3)[:, None] + np.arange(4))
+    assert total == array.sum()

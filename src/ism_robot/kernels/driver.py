@@ -30,8 +30,9 @@ from .layout import (
     W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
 )
 from .pieces import (
-    LAW, CompiledOnFirstCall, centralized_torque, decentralized_torque, friction, ism_start, ism_step, mode_errors, rms,
-    rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation, wants_switch,
+    LAW, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
+    mode_errors, rms, rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
+    wants_switch,
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
@@ -153,6 +154,12 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
                         log[O_H_HAT, slot], log[O_SIGMA_INTEGRAL, slot], sums, counts, switches)
 
 
+@numba.njit(cache=True, inline="always")
+def _borrowed(model):
+    """A :data:`~.dynamics.MODEL` with its parameters :func:`~.pieces.borrow`-ed."""
+    return model[0], model[1], borrow(model[2])
+
+
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
                               _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, LAW, LAW)
 
@@ -187,7 +194,12 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     law1, law2
         The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
     """
-    sums, counts, switches = accumulators
+    # Borrowed (the caller holds the arrays): the rows the pieces take cost no reference counts.
+    P, PJ, IP, S, X, NOISE, REF, RIDX, WK = (borrow(P), borrow(PJ), borrow(IP), borrow(S), borrow(X), borrow(NOISE),
+                                            borrow(REF), borrow(RIDX), borrow(WK))
+    LOG, LOGS, plant, plant_before, ctrl = borrow(LOG), borrow(LOGS), _borrowed(plant), _borrowed(plant_before), \
+        _borrowed(ctrl)
+    sums, counts, switches = borrow(accumulators[0]), borrow(accumulators[1]), borrow(accumulators[2])
     for b in numba.prange(P.shape[0]):
         rb = RIDX[b]
         for c in range(count):
@@ -207,7 +219,8 @@ CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
 
 
 def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
-    return control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2)
+    return control(k, borrow(p), borrow(pj), borrow(s), borrow(x), borrow(q_ref), borrow(dq_ref), borrow(wk),
+                   _borrowed(ctrl), law1, law2)
 
 
 control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)

@@ -50,6 +50,28 @@ def law_address(function) -> int:
 
 
 @intrinsic
+def borrow(typingctx, array):
+    """``array`` without its reference count (the data, shape and strides, no meminfo), for a
+    compiled function's arguments, which its caller keeps alive until it returns. Every view
+    taken of the result then costs no atomic increment and decrement. The pieces work on rows
+    of a few arrays: on the controller called sample by sample (``python -m benchmarks``'
+    replay), those counts were two thirds of Mode 1's time (213 against 61 ns a sample here).
+    The driver's loop ran at the same rate either way (numba's own pruning of the counts
+    reaches it); it borrows its arguments all the same, so that no piece pays them."""
+    if not isinstance(array, types.Array):
+        return None
+
+    def codegen(context, builder, sig, args):
+        source = context.make_array(sig.args[0])(context, builder, args[0])
+        view = context.make_array(sig.return_type)(context, builder)
+        context.populate_array(view, data=source.data, shape=source.shape, strides=source.strides,
+                               itemsize=source.itemsize, meminfo=None)
+        return view._getvalue()
+
+    return array(array), codegen
+
+
+@intrinsic
 def call_law(typingctx, address, Sigma, K, a, b, w, dt):
     """``law(Sigma, K, a, b, w, dt)`` for the law compiled at ``address`` (numba's own calling
     convention, as numba calls a first-class function)."""

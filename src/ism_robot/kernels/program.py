@@ -31,8 +31,8 @@ class Program:
         The reaching law of Mode 1 and of Mode 2 (compiled functions of
         :data:`~.pieces.LAW_SIGNATURE`).
     controller
-        The controller model's compiled chain (:meth:`~.chain.Chain.arrays`), for Mode 2 and the
-        gravity index; ``None`` if the strategy needs neither.
+        The controller model (:data:`~.dynamics.MODEL`, :meth:`~.dynamics.Dynamics.arguments`),
+        for Mode 2 and the gravity index; ``None`` if the strategy needs neither.
     """
 
     n: int
@@ -67,9 +67,9 @@ class Program:
         """The addresses of the two laws' compiled code, the driver's law arguments."""
         return law_address(self.laws[0]), law_address(self.laws[1])
 
-    def set_controller(self, chain_arrays: tuple) -> None:
-        """The controller model (compiled chain) Mode 2 and the gravity index evaluate."""
-        self.controller = chain_arrays
+    def set_controller(self, model: tuple) -> None:
+        """The controller model (:data:`~.dynamics.MODEL`) Mode 2 and the gravity index evaluate."""
+        self.controller = model
 
 
 def new_state(batch: int, n: int) -> dict:
