@@ -16,7 +16,6 @@ from functools import cached_property
 import numpy as np
 
 from ..kernels import layout as L
-from ..kernels.dynamics import no_dynamics
 from ..kernels.driver import control_sample
 from ..kernels.program import NotCompiled, Program
 from ..kernels.program import new_state as new_program_state
@@ -52,10 +51,7 @@ class CompiledStrategy(Strategy):
 
     @cached_property
     def _program(self) -> Program:
-        program = self.program()
-        if program.controller is None:
-            program.controller = no_dynamics()
-        return program
+        return self.program()
 
     @cached_property
     def _law_addresses(self) -> tuple[int, int]:

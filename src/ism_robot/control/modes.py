@@ -17,7 +17,6 @@ import numpy as np
 import pinocchio as pin
 
 from ..kernels import layout as L
-from ..kernels.dynamics import for_model
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .ism import IntegralSlidingMode
@@ -161,4 +160,4 @@ class CentralizedISM(IsmModeStrategy):
         program.PJ[L.J_FV_HAT] = self.viscous_friction
         program.PJ[L.J_FS_HAT] = self.coulomb_friction
         program.P[L.P_VS] = self.coulomb_velocity
-        program.set_controller(for_model(self.model).arguments())
+        program.set_controller(self.model)

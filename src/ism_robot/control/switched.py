@@ -23,7 +23,6 @@ import numpy as np
 import pinocchio as pin
 
 from ..kernels import layout as L
-from ..kernels.dynamics import for_model
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .modes import CentralizedISM, DecentralizedISM
@@ -68,8 +67,8 @@ class RmsMinusGravityIndex(RmsIndex):
             raise ValueError("the gravity index is Mode 1's")
         program.P[L.P_GRAVITY_INDEX] = 1.0
         program.PJ[L.J_GRAVITY_TO_H] = self.gravity_to_h
-        if program.controller is None:
-            program.set_controller(for_model(self.model).arguments())
+        if program.controller_model is None:
+            program.set_controller(self.model)
 
 
 @dataclass(frozen=True)

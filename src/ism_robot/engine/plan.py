@@ -15,7 +15,7 @@ import numpy as np
 from ..checks import run_bounds, strategy_band
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
-from ..kernels.dynamics import for_model, no_dynamics
+from ..kernels.dynamics import for_model
 from ..kernels.program import NotCompiled, Program
 from ..metrics import settle_samples
 
@@ -62,8 +62,6 @@ def program(setup, strategy) -> Program:
     prog.P[L.P_PAYLOAD_FROM] = scenario.mismatch.payload_from_s if scenario.mismatch.payload_kg > 0 else 0.0
     prog.PJ[L.J_FV] = setup.robot.viscous_friction
     prog.PJ[L.J_FS] = setup.robot.coulomb_friction
-    if prog.controller is None:
-        prog.controller = no_dynamics()
     return prog
 
 

@@ -32,6 +32,7 @@ import sys
 import tempfile
 import threading
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -533,9 +534,13 @@ class Dynamics:
     rnea: object
     P: np.ndarray
 
+    @cached_property
+    def _addresses(self) -> tuple[int, int]:
+        return _address(self.aba, ABA_SIGNATURE), _address(self.rnea, RNEA_SIGNATURE)
+
     def arguments(self) -> tuple:
         """The model as the compiled drivers take it (:data:`MODEL`)."""
-        return (_address(self.aba, ABA_SIGNATURE), _address(self.rnea, RNEA_SIGNATURE), self.P)
+        return (*self._addresses, self.P)
 
 
 _DYNAMICS: dict[str, Dynamics] = {}

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import layout as L
+from .dynamics import for_model, no_dynamics
 from .pieces import law_address, sign_law
 
 
@@ -30,16 +31,17 @@ class Program:
     laws
         The reaching law of Mode 1 and of Mode 2 (compiled functions of
         :data:`~.pieces.LAW_SIGNATURE`).
-    controller
-        The controller model (:data:`~.dynamics.MODEL`, :meth:`~.dynamics.Dynamics.arguments`),
-        for Mode 2 and the gravity index; ``None`` if the strategy needs neither.
+    controller_model
+        The Pinocchio model Mode 2 and the gravity index evaluate (:meth:`set_controller`);
+        ``None`` if the strategy needs neither.
     """
 
     n: int
     P: np.ndarray = field(init=False)
     PJ: np.ndarray = field(init=False)
     laws: list = field(init=False)
-    controller: tuple | None = None
+    controller_model: object = None
+    _controller: tuple | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.P = np.zeros(L.NP)
@@ -67,9 +69,19 @@ class Program:
         """The addresses of the two laws' compiled code, the driver's law arguments."""
         return law_address(self.laws[0]), law_address(self.laws[1])
 
-    def set_controller(self, model: tuple) -> None:
-        """The controller model (:data:`~.dynamics.MODEL`) Mode 2 and the gravity index evaluate."""
-        self.controller = model
+    def set_controller(self, model) -> None:
+        """The Pinocchio model Mode 2 and the gravity index evaluate."""
+        self.controller_model, self._controller = model, None
+
+    @property
+    def controller(self) -> tuple:
+        """The controller model as the driver takes it (:data:`~.dynamics.MODEL`), its dynamics
+        generated on first use (a batch uses its first scenario's): :func:`~.dynamics.no_dynamics`
+        if there is none."""
+        if self._controller is None:
+            self._controller = (no_dynamics() if self.controller_model is None
+                                else for_model(self.controller_model).arguments())
+        return self._controller
 
 
 def new_state(batch: int, n: int) -> dict:
