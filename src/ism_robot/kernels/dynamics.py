@@ -398,8 +398,6 @@ def structure(chain: Chain, values) -> Structure:
                      tuple(values[(N_BODY + 1) * n + k] for k in range(3)))
 
 
-
-
 # ----------------------------------------------------------------------------------------------
 # Code generation.
 
