@@ -40,6 +40,7 @@ import pinocchio as pin
 from numba import types
 from numba.extending import intrinsic
 
+from .calls import address_of, call_at
 from .chain import Chain, compile_model
 
 N_BODY = 10
@@ -507,11 +508,6 @@ def _import(digest: str, source: str):
     return module
 
 
-def _address(dispatcher, signature) -> int:
-    result = dispatcher.overloads[signature.args]
-    return int(result.library.get_pointer_to_function(result.fndesc.llvm_func_name))
-
-
 @dataclass(frozen=True, eq=False)
 class Dynamics:
     """A chain's generated ``aba`` and ``rnea`` and their parameters.
@@ -534,7 +530,7 @@ class Dynamics:
 
     @cached_property
     def _addresses(self) -> tuple[int, int]:
-        return _address(self.aba, ABA_SIGNATURE), _address(self.rnea, RNEA_SIGNATURE)
+        return address_of(self.aba, ABA_SIGNATURE), address_of(self.rnea, RNEA_SIGNATURE)
 
     def arguments(self) -> tuple:
         """The model as the compiled drivers take it (:data:`MODEL`)."""
@@ -601,14 +597,12 @@ def call_dynamics(typingctx, address, P, q, v, x, out):
     """``function(P, q, v, x, out)`` for the generated ``aba`` or ``rnea`` at ``address``, in
     numba's calling convention (as :func:`~.pieces.call_law` calls a law)."""
     arguments = (_F1,) * 5
-    if not all(x == _F1 for x in (P, q, v, x, out)):
+    if not all(given == _F1 for given in (P, q, v, x, out)):
         return None  # only C-contiguous float64 vectors: a typing error names the call
     signature = types.void(types.intp, *arguments)
 
     def codegen(context, builder, sig, llargs):
-        pointer_type = context.call_conv.get_function_type(types.void, arguments).as_pointer()
-        pointer = builder.inttoptr(llargs[0], pointer_type)
-        context.call_conv.call_function(builder, pointer, types.void, arguments, llargs[1:])
+        call_at(context, builder, llargs[0], types.void, arguments, llargs[1:])
         return context.get_dummy_value()
 
     return signature, codegen

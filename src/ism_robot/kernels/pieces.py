@@ -28,6 +28,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
+from .calls import address_of, call_at
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -45,8 +46,7 @@ def law_address(function) -> int:
     loaded from the cache, on first use). The function object must stay alive while the address
     is used: the programs keep it."""
     function.compile(LAW_SIGNATURE)
-    result = function.overloads[LAW_SIGNATURE.args]
-    return int(result.library.get_pointer_to_function(result.fndesc.llvm_func_name))
+    return address_of(function, LAW_SIGNATURE)
 
 
 @intrinsic
@@ -80,9 +80,7 @@ def call_law(typingctx, address, Sigma, K, a, b, w, dt):
     signature = result(types.intp, *args)
 
     def codegen(context, builder, sig, llargs):
-        pointer_type = context.call_conv.get_function_type(result, args).as_pointer()
-        pointer = builder.inttoptr(llargs[0], pointer_type)
-        _, value = context.call_conv.call_function(builder, pointer, result, args, llargs[1:])
+        _, value = call_at(context, builder, llargs[0], result, args, llargs[1:])
         return value
 
     return signature, codegen
