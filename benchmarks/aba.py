@@ -17,6 +17,7 @@ import statistics
 import sys
 import tempfile
 import time
+from unittest import mock
 
 import numba
 import numpy as np
@@ -53,16 +54,10 @@ def measure(name: str, calls: int, repetitions: int) -> dict:
     """ns per call of each implementation for robot ``name``, and the seconds to generate and
     compile its dynamics into an empty cache folder (this process's first use of the robot)."""
     model = load_robot(name).model
-    previous = os.environ.get("ISM_ROBOT_CACHE_DIR")
-    with tempfile.TemporaryDirectory() as empty:
-        os.environ["ISM_ROBOT_CACHE_DIR"] = empty
+    with tempfile.TemporaryDirectory() as empty, mock.patch.dict(os.environ, ISM_ROBOT_CACHE_DIR=empty):
         start = time.perf_counter()
         aba, rnea, P = for_model(model).arguments()
         cold = time.perf_counter() - start
-        if previous is None:
-            del os.environ["ISM_ROBOT_CACHE_DIR"]
-        else:
-            os.environ["ISM_ROBOT_CACHE_DIR"] = previous
     data = model.createData()
     n = model.nv
     rng = np.random.default_rng(0)

@@ -15,7 +15,7 @@ import numba
 import numpy as np
 from numba import types
 
-from ism_robot.kernels.driver import control
+from ism_robot.kernels.driver import borrow_model, control
 from ism_robot.kernels.dynamics import MODEL
 from ism_robot.kernels.layout import W_DQM, W_QM, W_TAU
 from ism_robot.kernels.pieces import LAW, borrow
@@ -30,11 +30,11 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law
     """``repetitions`` passes of :func:`control` over the recorded samples (``qm``, ``dqm``,
     ``q_ref``, ``dq_ref``: (N, n)); the last pass's torques go to ``tau_out``. Returns the sum of
     the last pass's torques (kept, so that nothing is optimized away)."""
-    # Borrowed, as the driver's arguments are (kernels.driver._run_chunk): the same views.
+    # Borrowed, as the driver's arguments are (kernels.driver.run_chunk): the same views.
     p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, tau_out = (borrow(p), borrow(pj), borrow(s), borrow(x), borrow(qm),
                                                         borrow(dqm), borrow(q_ref), borrow(dq_ref), borrow(wk),
                                                         borrow(tau_out))
-    ctrl = (ctrl[0], ctrl[1], borrow(ctrl[2]))
+    ctrl = borrow_model(ctrl)
     N, n = qm.shape
     total = 0.0
     for _ in range(repetitions):

@@ -31,7 +31,7 @@ class Chain:
     rotation, translation
         (n, 3, 3), (n, 3): joint placement in the parent frame (x_parent = R x + p).
     axis
-        (n, 3) unit rotation axis in the joint frame.
+        (n, 3) unit rotation axis in the joint frame: +z for every joint (see ``frame``).
     mass, com, inertia
         (n,), (n, 3), (n, 3, 3): body mass, centre of mass and rotational inertia about it, in
         the joint frame.
@@ -42,8 +42,8 @@ class Chain:
     frame
         (n, 3, 3): each joint frame of the chain in Pinocchio's joint frame (x_pinocchio =
         frame x_chain). :func:`compile_model` turns every joint frame so that its axis is +z
-        (exactly, by a signed permutation, for axes along x, y or z), which the kernels' fast
-        path for a joint turning about z in its parent's axes uses.
+        (exactly, by a signed permutation, for axes along x, y or z), which the generated
+        dynamics of :mod:`.dynamics` assume.
     """
 
     parent: np.ndarray

@@ -155,7 +155,7 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
 
 
 @numba.njit(cache=True, inline="always")
-def _borrowed(model):
+def borrow_model(model):
     """A :data:`~.dynamics.MODEL` with its parameters :func:`~.pieces.borrow`-ed."""
     return model[0], model[1], borrow(model[2])
 
@@ -197,8 +197,8 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     # Borrowed (the caller holds the arrays): the rows the pieces take cost no reference counts.
     P, PJ, IP, S, X, NOISE, REF, RIDX, WK = (borrow(P), borrow(PJ), borrow(IP), borrow(S), borrow(X), borrow(NOISE),
                                             borrow(REF), borrow(RIDX), borrow(WK))
-    LOG, LOGS, plant, plant_before, ctrl = borrow(LOG), borrow(LOGS), _borrowed(plant), _borrowed(plant_before), \
-        _borrowed(ctrl)
+    LOG, LOGS = borrow(LOG), borrow(LOGS)
+    plant, plant_before, ctrl = borrow_model(plant), borrow_model(plant_before), borrow_model(ctrl)
     sums, counts, switches = borrow(accumulators[0]), borrow(accumulators[1]), borrow(accumulators[2])
     for b in numba.prange(P.shape[0]):
         rb = RIDX[b]
@@ -220,7 +220,7 @@ CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
 
 def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
     return control(k, borrow(p), borrow(pj), borrow(s), borrow(x), borrow(q_ref), borrow(dq_ref), borrow(wk),
-                   _borrowed(ctrl), law1, law2)
+                   borrow_model(ctrl), law1, law2)
 
 
 control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)
