@@ -17,7 +17,7 @@ from numba import types
 
 from ism_robot.kernels.driver import borrow_model, control
 from ism_robot.kernels.dynamics import MODEL
-from ism_robot.kernels.layout import W_DQM, W_QM, W_TAU
+from ism_robot.kernels.layout import NFAIL, W_DQM, W_QM, W_TAU
 from ism_robot.kernels.pieces import LAW, borrow
 
 _F1, _F2 = (types.Array(types.float64, d, "C") for d in (1, 2))
@@ -36,6 +36,7 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law
                                                         borrow(tau_out))
     ctrl = borrow_model(ctrl)
     N, n = qm.shape
+    fail = np.zeros(NFAIL)  # the built-in laws do not fail
     total = 0.0
     for _ in range(repetitions):
         s[:] = 0.0
@@ -45,7 +46,7 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law
             for j in range(n):
                 wk[W_QM, j] = qm[k, j]
                 wk[W_DQM, j] = dqm[k, j]
-            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, ctrl, law1, law2)
+            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, ctrl, law1, law2, fail)
             for j in range(n):
                 tau_out[k, j] = wk[W_TAU, j]
                 total += wk[W_TAU, j]

@@ -99,7 +99,7 @@ def test_no_import_circle_in_the_package():
 def test_the_compiled_layer_and_the_setup_import_nothing_above_them():
     graph = import_graph()
     for name, deps in graph.items():
-        if name.startswith("ism_robot.kernels"):
-            assert all(d.startswith("ism_robot.kernels") for d in deps), (name, deps)
+        if name.startswith("ism_robot.kernels"):  # the package's exception types excepted (a leaf)
+            assert all(d.startswith("ism_robot.kernels") or d == "ism_robot.errors" for d in deps), (name, deps)
     assert not any(d.startswith(("ism_robot.control", "ism_robot.engine", "ism_robot.simulate"))
                    for d in graph["ism_robot.setup"])

@@ -21,7 +21,8 @@ from ._io import atomic_files, atomic_open, check_writable_file, check_writable_
 from .config import Scenario
 from .control import available, strategy_class
 from .control.base import PluginWarning, import_strategy_modules
-from .errors import InputError
+from .errors import ComponentError, InputError
+from .kernels import compiling
 from .checks import assess
 from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
@@ -603,8 +604,23 @@ def main(argv: list[str] | None = None) -> int:
         return _main(sys.argv[1:] if argv is None else list(argv))
 
 
+def _say_compiling_once():
+    """A listener of :mod:`ism_robot.kernels.compiling` that prints one line, the first time."""
+    said = []
+
+    def say(what: str) -> None:
+        if not said:
+            said.append(what)
+            print("ism-robot: compiling the simulation code for this machine (first run only; later runs load "
+                  "it from the cache)", file=sys.stderr, flush=True)
+
+    return say
+
+
 def _main(argv: list[str]) -> int:
     parser = make_parser()
+    say_compiling = _say_compiling_once()
+    compiling.add_listener(say_compiling)
     try:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
@@ -619,6 +635,9 @@ def _main(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
+    except ComponentError as exc:
+        print(f"ism-robot: run stopped: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
     except KeyboardInterrupt:
         # Output files are written atomically, so an interrupted command leaves none half-written.
@@ -644,6 +663,8 @@ def _main(argv: list[str]) -> int:
         where = f" {exc.filename}" if exc.filename else ""
         print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    finally:
+        compiling.remove_listener(say_compiling)
 
 
 if __name__ == "__main__":  # pragma: no cover

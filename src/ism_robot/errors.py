@@ -6,3 +6,11 @@ class InputError(ValueError):
 
     The message names the culprit (file, key or argument). The CLI turns it into exit code 2.
     """
+
+
+class ComponentError(RuntimeError):
+    """A compiled component (a reaching law, ...) raised during a run, which stopped there.
+
+    The message names the component, the sample time and the error. The CLI turns it into one
+    line and exit code 1, with no result file written.
+    """

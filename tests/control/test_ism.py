@@ -50,9 +50,10 @@ def test_pieces_compute_their_formulas():
     K, a, b = np.array([4.0]), np.zeros(1), np.zeros(1)
     phi, filt, w, out = np.array([-0.5]), np.array([0.25]), np.zeros(1), np.zeros((5, 1))
     alpha = EquivalentControlFilter(mu=0.01, dt=T).gain
-    pieces.ism_step(3.0, 2.0, 2.0, alpha, T, K, a, b, pieces.law_address(pieces.sign_law), np.array([1.0]),
-                    np.array([-2.0]),
-                    phi, filt, w, out)
+    fail = np.zeros(9)
+    assert pieces.ism_step(3.0, 2.0, 2.0, alpha, T, K, a, b, pieces.law_address(pieces.sign_law), 1.0, np.array([1.0]),
+                           np.array([-2.0]), phi, filt, w, out, fail)
+    assert not fail.any()
     v, sigma, Sigma, h_hat, u_ism = out[:, 0]
     assert (sigma, Sigma, u_ism, v, h_hat) == (0.0, -0.5, 4.0, 5.0, -0.25)
     assert phi[0] == pytest.approx(-0.5 + T * -(2.0 * -2.0 + 1.0))  # dphi/dt = -(m e2 + u)

@@ -10,11 +10,12 @@ the Python loop instead, and the engines say so.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
+from ..kernels import failures
 from ..kernels import layout as L
 from ..kernels.driver import control_sample
 from ..kernels.program import NotCompiled, Program
@@ -25,13 +26,15 @@ from .base import StepInfo, Strategy
 @dataclass
 class CompiledState:
     """State of a compiled strategy: the switching block's and the loops' memory (layouts of
-    :mod:`ism_robot.kernels.layout`), work vectors, the sample counter and the diagnostics."""
+    :mod:`ism_robot.kernels.layout`), work vectors, the failure row, the sample counter and the
+    diagnostics."""
 
     S: np.ndarray
     X: np.ndarray
     WK: np.ndarray
     info: StepInfo
     k: int = 0
+    fail: np.ndarray = field(default_factory=lambda: np.zeros(L.NFAIL))
 
 
 class CompiledStrategy(Strategy):
@@ -47,6 +50,7 @@ class CompiledStrategy(Strategy):
         """The strategy as the compiled driver runs it (a fresh copy each call)."""
         program = Program(self.n)
         self.compile_into(program)
+        program.check_complete(f"strategy '{self.name}'")
         return program
 
     @cached_property
@@ -68,6 +72,7 @@ class CompiledStrategy(Strategy):
         state.k = 0
         state.S[:] = 0.0
         state.X[:] = 0.0
+        state.fail[:] = 0.0
 
     def compute(self, state: CompiledState, t, q, dq, q_ref, dq_ref, ddq_ref=None) -> np.ndarray:
         """The torque at the next sample (samples are consecutive from :meth:`start`; ``t`` is
@@ -78,7 +83,9 @@ class CompiledStrategy(Strategy):
         wk[L.W_DQM] = dq
         mode, p_sw, threshold = control_sample(
             state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
-            np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, *self._law_addresses)
+            np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, *self._law_addresses, state.fail)
+        failures.check(state.fail, dt=float(program.P[L.P_DT]), functions=program.components,
+                       where=f"strategy '{self.name}'")
         state.k += 1
         info = state.info
         info.mode = mode

@@ -29,7 +29,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..kernels import pieces
+from ..kernels import failures, layout, pieces
 
 
 @dataclass(frozen=True)
@@ -265,7 +265,12 @@ class IntegralSlidingMode:
             v, shape (n,) (a view of ``state.outputs``).
         """
         K, a, b = self._arrays
-        pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m), float(self.estimator.gain),
-                        float(self.estimator.dt), K, a, b, self._law_address, np.ascontiguousarray(e1, dtype=float),
-                        np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w, state.outputs)
+        fail = np.zeros(layout.NFAIL)
+        pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m),
+                                    float(self.estimator.gain), float(self.estimator.dt), K, a, b, self._law_address,
+                                    float(layout.C_LAW), np.ascontiguousarray(e1, dtype=float),
+                                    np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w,
+                                    state.outputs, fail)
+        failures.check(fail, dt=float(self.estimator.dt), functions={layout.C_LAW: self.law.function},
+                       names={layout.C_LAW: "the ISM loop's reaching law"})
         return state.outputs[0]

@@ -14,9 +14,9 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
-from ..kernels import accumulate
+from ..kernels import accumulate, failures
 from ..kernels import layout as L
-from ..kernels.driver import run_chunk
+from ..kernels.driver import run_chunk, run_chunk_single
 from ..kernels.program import new_state
 from ..setup import SimulationError
 
@@ -111,6 +111,8 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     starts = list(range(0, N, size))
     pipelined = len(starts) > 1
     noise_buffers = [np.empty((B, size, 2, n)) for _ in range(2 if pipelined else 1)]
+    FAIL = np.zeros((B, L.NFAIL))
+    driver = run_chunk if B > 1 else run_chunk_single
     previous_threads = numba.get_num_threads()
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     previous_chunksize = numba.get_parallel_chunksize()
@@ -137,9 +139,10 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             REF, RIDX, NOISE = ready
             count = REF.shape[1]
             upcoming = helper.submit(inputs, i + 1) if pipelined and i + 1 < len(starts) else None
-            run_chunk(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
-                      LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
-                      batch.laws[0], batch.laws[1])
+            driver(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
+                   LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
+                   batch.laws[0], batch.laws[1], FAIL)
+            failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "")
             stop = start + count
             finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))
             if not finite.all():

@@ -36,6 +36,12 @@ class Batch:
     n: int
     law_functions: tuple = ()  # kept alive while their addresses (``laws``) are in use
 
+    @property
+    def components(self) -> dict:
+        """The compiled components called by address, by their failure code
+        (:data:`~ism_robot.kernels.layout.COMPONENTS`)."""
+        return {L.C_LAW + r: law for r, law in enumerate(self.law_functions)}
+
 
 def program(setup, strategy) -> Program:
     """The program of one built strategy on ``setup``, plant and metrics rows included.
@@ -54,6 +60,7 @@ def program(setup, strategy) -> Program:
         raise NotCompiled("a differentiated velocity is not in the compiled driver")
     prog = Program(setup.robot.nv)
     strategy.compile_into(prog)
+    prog.check_complete(f"strategy '{strategy.name}'")
     if not np.isnan(prog.P[L.P_VS]) and prog.P[L.P_VS] != scenario.plant.coulomb_velocity:
         raise NotCompiled("the compiled driver uses one Coulomb smoothing velocity for plant and controller")
     prog.P[L.P_VS] = scenario.plant.coulomb_velocity

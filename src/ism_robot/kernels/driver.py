@@ -22,7 +22,7 @@ from numba import types
 from . import accumulate
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
+    C_LAW, F_COMPONENT, F_SAMPLE, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
     J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
     O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_A_MIN, P_ALPHA, P_DT, P_DWELL,
     P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_SMOOTHING, P_SUBSTEPS, P_T_MAX,
@@ -42,10 +42,11 @@ ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
 
 
 @numba.njit(cache=True, inline="always")
-def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
+def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
     """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
     ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
-    returns ``(mode, p_sw, threshold)``."""
+    returns ``(mode, p_sw, threshold)``. A component that fails is recorded in ``fail``
+    (:data:`~.layout.NFAIL`, its sample included) and the controller stops there."""
     t = k * p[P_DT]
     qm, dqm = wk[W_QM], wk[W_DQM]
     fixed = int(p[P_FIXED_MODE])
@@ -77,8 +78,10 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
         ism_start(p[P_M + r], e1, e2, phi, u_filtered, w)
     ism = wk[W_ISM:]
     law = law1 if mode == 1 else law2
-    ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_ALPHA + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
-             pj[J_LAW_B + r], law, e1, e2, phi, u_filtered, w, ism)
+    if not ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_ALPHA + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
+                    pj[J_LAW_B + r], law, C_LAW + r, e1, e2, phi, u_filtered, w, ism, fail):
+        fail[F_SAMPLE] = k
+        return mode, np.nan, np.nan
     tau = wk[W_TAU]
     if mode == 1:
         decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
@@ -125,8 +128,9 @@ def plant_interval(t, p, pj, x, wk, plant, plant_before):
 
 @numba.njit(cache=True, inline="always")
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, logs, fold_metrics, sums, counts,
-           switches, plant, plant_before, ctrl, law1, law2):
-    """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[:, slot]``)."""
+           switches, plant, plant_before, ctrl, law1, law2, fail):
+    """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[:, slot]``);
+    returns False if a component failed (recorded in ``fail``), before the plant moves."""
     n = x.shape[1]
     for j in range(n):
         wk[W_QM, j] = x[X_Q, j] + noise[c, 0, j]
@@ -134,7 +138,9 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
         log[O_Q, slot, j] = x[X_Q, j]
         log[O_DQ, slot, j] = x[X_DQ, j]
         log[O_E, slot, j] = q_ref[j] - x[X_Q, j]
-    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2)
+    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail)
+    if fail[F_COMPONENT] != 0.0:
+        return False
     ism = wk[W_ISM:]
     plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before)
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
@@ -152,6 +158,7 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
         accumulate.fold(k, p[P_DT], ip[I_STARTS:I_STARTS + 2], p[P_ALPHA:P_ALPHA + 2], ip[I_SETTLE:I_SETTLE + 2],
                         pj[J_LIMIT:J_BAND + 2], mode, log[O_E, slot], log[O_TAU, slot], log[O_H_TRUE, slot],
                         log[O_H_HAT, slot], log[O_SIGMA_INTEGRAL, slot], sums, counts, switches)
+    return True
 
 
 @numba.njit(cache=True, inline="always")
@@ -161,12 +168,13 @@ def borrow_model(model):
 
 
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
-                              _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, LAW, LAW)
+                              _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, LAW, LAW, _F2)
 
 
 def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, LOG, LOGS, accumulators, plant,
-               plant_before, ctrl, law1, law2):
+               plant_before, ctrl, law1, law2, FAIL):
     """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
+    A scenario whose component fails stops at that sample (``FAIL``); the others go on.
 
     Parameters
     ----------
@@ -193,34 +201,45 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         without a payload step), and the controller's, as :data:`~.dynamics.MODEL`.
     law1, law2
         The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
+    FAIL
+        (B, NFAIL) each scenario's first component failure (:data:`~.layout.NFAIL`); a failed
+        scenario is not advanced.
     """
     # Borrowed (the caller holds the arrays): the rows the pieces take cost no reference counts.
     P, PJ, IP, S, X, NOISE, REF, RIDX, WK = (borrow(P), borrow(PJ), borrow(IP), borrow(S), borrow(X), borrow(NOISE),
                                             borrow(REF), borrow(RIDX), borrow(WK))
-    LOG, LOGS = borrow(LOG), borrow(LOGS)
+    LOG, LOGS, FAIL = borrow(LOG), borrow(LOGS), borrow(FAIL)
     plant, plant_before, ctrl = borrow_model(plant), borrow_model(plant_before), borrow_model(ctrl)
     sums, counts, switches = borrow(accumulators[0]), borrow(accumulators[1]), borrow(accumulators[2])
     for b in numba.prange(P.shape[0]):
         rb = RIDX[b]
         for c in range(count):
+            if FAIL[b, F_COMPONENT] != 0.0:
+                break
             sample(k0 + c, c, k0 + c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
                    REF[2, c, rb], WK[b], LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
-                   plant_before, ctrl, law1, law2)
+                   plant_before, ctrl, law1, law2, FAIL[b])
 
 
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
-"""The driver (see ``_run_chunk``): compiled with its signature on the first call, the laws as
-addresses of their compiled code, so one compiled driver serves every law. It releases the GIL,
-so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
+"""The driver of B scenarios (see ``_run_chunk``): compiled with its signature on the first call,
+the laws as addresses of their compiled code, so one compiled driver serves every law. It
+releases the GIL, so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
+
+run_chunk_single = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
+"""The same driver compiled without numba's parallel loop, for one scenario: numba's parallel
+passes over the whole inlined loop were half of a first run's compile (28 -> 12 s for the first
+``ism-robot compare`` here), and one scenario has one worker anyway. A batch compiles
+:data:`run_chunk` on its first use."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
-    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, MODEL, LAW, LAW)
+    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, MODEL, LAW, LAW, _F1)
 
 
-def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2):
+def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
     return control(k, borrow(p), borrow(pj), borrow(s), borrow(x), borrow(q_ref), borrow(dq_ref), borrow(wk),
-                   borrow_model(ctrl), law1, law2)
+                   borrow_model(ctrl), law1, law2, borrow(fail))
 
 
 control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)

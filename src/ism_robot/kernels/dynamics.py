@@ -42,6 +42,7 @@ from numba.extending import intrinsic
 
 from .calls import address_of, call_at
 from .chain import Chain, compile_model
+from .compiling import compiling
 
 N_BODY = 10
 """Parameters per body, Pinocchio's dynamic parameters: m, m c (3), the rotational inertia about
@@ -504,7 +505,8 @@ def _import(digest: str, source: str):
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # numba's cache finds the module's globals by its name
-    spec.loader.exec_module(module)
+    with compiling("the robot's generated dynamics"):
+        spec.loader.exec_module(module)
     return module
 
 

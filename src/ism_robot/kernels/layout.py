@@ -55,6 +55,14 @@ W_ISM = 13  # 5 rows written by pieces.ism_step: v, sigma, Sigma, h_hat, u_ism
 ISM_V, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_H_HAT, ISM_U = range(5)
 NWK = 18
 
+# --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---
+F_COMPONENT, F_SAMPLE, F_JOINT = 0, 1, 2  # which component (COMPONENTS), at which sample and joint
+F_ARGS = 3  # the failing call's 6 scalar arguments, to call it again from Python for its message
+NFAIL = 9
+C_LAW = 1  # Mode r + 1's reaching law is component C_LAW + r
+COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law"}
+"""The compiled components called through an address, which may fail, by their F_COMPONENT code."""
+
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---
 O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIGMA_INTEGRAL, O_H_HAT, O_H_TRUE, O_E = range(9)
 NLOG = 9

@@ -29,6 +29,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .calls import address_of, call_at
+from .compiling import compiling
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -73,15 +74,18 @@ def borrow(typingctx, array):
 
 @intrinsic
 def call_law(typingctx, address, Sigma, K, a, b, w, dt):
-    """``law(Sigma, K, a, b, w, dt)`` for the law compiled at ``address`` (numba's own calling
-    convention, as numba calls a first-class function)."""
+    """``(ok, *law(Sigma, K, a, b, w, dt))`` for the law compiled at ``address`` (numba's own
+    calling convention, as numba calls a first-class function). ``ok`` is false when the law
+    raised (its exception is not propagated: the caller records the failure and stops the run;
+    the values are then meaningless)."""
     result = types.UniTuple(types.float64, 2)
     args = (types.float64,) * 6
-    signature = result(types.intp, *args)
+    signature = types.Tuple((types.boolean, types.float64, types.float64))(types.intp, *args)
 
     def codegen(context, builder, sig, llargs):
-        _, value = call_at(context, builder, llargs[0], result, args, llargs[1:])
-        return value
+        status, value = call_at(context, builder, llargs[0], result, args, llargs[1:])
+        u, w_next = (builder.extract_value(value, i) for i in range(2))
+        return context.make_tuple(builder, sig.return_type, (builder.not_(status.is_error), u, w_next))
 
     return signature, codegen
 
@@ -97,9 +101,10 @@ class CompiledOnFirstCall:
 
     @property
     def dispatcher(self):
-        """The numba dispatcher (compiled on first use)."""
+        """The numba dispatcher (compiled on first use, or loaded from the cache)."""
         if self._dispatcher is None:
-            self._dispatcher = numba.njit(self.signature, cache=True, **self.options)(self.py_func)
+            with compiling(self.py_func.__name__.strip("_")):
+                self._dispatcher = numba.njit(self.signature, cache=True, **self.options)(self.py_func)
         return self._dispatcher
 
     def __call__(self, *args):
@@ -180,7 +185,17 @@ def ism_start(m, e1, e2, phi, u_filtered, w):
 
 
 @numba.njit(cache=True, inline="always")
-def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
+def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
+    """Record the first failure of a compiled component in the scenario's ``fail`` row
+    (:data:`~.layout.NFAIL`): its code, the joint and the call's arguments (the engine adds the
+    sample)."""
+    if fail[0] == 0.0:
+        fail[0], fail[2] = component, joint
+        fail[3], fail[4], fail[5], fail[6], fail[7], fail[8] = x0, x1, x2, x3, x4, x5
+
+
+@numba.njit(cache=True, inline="always")
+def ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail):
     """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
     interval.
 
@@ -195,18 +210,30 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out
         Nominal gains, manifold slope, filter gain, sample time.
     K, a, b, law
         The reaching law and its per-joint gain and parameters (:data:`LAW_SIGNATURE`).
+    component
+        The law's code in ``fail`` (:data:`~.layout.COMPONENTS`).
     e1, e2
         The mode's error coordinates, (n,).
     phi, u_filtered, w
         The loop's memory, (n,), advanced in place.
     out
         (5, n), written: rows v, sigma, Sigma, h_hat, u_ism.
+    fail
+        The scenario's failure row (:data:`~.layout.NFAIL`).
+
+    Returns
+    -------
+    bool
+        False if the law raised: the failure is in ``fail`` and the step stops there.
     """
     for j in range(e1.shape[0]):
         u = -kp * e1[j] - kd * e2[j]
         sigma = m * e1[j] + e2[j]
         Sigma = sigma + phi[j]
-        u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
+        ok, u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
+        if not ok:
+            record_failure(fail, component, j, Sigma, K[j], a[j], b[j], w[j], dt)
+            return False
         w[j] = w_next
         out[3, j] = -u_filtered[j]
         phi[j] += dt * (-(m * e2[j] + u))
@@ -215,6 +242,7 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out
         out[1, j] = sigma
         out[2, j] = Sigma
         out[4, j] = u_ism
+    return True
 
 
 @numba.njit(cache=True, inline="always")
@@ -303,12 +331,13 @@ def true_perturbation(scale, ddq_ref, ddq, v, out):
         out[j] = scale[j] * (ddq_ref[j] - ddq[j]) - v[j]
 
 
-def _ism_step_from_python(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out):
-    ism_step(kp, kd, m, alpha, dt, K, a, b, law, e1, e2, phi, u_filtered, w, out)
+def _ism_step_from_python(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail):
+    return ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail)
 
 
 _V = types.float64[::1]
 ism_step_from_python = CompiledOnFirstCall(
-    _ism_step_from_python, types.void(types.float64, types.float64, types.float64, types.float64, types.float64,
-                                      _V, _V, _V, LAW, _V, _V, _V, _V, _V, types.float64[:, ::1]))
+    _ism_step_from_python, types.boolean(types.float64, types.float64, types.float64, types.float64, types.float64,
+                                         _V, _V, _V, LAW, types.float64, _V, _V, _V, _V, _V, types.float64[:, ::1],
+                                         _V))
 """:func:`ism_step` for Python callers (any law, compiled once)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
 from .pieces import law_address, sign_law
@@ -65,6 +66,12 @@ class Program:
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
 
+    @property
+    def components(self) -> dict:
+        """The compiled components called by address, by their failure code
+        (:data:`~.layout.COMPONENTS`)."""
+        return {L.C_LAW + r: law for r, law in enumerate(self.laws)}
+
     def law_addresses(self) -> tuple[int, int]:
         """The addresses of the two laws' compiled code, the driver's law arguments."""
         return law_address(self.laws[0]), law_address(self.laws[1])
@@ -73,12 +80,43 @@ class Program:
         """The Pinocchio model Mode 2 and the gravity index evaluate."""
         self.controller_model, self._controller = model, None
 
+    def needs_controller(self) -> str | None:
+        """What of the program evaluates the controller model (Mode 2's inverse dynamics, the
+        gravity index), or ``None``."""
+        fixed = self.P[L.P_FIXED_MODE]
+        if fixed in (0.0, 2.0):
+            return "Mode 2 (the centralized loop's inverse dynamics)"
+        if self.P[L.P_GRAVITY_INDEX] != 0.0:
+            return "the gravity index of Mode 1"
+        return None
+
+    def check_complete(self, what: str = "the strategy") -> None:
+        """Refuse, before any run, a program the driver cannot run safely.
+
+        Raises
+        ------
+        InputError
+            If a part that evaluates the controller model has none (the driver would call
+            address 0), or a mode number is not 0, 1 or 2.
+        """
+        if self.P[L.P_FIXED_MODE] not in (0.0, 1.0, 2.0):
+            raise InputError(f"{what}: mode {self.P[L.P_FIXED_MODE]:g} does not exist (1 decentralized, 2 "
+                             "centralized, 0 switched)")
+        if self.P[L.P_FIXED_MODE] == 0.0 and self.P[L.P_INITIAL_MODE] not in (1.0, 2.0):
+            raise InputError(f"{what}: the switched strategy's initial mode must be 1 or 2, not "
+                             f"{self.P[L.P_INITIAL_MODE]:g}")
+        needs = self.needs_controller()
+        if needs is not None and self.controller_model is None:
+            raise InputError(f"{what} runs {needs} but gives no controller model: its compile_into must call "
+                             "Program.set_controller(model)")
+
     @property
     def controller(self) -> tuple:
         """The controller model as the driver takes it (:data:`~.dynamics.MODEL`), its dynamics
         generated on first use (a batch uses its first scenario's): :func:`~.dynamics.no_dynamics`
-        if there is none."""
+        if there is none (:meth:`check_complete` refuses a program that would call it)."""
         if self._controller is None:
+            self.check_complete()
             self._controller = (no_dynamics() if self.controller_model is None
                                 else for_model(self.controller_model).arguments())
         return self._controller

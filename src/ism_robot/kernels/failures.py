@@ -1,0 +1,55 @@
+"""A compiled component's failure, recorded by the driver, as the exception that stops the run.
+
+The driver cannot raise from inside its loop (a batch's other scenarios are on other workers),
+so a component that raises is recorded in the scenario's failure row (:data:`.layout.NFAIL`):
+which component, the sample, the joint and the call's arguments, and the scenario stops there.
+This module calls the component again from Python with those arguments, which raises the same
+error with its message, and reports it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ComponentError
+from . import layout as L
+
+
+def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", names: dict | None = None) -> None:
+    """Raise :class:`~ism_robot.errors.ComponentError` for the first failed scenario of ``fail``.
+
+    Parameters
+    ----------
+    fail
+        (B, NFAIL) or (NFAIL,) failure rows of the driver.
+    dt
+        Sample time, s (the failure's time is sample * dt).
+    functions
+        Component code (:data:`.layout.COMPONENTS`) -> the compiled function that ran.
+    where
+        What ran, for the message ("strategy 'sw'", "scenario 3 of the batch", ...); with a
+        batch, the scenario's index is added.
+    names
+        Component code -> its name in the message, where it is not that of
+        :data:`.layout.COMPONENTS`.
+    """
+    rows = np.atleast_2d(fail)
+    failed = np.flatnonzero(rows[:, L.F_COMPONENT] != 0.0)
+    if failed.size == 0:
+        return
+    b = int(failed[0])
+    row = rows[b]
+    code, k, joint = int(row[L.F_COMPONENT]), int(row[L.F_SAMPLE]), int(row[L.F_JOINT])
+    function = functions.get(code)
+    name = getattr(function, "__name__", None) or repr(function)
+    args = tuple(float(x) for x in row[L.F_ARGS:L.F_ARGS + 6])
+    try:
+        function(*args)
+    except Exception as exc:  # the component's own error, whatever it is
+        error = f"{type(exc).__name__}: {exc}"
+    else:
+        error = f"it raised in the compiled run, but not when called again with the same arguments {args}"
+    scenario = f"scenario {b} of the batch, " if rows.shape[0] > 1 else ""
+    prefix = f"{where}: " if where else ""
+    raise ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' failed at "
+                         f"t = {k * dt:.6g} s (sample {k}, joint {joint + 1}): {error}")

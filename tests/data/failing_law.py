@@ -1,0 +1,65 @@
+"""A reaching-law plug-in that fails: the sign law divided by (100 - w), w counting the loop's
+samples, so its 100th sample after a (re)start divides by zero (ZeroDivisionError under numba's
+Python error model). Mode 1 is active first, so the switched and the decentralized strategies
+fail at sample 100 (t = 5 ms at T = 50 us) on joint 1."""
+
+import dataclasses
+
+import numba
+import numpy as np
+
+from ism_robot.control import CompiledLaw, DecentralizedISM, SwitchedISM, register
+
+FAILING_SAMPLE = 100
+
+
+@numba.njit
+def failing_law(Sigma, K, a, b, w, dt):
+    """-K sgn(Sigma) / (100 - w), w + 1: divides by zero at the loop's 100th sample."""
+    return -K * np.sign(Sigma) / (100.0 - w), w + 1.0
+
+
+def _failing(loop):
+    return dataclasses.replace(loop.ism, law=CompiledLaw(failing_law, K=np.asarray(loop.ism.law.K, dtype=float)))
+
+
+@register
+class SwitchedFailing(SwitchedISM):
+    """The switched scheme whose Mode-1 law fails."""
+
+    name = "sw_failing"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = SwitchedISM.from_setup(setup)
+        sw.dec.ism = _failing(sw.dec)
+        return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)
+
+
+@register
+class DecentralizedFailing(DecentralizedISM):
+    """The decentralized loop with the failing law."""
+
+    name = "dec_failing"
+
+    @classmethod
+    def from_setup(cls, setup):
+        dec = super().from_setup(setup)  # an instance of this class
+        dec.ism = _failing(dec)
+        return dec
+
+
+@register
+class CentralizedWithoutModel(SwitchedISM):
+    """An incomplete composition: the switched scheme whose program has no controller model."""
+
+    name = "sw_no_model"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = SwitchedISM.from_setup(setup)
+        return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)
+
+    def compile_into(self, program):
+        super().compile_into(program)
+        program.set_controller(None)

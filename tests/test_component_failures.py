@@ -1,0 +1,92 @@
+"""A compiled component that fails stops the run by name, on every engine; an incomplete
+composition is refused before any run; nothing reaches a segfault."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ism_robot import Scenario, build, simulate
+from ism_robot.control import base
+from ism_robot.control import make
+from ism_robot.engine.batched import run_batch
+from ism_robot.errors import ComponentError, InputError
+
+PLUGIN = Path(__file__).resolve().parent / "data" / "failing_law.py"
+EXE = shutil.which("ism-robot")
+MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 100, joint 1): "
+           "ZeroDivisionError: division by zero")
+
+
+@pytest.fixture(scope="module")
+def plugin():
+    registry = dict(base._REGISTRY)
+    base.import_strategy_modules([str(PLUGIN)])
+    yield
+    base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
+    base._REGISTRY.update(registry)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return build(Scenario().replace(horizon_s=0.02))
+
+
+@pytest.mark.parametrize("strategy", ["sw_failing", "dec_failing"])
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_failing_law_stops_the_run_at_its_sample_with_its_error(plugin, setup, strategy, engine):
+    with pytest.raises(ComponentError) as caught:
+        simulate(setup, strategy, engine=engine)
+    assert str(caught.value) == f"strategy '{strategy}': {MESSAGE}"
+
+
+def test_a_failing_law_stops_a_batch_naming_the_scenario(plugin, setup):
+    with pytest.raises(ComponentError, match=r"scenario 0 of the batch, Mode 1's reaching law 'failing_law' "
+                                             r"failed at t = 0.005 s \(sample 100, joint 1\): ZeroDivisionError"):
+        run_batch([setup, setup], "sw_failing")
+
+
+def test_the_strategy_stepped_from_python_raises_at_the_failing_sample(plugin, setup):
+    strategy = make("dec_failing", setup)
+    state = strategy.new_state()
+    q, dq = np.asarray(setup.scenario.initial.q, float), np.zeros(3)
+    strategy.start(state, 0.0, q, dq, q, dq)
+    for _ in range(100):  # samples 0..99 pass
+        strategy.compute(state, 0.0, q, dq, q, dq)
+    with pytest.raises(ComponentError, match=r"sample 100, joint 1"):
+        strategy.compute(state, 0.0, q, dq, q, dq)
+
+
+def test_a_switched_program_without_a_controller_model_is_refused_before_the_run(plugin, setup):
+    with pytest.raises(InputError, match=r"strategy 'sw_no_model' runs Mode 2 .* but gives no controller model"):
+        simulate(setup, "sw_no_model", engine="fast")
+    with pytest.raises(InputError, match="no controller model"):
+        make("sw_no_model", setup).compute(make("sw_no_model", setup).new_state(), 0.0, *([np.zeros(3)] * 4))
+
+
+def _cli(*args, cwd):
+    assert EXE, "the ism-robot console script is not installed"
+    return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("command", [["run", "--strategy", "sw_failing", "--out", "out.npz"],
+                                     ["compare", "--strategies", "sw,sw_failing", "--json", "out.json"]])
+def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path, command):
+    proc = _cli("--help", cwd=tmp_path)  # the script is there
+    assert proc.returncode == 0
+    proc = _cli(*command, "--import", str(PLUGIN), "--horizon", "0.02", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    assert lines == [f"ism-robot: run stopped: strategy 'sw_failing': {MESSAGE}"], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_composition_without_controller_model_exits_2_through_the_console_script(tmp_path):
+    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_no_model", "--horizon", "0.02", "--out", "o.npz",
+                cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "no controller model" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "o.npz").exists()
