@@ -30,6 +30,7 @@ from .checks import reaching_samples
 from .config import ChecksConfig
 from .control.ism import EquivalentControlFilter
 from .kernels import accumulate
+from .kernels.pieces import low_pass
 from .results import Result
 
 SETTLE_MU = 5.0  # filter time constants skipped after t0 and each switch
@@ -54,7 +55,7 @@ def _filter_segments(h, flag, alpha1, alpha2, out):
         alpha = alpha1 if flag[k] == 1 else alpha2
         for j in range(h.shape[1]):
             out[k, j] = f[j]
-            f[j] = f[j] + alpha * (h[k, j] - f[j])
+            f[j] = low_pass(f[j], h[k, j], alpha)
     return out
 
 

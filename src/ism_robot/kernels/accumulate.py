@@ -13,6 +13,8 @@ import math
 import numba
 import numpy as np
 
+from .pieces import low_pass
+
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
 (E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
  ERR_M1, ERR_M2, REF_M1, REF_M2, ERRRAW_M1, ERRRAW_M2, REFRAW_M1, REFRAW_M2,
@@ -121,7 +123,7 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
             sums[OVER_LIMIT, j] += 1.0
         sums[LAST_TAU, j] = tj
         # F[h]: the estimator's filter on the true h, restarted with each segment.
-        sums[FILTER, j] = fj + alpha[m] * (hj - fj)
+        sums[FILTER, j] = low_pass(fj, hj, alpha[m])
     counts[C_SEGMENT] += 1
 
 

@@ -185,6 +185,14 @@ def ism_start(m, e1, e2, phi, u_filtered, w):
 
 
 @numba.njit(cache=True, inline="always")
+def low_pass(previous, x, alpha):
+    """One sample of the equivalent-control filter mu dy/dt = x - y, exactly discretised with x
+    held: y + alpha (x - y), alpha = 1 - exp(-T / mu), eq. (21). The loops filter u_ISM with it,
+    the metrics the true h (F[h])."""
+    return previous + alpha * (x - previous)
+
+
+@numba.njit(cache=True, inline="always")
 def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
     """Record the first failure of a compiled component in the scenario's ``fail`` row
     (:data:`~.layout.NFAIL`): its code, the joint and the call's arguments (the engine adds the
@@ -237,7 +245,7 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filte
         w[j] = w_next
         out[3, j] = -u_filtered[j]
         phi[j] += dt * (-(m * e2[j] + u))
-        u_filtered[j] = u_filtered[j] + alpha * (u_ism - u_filtered[j])
+        u_filtered[j] = low_pass(u_filtered[j], u_ism, alpha)
         out[0, j] = u + u_ism
         out[1, j] = sigma
         out[2, j] = Sigma
