@@ -18,15 +18,15 @@ from numba import types
 from ism_robot.kernels.driver import borrow_model, control
 from ism_robot.kernels.dynamics import MODEL
 from ism_robot.kernels.layout import NFAIL, W_DQM, W_QM, W_TAU
-from ism_robot.kernels.pieces import LAW, borrow
+from ism_robot.kernels.pieces import ADDRESSES, borrow
 
 _F1, _F2 = (types.Array(types.float64, d, "C") for d in (1, 2))
 
-REPLAY_SIGNATURE = types.float64(types.int64, _F1, _F2, _F1, _F2, _F2, _F2, _F2, _F2, _F2, MODEL, LAW, LAW, _F2)
+REPLAY_SIGNATURE = types.float64(types.int64, _F1, _F2, _F1, _F2, _F2, _F2, _F2, _F2, _F2, MODEL, ADDRESSES, _F2)
 
 
 @numba.njit(REPLAY_SIGNATURE, cache=True)
-def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law2, tau_out):
+def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, tau_out):
     """``repetitions`` passes of :func:`control` over the recorded samples (``qm``, ``dqm``,
     ``q_ref``, ``dq_ref``: (N, n)); the last pass's torques go to ``tau_out``. Returns the sum of
     the last pass's torques (kept, so that nothing is optimized away)."""
@@ -46,7 +46,7 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, law1, law
             for j in range(n):
                 wk[W_QM, j] = qm[k, j]
                 wk[W_DQM, j] = dqm[k, j]
-            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, ctrl, law1, law2, fail)
+            control(k, p, pj, s, x, q_ref[k], dq_ref[k], wk, ctrl, components, fail)
             for j in range(n):
                 tau_out[k, j] = wk[W_TAU, j]
                 total += wk[W_TAU, j]
@@ -71,13 +71,12 @@ def prepare(setup, strategy_name: str, result) -> dict:
     def c(a):
         return np.ascontiguousarray(a, dtype=float)
 
-    law1, law2 = prog.law_addresses()  # the law functions are module-level: alive while used
-
     return {
         "p": prog.P, "pj": prog.PJ, "s": state["S"][0], "x": state["X"][0],
         "qm": c(result["q"] + noise[:, 0]), "dqm": c(result["dq"] + noise[:, 1]),
         "q_ref": c(result["q_ref"]), "dq_ref": c(result["dq_ref"]),
-        "wk": state["WK"][0], "ctrl": prog.controller, "law1": law1, "law2": law2,
+        "wk": state["WK"][0], "ctrl": prog.controller,
+        "components": prog.addresses(),  # the built-in components are module-level: alive while used
         "tau_out": np.zeros((N, n)),
     }
 
@@ -86,4 +85,4 @@ def call(args: dict, repetitions: int) -> float:
     """One :func:`replay` call on :func:`prepare`'s arguments."""
     a = args
     return replay(repetitions, a["p"], a["pj"], a["s"], a["x"], a["qm"], a["dqm"], a["q_ref"], a["dq_ref"], a["wk"],
-                  a["ctrl"], a["law1"], a["law2"], a["tau_out"])
+                  a["ctrl"], a["components"], a["tau_out"])

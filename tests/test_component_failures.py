@@ -42,6 +42,14 @@ def test_a_failing_law_stops_the_run_at_its_sample_with_its_error(plugin, setup,
     assert str(caught.value) == f"strategy '{strategy}': {MESSAGE}"
 
 
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_failing_rule_stops_the_run_at_its_evaluation_with_its_error(plugin, setup, engine):
+    with pytest.raises(ComponentError) as caught:
+        simulate(setup, "sw_failing_rule", engine=engine)
+    assert str(caught.value) == ("strategy 'sw_failing_rule': the switching rule 'failing_rule' failed at t = 0.01 s "
+                                 "(sample 200): ZeroDivisionError: division by zero")
+
+
 def test_a_failing_law_stops_a_batch_naming_the_scenario(plugin, setup):
     with pytest.raises(ComponentError, match=r"scenario 0 of the batch, Mode 1's reaching law 'failing_law' "
                                              r"failed at t = 0.005 s \(sample 100, joint 1\): ZeroDivisionError"):
@@ -71,15 +79,19 @@ def _cli(*args, cwd):
     return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
-@pytest.mark.parametrize("command", [["run", "--strategy", "sw_failing", "--out", "out.npz"],
-                                     ["compare", "--strategies", "sw,sw_failing", "--json", "out.json"]])
-def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path, command):
-    proc = _cli("--help", cwd=tmp_path)  # the script is there
-    assert proc.returncode == 0
+RULE_MESSAGE = ("strategy 'sw_failing_rule': the switching rule 'failing_rule' failed at t = 0.01 s (sample 200): "
+                "ZeroDivisionError: division by zero")
+
+
+@pytest.mark.parametrize("command, message", [
+    (["run", "--strategy", "sw_failing", "--out", "out.npz"], f"strategy 'sw_failing': {MESSAGE}"),
+    (["compare", "--strategies", "sw,sw_failing", "--json", "out.json"], f"strategy 'sw_failing': {MESSAGE}"),
+    (["run", "--strategy", "sw_failing_rule", "--out", "out.npz"], RULE_MESSAGE)])
+def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path, command, message):
     proc = _cli(*command, "--import", str(PLUGIN), "--horizon", "0.02", cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
-    assert lines == [f"ism-robot: run stopped: strategy 'sw_failing': {MESSAGE}"], proc.stderr
+    assert lines == [f"ism-robot: run stopped: {message}"], proc.stderr
     assert "Traceback" not in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 

@@ -140,7 +140,9 @@ class SwitchingConfig:
     ``mode1_index`` is ``"rms"`` (the paper's) or ``"rms_minus_gravity"`` (the RMS of
     h_dec minus the static load that the nominal gravity explains). The block evaluates the index
     every ``index_period_s`` (a supervisory rate, rounded to whole samples, at least one);
-    ``window_s`` > 0 smooths it with an exponential window.
+    ``window_s`` > 0 smooths it with an exponential window. ``rule`` names the rule the index goes
+    through (:data:`ism_robot.control.switched.RULES`): ``"hysteresis"``, the paper's (13)-(15)
+    with ``t_max``, ``a_min`` and the dwell, or a registered plug-in.
     """
 
     t_max: float = 150.0
@@ -150,6 +152,7 @@ class SwitchingConfig:
     window_s: float = 0.05
     initial_mode: int = 1
     mode1_index: str = "rms_minus_gravity"
+    rule: str = "hysteresis"
 
 
 @dataclass(frozen=True)

@@ -25,15 +25,29 @@ NEVER = dict(t_max=np.inf, a_min=-1.0)  # never crosses
 
 
 def test_hysteresis_each_mode_has_its_own_threshold():
-    from ism_robot.kernels.pieces import wants_switch
+    from ism_robot.kernels.pieces import hysteresis_rule
 
-    args = dict(t=1.0, last_switch=0.0, dwell=0.01, t_max=150.0, a_min=0.08)
-    assert wants_switch(MODE_DEC, 151.0, *args.values())
-    assert not wants_switch(MODE_DEC, 100.0, *args.values())  # inside the band: stay in Mode 1
-    assert wants_switch(MODE_CEN, 0.05, *args.values())
-    assert not wants_switch(MODE_CEN, 100.0, *args.values())  # inside the band: stay in Mode 2
-    assert not wants_switch(MODE_DEC, 151.0, 0.005, 0.0, 0.01, 150.0, 0.08)  # not dwelt yet
+    parameters = np.array([150.0, 0.08, 0.01])  # t_max, a_min, dwell
+    assert hysteresis_rule(1.0, 151.0, 1.0, parameters) == (1.0, 150.0)
+    assert hysteresis_rule(1.0, 100.0, 1.0, parameters) == (0.0, 150.0)  # inside the band: stay in Mode 1
+    assert hysteresis_rule(2.0, 0.05, 1.0, parameters) == (1.0, 0.08)
+    assert hysteresis_rule(2.0, 100.0, 1.0, parameters) == (0.0, 0.08)  # inside the band: stay in Mode 2
+    assert hysteresis_rule(1.0, 151.0, 0.005, parameters) == (0.0, 150.0)  # not dwelt yet
     assert make_block().threshold(MODE_DEC) == 150.0 and make_block().threshold(MODE_CEN) == 0.08
+
+
+def test_the_rule_is_chosen_by_name_and_an_unknown_name_is_refused_naming_the_key():
+    from ism_robot import Scenario, build
+    from ism_robot.control import RULES, rule_from_config
+    from ism_robot.errors import InputError
+    from ism_robot.kernels.pieces import hysteresis_rule
+
+    cfg = Scenario().switching
+    rule = rule_from_config(cfg)
+    assert "hysteresis" in RULES and rule.function is hysteresis_rule
+    assert rule.parameters == (cfg.t_max, cfg.a_min, cfg.dwell_s)
+    with pytest.raises(InputError, match=r"'switching.rule': unknown rule 'nope'; available: .*hysteresis"):
+        SwitchedISM.from_setup(build(Scenario().replace(**{"switching.rule": "nope"})))
 
 
 def run_static(strategy, setup, n_steps, q_offset=0.01):

@@ -8,7 +8,7 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import CompiledLaw, DecentralizedISM, SwitchedISM, register
+from ism_robot.control import CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM, register
 
 FAILING_SAMPLE = 100
 
@@ -63,3 +63,24 @@ class CentralizedWithoutModel(SwitchedISM):
     def compile_into(self, program):
         super().compile_into(program)
         program.set_controller(None)
+
+
+@numba.njit
+def failing_rule(mode, index, elapsed, parameters):
+    """Never switches; divides by zero at its first evaluation 10 ms after t0 (sample 200)."""
+    if elapsed >= 0.0099:
+        return 1.0 / (elapsed - elapsed), parameters[0]
+    return 0.0, parameters[0]
+
+
+@register
+class SwitchedFailingRule(SwitchedISM):
+    """The switched scheme whose rule fails."""
+
+    name = "sw_failing_rule"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = SwitchedISM.from_setup(setup)
+        block = dataclasses.replace(sw.block, rule=CompiledRule(failing_rule, (1.0,), ("unused",)))
+        return cls(sw.dec, sw.cen, block, initial_mode=sw.initial_mode)

@@ -98,6 +98,7 @@ class SwitchingBlock:
     mode1_index: RmsIndex
     mode2_index: RmsIndex
     every: int = 1
+    rule: object = None  # rule(mode, index, elapsed) -> (switch, threshold), replacing the hysteresis and dwell
 
     @property
     def smoothing(self) -> float:
@@ -127,6 +128,7 @@ class SwitchedState:
     samples_to_index: int = 0
     pending_switch: bool = False
     switch_times: list | None = None
+    threshold: float = float("nan")
 
 
 class SwitchedISM(Strategy):
@@ -210,8 +212,13 @@ class SwitchedISM(Strategy):
                 state.index_filtered = raw
             else:
                 state.index_filtered += block.smoothing * (raw - state.index_filtered)
-            dwelt = t - state.last_switch_t >= block.dwell - 1e-12
-            if dwelt and block.wants_switch(state.mode, state.index_filtered):
+            if block.rule is not None:
+                switch, state.threshold = block.rule(state.mode, state.index_filtered, t - state.last_switch_t)
+            else:
+                dwelt = t - state.last_switch_t >= block.dwell - 1e-12
+                switch, state.threshold = dwelt and block.wants_switch(state.mode, state.index_filtered), \
+                    block.threshold(state.mode)
+            if switch:
                 state.pending_switch = True
         state.samples_to_index -= 1
 
@@ -224,5 +231,5 @@ class SwitchedISM(Strategy):
             sub.info.Sigma,
             sub.info.h_hat,
         )
-        info.p_sw, info.threshold = state.index_filtered, block.threshold(state.mode)
+        info.p_sw, info.threshold = state.index_filtered, state.threshold
         return tau

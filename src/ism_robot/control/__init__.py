@@ -14,13 +14,15 @@ from .ism import (
 )
 from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
-from .switched import RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock
+from .switched import (RULES, CompiledRule, RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock, register_rule,
+                       rule_from_config)
 from .wrappers import TorqueSaturation
 from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
 __all__ = [
     "BoundaryLayerLaw",
     "CompiledLaw",
+    "CompiledRule",
     "CompiledStrategy",
     "runs_compiled",
     "SuperTwistingLaw",
@@ -34,6 +36,7 @@ __all__ = [
     "IsmModeStrategy",
     "IsmState",
     "NominalPD",
+    "RULES",
     "RmsIndex",
     "RmsMinusGravityIndex",
     "SignLaw",
@@ -45,5 +48,7 @@ __all__ = [
     "available",
     "make",
     "register",
+    "register_rule",
+    "rule_from_config",
     "strategy_class",
 ]

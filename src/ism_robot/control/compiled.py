@@ -58,8 +58,8 @@ class CompiledStrategy(Strategy):
         return self.program()
 
     @cached_property
-    def _law_addresses(self) -> tuple[int, int]:
-        return self._program.law_addresses()
+    def _addresses(self) -> np.ndarray:
+        return self._program.addresses()
 
     def new_state(self) -> CompiledState:
         fresh = new_program_state(1, self.n)
@@ -83,7 +83,7 @@ class CompiledStrategy(Strategy):
         wk[L.W_DQM] = dq
         mode, p_sw, threshold = control_sample(
             state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
-            np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, *self._law_addresses, state.fail)
+            np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, self._addresses, state.fail)
         failures.check(state.fail, dt=float(program.P[L.P_DT]), functions=program.components,
                        where=f"strategy '{self.name}'")
         state.k += 1

@@ -17,18 +17,87 @@ sequence is compiled with the loops (:func:`ism_robot.kernels.driver.control`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InputError
 from ..kernels import layout as L
+from ..kernels import pieces
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .modes import CentralizedISM, DecentralizedISM
 
 if TYPE_CHECKING:
+    from ..config import SwitchingConfig
     from ..setup import Setup
+
+
+@dataclass(frozen=True)
+class CompiledRule:
+    """A switching rule as a compiled function: the plug-in point for a new rule.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit`` function ``rule(mode, index, elapsed, parameters) -> (switch, threshold)``
+        of :data:`ism_robot.kernels.pieces.RULE_SIGNATURE`: ``mode`` the active mode (1.0 or 2.0),
+        ``index`` the smoothed switching index, ``elapsed`` the time since t0 or the last switch
+        (s), ``parameters`` the values below; it returns 1.0 to switch (0.0 to stay) and the
+        threshold the index is compared with (logged beside it, Fig. 2).
+    parameters
+        The rule's parameters, in the order the function reads them (at most
+        :data:`ism_robot.kernels.layout.RULE_SLOTS`).
+    names
+        Their names, for messages and documentation (as many as ``parameters``).
+    """
+
+    function: object
+    parameters: tuple = ()
+    names: tuple = ()
+
+    def __post_init__(self) -> None:
+        if len(self.names) != len(self.parameters):
+            raise ValueError(f"rule '{getattr(self.function, '__name__', self.function)}': {len(self.parameters)} "
+                             f"parameters but {len(self.names)} names")
+
+    def compile_into(self, program) -> None:
+        """The rule and its parameters in the program."""
+        program.set_rule(self.function, self.parameters)
+
+
+def hysteresis_rule(cfg: "SwitchingConfig") -> CompiledRule:
+    """The paper's rule (13)-(15) with a dwell time (:func:`~ism_robot.kernels.pieces.hysteresis_rule`)."""
+    return CompiledRule(pieces.hysteresis_rule, (cfg.t_max, cfg.a_min, cfg.dwell_s), ("t_max", "a_min", "dwell_s"))
+
+
+RULES: dict[str, Callable[["SwitchingConfig"], CompiledRule]] = {"hysteresis": hysteresis_rule}
+"""Switching rules by name (the scenario key ``switching.rule``): each builds a
+:class:`CompiledRule` from the scenario's ``[switching]`` table."""
+
+
+def register_rule(name: str, factory: Callable[["SwitchingConfig"], CompiledRule]) -> None:
+    """Make a rule available as ``switching.rule = name``; ``factory(switching_config)`` builds it.
+    Registering a name again replaces it (a notebook may redefine its rule)."""
+    if not name or name != name.lower():
+        raise ValueError(f"rule name {name!r} must be non-empty and lowercase")
+    RULES[name] = factory
+
+
+def rule_from_config(cfg: "SwitchingConfig") -> CompiledRule:
+    """The registered rule ``cfg.rule``, built from ``cfg``.
+
+    Raises
+    ------
+    InputError
+        If no rule has that name.
+    """
+    factory = RULES.get(str(cfg.rule).lower())
+    if factory is None:
+        raise InputError(f"scenario key 'switching.rule': unknown rule '{cfg.rule}'; available: "
+                         f"{', '.join(sorted(RULES))}")
+    return factory(cfg)
 
 
 class RmsIndex:
@@ -91,6 +160,9 @@ class SwitchingBlock:
         The index is evaluated (and the rule applied) every ``every`` samples.
     mode1_index, mode2_index
         The index of each mode (:class:`RmsIndex` or :class:`RmsMinusGravityIndex`).
+    rule
+        The rule the index goes through (:class:`CompiledRule`); by default the paper's
+        hysteresis with ``t_max``, ``a_min`` and ``dwell``.
     """
 
     t_max: float
@@ -101,6 +173,7 @@ class SwitchingBlock:
     mode1_index: RmsIndex
     mode2_index: RmsIndex
     every: int = 1
+    rule: CompiledRule | None = None
 
     @property
     def smoothing(self) -> float:
@@ -114,7 +187,9 @@ class SwitchingBlock:
     def compile_into(self, program) -> None:
         """The block's thresholds, dwell, smoothing, period and indices in the program."""
         P = program.P
-        P[L.P_T_MAX], P[L.P_A_MIN], P[L.P_DWELL] = self.t_max, self.a_min, self.dwell
+        rule = self.rule or CompiledRule(pieces.hysteresis_rule, (self.t_max, self.a_min, self.dwell),
+                                         ("t_max", "a_min", "dwell_s"))
+        rule.compile_into(program)
         P[L.P_SMOOTHING], P[L.P_EVERY] = self.smoothing, self.every
         self.mode1_index.compile_into(program, MODE_DEC)
         self.mode2_index.compile_into(program, MODE_CEN)
@@ -164,6 +239,7 @@ class SwitchedISM(CompiledStrategy):
             mode1_index=index1,
             mode2_index=RmsIndex(),
             every=max(1, int(round(cfg.index_period_s / setup.dt))),
+            rule=rule_from_config(cfg),
         )
         return cls(dec, cen, block, initial_mode=cfg.initial_mode)
 

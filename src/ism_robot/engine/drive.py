@@ -140,8 +140,8 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             count = REF.shape[1]
             upcoming = helper.submit(inputs, i + 1) if pipelined and i + 1 < len(starts) else None
             driver(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
-                   LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller,
-                   batch.laws[0], batch.laws[1], FAIL)
+                   LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller, batch.addresses,
+                   FAIL)
             failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "")
             stop = start + count
             finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))

@@ -8,7 +8,7 @@ windows), checks what the driver does not implement, and stacks B scenarios.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,18 +29,14 @@ class Batch:
     P: np.ndarray
     PJ: np.ndarray
     IP: np.ndarray
-    laws: tuple
+    addresses: np.ndarray
     plant: tuple
     plant_before: tuple
     controller: tuple
     n: int
-    law_functions: tuple = ()  # kept alive while their addresses (``laws``) are in use
-
-    @property
-    def components(self) -> dict:
-        """The compiled components called by address, by their failure code
-        (:data:`~ism_robot.kernels.layout.COMPONENTS`)."""
-        return {L.C_LAW + r: law for r, law in enumerate(self.law_functions)}
+    components: dict = field(default_factory=dict)
+    """The compiled components by code (:data:`~ism_robot.kernels.layout.COMPONENTS`), kept
+    alive while their ``addresses`` are in use."""
 
 
 def program(setup, strategy) -> Program:
@@ -90,23 +86,24 @@ def batch(setups, strategies) -> Batch:
     Raises
     ------
     NotCompiled
-        As :func:`program`, or when the scenarios' laws differ (one compiled law per mode and batch).
+        As :func:`program`, or when the scenarios' compiled components differ (one law per mode
+        and one rule per batch).
     """
     n = setups[0].robot.nv
     B = len(setups)
     P, PJ, IP = np.zeros((B, L.NP)), np.zeros((B, L.NPJ, n)), np.zeros((B, L.NIP), dtype=np.int64)
-    laws = None
+    components = None
     controller = None
     for b, (setup, strategy) in enumerate(zip(setups, strategies)):
         prog = program(setup, strategy)
         IP[b] = metrics_rows(setup, strategy, prog)
         P[b], PJ[b] = prog.P, prog.PJ
-        if laws is None:
-            laws, controller = tuple(prog.laws), prog.controller
-        elif tuple(prog.laws) != laws:
-            raise NotCompiled("the scenarios of one batch must share each mode's reaching law")
+        if components is None:
+            components, controller, addresses = prog.components, prog.controller, prog.addresses()
+        elif prog.components != components:
+            raise NotCompiled("the scenarios of one batch must share each mode's reaching law and the switching rule")
     true_plant = setups[0].new_plant()
     plant = for_model(true_plant.model).arguments()
     # Before a payload picked up mid-run: the robot without it (Plant keeps that model).
     plant_before = for_model(true_plant.model_before).arguments() if true_plant.payload_from_s > 0 else plant
-    return Batch(P, PJ, IP, prog.law_addresses(), plant, plant_before, controller, n, laws)
+    return Batch(P, PJ, IP, addresses, plant, plant_before, controller, n, components)

@@ -22,17 +22,18 @@ from numba import types
 from . import accumulate
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    C_LAW, F_COMPONENT, F_SAMPLE, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B,
-    J_LIMIT, J_TORQUE_PER_V, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ,
-    O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_A_MIN, P_ALPHA, P_DT, P_DWELL,
-    P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_SMOOTHING, P_SUBSTEPS, P_T_MAX,
-    P_PAYLOAD_FROM, P_VS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC,
-    W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
+    C_LAW, C_RULE, F_COMPONENT, F_SAMPLE, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND,
+    J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE,
+    L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_ALPHA, P_DT,
+    P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING,
+    P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX,
+    W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO,
+    X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
 )
 from .pieces import (
-    LAW, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
+    ADDRESSES, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
     mode_errors, rms, rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
-    wants_switch,
+    switching_rule,
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
@@ -42,7 +43,7 @@ ACCUMULATORS = types.Tuple((_F3, _I2, _F2))
 
 
 @numba.njit(cache=True, inline="always")
-def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
+def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
     ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
     returns ``(mode, p_sw, threshold)``. A component that fails is recorded in ``fail``
@@ -77,9 +78,8 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
     if restart:
         ism_start(p[P_M + r], e1, e2, phi, u_filtered, w)
     ism = wk[W_ISM:]
-    law = law1 if mode == 1 else law2
     if not ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_ALPHA + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
-                    pj[J_LAW_B + r], law, C_LAW + r, e1, e2, phi, u_filtered, w, ism, fail):
+                    pj[J_LAW_B + r], components[C_LAW + r], C_LAW + r, e1, e2, phi, u_filtered, w, ism, fail):
         fail[F_SAMPLE] = k
         return mode, np.nan, np.nan
     tau = wk[W_TAU]
@@ -97,11 +97,16 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
             else:
                 raw = rms(ism[ISM_H_HAT])
             s[S_INDEX] = smoothed_index(s[S_INDEX], raw, p[P_SMOOTHING])
-            if wants_switch(mode, s[S_INDEX], t, s[S_LAST_SWITCH], p[P_DWELL], p[P_T_MAX], p[P_A_MIN]):
+            switch, s[S_THRESHOLD] = switching_rule(components[C_RULE], mode, s[S_INDEX], t - s[S_LAST_SWITCH],
+                                                    p[P_RULE:P_RULE + RULE_SLOTS], fail)
+            if fail[F_COMPONENT] != 0.0:
+                fail[F_SAMPLE] = k
+                return mode, np.nan, np.nan
+            if switch:
                 s[S_PENDING] = 1.0
         s[S_TO_INDEX] -= 1.0
         p_sw = s[S_INDEX]
-        threshold = p[P_T_MAX] if mode == 1 else p[P_A_MIN]
+        threshold = s[S_THRESHOLD]
     saturate(pj[J_LIMIT], tau)
     return mode, p_sw, threshold
 
@@ -128,7 +133,7 @@ def plant_interval(t, p, pj, x, wk, plant, plant_before):
 
 @numba.njit(cache=True, inline="always")
 def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, logs, fold_metrics, sums, counts,
-           switches, plant, plant_before, ctrl, law1, law2, fail):
+           switches, plant, plant_before, ctrl, components, fail):
     """One sample of one scenario (``c`` its index in the chunk, outputs in ``log[:, slot]``);
     returns False if a component failed (recorded in ``fail``), before the plant moves."""
     n = x.shape[1]
@@ -138,7 +143,7 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
         log[O_Q, slot, j] = x[X_Q, j]
         log[O_DQ, slot, j] = x[X_DQ, j]
         log[O_E, slot, j] = q_ref[j] - x[X_Q, j]
-    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail)
+    mode, p_sw, threshold = control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail)
     if fail[F_COMPONENT] != 0.0:
         return False
     ism = wk[W_ISM:]
@@ -168,11 +173,11 @@ def borrow_model(model):
 
 
 DRIVER_SIGNATURE = types.void(types.int64, types.int64, types.boolean, types.boolean, _F2, _F3, _I2, _F2, _F3, _F4,
-                              _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, LAW, LAW, _F2)
+                              _F4, _I1, _F3, _F4, _F3, ACCUMULATORS, MODEL, MODEL, MODEL, ADDRESSES, _F2)
 
 
 def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX, WK, LOG, LOGS, accumulators, plant,
-               plant_before, ctrl, law1, law2, FAIL):
+               plant_before, ctrl, components, FAIL):
     """Advance B scenarios over samples ``k0 .. k0 + count - 1``; state arrays are updated.
     A scenario whose component fails stops at that sample (``FAIL``); the others go on.
 
@@ -199,8 +204,9 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     plant, plant_before, ctrl
         The plant's model, the same before its payload is picked up (the same as ``plant``
         without a payload step), and the controller's, as :data:`~.dynamics.MODEL`.
-    law1, law2
-        The addresses of Mode 1's and Mode 2's reaching laws (:func:`~.pieces.law_address`).
+    components
+        The compiled components' addresses by their codes (:data:`~.layout.COMPONENTS`): each
+        mode's reaching law and the switching rule.
     FAIL
         (B, NFAIL) each scenario's first component failure (:data:`~.layout.NFAIL`); a failed
         scenario is not advanced.
@@ -218,12 +224,12 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
                 break
             sample(k0 + c, c, k0 + c if full else 0, P[b], PJ[b], IP[b], S[b], X[b], NOISE[b], REF[0, c, rb], REF[1, c, rb],
                    REF[2, c, rb], WK[b], LOG[b], LOGS[b], fold_metrics, sums[b], counts[b], switches[b], plant,
-                   plant_before, ctrl, law1, law2, FAIL[b])
+                   plant_before, ctrl, components, FAIL[b])
 
 
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
 """The driver of B scenarios (see ``_run_chunk``): compiled with its signature on the first call,
-the laws as addresses of their compiled code, so one compiled driver serves every law. It
+the laws as addresses of their compiled code, so one compiled driver serves every law and rule. It
 releases the GIL, so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
 
 run_chunk_single = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
@@ -234,12 +240,12 @@ passes over the whole inlined loop were half of a first run's compile (28 -> 12 
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
-    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, MODEL, LAW, LAW, _F1)
+    types.int64, _F1, _F2, _F1, _F2, _F1, _F1, _F2, MODEL, ADDRESSES, _F1)
 
 
-def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, law1, law2, fail):
+def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     return control(k, borrow(p), borrow(pj), borrow(s), borrow(x), borrow(q_ref), borrow(dq_ref), borrow(wk),
-                   borrow_model(ctrl), law1, law2, borrow(fail))
+                   borrow_model(ctrl), borrow(components), borrow(fail))
 
 
 control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)

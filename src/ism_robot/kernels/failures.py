@@ -42,7 +42,7 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     code, k, joint = int(row[L.F_COMPONENT]), int(row[L.F_SAMPLE]), int(row[L.F_JOINT])
     function = functions.get(code)
     name = getattr(function, "__name__", None) or repr(function)
-    args = tuple(float(x) for x in row[L.F_ARGS:L.F_ARGS + 6])
+    args = _arguments(code, row[L.F_ARGS:])
     try:
         function(*args)
     except Exception as exc:  # the component's own error, whatever it is
@@ -51,5 +51,14 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         error = f"it raised in the compiled run, but not when called again with the same arguments {args}"
     scenario = f"scenario {b} of the batch, " if rows.shape[0] > 1 else ""
     prefix = f"{where}: " if where else ""
+    at = f"sample {k}" if code == L.C_RULE else f"sample {k}, joint {joint + 1}"
     raise ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' failed at "
-                         f"t = {k * dt:.6g} s (sample {k}, joint {joint + 1}): {error}")
+                         f"t = {k * dt:.6g} s ({at}): {error}")
+
+
+def _arguments(code: int, recorded: np.ndarray) -> tuple:
+    """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
+    rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`)."""
+    if code == L.C_RULE:
+        return (*(float(x) for x in recorded[:3]), np.array(recorded[3:3 + L.RULE_SLOTS]))
+    return tuple(float(x) for x in recorded[:6])

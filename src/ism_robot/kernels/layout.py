@@ -17,11 +17,13 @@ import numpy as np
 P_DT = 0  # sample time T
 P_KP, P_KD, P_M, P_ALPHA = 1, 3, 5, 7  # nominal PD, manifold slope, filter gain, per mode
 P_FIXED_MODE = 9  # 1 or 2 for a single-mode strategy, 0 for the switched one
-P_T_MAX, P_A_MIN, P_DWELL, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX = range(10, 17)
-P_VS = 17  # Coulomb smoothing velocity v_s (plant and controller model)
-P_SUBSTEPS = 18  # plant integration substeps per sample
-P_PAYLOAD_FROM = 19  # the plant carries its payload from this time on (0: from the start)
-NP = 20
+P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX = range(10, 14)
+P_VS = 14  # Coulomb smoothing velocity v_s (plant and controller model)
+P_SUBSTEPS = 15  # plant integration substeps per sample
+P_PAYLOAD_FROM = 16  # the plant carries its payload from this time on (0: from the start)
+P_RULE = 17  # RULE_SLOTS: the switching rule's parameters, in the order the rule declares them
+RULE_SLOTS = 8
+NP = P_RULE + RULE_SLOTS
 
 # --- PJ (B, NPJ, n): per-joint parameters per scenario ---
 J_K, J_LAW_A, J_LAW_B = 0, 2, 4  # the reaching law's gain and two parameters, per mode
@@ -40,8 +42,8 @@ I_SETTLE = 2  # 2: samples skipped after a segment start, per mode
 NIP = 4
 
 # --- S (B, NS): the switching block's memory ---
-S_MODE, S_LAST_SWITCH, S_INDEX, S_TO_INDEX, S_PENDING, S_STARTED = range(6)
-NS = 6
+S_MODE, S_LAST_SWITCH, S_INDEX, S_TO_INDEX, S_PENDING, S_STARTED, S_THRESHOLD = range(7)
+NS = 7
 
 # --- X (B, NX, n): the plant's state and the loops' memory ---
 X_Q, X_DQ = 0, 1
@@ -55,13 +57,17 @@ W_ISM = 13  # 5 rows written by pieces.ism_step: v, sigma, Sigma, h_hat, u_ism
 ISM_V, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_H_HAT, ISM_U = range(5)
 NWK = 18
 
-# --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---
-F_COMPONENT, F_SAMPLE, F_JOINT = 0, 1, 2  # which component (COMPONENTS), at which sample and joint
-F_ARGS = 3  # the failing call's 6 scalar arguments, to call it again from Python for its message
-NFAIL = 9
+# --- The compiled components called through an address (the driver's ``components`` table) ---
 C_LAW = 1  # Mode r + 1's reaching law is component C_LAW + r
-COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law"}
-"""The compiled components called through an address, which may fail, by their F_COMPONENT code."""
+C_RULE = 3  # the switching rule
+NCOMPONENTS = 4  # the table's size (entry 0 unused: code 0 means no failure)
+COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule"}
+"""Each component's name in messages, by its code (its entry in the address table)."""
+
+# --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---
+F_COMPONENT, F_SAMPLE, F_JOINT = 0, 1, 2  # which component (its code), at which sample and joint
+F_ARGS = 3  # the failing call's scalar arguments, to call it again from Python for its message
+NFAIL = F_ARGS + 3 + RULE_SLOTS  # room for the widest call: the rule's 3 scalars and its parameters
 
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---
 O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIGMA_INTEGRAL, O_H_HAT, O_H_TRUE, O_E = range(9)

@@ -30,24 +30,41 @@ from numba.extending import intrinsic
 
 from .calls import address_of, call_at
 from .compiling import compiling
+from .layout import C_RULE, F_ARGS, F_COMPONENT, F_JOINT
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
                                                  types.float64, types.float64)
 """numba signature of a reaching law: (Sigma, K, a, b, w, dt) -> (u_ism, w_next)."""
+RULE_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64,
+                                                  types.Array(types.float64, 1, "C", readonly=False))
+"""numba signature of a switching rule: (mode, index, elapsed, parameters) -> (switch, threshold).
+
+``mode`` is the active mode (1.0 or 2.0), ``index`` the smoothed switching index, ``elapsed``
+the time since t0 or the last switch, ``parameters`` the rule's (:data:`~.layout.RULE_SLOTS`,
+in the order it declares them). It returns 1.0 to switch (0.0 to stay) and the threshold the
+index is compared with, which the run logs beside the index."""
+
 LAW = types.intp
 """The numba type of a reaching law as an argument of the compiled functions: the address of
 its compiled code (:func:`law_address`), called by :func:`call_law`. An address, not a numba
 first-class function, because numba converts a function argument at every call from Python at
 a cost of about 50-160 us, which a controller stepped from Python would pay at every sample."""
+ADDRESSES = types.Array(types.intp, 1, "C")
+"""The numba type of the components' address table (indexed by :data:`~.layout.COMPONENTS`' codes)."""
+
+
+def compiled_address(function, signature) -> int:
+    """The address of a component's compiled code for ``signature`` (compiled, or loaded from
+    the cache, on first use). The function object must stay alive while the address is used:
+    the programs keep it."""
+    function.compile(signature)
+    return address_of(function, signature)
 
 
 def law_address(function) -> int:
-    """The address of a reaching law's compiled code for :data:`LAW_SIGNATURE` (compiled, or
-    loaded from the cache, on first use). The function object must stay alive while the address
-    is used: the programs keep it."""
-    function.compile(LAW_SIGNATURE)
-    return address_of(function, LAW_SIGNATURE)
+    """:func:`compiled_address` of a reaching law (:data:`LAW_SIGNATURE`)."""
+    return compiled_address(function, LAW_SIGNATURE)
 
 
 @intrinsic
@@ -72,22 +89,37 @@ def borrow(typingctx, array):
     return array(array), codegen
 
 
-@intrinsic
-def call_law(typingctx, address, Sigma, K, a, b, w, dt):
-    """``(ok, *law(Sigma, K, a, b, w, dt))`` for the law compiled at ``address`` (numba's own
-    calling convention, as numba calls a first-class function). ``ok`` is false when the law
-    raised (its exception is not propagated: the caller records the failure and stops the run;
-    the values are then meaningless)."""
-    result = types.UniTuple(types.float64, 2)
-    args = (types.float64,) * 6
-    signature = types.Tuple((types.boolean, types.float64, types.float64))(types.intp, *args)
+_PAIR = types.UniTuple(types.float64, 2)
+_CHECKED_PAIR = types.Tuple((types.boolean, types.float64, types.float64))
+
+
+def _call_returning_pair(args):
+    """The codegen of an intrinsic ``(address, *args) -> (ok, x, y)`` that calls the function of
+    numba type ``(x, y)(*args)`` at ``address``: ``ok`` is false when it raised (its exception is
+    not propagated: the caller records the failure and stops the run; x, y are then meaningless)."""
 
     def codegen(context, builder, sig, llargs):
-        status, value = call_at(context, builder, llargs[0], result, args, llargs[1:])
-        u, w_next = (builder.extract_value(value, i) for i in range(2))
-        return context.make_tuple(builder, sig.return_type, (builder.not_(status.is_error), u, w_next))
+        status, value = call_at(context, builder, llargs[0], _PAIR, args, llargs[1:])
+        x, y = (builder.extract_value(value, i) for i in range(2))
+        return context.make_tuple(builder, sig.return_type, (builder.not_(status.is_error), x, y))
 
-    return signature, codegen
+    return codegen
+
+
+@intrinsic
+def call_law(typingctx, address, Sigma, K, a, b, w, dt):
+    """``(ok, *law(Sigma, K, a, b, w, dt))`` for the law compiled at ``address``
+    (:data:`LAW_SIGNATURE`; numba's own calling convention, as numba calls a first-class function)."""
+    args = LAW_SIGNATURE.args
+    return _CHECKED_PAIR(types.intp, *args), _call_returning_pair(args)
+
+
+@intrinsic
+def call_rule(typingctx, address, mode, index, elapsed, parameters):
+    """``(ok, *rule(mode, index, elapsed, parameters))`` for the rule compiled at ``address``
+    (:data:`RULE_SIGNATURE`)."""
+    args = RULE_SIGNATURE.args
+    return _CHECKED_PAIR(types.intp, *args), _call_returning_pair(args)
 
 
 class CompiledOnFirstCall:
@@ -195,11 +227,26 @@ def low_pass(previous, x, alpha):
 @numba.njit(cache=True, inline="always")
 def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
     """Record the first failure of a compiled component in the scenario's ``fail`` row
-    (:data:`~.layout.NFAIL`): its code, the joint and the call's arguments (the engine adds the
-    sample)."""
-    if fail[0] == 0.0:
-        fail[0], fail[2] = component, joint
-        fail[3], fail[4], fail[5], fail[6], fail[7], fail[8] = x0, x1, x2, x3, x4, x5
+    (:data:`~.layout.NFAIL`): its code, the joint and the call's scalar arguments (the driver
+    adds the sample)."""
+    if fail[F_COMPONENT] == 0.0:
+        fail[F_COMPONENT], fail[F_JOINT] = component, joint
+        a = fail[F_ARGS:]
+        a[0], a[1], a[2], a[3], a[4], a[5] = x0, x1, x2, x3, x4, x5
+
+
+@numba.njit(cache=True, inline="always")
+def switching_rule(address, mode, index, elapsed, parameters, fail):
+    """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters) and
+    reads as no switch. Returns ``(switch, threshold)``."""
+    ok, switch, threshold = call_rule(address, float(mode), index, elapsed, parameters)
+    if not ok:
+        if fail[F_COMPONENT] == 0.0:
+            record_failure(fail, C_RULE, 0, float(mode), index, elapsed, 0.0, 0.0, 0.0)
+            for i in range(parameters.shape[0]):
+                fail[F_ARGS + 3 + i] = parameters[i]
+        return False, np.nan
+    return switch != 0.0, threshold
 
 
 @numba.njit(cache=True, inline="always")
@@ -304,13 +351,15 @@ def smoothed_index(previous, raw, smoothing):
     return previous + smoothing * (raw - previous)
 
 
-@numba.njit(cache=True, inline="always")
-def wants_switch(mode, index, t, last_switch, dwell, t_max, a_min):
-    """The rule (13)-(15) with a dwell time: Mode 1 -> 2 when the index exceeds T_max, Mode 2 -> 1
-    when it falls below A_min, once ``dwell`` has passed since t0 or the last switch."""
-    dwelt = t - last_switch >= dwell - 1e-12
-    crosses = index > t_max if mode == 1 else index < a_min
-    return dwelt and crosses
+@numba.njit(cache=True)
+def hysteresis_rule(mode, index, elapsed, parameters):
+    """The paper's rule (13)-(15) with a dwell time (:data:`RULE_SIGNATURE`; parameters T_max,
+    A_min, dwell): Mode 1 -> 2 when the index exceeds T_max, Mode 2 -> 1 when it falls below
+    A_min, once the dwell has passed since t0 or the last switch."""
+    t_max, a_min, dwell = parameters[0], parameters[1], parameters[2]
+    threshold = t_max if mode == 1.0 else a_min
+    crosses = index > t_max if mode == 1.0 else index < a_min
+    return (1.0 if crosses and elapsed >= dwell - 1e-12 else 0.0), threshold
 
 
 @numba.njit(cache=True, inline="always")

@@ -14,7 +14,10 @@ import numpy as np
 from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
-from .pieces import law_address, sign_law
+from .pieces import LAW_SIGNATURE, RULE_SIGNATURE, compiled_address, hysteresis_rule, sign_law
+
+SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE}
+"""Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
 
 
 class NotCompiled(NotImplementedError):
@@ -32,6 +35,9 @@ class Program:
     laws
         The reaching law of Mode 1 and of Mode 2 (compiled functions of
         :data:`~.pieces.LAW_SIGNATURE`).
+    rule
+        The switching rule (a compiled function of :data:`~.pieces.RULE_SIGNATURE`); its
+        parameters are ``P[P_RULE:]`` (:meth:`set_rule`).
     controller_model
         The Pinocchio model Mode 2 and the gravity index evaluate (:meth:`set_controller`);
         ``None`` if the strategy needs neither.
@@ -41,6 +47,7 @@ class Program:
     P: np.ndarray = field(init=False)
     PJ: np.ndarray = field(init=False)
     laws: list = field(init=False)
+    rule: object = field(init=False)
     controller_model: object = None
     _controller: tuple | None = field(default=None, init=False, repr=False)
 
@@ -54,6 +61,7 @@ class Program:
         self.PJ[L.J_BAND:L.J_BAND + 2] = np.inf
         self.PJ[L.J_GEAR] = 1.0
         self.laws = [sign_law, sign_law]
+        self.rule = hysteresis_rule
 
     def set_loop(self, mode: int, *, kp: float, kd: float, m: float, alpha: float, dt: float, K, a, b, law) -> None:
         """The ISM loop of ``mode`` (1 or 2): gains, filter gain, and its reaching law."""
@@ -66,15 +74,29 @@ class Program:
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
 
+    def set_rule(self, function, parameters) -> None:
+        """The switching rule and its parameters, in the order the rule reads them (at most
+        :data:`~.layout.RULE_SLOTS`)."""
+        values = np.asarray(parameters, dtype=float).ravel()
+        if values.size > L.RULE_SLOTS:
+            raise InputError(f"the switching rule '{getattr(function, '__name__', function)}' has {values.size} "
+                             f"parameters; the compiled driver holds at most {L.RULE_SLOTS}")
+        self.rule = function
+        self.P[L.P_RULE:L.P_RULE + L.RULE_SLOTS] = 0.0
+        self.P[L.P_RULE:L.P_RULE + values.size] = values
+
     @property
     def components(self) -> dict:
-        """The compiled components called by address, by their failure code
-        (:data:`~.layout.COMPONENTS`)."""
-        return {L.C_LAW + r: law for r, law in enumerate(self.laws)}
+        """The compiled components called by address, by their code (:data:`~.layout.COMPONENTS`)."""
+        return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule}
 
-    def law_addresses(self) -> tuple[int, int]:
-        """The addresses of the two laws' compiled code, the driver's law arguments."""
-        return law_address(self.laws[0]), law_address(self.laws[1])
+    def addresses(self) -> np.ndarray:
+        """The components' address table, the driver's ``components`` argument (compiled, or
+        loaded from the cache, on first use)."""
+        table = np.zeros(L.NCOMPONENTS, dtype=np.intp)
+        for code, function in self.components.items():
+            table[code] = compiled_address(function, SIGNATURES[code])
+        return table
 
     def set_controller(self, model) -> None:
         """The Pinocchio model Mode 2 and the gravity index evaluate."""
