@@ -15,9 +15,19 @@ def test_tool_positions_match_pinocchio():
     np.testing.assert_allclose(tool_positions(robot, qs), robot.tool_position(qs), rtol=0, atol=1e-12)
 
 
-def test_unsupported_joints_are_refused():
+def test_unsupported_joints_are_refused_by_name():
     model = pin.buildSampleModelHumanoidRandom()  # has a free-flyer root
-    with pytest.raises(NotImplementedError):
+    with pytest.raises(NotImplementedError, match="joint 'root_joint' is a JointModelFreeFlyer"):
+        compile_model(model)
+
+
+@pytest.mark.parametrize("joint", [pin.JointModelSpherical(), pin.JointModelHX(), pin.JointModelRUBY()],
+                         ids=lambda j: j.shortname())
+def test_a_joint_the_code_does_not_handle_is_named(joint):
+    model = pin.Model()
+    model.addJoint(model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "first"), joint, pin.SE3.Identity(),
+                   "second")
+    with pytest.raises(NotImplementedError, match=f"joint 'second' is a {joint.shortname()}"):
         compile_model(model)
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from ism_robot import load_robot
 from ism_robot.kernels import dynamics
-from ism_robot.kernels.chain import compile_model
+from ism_robot.kernels.chain import REVOLUTE, compile_model
 from ism_robot.kernels.dynamics import (
     N_BODY,
     Tracer,
@@ -125,6 +125,48 @@ def _branched_tree(seed: int) -> pin.Model:
     model.armature = rng.uniform(0.0, 2.0, model.nv)
     model.gravity = pin.Motion(np.concatenate([rng.normal(size=3) * 5.0, np.zeros(3)]))
     return model
+
+
+def _every_joint_kind(seed: int) -> pin.Model:
+    """A random fixed-base tree of every joint type the compiled layer takes, under random
+    placements: revolute and prismatic, aligned and unaligned, with rotor inertia everywhere and
+    a tilted gravity. Numbered depth first (see :func:`_branched_tree`)."""
+    rng = np.random.default_rng(seed)
+
+    def unit():
+        direction = rng.normal(size=3)
+        return direction / np.linalg.norm(direction)
+
+    joints = [pin.JointModelRZ(), pin.JointModelPX(), pin.JointModelRevoluteUnaligned(unit()),
+              pin.JointModelPrismaticUnaligned(unit()), pin.JointModelRY(), pin.JointModelRX(),
+              pin.JointModelPZ(), pin.JointModelRX()]
+    parents = [0, 1, 2, 3, 2, 5, 1, 7]
+    model = pin.Model()
+    for k, (parent, joint) in enumerate(zip(parents, joints)):
+        placement = pin.SE3(pin.exp3(rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-0.5, 0.5, 3))
+        index = model.addJoint(parent, joint, placement, f"joint{k}")
+        spread = rng.normal(size=(3, 3))
+        model.appendBodyToJoint(index, pin.Inertia(rng.uniform(0.5, 5.0), rng.uniform(-0.3, 0.3, 3),
+                                                   0.1 * spread @ spread.T + 0.01 * np.eye(3)), pin.SE3.Identity())
+    model.armature = rng.uniform(0.0, 2.0, model.nv)
+    model.gravity = pin.Motion(np.concatenate([rng.normal(size=3) * 5.0, np.zeros(3)]))
+    return model
+
+
+def test_dynamics_of_every_joint_kind_match_pinocchio():
+    model = _every_joint_kind(seed=11)
+    chain = compile_model(model)
+    assert list(chain.kind) == [0, 1, 0, 1, 0, 0, 1, 0]  # revolute 0, prismatic 1
+    _check_against_pinocchio(model, dynamics_of(chain), 100, seed=19)
+
+
+def test_a_prismatic_joint_costs_no_trigonometry():
+    """A prismatic joint's coordinate enters the code as a shift, without cos or sin: one cos per
+    revolute joint in each of aba and rnea."""
+    chain = compile_model(_every_joint_kind(seed=11))
+    revolute = int(np.count_nonzero(chain.kind == REVOLUTE))
+    source = generate(chain)
+    assert source.count("math.cos(") == source.count("math.sin(") == 2 * revolute == 10
 
 
 def test_dynamics_on_a_branched_tree_with_armature_everywhere():

@@ -6,10 +6,13 @@ takes the model apart once (joint placements, axes, inertias, armature, gravity)
 check them against Pinocchio at random states of every bundled robot; the reference engine
 (``ism_robot.simulate``) keeps calling Pinocchio itself.
 
-Supported: fixed-base chains of 1-dof revolute joints (any axis), each joint's parent earlier
-in the list (Pinocchio's order). Anything else raises ``NotImplementedError`` so that callers
-fall back to the reference engine. :func:`compile_model` turns each joint frame so that the
-joint turns about its z axis.
+Supported: fixed-base chains of 1-dof revolute and prismatic joints (any axis), each joint's
+parent earlier in the list (Pinocchio's order). A continuous joint (Pinocchio's unbounded
+revolute, ``nq = 2``: cos and sin) is not: :func:`ism_robot.robot.load_robot` rebuilds it as a
+revolute joint without position limits, so that q is a vector of angles and displacements.
+Anything else raises ``NotImplementedError`` naming the joint, so that callers fall back to the
+reference engine. :func:`compile_model` turns each joint frame so that the joint turns about, or
+slides along, its z axis.
 """
 
 from __future__ import annotations
@@ -22,16 +25,19 @@ import pinocchio as pin
 
 @dataclass(frozen=True)
 class Chain:
-    """Flat arrays of a serial/tree chain of revolute joints (index i = Pinocchio joint i + 1).
+    """Flat arrays of a serial/tree chain of 1-dof joints (index i = Pinocchio joint i + 1).
 
     Attributes
     ----------
     parent
         (n,) parent index, -1 for the base.
+    kind
+        (n,) :data:`REVOLUTE` (q an angle about the axis) or :data:`PRISMATIC` (q a displacement
+        along it).
     rotation, translation
         (n, 3, 3), (n, 3): joint placement in the parent frame (x_parent = R x + p).
     axis
-        (n, 3) unit rotation axis in the joint frame: +z for every joint (see ``frame``).
+        (n, 3) unit joint axis in the joint frame: +z for every joint (see ``frame``).
     mass, com, inertia
         (n,), (n, 3), (n, 3, 3): body mass, centre of mass and rotational inertia about it, in
         the joint frame.
@@ -47,6 +53,7 @@ class Chain:
     """
 
     parent: np.ndarray
+    kind: np.ndarray
     rotation: np.ndarray
     translation: np.ndarray
     axis: np.ndarray
@@ -62,7 +69,28 @@ class Chain:
         return self.parent.shape[0]
 
 
-_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+REVOLUTE, PRISMATIC = 0, 1
+"""Values of :attr:`Chain.kind`."""
+
+JOINT_KINDS = {
+    **dict.fromkeys(("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"), REVOLUTE),
+    **dict.fromkeys(("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"), PRISMATIC),
+}
+"""The Pinocchio joint models a chain takes (by ``shortname()``), each to its kind."""
+
+CONTINUOUS = {"JointModelRUBX": "JointModelRX", "JointModelRUBY": "JointModelRY", "JointModelRUBZ": "JointModelRZ",
+              "JointModelRevoluteUnboundedUnaligned": "JointModelRevoluteUnaligned"}
+"""Pinocchio's continuous (unbounded revolute) joint models, each to the revolute one with the
+same axis that :func:`ism_robot.robot.load_robot` rebuilds it as."""
+
+
+def joint_axis(joint) -> np.ndarray:
+    """The unit axis of a 1-dof revolute, continuous or prismatic joint model, in its frame: the
+    angular (revolute) or linear (prismatic) part of its motion subspace, which is constant."""
+    data = joint.createData()
+    joint.calc(data, np.array([1.0, 0.0]) if joint.nq == 2 else np.zeros(1))  # cos, sin of 0 if continuous
+    S = np.asarray(data.S, dtype=float).ravel()  # Pinocchio's (linear, angular) order
+    return S[3:] if joint.shortname() in CONTINUOUS or JOINT_KINDS.get(joint.shortname()) == REVOLUTE else S[:3]
 
 
 def compile_model(model: pin.Model) -> Chain:
@@ -71,33 +99,35 @@ def compile_model(model: pin.Model) -> Chain:
     Raises
     ------
     NotImplementedError
-        For joints other than 1-dof revolute ones.
+        For a joint that is not a 1-dof revolute or prismatic one (continuous joints included:
+        see the module's note), naming it.
     """
     n = model.njoints - 1
-    parent = np.empty(n, dtype=np.int64)
+    parent, kind = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     rotation, translation = np.empty((n, 3, 3)), np.empty((n, 3))
     axis = np.empty((n, 3))
     mass, com, inertia = np.empty(n), np.empty((n, 3)), np.empty((n, 3, 3))
     for i in range(1, model.njoints):
         joint = model.joints[i]
-        kind = joint.shortname()
-        if kind in _AXES:
-            axis[i - 1] = _AXES[kind]
-        elif kind == "JointModelRevoluteUnaligned":
-            axis[i - 1] = np.asarray(joint.extract().axis).ravel()
-        else:
-            raise NotImplementedError(f"the fast engine handles revolute joints only, not {kind}")
+        name = joint.shortname()
+        if name not in JOINT_KINDS:
+            why = (" (continuous: load it with ism_robot.load_robot, which rebuilds it as a revolute joint)"
+                   if name in CONTINUOUS else "")
+            raise NotImplementedError(f"joint '{model.names[i]}' is a {name}{why}; the compiled dynamics handle "
+                                      "1-dof revolute and prismatic joints only")
+        kind[i - 1], axis[i - 1] = JOINT_KINDS[name], joint_axis(joint)
         if joint.idx_v != i - 1:
-            raise NotImplementedError("the fast engine needs joints in velocity order")
+            raise NotImplementedError(f"joint '{model.names[i]}': the compiled dynamics need joints in velocity order")
         parent[i - 1] = model.parents[i] - 1
         placement = model.jointPlacements[i]
         rotation[i - 1], translation[i - 1] = placement.rotation, placement.translation
         body = model.inertias[i]
         mass[i - 1], com[i - 1], inertia[i - 1] = body.mass, body.lever, body.inertia
     # Turn each joint frame so that its axis is +z: x_old = Q x_new, Q e_z = axis. The joint's
-    # rotation is then Rz(q) (Q^T R_u(q) Q = Rz(q)), placements become Q_parent^T R Q and
-    # Q_parent^T p, and the body's centre of mass and inertia Q^T c and Q^T I Q.
-    frame = np.stack([_frame_for_axis(u) for u in axis])
+    # motion is then Rz(q) (Q^T R_u(q) Q = Rz(q)) or a shift q e_z (Q^T q u = q e_z), placements
+    # become Q_parent^T R Q and Q_parent^T p, and the body's centre of mass and inertia Q^T c
+    # and Q^T I Q.
+    frame = np.stack([_frame_for_axis(u) for u in axis]) if n else np.empty((0, 3, 3))
     for i in range(n):
         turn_parent = frame[parent[i]] if parent[i] >= 0 else np.eye(3)
         rotation[i] = turn_parent.T @ rotation[i] @ frame[i]
@@ -105,7 +135,7 @@ def compile_model(model: pin.Model) -> Chain:
         com[i] = frame[i].T @ com[i]
         inertia[i] = frame[i].T @ inertia[i] @ frame[i]
     axis[:] = (0.0, 0.0, 1.0)
-    return Chain(parent, rotation, translation, axis, mass, com, inertia,
+    return Chain(parent, kind, rotation, translation, axis, mass, com, inertia,
                  np.array(model.armature, dtype=float), np.array(model.gravity.linear, dtype=float), frame)
 
 

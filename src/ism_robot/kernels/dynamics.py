@@ -18,8 +18,10 @@ robot. The generated source is written once per structure to a cache folder
 (:func:`cache_folder`) and numba caches its machine code beside it.
 
 Conventions, as :mod:`.chain`: spatial vectors in joint coordinates, (angular, linear) order;
-every joint turns about its own +z (:func:`~.chain.compile_model`); gravity is the base's
-acceleration -g; the rotor inertia (armature) enters each joint's pivot, as in Pinocchio.
+every joint turns about (revolute) or slides along (prismatic) its own +z
+(:func:`~.chain.compile_model`), so its motion subspace is (e_z, 0) or (0, e_z) and q is an
+angle or a displacement; gravity is the base's acceleration -g; the rotor inertia (armature)
+enters each joint's pivot, as in Pinocchio.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from .calls import address_of, call_at
-from .chain import Chain, compile_model
+from .chain import PRISMATIC, Chain, compile_model
 
 N_BODY = 10
 """Parameters per body, Pinocchio's dynamic parameters: m, m c (3), the rotational inertia about
@@ -212,17 +214,40 @@ def joint_rotation(R, c, s):
                       tuple(R[3 * k + 2] for k in range(3)))
 
 
+def joint_transform(R, p, prismatic: bool, q):
+    """(E, r): a parent's vectors in the joint's coordinates (row-major) and the joint origin in
+    the parent's, for the placement (R, p) and the joint coordinate q. Revolute: the joint frame
+    is the placement turned by Rz(q), E = (R Rz(q))^T and r = p. Prismatic: the placement shifted
+    by q along its z, x_parent = R (x + q e_z) + p, so E = R^T and r = p + q R e_z."""
+    if prismatic:
+        return _from_rows(_column(R, 0), _column(R, 1), _column(R, 2)), tuple(p[k] + q * R[3 * k + 2] for k in range(3))
+    return joint_rotation(R, _cos(q), _sin(q)), p
+
+
+def _subspace(prismatic: bool, x):
+    """S x, the joint's motion subspace times x, as (angular, linear): (x e_z, 0) or (0, x e_z)."""
+    zero, along = (0.0, 0.0, 0.0), (0.0, 0.0, x)
+    return (zero, along) if prismatic else (along, zero)
+
+
+def _along(prismatic: bool, n, f):
+    """S^T (n, f): the spatial force's component the joint transmits (torque or force about or
+    along z)."""
+    return f[2] if prismatic else n[2]
+
+
 # ----------------------------------------------------------------------------------------------
 # The algorithms, once, over scalars. A body's parameters pi are Pinocchio's dynamic parameters
 # (m, h = m c, I about the origin): its spatial inertia maps (w, v) to (I w + h x v, m v - h x w).
 
 @dataclass(frozen=True)
 class Structure:
-    """What :func:`rnea_program` and :func:`aba_program` read of a chain: parents, placements
-    (rotations as row-major 9-tuples, offsets), and per body its parameters, armature and the
-    gravity vector, as numbers or traced values."""
+    """What :func:`rnea_program` and :func:`aba_program` read of a chain: parents, joint kinds,
+    placements (rotations as row-major 9-tuples, offsets), and per body its parameters, armature
+    and the gravity vector, as numbers or traced values."""
 
     parent: tuple
+    prismatic: tuple  # per joint: True if it slides along its z, False if it turns about it
     rotation: tuple
     translation: tuple
     body: tuple  # per joint, the N_BODY dynamic parameters
@@ -258,21 +283,24 @@ def rnea_program(st: Structure, q, v, a):
     """Inverse dynamics, Featherstone's recursive Newton-Euler algorithm: tau = M(q) a + C(q, v) v
     + g(q), per joint, for scalars ``q``, ``v``, ``a``."""
     zero = (0.0, 0.0, 0.0)
-    motion, force, rotations = [], [], []
+    motion, force, transforms = [], [], []
     for i in range(st.n):
-        E = joint_rotation(st.rotation[i], _cos(q[i]), _sin(q[i]))
-        rotations.append(E)
-        p, r = st.parent[i], st.translation[i]
+        prismatic = st.prismatic[i]
+        E, r = joint_transform(st.rotation[i], st.translation[i], prismatic, q[i])
+        transforms.append((E, r))
+        p = st.parent[i]
         if p >= 0:
             pw, pv, pdw, pa = motion[p]
         else:
             pw, pv, pdw, pa = zero, zero, zero, tuple(-g for g in st.gravity)
         w, lin = _to_joint(E, r, pw, pv)
         dw, acc = _to_joint(E, r, pdw, pa)
-        s = (0.0, 0.0, v[i])
-        w = _add(w, s)
-        dw = _add(_add(dw, (0.0, 0.0, a[i])), _cross(w, s))
-        acc = _add(acc, _cross(lin, s))
+        # v = X v_p + S qd,  a = X a_p + S qdd + v x S qd,  (w, l) x (sw, sl) = (w x sw, w x sl + l x sw)
+        sw, sl = _subspace(prismatic, v[i])
+        aw, al = _subspace(prismatic, a[i])
+        w, lin = _add(w, sw), _add(lin, sl)
+        dw = _add(_add(dw, aw), _cross(w, sw))
+        acc = _add(_add(acc, al), _add(_cross(w, sl), _cross(lin, sw)))
         motion.append((w, lin, dw, acc))
         # f = I a + v x* (I v), v x* (n, f) = (w x n + lin x f, w x f)
         na, fa = _inertia_times(st.body[i], dw, acc)
@@ -281,10 +309,10 @@ def rnea_program(st: Structure, q, v, a):
     tau = [None] * st.n
     for i in range(st.n - 1, -1, -1):
         n_i, f_i = force[i]
-        tau[i] = n_i[2] + st.armature[i] * a[i]
+        tau[i] = _along(st.prismatic[i], n_i, f_i) + st.armature[i] * a[i]
         p = st.parent[i]
         if p >= 0:
-            n_p, f_p = _to_parent(rotations[i], st.translation[i], n_i, f_i)
+            n_p, f_p = _to_parent(*transforms[i], n_i, f_i)
             force[p] = (_add(force[p][0], n_p), _add(force[p][1], f_p))
     return tau
 
@@ -295,18 +323,19 @@ def aba_program(st: Structure, q, v, tau):
     [[A, B], [B^T, C]], each handed to the parent rotated and shifted by the joint's offset."""
     n = st.n
     zero = (0.0, 0.0, 0.0)
-    rotations, velocity, bias, A, B, C, pA = [], [], [], [], [], [], []
-    # Pass 1, base to tip: velocities, velocity-product accelerations c, rigid-body inertias and
-    # bias forces v x* I v.
+    transforms, velocity, bias, A, B, C, pA = [], [], [], [], [], [], []
+    # Pass 1, base to tip: velocities, velocity-product accelerations c = v x S qd, rigid-body
+    # inertias and bias forces v x* I v.
     for i in range(n):
-        E = joint_rotation(st.rotation[i], _cos(q[i]), _sin(q[i]))
-        rotations.append(E)
+        prismatic = st.prismatic[i]
+        E, r = joint_transform(st.rotation[i], st.translation[i], prismatic, q[i])
+        transforms.append((E, r))
         p = st.parent[i]
-        w, lin = _to_joint(E, st.translation[i], *velocity[p]) if p >= 0 else (zero, zero)
-        s = (0.0, 0.0, v[i])
-        w = _add(w, s)
+        w, lin = _to_joint(E, r, *velocity[p]) if p >= 0 else (zero, zero)
+        sw, sl = _subspace(prismatic, v[i])
+        w, lin = _add(w, sw), _add(lin, sl)
         velocity.append((w, lin))
-        bias.append((_cross(w, s), _cross(lin, s)))
+        bias.append((_cross(w, sw), _add(_cross(w, sl), _cross(lin, sw))))
         pi = st.body[i]
         m, h = pi[0], (pi[1], pi[2], pi[3])
         xx, xy, yy, xz, yz, zz = pi[4:10]
@@ -319,10 +348,12 @@ def aba_program(st: Structure, q, v, tau):
     U, D, u = [None] * n, [None] * n, [None] * n
     for i in range(n - 1, -1, -1):
         Ai, Bi, Ci = A[i], B[i], C[i]
-        Uw, Ul = _column(Ai, 2), tuple(Bi[6:9])  # U = I^A S, S = (e_z, 0): (A e_z, B^T e_z)
+        # U = I^A S: (A e_z, B^T e_z) for S = (e_z, 0), (B e_z, C e_z) for S = (0, e_z)
+        prismatic = st.prismatic[i]
+        Uw, Ul = (_column(Bi, 2), _column(Ci, 2)) if prismatic else (_column(Ai, 2), tuple(Bi[6:9]))
         U[i] = (Uw, Ul)
-        D[i] = Uw[2] + st.armature[i]
-        u[i] = tau[i] - pA[i][0][2]
+        D[i] = _along(prismatic, Uw, Ul) + st.armature[i]
+        u[i] = tau[i] - _along(prismatic, *pA[i])
         p = st.parent[i]
         if p < 0:
             continue
@@ -335,7 +366,7 @@ def aba_program(st: Structure, q, v, tau):
         k_i = u[i] / D[i]
         n_a = _add(_add(pA[i][0], _add(_times(Aa, cw), _times(Ba, cl))), tuple(x * k_i for x in Uw))
         f_a = _add(_add(pA[i][1], _add(_transpose_times(Ba, cw), _times(Ca, cl))), tuple(x * k_i for x in Ul))
-        E, r = rotations[i], st.translation[i]
+        E, r = transforms[i]
         n_p, f_p = _to_parent(E, r, n_a, f_a)
         pA[p] = (_add(pA[p][0], n_p), _add(pA[p][1], f_p))
         # I^A_p += X^T I^a X, X = [[E, 0], [-E P, E]] the motion transform parent -> child,
@@ -353,11 +384,12 @@ def aba_program(st: Structure, q, v, tau):
     for i in range(n):
         p = st.parent[i]
         pw, pl = acc[p] if p >= 0 else (zero, tuple(-g for g in st.gravity))
-        aw, al = _to_joint(rotations[i], st.translation[i], pw, pl)
+        aw, al = _to_joint(*transforms[i], pw, pl)
         aw, al = _add(aw, bias[i][0]), _add(al, bias[i][1])
         Uw, Ul = U[i]
         ddq[i] = (u[i] - (_dot(Uw, aw) + _dot(Ul, al))) / D[i]
-        acc[i] = ((aw[0], aw[1], aw[2] + ddq[i]), al)
+        sw, sl = _subspace(st.prismatic[i], ddq[i])
+        acc[i] = (_add(aw, sw), _add(al, sl))
     return ddq
 
 
@@ -366,12 +398,12 @@ def point_program(st: Structure, q, joint: int, point):
     identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     rotation, position = [], []  # each joint frame's in the world
     for i in range(joint + 1):
-        E = joint_rotation(st.rotation[i], _cos(q[i]), _sin(q[i]))
+        E, r = joint_transform(st.rotation[i], st.translation[i], st.prismatic[i], q[i])
         p = st.parent[i]
         Rp, pp = (rotation[p], position[p]) if p >= 0 else (identity, (0.0, 0.0, 0.0))
         # R_world_i = R_world_parent E^T: entry (j, k) is row j of R_parent dot row k of E
         rotation.append(tuple(_dot(Rp[3 * j:3 * j + 3], E[3 * k:3 * k + 3]) for j in range(3) for k in range(3)))
-        position.append(_add(pp, _times(Rp, st.translation[i])))
+        position.append(_add(pp, _times(Rp, r)))
     return _add(position[joint], _times(rotation[joint], point))
 
 
@@ -392,6 +424,7 @@ def structure(chain: Chain, values) -> Structure:
     from ``values`` (the flat :func:`parameters`, as numbers or traced loads)."""
     n = chain.n
     return Structure(tuple(int(p) for p in chain.parent),
+                     tuple(bool(k == PRISMATIC) for k in chain.kind),
                      tuple(tuple(float(x) for x in R.ravel()) for R in chain.rotation),
                      tuple(tuple(float(x) for x in t) for t in chain.translation),
                      tuple(tuple(values[N_BODY * i + k] for k in range(N_BODY)) for i in range(n)),
@@ -545,8 +578,8 @@ def dynamics_of(chain: Chain) -> Dynamics:
     distinct chain and process, so that a campaign's many runs trace each model once (its
     ``P`` is shared: not to be written)."""
     digest = hashlib.sha256()
-    for array in (chain.parent, chain.rotation, chain.translation, chain.axis, chain.mass, chain.com, chain.inertia,
-                  chain.armature, chain.gravity):
+    for array in (chain.parent, chain.kind, chain.rotation, chain.translation, chain.axis, chain.mass, chain.com,
+                  chain.inertia, chain.armature, chain.gravity):
         digest.update(np.ascontiguousarray(array).tobytes())
     key = digest.hexdigest()
     known = _DYNAMICS.get(key)
