@@ -1,11 +1,19 @@
 """The bundled SMART3-S2 against the identified closed-form model (independent reference)."""
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from ism_robot import InputError, load_robot
-from ism_robot.robot import bundled_urdf_dir
+from ism_robot.robot import (
+    bundled_urdf_dir,
+    check_joints,
+    configuration_angles,
+    home_configuration,
+    mean_inertia_diagonal,
+)
 
 # Identified base parameters and lengths, written out here independently of the URDF.
 G1, G2, G3, G4, G5, G6 = 0.2973, 10.066, 87.9151, 57.0347, 9.2148, 0.3163
@@ -138,3 +146,117 @@ def test_bare_urdf_gets_direct_drive_defaults(tmp_path):
     np.testing.assert_allclose(bare.gear_ratio, 1.0)
     np.testing.assert_allclose(bare.model.armature, 0.0)
     np.testing.assert_allclose(bare.viscous_friction, [190.4790, 20.9745, 4.6565])
+
+
+# ----------------------------------------------------------------------------------------------
+# Joint types: continuous joints as revolute ones, prismatic joints, and the ones refused.
+
+MIXED_JOINTS = Path(__file__).resolve().parent / "data" / "mixed_joints.toml"
+
+
+def test_continuous_joints_load_as_revolute_ones_without_limits():
+    robot = load_robot(MIXED_JOINTS)  # turret (continuous), lift, shoulder, telescope, wrist (continuous, tilted)
+    model = robot.model
+    assert [j.shortname() for j in model.joints[1:]] == [
+        "JointModelRZ", "JointModelPZ", "JointModelRY", "JointModelPX", "JointModelRevoluteUnaligned"]
+    np.testing.assert_array_equal(model.joints[5].extract().axis, [0.6, 0.0, 0.8])
+    assert model.nq == model.nv == robot.nv == 5
+    np.testing.assert_array_equal(model.lowerPositionLimit, [-np.inf, -0.5, -2.6, -0.45, -np.inf])
+    np.testing.assert_array_equal(model.upperPositionLimit, [np.inf, 0.5, 2.6, 0.45, np.inf])
+    # What the URDF's <limit> and <dynamics> say of every joint, the continuous ones included.
+    np.testing.assert_array_equal(robot.torque_limit, [300, 800, 200, 300, 30])
+    np.testing.assert_array_equal(model.velocityLimit, [3, 0.5, 2, 0.5, 4])
+    np.testing.assert_array_equal(robot.viscous_friction, [20, 200, 10, 80, 1])
+    np.testing.assert_array_equal(robot.coulomb_friction, [5, 30, 3, 10, 0.5])
+    np.testing.assert_allclose(robot.gear_ratio[[1, 3]], 2 * np.pi / 0.01)
+    pinocchios = pin.buildModelFromUrdf(str(robot.urdf_path))
+    assert [(f.name, f.parentJoint, f.parentFrame, f.type) for f in model.frames] == \
+        [(f.name, f.parentJoint, f.parentFrame, f.type) for f in pinocchios.frames]
+    assert all(a.isApprox(b, 0.0) for a, b in zip(model.inertias, pinocchios.inertias))
+
+
+def test_the_rebuilt_model_is_pinocchios_at_every_angle():
+    """Same dynamics and tool point as Pinocchio's model of the URDF with (cos q, sin q), also
+    for angles past a turn (the rebuilt coordinate is unwrapped)."""
+    robot = load_robot(MIXED_JOINTS)
+    model = robot.model
+    theirs = pin.buildModelFromUrdf(str(robot.urdf_path))
+    theirs.armature = model.armature
+    ours_data, their_data = model.createData(), theirs.createData()
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q, v, a = rng.uniform(-10, 10, 5), rng.uniform(-3, 3, 5), rng.uniform(-20, 20, 5)
+        q_pin = np.array([np.cos(q[0]), np.sin(q[0]), q[1], q[2], q[3], np.cos(q[4]), np.sin(q[4])])
+        wrapped = np.where([True, False, False, False, True], np.angle(np.exp(1j * q)), q)  # continuous: in (-pi, pi]
+        np.testing.assert_allclose(configuration_angles(theirs, q_pin), wrapped, rtol=0, atol=1e-12)
+        tau = pin.rnea(model, ours_data, q, v, a)
+        np.testing.assert_allclose(tau, pin.rnea(theirs, their_data, q_pin, v, a), rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(pin.crba(model, ours_data, q), pin.crba(theirs, their_data, q_pin), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pin.aba(model, ours_data, q, v, tau), a, rtol=0, atol=1e-9)
+        pin.framesForwardKinematics(theirs, their_data, q_pin)
+        np.testing.assert_allclose(robot.tool_position(q), their_data.oMf[robot.tool_frame_id].translation,
+                                   rtol=0, atol=1e-12)
+
+
+def _urdf_with(tmp_path, joint_xml: str, massless: bool = False) -> Path:
+    """A one-link arm, then a second link hung from it by ``joint_xml`` (parent a, child b)."""
+    mass = "0" if massless else "1"
+    inertial = (f'<inertial><mass value="{mass}"/><inertia ixx="{mass}" ixy="0" ixz="0" iyy="{mass}" iyz="0" '
+                f'izz="{mass}"/></inertial>')
+    path = tmp_path / "arm.urdf"
+    path.write_text(f"""<robot name="arm"><link name="world"/>
+      <joint name="first" type="revolute"><parent link="world"/><child link="a"/><axis xyz="0 0 1"/>
+        <limit lower="-1" upper="1" effort="10" velocity="1"/></joint>
+      <link name="a">{inertial}</link>
+      {joint_xml}
+      <link name="b">{inertial}</link></robot>""")
+    return path
+
+
+@pytest.mark.parametrize("urdf_type, what, kind", [("floating", "a floating joint", "JointModelFreeFlyer"),
+                                                   ("planar", "a planar joint", "JointModelPlanar")])
+def test_the_loader_refuses_other_joint_types_by_name(tmp_path, urdf_type, what, kind):
+    joint = f'<joint name="odd" type="{urdf_type}"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint>'
+    # The links have no mass: the joint is refused first, before the mass matrix is looked at.
+    with pytest.raises(InputError, match=rf"arm\.urdf: joint 'odd' is {what} \(\d dof\) \({kind}\)"):
+        load_robot(_urdf_with(tmp_path, joint, massless=True))
+
+
+@pytest.mark.parametrize("joint", [pin.JointModelSpherical(), pin.JointModelHelicalUnaligned(np.array([0.0, 0, 1]), 0.1),
+                                   pin.JointModelHZ(0.1), pin.JointModelUniversal(np.array([1.0, 0, 0]), np.array([0.0, 1, 0])),
+                                   pin.JointModelTranslation()], ids=lambda j: j.shortname())
+def test_models_of_other_joint_types_are_refused_by_name(joint):
+    model = pin.Model()
+    model.addJoint(model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "slide"), joint, pin.SE3.Identity(), "odd")
+    with pytest.raises(InputError, match=rf"source: joint 'odd' is a .* \({joint.shortname()}\); only"):
+        check_joints(model, "source")
+    composite = pin.JointModelComposite()
+    composite.addJoint(pin.JointModelRX())
+    composite.addJoint(pin.JointModelRY())
+    model.addJoint(0, composite, pin.SE3.Identity(), "pair")
+    with pytest.raises(InputError, match=r"joint 'odd' is .*; joint 'pair' is a composite joint \(JointModelComposite\)"):
+        check_joints(model, "source")
+
+
+def test_a_prismatic_or_continuous_urdf_loads_without_a_data_file(tmp_path):
+    slide = ('<joint name="slide" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/>'
+             '<limit lower="0.1" upper="0.5" effort="50" velocity="1"/></joint>')
+    robot = load_robot(_urdf_with(tmp_path, slide))
+    assert [j.shortname() for j in robot.model.joints[1:]] == ["JointModelRZ", "JointModelPY"]
+    np.testing.assert_array_equal(home_configuration(robot.model), [0.0, 0.3])  # 0 is off the stroke: its middle
+    turn = '<joint name="turn" type="continuous"><parent link="a"/><child link="b"/><axis xyz="1 0 0"/></joint>'
+    robot = load_robot(_urdf_with(tmp_path, turn))
+    assert [j.shortname() for j in robot.model.joints[1:]] == ["JointModelRZ", "JointModelRX"]
+    np.testing.assert_array_equal(robot.torque_limit, [10, np.inf])  # no <limit>: no effort bound
+    np.testing.assert_array_equal(home_configuration(robot.model), [0.0, 0.0])
+
+
+def test_nominal_inertia_of_a_mixed_arm_takes_each_prismatic_joint_at_home():
+    """The mean over a full turn of the revolute joints (an 8-point grid here, exact as the
+    4-point one), the prismatic ones where the arm starts from."""
+    model = load_robot(MIXED_JOINTS).model
+    data = model.createData()
+    grid = np.arange(8) * (np.pi / 4)
+    means = np.mean([np.diag(pin.crba(model, data, np.array([0.0, 0.0, a, 0.0, b]))) for a in grid for b in grid],
+                    axis=0)
+    np.testing.assert_allclose(mean_inertia_diagonal(model), means, rtol=1e-13)

@@ -1,5 +1,7 @@
 """The scenario library and scenarios for other robots, with designed gains."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -20,15 +22,37 @@ def test_example_robots_load_offline_with_direct_drive_defaults(name):
     assert robot.model.existFrame(robot.tool_frame)
 
 
-def test_continuous_joints_and_unknown_names_are_refused(tmp_path):
+def test_continuous_joints_load_and_floating_joints_and_unknown_names_are_refused(tmp_path):
     urdf = tmp_path / "wheel.urdf"
-    urdf.write_text("""<robot name="w"><link name="a"/><link name="b"><inertial><mass value="1"/>
+    wheel = """<robot name="w"><link name="a"/><link name="b"><inertial><mass value="1"/>
       <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-      <joint name="spin" type="continuous"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint></robot>""")
-    with pytest.raises(InputError, match="spin.*continuous"):
+      <joint name="spin" type="TYPE"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint></robot>"""
+    urdf.write_text(wheel.replace("TYPE", "continuous"))
+    assert load_robot(urdf).model.joints[1].shortname() == "JointModelRZ"  # an angle, no limits
+    urdf.write_text(wheel.replace("TYPE", "floating"))
+    with pytest.raises(InputError, match="joint 'spin' is a floating joint"):
         load_robot(urdf)
     with pytest.raises(InputError, match="unknown robot 'kuka'"):
         load_robot("kuka")
+
+
+MIXED_JOINTS = Path(__file__).resolve().parent / "data" / "mixed_joints.toml"
+
+
+def test_the_engines_agree_on_an_arm_of_continuous_prismatic_and_revolute_joints():
+    """The compiled engine (generated dynamics) and the reference engine (Pinocchio) on the test
+    arm's designed move: every series to 1e-9 of its scale, the same mode sequence."""
+    setup = build(for_robot(str(MIXED_JOINTS)).replace(horizon_s=0.15))
+    assert setup.scenario.name == "mixed_joints_move"
+    fast = simulate(setup, "sw", engine="fast")
+    reference = simulate(setup, "sw", engine="reference")
+    assert fast.facts["engine"] == "fast" and "engine_note" not in fast.facts
+    assert reference.facts["engine"] == "reference"
+    np.testing.assert_array_equal(fast["mode_flag"], reference["mode_flag"])
+    for key in ("q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true"):
+        scale = max(1.0, float(np.max(np.abs(reference[key]))))
+        np.testing.assert_allclose(fast[key], reference[key], rtol=0, atol=1e-9 * scale, err_msg=key)
+    assert np.max(np.abs(fast["q"][-1] - fast["q"][0])) > 1e-3  # it moved
 
 
 @pytest.fixture(scope="module", params=ROBOTS)

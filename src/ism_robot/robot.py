@@ -5,11 +5,20 @@ The bundled robot is the COMAU SMART3-S2 restricted to vertical planar motion
 friction in ``<dynamics>``, effort limits in ``<limit>``) is read from the URDF; the data file
 holds the rest (gear ratios, rotor inertia as ``model.armature``) and may override friction or
 limits of a URDF that has none.
+
+Joints: revolute, prismatic and continuous ones, about or along any axis; the state q holds one
+coordinate per joint, an angle (rad) or a displacement (m), and "torque" means force (N) for a
+prismatic joint. A continuous joint, which Pinocchio models as an unbounded revolute joint with
+(cos, sin) as its coordinates (``nq = 2``), is rebuilt as a revolute joint about the same axis
+without position limits (:func:`continuous_as_revolute`): its coordinate is the angle itself,
+unwrapped, and the dynamics are the same at every angle. Other joint types (floating, planar,
+spherical, helical, composite, mimic, ...) are refused by name when the URDF is loaded.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +27,7 @@ import pinocchio as pin
 
 from ._io import read_toml
 from .errors import InputError
+from .kernels.chain import CONTINUOUS, JOINT_KINDS, PRISMATIC, joint_axis
 
 DEFAULT_ROBOT = "smart3s2"
 _DATA_KEYS = {
@@ -54,13 +64,15 @@ class Robot:
     urdf_path
         The URDF it was built from.
     gear_ratio
-        Kr, shape (n,): motor angle = Kr * joint angle.
+        Kr, shape (n,): motor angle = Kr * joint coordinate (rad/rad, or rad/m for a prismatic
+        joint).
     viscous_friction
-        Fv diagonal, shape (n,), N m s/rad, joint side.
+        Fv diagonal, shape (n,), N m s/rad (N s/m for a prismatic joint), joint side.
     coulomb_friction
-        Fs diagonal, shape (n,), N m, joint side.
+        Fs diagonal, shape (n,), N m (N for a prismatic joint), joint side.
     torque_limit
-        Link-side peak torques, shape (n,), N m (used only by optional saturation).
+        Link-side peak torques, shape (n,), N m (N for a prismatic joint; used only by optional
+        saturation).
     tool_frame
         Name of the tool-point frame.
     """
@@ -97,7 +109,7 @@ class Robot:
         Parameters
         ----------
         q
-            Joint angles, shape (n,) or (N, n).
+            Joint coordinates (angles, displacements), shape (n,) or (N, n).
 
         Returns
         -------
@@ -116,33 +128,62 @@ class Robot:
 
 
 def mean_inertia_diagonal(model: pin.Model) -> np.ndarray:
-    """Constant part of diag B(q): its mean over a full turn of every joint.
+    """Constant part of diag B(q): its mean over a full turn of every revolute joint, with every
+    prismatic joint at its :func:`home_configuration` coordinate.
 
-    For a revolute chain each B_jj is a trigonometric polynomial of degree at most 2 in each
-    joint angle, so a 4-point grid per joint gives the mean exactly. For the SMART3-S2 this
-    is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
+    Each B_jj is a trigonometric polynomial of degree at most 2 in each joint angle, so a 4-point
+    grid per revolute joint gives the mean exactly. A prismatic coordinate enters B as a
+    polynomial with no mean to take: B is taken where the arm starts from. For the SMART3-S2
+    this is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
 
     Parameters
     ----------
     model
-        A fixed-base chain (armature included in B).
+        A fixed-base chain of 1-dof joints (armature included in B).
 
     Returns
     -------
     numpy.ndarray
-        Shape (n,), kg m^2, joint side.
+        Shape (n,), kg m^2 (kg for a prismatic joint), joint side.
     """
     data = model.createData()
     n = model.nv
     grid = np.arange(4) * (np.pi / 2)
+    home = home_configuration(model)
+    # B(q) does not depend on the first joint of a fixed-base chain.
+    axes = [[0.0] if i == 0 else [home[i]] if _is_prismatic(model, i) else grid for i in range(n)]
     total = np.zeros(n)
     count = 0
-    # B(q) does not depend on the first joint of a fixed-base chain.
-    for angles in itertools.product(grid, repeat=n - 1):
-        q = np.concatenate(([0.0], angles))
-        total += np.diag(pin.crba(model, data, q))
+    for q in itertools.product(*axes):
+        total += np.diag(pin.crba(model, data, np.array(q)))
         count += 1
     return total / count
+
+
+def home_configuration(model: pin.Model) -> np.ndarray:
+    """Where a move of the arm starts from: q = 0, but the middle of a joint's position limits
+    for a joint whose limits exclude 0.
+
+    Parameters
+    ----------
+    model
+        A fixed-base chain of 1-dof joints (``nq = nv``).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,).
+    """
+    lower, upper = np.array(model.lowerPositionLimit, dtype=float), np.array(model.upperPositionLimit, dtype=float)
+    home = np.zeros(model.nq)
+    outside = (lower > 0) | (upper < 0)  # a continuous joint's (-inf, inf) never is
+    home[outside] = 0.5 * (lower[outside] + upper[outside])
+    return home
+
+
+def _is_prismatic(model: pin.Model, index: int) -> bool:
+    """Whether the joint of velocity index ``index`` slides (a chain's joint index + 1)."""
+    return JOINT_KINDS.get(model.joints[index + 1].shortname()) == PRISMATIC
 
 
 def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
@@ -182,8 +223,8 @@ def _build_model(urdf: Path) -> pin.Model:
         model = pin.buildModelFromUrdf(str(urdf))
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
-    _check_model(model, urdf)
-    return model
+    check_joints(model, urdf)
+    return continuous_as_revolute(model)
 
 
 def _check_no_mimic(urdf: Path) -> None:
@@ -227,15 +268,121 @@ def _check_inertia(model: pin.Model, source: Path) -> None:
                              "leaves its joint's acceleration undefined")
 
 
-def _check_model(model: pin.Model, urdf: Path) -> None:
+# What a refused joint is, by parts of its Pinocchio name.
+_REFUSED = ((("FreeFlyer",), "a floating joint (6 dof)"), (("Planar",), "a planar joint (3 dof)"),
+            (("Spherical",), "a spherical joint (3 dof)"), (("Translation",), "a 3-dof translation joint"),
+            (("Universal",), "a universal joint (2 dof)"), (("Composite",), "a composite joint"),
+            (("Helical", "JointModelHX", "JointModelHY", "JointModelHZ"), "a helical joint (screw)"),
+            (("Mimic",), "a mimic joint"), (("Ellipsoid",), "an ellipsoid joint"))
+
+
+def check_joints(model: pin.Model, source: Path | str) -> None:
+    """Refuse a model with a joint other than a revolute, continuous or prismatic one.
+
+    Parameters
+    ----------
+    model
+        The Pinocchio model of a URDF.
+    source
+        What it was read from, for the message.
+
+    Raises
+    ------
+    InputError
+        If the model has no joint, or naming every joint of another type and its Pinocchio type.
+    """
     if model.nv == 0:
-        raise InputError(f"URDF {urdf} has no actuated joint")
+        raise InputError(f"URDF {source} has no actuated joint")
+    refused = []
     for joint in model.joints[1:]:
-        if joint.nv != 1 or joint.nq != 1:
-            kind = joint.shortname()
-            reason = "a floating base" if "FreeFlyer" in kind else ("a continuous joint" if "Unbounded" in kind or "RUB" in kind else "not a 1-dof joint")
-            raise InputError(f"URDF {urdf}: joint '{model.names[joint.id]}' ({kind}) is {reason}; "
-                             "only fixed-base arms of revolute or prismatic joints are supported")
+        kind = joint.shortname()
+        if kind not in JOINT_KINDS and kind not in CONTINUOUS:
+            what = next((text for parts, text in _REFUSED if any(part in kind for part in parts)),
+                        "not a revolute, continuous or prismatic joint")
+            refused.append(f"'{model.names[joint.id]}' is {what} ({kind})")
+    if refused:
+        raise InputError(f"URDF {source}: joint {'; joint '.join(refused)}; only fixed-base arms of revolute, "
+                         "continuous and prismatic joints are supported")
+
+
+def continuous_as_revolute(model: pin.Model) -> pin.Model:
+    """The model with every continuous joint rebuilt as a revolute joint without position limits.
+
+    Pinocchio's continuous joint (an unbounded revolute one) has the configuration (cos q, sin q),
+    ``nq = 2``; the revolute joint about the same axis has q itself, ``nq = 1``, with the same
+    dynamics at every q. The rebuilt joint's position limits are (-inf, inf): q is the unwrapped
+    angle, any real number. Everything else (joints, placements, inertias, frames, per-joint
+    effort, velocity, friction and rotor data, gravity) is kept, under the same indices.
+
+    Parameters
+    ----------
+    model
+        A model that passed :func:`check_joints`.
+
+    Returns
+    -------
+    pinocchio.Model
+        ``model`` itself if it has no continuous joint, else a new model with ``nq = nv``.
+    """
+    joints = model.joints[1:]
+    if not any(joint.shortname() in CONTINUOUS for joint in joints):
+        return model
+    rebuilt = pin.Model()
+    rebuilt.name = model.name
+    lower, upper, margin = [], [], []
+    for joint in joints:
+        kind, i, span = joint.shortname(), joint.id, slice(joint.idx_q, joint.idx_q + joint.nq)
+        if kind in CONTINUOUS:
+            revolute = getattr(pin, CONTINUOUS[kind])
+            joint_model = revolute(joint_axis(joint)) if kind.endswith("Unaligned") else revolute()
+            lower.append(-np.inf), upper.append(np.inf), margin.append(0.0)
+        else:
+            joint_model = joint
+            lower.extend(model.lowerPositionLimit[span]), upper.extend(model.upperPositionLimit[span])
+            margin.extend(np.asarray(getattr(model, "positionLimitMargin", np.zeros(model.nq)))[span])
+        rebuilt.addJoint(model.parents[i], joint_model, model.jointPlacements[i], model.names[i])
+        rebuilt.inertias[i] = model.inertias[i]
+    for frame in model.frames[1:]:  # joint and frame indices are unchanged: the frames carry over
+        rebuilt.addFrame(frame, False)  # their inertia is in the joints' already
+    rebuilt.lowerPositionLimit, rebuilt.upperPositionLimit = np.array(lower), np.array(upper)
+    if hasattr(model, "positionLimitMargin"):  # Pinocchio 4
+        rebuilt.positionLimitMargin = np.array(margin)
+    for key in _PER_VELOCITY:  # nv is unchanged
+        if hasattr(model, key):
+            setattr(rebuilt, key, np.array(getattr(model, key), dtype=float))
+    rebuilt.gravity = model.gravity
+    for name, q in dict(model.referenceConfigurations).items():
+        rebuilt.referenceConfigurations[name] = configuration_angles(model, q)
+    return rebuilt
+
+
+# The per-velocity data of a model: effort, velocity and dry-friction bounds (Pinocchio 3 has one
+# bound of each, Pinocchio 4 both and the older names as aliases), viscous friction, rotor data.
+_PER_VELOCITY = ("effortLimit", "velocityLimit", "friction", "lowerEffortLimit", "upperEffortLimit",
+                 "lowerVelocityLimit", "upperVelocityLimit", "lowerDryFrictionLimit", "upperDryFrictionLimit",
+                 "damping", "armature", "rotorInertia", "rotorGearRatio")
+
+
+def configuration_angles(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """A configuration of ``model`` (continuous joints as (cos, sin)) as the coordinates of
+    :func:`continuous_as_revolute`'s model: each continuous joint's angle atan2(sin, cos), in
+    (-pi, pi]; the other coordinates as they are.
+
+    Parameters
+    ----------
+    model
+        A model that passed :func:`check_joints`.
+    q
+        Shape (model.nq,).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (model.nv,).
+    """
+    q = np.asarray(q, dtype=float)
+    return np.array([math.atan2(q[j.idx_q + 1], q[j.idx_q]) if j.shortname() in CONTINUOUS else q[j.idx_q]
+                     for j in model.joints[1:]])
 
 
 # Arms that example-robot-data ships: URDF under its robots/ folder, tool frame, joints locked.
@@ -274,7 +421,8 @@ def _example_robot(name: str) -> Robot:
         # The gripper's fingers are not part of the arm's motion control: lock them open.
         ids = [model.getJointId(j) for j in locked]
         model = pin.buildReducedModel(model, ids, pin.neutral(model))
-    _check_model(model, urdf)
+    check_joints(model, urdf)
+    model = continuous_as_revolute(model)
     _check_inertia(model, urdf)
     n = model.nv
     effort = np.array(model.effortLimit, dtype=float)

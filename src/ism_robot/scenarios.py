@@ -141,26 +141,24 @@ def named(name: str) -> Scenario:
 def for_robot(robot_name: str, *, move_rad: float = 0.4, duration_s: float = 2.0, margin: float = 0.3) -> Scenario:
     """A scenario for any loadable robot, gains and thresholds designed from its model.
 
-    Every joint moves by ``move_rad`` (alternating signs) from a home pose (zero, or the middle
-    of its limits if zero is outside them) in ``duration_s`` with a trapezoidal profile; the
-    first joint starts 0.02 rad off the reference, like the paper's initial error.
+    Every joint moves by ``move_rad`` (alternating signs; metres for a prismatic joint) from a
+    home pose (:func:`~ism_robot.robot.home_configuration`: zero, or the middle of its limits if
+    zero is outside them) in ``duration_s`` with a trapezoidal profile; the first joint starts
+    0.02 rad (or m) off the reference, like the paper's initial error.
     """
     from .design import apply_design, design
-    from .robot import load_robot
+    from .robot import home_configuration, load_robot
     from .simulate import build
 
     robot = load_robot(robot_name)
     n = robot.nv
-    lower, upper = np.array(robot.model.lowerPositionLimit), np.array(robot.model.upperPositionLimit)
-    home = np.zeros(n)
-    outside = (home < lower) | (home > upper)
-    home[outside] = 0.5 * (lower + upper)[outside]
+    home = home_configuration(robot.model)
     signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
     end = home + signs * move_rad
     initial = home.copy()
     initial[0] += 0.02
     base = config.from_dict({
-        "name": f"{robot_name}_move",
+        "name": f"{robot.name}_move",  # the robot's, not a file path's
         # Generic settings, not the paper scenario's fit to its Table II: encoder-like noise,
         # a 5 % friction error in the controller model, an instantaneous index.
         **GENERIC_SETTINGS,

@@ -1,18 +1,30 @@
 """The compiled chain: what compile_model keeps of a Pinocchio model, its frames, kinematics."""
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from ism_robot import load_robot
-from ism_robot.kernels.chain import _frame_for_axis, compile_model
+from ism_robot.kernels.chain import PRISMATIC, REVOLUTE, _frame_for_axis, compile_model
 from ism_robot.kernels.dynamics import tool_positions
 from ism_robot.robot import available_robots
 
-def test_tool_positions_match_pinocchio():
-    robot = load_robot()
-    qs = np.random.default_rng(3).uniform(-np.pi, np.pi, (300, 3))
+MIXED_JOINTS = Path(__file__).resolve().parents[1] / "data" / "mixed_joints.toml"
+
+
+@pytest.mark.parametrize("name", ["smart3s2", MIXED_JOINTS], ids=["smart3s2", "mixed_joints"])
+def test_tool_positions_match_pinocchio(name):
+    robot = load_robot(name)
+    qs = np.random.default_rng(3).uniform(-np.pi, np.pi, (300, robot.nv))
     np.testing.assert_allclose(tool_positions(robot, qs), robot.tool_position(qs), rtol=0, atol=1e-12)
+
+
+def test_the_chain_knows_which_joints_slide():
+    chain = compile_model(load_robot(MIXED_JOINTS).model)  # turret, lift, shoulder, telescope, wrist
+    assert list(chain.kind) == [REVOLUTE, PRISMATIC, REVOLUTE, PRISMATIC, REVOLUTE]
+    assert np.array_equal(chain.axis, np.tile([0.0, 0.0, 1.0], (5, 1)))
 
 
 def test_unsupported_joints_are_refused_by_name():

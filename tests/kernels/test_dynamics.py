@@ -2,6 +2,7 @@
 code's cache, and calls through the drivers' addresses."""
 
 import dataclasses
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from ism_robot import load_robot
 from ism_robot.kernels import dynamics
-from ism_robot.kernels.chain import REVOLUTE, compile_model
+from ism_robot.kernels.chain import CONTINUOUS, REVOLUTE, compile_model
 from ism_robot.kernels.dynamics import (
     N_BODY,
     Tracer,
@@ -25,11 +26,15 @@ from ism_robot.kernels.dynamics import (
     structure,
 )
 from ism_robot.plant import with_mass_scale, with_payload
-from ism_robot.robot import available_robots
+from ism_robot.robot import available_robots, continuous_as_revolute
 
-# Every robot load_robot ships, and the SMART3-S2 as the plant sees it with a payload or
-# mis-scaled masses. Measured worst errors are ~1e-14 relative (Panda), so 1e-12 leaves margin.
-MODELS = [*available_robots(), "smart3s2+payload", "smart3s2+mass_scale"]
+# The test arm with continuous, prismatic and revolute joints (tests/data).
+MIXED_JOINTS = Path(__file__).resolve().parents[1] / "data" / "mixed_joints.toml"
+
+# Every robot load_robot ships, the SMART3-S2 as the plant sees it with a payload or mis-scaled
+# masses, and the test arm of every joint type. Measured worst errors are ~1e-14 relative
+# (Panda), so 1e-12 leaves margin.
+MODELS = [*available_robots(), "smart3s2+payload", "smart3s2+mass_scale", "mixed_joints"]
 TOLERANCE = 1e-12
 
 
@@ -39,6 +44,8 @@ def _model(name: str) -> pin.Model:
         return with_payload(robot.model, robot.tool_frame_id, 4.0)
     if name == "smart3s2+mass_scale":
         return with_mass_scale(load_robot().model, 1.1)
+    if name == "mixed_joints":
+        return load_robot(MIXED_JOINTS).model
     return load_robot(name).model
 
 
@@ -83,16 +90,29 @@ def _mass_matrix(dyn, q):
 
 
 def _check_against_pinocchio(model, dyn, count, seed):
+    """The generated code against Pinocchio's rnea, gravity, crba and aba on ``model``, at
+    random states. ``model`` may have continuous joints (Pinocchio's (cos, sin) coordinates):
+    the code runs on their angles (:func:`ism_robot.robot.continuous_as_revolute`), Pinocchio on
+    the angles' cos and sin."""
     data = model.createData()
     n = model.nv
     torques = np.random.default_rng(seed + 1).uniform(-500, 500, (count, n))
-    for (q, v, a), torque in zip(_states(n, count, seed), torques):
-        assert_close_to_scale(_rnea(dyn, q, v, a), pin.rnea(model, data, q, v, a))
-        assert_close_to_scale(_rnea(dyn, q, np.zeros(n), np.zeros(n)), pin.computeGeneralizedGravity(model, data, q))
+    for (angles, v, a), torque in zip(_states(n, count, seed), torques):
+        q = _pinocchio_configuration(model, angles)
+        assert_close_to_scale(_rnea(dyn, angles, v, a), pin.rnea(model, data, q, v, a))
+        assert_close_to_scale(_rnea(dyn, angles, np.zeros(n), np.zeros(n)),
+                              pin.computeGeneralizedGravity(model, data, q))
         B = pin.crba(model, data, q)
-        assert_close_to_scale(_mass_matrix(dyn, q), np.triu(B) + np.triu(B, 1).T)
-        assert_close_to_scale(_aba(dyn, q, v, torque), pin.aba(model, data, q, v, torque))
-        assert_close_to_scale(_aba(dyn, q, v, _rnea(dyn, q, v, a)), a)  # round trip through our own RNEA
+        assert_close_to_scale(_mass_matrix(dyn, angles), np.triu(B) + np.triu(B, 1).T)
+        assert_close_to_scale(_aba(dyn, angles, v, torque), pin.aba(model, data, q, v, torque))
+        assert_close_to_scale(_aba(dyn, angles, v, _rnea(dyn, angles, v, a)), a)  # round trip through our own RNEA
+
+
+def _pinocchio_configuration(model, angles):
+    """One coordinate per joint as ``model``'s configuration: (cos, sin) for a continuous joint."""
+    parts = [[np.cos(x), np.sin(x)] if joint.shortname() in CONTINUOUS else [x]
+             for joint, x in zip(model.joints[1:], angles)]
+    return np.concatenate(parts)
 
 
 def test_dynamics_match_pinocchio_at_random_states(model):
@@ -129,16 +149,18 @@ def _branched_tree(seed: int) -> pin.Model:
 
 def _every_joint_kind(seed: int) -> pin.Model:
     """A random fixed-base tree of every joint type the compiled layer takes, under random
-    placements: revolute and prismatic, aligned and unaligned, with rotor inertia everywhere and
-    a tilted gravity. Numbered depth first (see :func:`_branched_tree`)."""
+    placements: revolute (aligned, unaligned), prismatic (aligned, unaligned) and continuous
+    (about x and z: Pinocchio's Python bindings build no unaligned one, the URDF test arm has
+    it), with rotor inertia everywhere and a tilted gravity. Numbered depth first (see
+    :func:`_branched_tree`)."""
     rng = np.random.default_rng(seed)
 
     def unit():
         direction = rng.normal(size=3)
         return direction / np.linalg.norm(direction)
 
-    joints = [pin.JointModelRZ(), pin.JointModelPX(), pin.JointModelRevoluteUnaligned(unit()),
-              pin.JointModelPrismaticUnaligned(unit()), pin.JointModelRY(), pin.JointModelRX(),
+    joints = [pin.JointModelRUBZ(), pin.JointModelPX(), pin.JointModelRevoluteUnaligned(unit()),
+              pin.JointModelPrismaticUnaligned(unit()), pin.JointModelRY(), pin.JointModelRUBX(),
               pin.JointModelPZ(), pin.JointModelRX()]
     parents = [0, 1, 2, 3, 2, 5, 1, 7]
     model = pin.Model()
@@ -154,16 +176,30 @@ def _every_joint_kind(seed: int) -> pin.Model:
 
 
 def test_dynamics_of_every_joint_kind_match_pinocchio():
+    """Revolute, prismatic and continuous joints, aligned and not: the code (continuous joints
+    rebuilt as revolute ones, on angles) against Pinocchio on the original model (on cos, sin)."""
     model = _every_joint_kind(seed=11)
-    chain = compile_model(model)
+    assert model.nq == model.nv + 2  # two continuous joints
+    chain = compile_model(continuous_as_revolute(model))
     assert list(chain.kind) == [0, 1, 0, 1, 0, 0, 1, 0]  # revolute 0, prismatic 1
     _check_against_pinocchio(model, dynamics_of(chain), 100, seed=19)
+
+
+def test_the_test_arm_matches_pinocchio_on_its_urdf_as_pinocchio_reads_it():
+    """The test arm's code (its continuous joints, one about a tilted axis, loaded as revolute
+    ones) against Pinocchio's own model of the URDF, continuous joints on (cos, sin)."""
+    robot = load_robot(MIXED_JOINTS)
+    model = pin.buildModelFromUrdf(str(robot.urdf_path))
+    assert [j.shortname() for j in model.joints[1:]] == [
+        "JointModelRUBZ", "JointModelPZ", "JointModelRY", "JointModelPX", "JointModelRevoluteUnboundedUnaligned"]
+    model.armature = robot.model.armature
+    _check_against_pinocchio(model, for_model(robot.model), 100, seed=23)
 
 
 def test_a_prismatic_joint_costs_no_trigonometry():
     """A prismatic joint's coordinate enters the code as a shift, without cos or sin: one cos per
     revolute joint in each of aba and rnea."""
-    chain = compile_model(_every_joint_kind(seed=11))
+    chain = compile_model(continuous_as_revolute(_every_joint_kind(seed=11)))
     revolute = int(np.count_nonzero(chain.kind == REVOLUTE))
     source = generate(chain)
     assert source.count("math.cos(") == source.count("math.sin(") == 2 * revolute == 10
@@ -192,8 +228,8 @@ def test_aba_may_write_over_tau_and_rnea_over_a():
 def test_the_code_computes_exactly_what_the_program_does_on_numbers():
     """Folding only drops exact identities (x * 0, x * 1, x + 0), so the generated code and the
     program run on plain floats agree to the last bit."""
-    for name in ("smart3s2", "panda"):
-        chain = compile_model(load_robot(name).model)
+    for name in ("smart3s2", "panda", "mixed_joints"):
+        chain = compile_model(_model(name))
         dyn = dynamics_of(chain)
         st = structure(chain, [float(x) for x in dyn.P])
         for q, v, a in _states(chain.n, 20, seed=3):
