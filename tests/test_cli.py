@@ -51,6 +51,27 @@ def test_compare_prints_table_ii_beside_the_paper_and_writes_json(tmp_path):
     assert config.from_dict(report["config"]).horizon_s == 0.2  # the full configuration travels
 
 
+def test_compare_runs_an_arm_of_continuous_prismatic_and_revolute_joints_compiled(tmp_path):
+    data = ROOT / "tests" / "data" / "mixed_joints.toml"
+    out = tmp_path / "mixed.json"
+    proc = cli("compare", "--robot", str(data), "--horizon", "0.2", "--no-progress", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""  # no "fast engine unavailable ... ran the reference engine"
+    assert proc.stdout.startswith("Scenario 'mixed_joints_move': horizon 0.2 s")
+    # Each of Sw, Dec, Cen ran in the compiled loop, which does not time the controller.
+    assert proc.stdout.count("controller time per step [us]:   not measured by the fast engine") == 3
+    report = json.loads(out.read_text())
+    assert report["engine"] == "fast" and set(report["strategies"]) == {"Sw", "Dec", "Cen"}
+    for entry in report["strategies"].values():
+        assert len(entry["joints"]) == 5 and all(0 < joint["e_rms"] < 0.05 for joint in entry["joints"])
+    run = tmp_path / "mixed.npz"
+    proc = cli("run", "--robot", str(data), "--strategy", "sw", "--horizon", "0.05", "--no-progress", "--out", str(run))
+    assert proc.returncode == 0, proc.stderr
+    result = Result.load(run)
+    assert result.facts["engine"] == "fast" and "engine_note" not in result.facts
+    assert result["q"].shape == (1000, 5)
+
+
 def test_run_saves_a_result_that_loads_back(tmp_path):
     out = tmp_path / "run.npz"
     proc = cli("run", "--strategy", "sw", "--horizon", "0.1", "--seed", "7", "--out", str(out))
