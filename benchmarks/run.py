@@ -12,7 +12,8 @@ What is measured (issue 10):
 - the controller's cost per step, Mode 1, Mode 2 and the switched block, on the SMART3-S2, UR5
   and Panda: the compiled controller alone (a run's measurements replayed through
   :func:`ism_robot.kernels.driver.control`) beside the Python loop's figure;
-- the first run after a fresh install (an empty numba cache) against the next one.
+- the first `ism-robot compare` after a fresh install (empty caches) against the next one, beside one
+  straightforward-loop run of the same scenario.
 
 Measured, never asserted: the machines are noisy, so every figure is a median over repetitions,
 every comparison a ratio measured in the same run, and the report gives the load average the
@@ -58,6 +59,7 @@ GOALS = {
     "quiet_rate": 2.5e6,  # scenario-steps/s at B = 256, at least
     "fair_share": 0.5,  # the batch's share of the machine with one competing process
     "of_fair_share": 0.8,  # busy rate / (fair share x quiet rate), at least
+    "first_run_ratio": 0.5,  # the first compare after a fresh install / one straightforward-loop run, at most
 }
 
 # What the ``ism-robot`` console script runs (its entry point), so that the process is the one a
@@ -84,7 +86,7 @@ QUICK = {"horizon": 0.02, "repetitions": 1, "peer_repetitions": 1, "process_repe
 FULL = {"horizon": 10.0, "repetitions": 5, "peer_repetitions": 3, "process_repetitions": 3,
         "batch_sizes": "1,64,256,1024", "batch_horizon": 1.0, "batch_repetitions": 3, "load_batch": 256,
         "load_repetitions": 2, "controller_horizon": 1.0, "controller_target": 0.2, "controller_rounds": 5,
-        "first_run_horizon": 0.05, "skip": ""}
+        "first_run_horizon": 10.0, "skip": ""}
 
 
 def _times(fn, repetitions: int) -> list[float]:
@@ -359,11 +361,15 @@ def controller_cost(robots: list[str], horizon: float, target_s: float, rounds: 
 
 
 def first_run(horizon: float, warm_repetitions: int) -> dict:
-    """``ism-robot run`` in a fresh process with empty caches (``NUMBA_CACHE_DIR`` and
+    """``ism-robot compare`` (the README's first command: Sw, Dec and Cen on the paper's
+    scenario) in a fresh process with empty caches (``NUMBA_CACHE_DIR`` and
     ``ISM_ROBOT_CACHE_DIR``, the generated dynamics' folder, new temporary folders: what the
-    first run after an installation compiles), then again with the caches that run left."""
-    args = [*_run_args(horizon, "first.npz"), "--no-progress"]
-    if "--horizon" not in args:
+    first run after an installation compiles), then again with the caches that run left; beside
+    them one run of the straightforward peer's loop on the same scenario, in this process."""
+    from benchmarks.peers import straightforward
+
+    args = ["compare", "--no-progress"]
+    if horizon != Scenario().horizon_s:
         args += ["--horizon", f"{horizon:g}"]
     with tempfile.TemporaryDirectory(prefix="ism-bench-cache-") as tmp:
         caches = [Path(tmp) / "numba", Path(tmp) / "generated"]
@@ -374,8 +380,10 @@ def first_run(horizon: float, warm_repetitions: int) -> dict:
         cold = _wall(cmd, env, Path(tmp))
         cache_mb = sum(f.stat().st_size for cache in caches for f in cache.rglob("*") if f.is_file()) / 2**20
         warm = _stats([_wall(cmd, env, Path(tmp)) for _ in range(warm_repetitions)])
+    peer_s = straightforward.run(build(Scenario().replace(horizon_s=horizon)))["wall_s"]
     return {"command": "NUMBA_CACHE_DIR=<empty> ISM_ROBOT_CACHE_DIR=<empty> ism-robot " + " ".join(args),
-            "cold_s": cold, "warm": warm, "cache_mb": cache_mb}
+            "horizon_s": horizon, "cold_s": cold, "warm": warm, "cache_mb": cache_mb, "straightforward_run_s": peer_s,
+            "cold_over_straightforward": cold / peer_s}
 
 
 def machine() -> dict:
@@ -400,7 +408,7 @@ def machine() -> dict:
 def goals(r: dict) -> list[dict]:
     """The issue's goals beside this run's figures (``met`` is a reading, not a test)."""
     out = []
-    w, s, u = r.get("whole_process"), r.get("single"), r.get("under_load")
+    w, s, u, f = r.get("whole_process"), r.get("single"), r.get("under_load"), r.get("first_run")
     if w:
         out.append({"goal": "whole process: straightforward peer / ours >= 5", "measured": w["ratio"],
                     "met": w["ratio"] >= GOALS["whole_process_ratio"]})
@@ -414,6 +422,10 @@ def goals(r: dict) -> list[dict]:
                     "met": quiet >= GOALS["quiet_rate"]})
         out.append({"goal": "batched under one busy process >= 0.8 x fair share (0.5) of quiet",
                     "measured": u["of_fair_share"], "met": u["of_fair_share"] >= GOALS["of_fair_share"]})
+    if f:
+        out.append({"goal": "first compare after a fresh install <= 0.5 x one straightforward-loop run",
+                    "measured": f["cold_over_straightforward"],
+                    "met": f["cold_over_straightforward"] <= GOALS["first_run_ratio"]})
     return out
 
 
@@ -512,7 +524,9 @@ def format_report(r: dict) -> str:
     if f:
         lines += [f"First run after a fresh install: {f['command']}",
                   (f"  cold (empty caches): {f['cold_s']:.1f} s   warm (their caches): {f['warm']['median']:.1f} s "
-                  f"[{f['warm']['min']:.1f}, {f['warm']['max']:.1f}]   cache {f['cache_mb']:.1f} MB")]
+                  f"[{f['warm']['min']:.1f}, {f['warm']['max']:.1f}]   cache {f['cache_mb']:.1f} MB"),
+                  (f"  one straightforward-loop run of the same scenario: {f['straightforward_run_s']:.1f} s; "
+                   f"cold / that = {f['cold_over_straightforward']:.2f} (goal <= {GOALS['first_run_ratio']:g})")]
     else:
         lines.append(_skipped("First run after a fresh install"))
     if r.get("goals"):
@@ -556,7 +570,8 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--robots", default=",".join(ROBOTS),
                         help=f"comma-separated robots of the controller cost (default {','.join(ROBOTS)})")
     parser.add_argument("--first-run-horizon", type=float,
-                        help="horizon of the first-run (compilation) process, s (default 0.05)")
+                        help="horizon of the first compare (compilation) and of the straightforward run beside it, s "
+                             "(default 10: the paper's scenario)")
     parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON (atomically)")
     return parser
 
