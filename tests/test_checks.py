@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from ism_robot import Scenario, build, config, paper, simulate, summarize
-from ism_robot.checks import assess, inadmissible, sliding_band, toggles
+from ism_robot.analysis.band import sliding_band
+from ism_robot.checks import assess, inadmissible, toggles
 
 
 @pytest.fixture(scope="module")

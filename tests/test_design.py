@@ -10,7 +10,8 @@ import pytest
 from ism_robot import build, config, simulate
 from ism_robot import design as design_mod
 from ism_robot.cli import main
-from ism_robot.design import gain_check, perturbation_along_reference
+from ism_robot.analysis.model import perturbation_along_reference
+from ism_robot.design import gain_check
 from ism_robot.metrics import filtered_true_h
 from ism_robot.plant import friction_torque
 

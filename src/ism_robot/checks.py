@@ -1,111 +1,30 @@
-"""Is a run what it claims? The discrete sliding band, sliding after the reaching phase, the
-existence condition K > |h| along the run, and a switching rule that toggles.
+"""Is a run what it claims? Sliding after the reaching phase, the existence condition K > |h|
+along the run, a switching rule that toggles, and an estimator that follows h.
 
-A sampled sign law cannot keep Sigma at zero: one sample moves it by T (M u_ISM + h)_j, where
-M(q) maps the mode's own switching control into Sigma-dot (Mode 1: M = Kr B(q)^-1 B-bar Kr^-1,
-Mode 2: M = B(q)^-1 B-hat(q), with the plant's B). While sliding, Sigma turns back at every
-crossing, so |Sigma_j| stays within a sample or two's reach (:func:`sliding_band`); beyond it
-after the reaching phase, sliding was lost.
+The band Sigma is judged against is a model bound (:func:`ism_robot.analysis.band.sliding_band`);
+this module judges one run from its metrics (:func:`judge`, written once for ``compare``,
+``sweep`` and the design's closed-loop check) and words the judgement (:func:`assess`,
+:func:`inadmissible`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
+from .analysis.model import index_period_samples, reaching_samples
 from .kernels import accumulate
+from .metrics import late_from
 
-NOISE_SIGMAS = 6.0  # noise allowed in sigma: a Gaussian exceeds 6 std devs once in ~5e8 samples
-
-
-def sliding_band(setup) -> np.ndarray:
-    """The discrete sliding band of each mode, per joint, in that mode's Sigma units.
-
-    One sample moves Sigma_j by T (sum_i M_ji u_ISM,i + h_j) with |u_ISM,i| = K_i: at most
-    r_j = T (max_q sum_i |M_ji(q)| K_i + sup|h_j|), with M the map of the mode's switching
-    control into Sigma-dot and sup|h| along perfect tracking of the reference
-    (:func:`ism_robot.design.perturbation_along_reference`). While the sign law holds Sigma it
-    turns back after each crossing: within one step where the joint's own term dominates the
-    others' and h, within two where it does so only barely (Table I's K_2, K_3 = 500 against
-    sup|h| of about 400). The band is those two steps, 2 r_j, plus the measurement noise of
-    sigma (:data:`NOISE_SIGMAS` standard deviations); a Sigma beyond it is drifting, not
-    sliding.
-
-    Parameters
-    ----------
-    setup
-        A :class:`~ism_robot.simulate.Setup`.
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (2, n): row 0 Mode 1 (motor side), row 1 Mode 2 (joint side).
-    """
-    from .design import mass_matrix, perturbation_along_reference
-
-    s = setup.scenario
-    plant, ctrl = setup.new_plant().model, setup.controller_model
-    pdata, cdata = plant.createData(), ctrl.createData()
-    h = perturbation_along_reference(setup, samples=400)
-    q, _, _ = setup.reference.sample(h["t"])
-    gear, nominal = setup.robot.gear_ratio, setup.nominal_inertia
-    K1, K2 = np.asarray(s.mode1.K), np.asarray(s.mode2.K)
-    reach1, reach2 = np.zeros(setup.robot.nv), np.zeros(setup.robot.nv)
-    for qk in q:
-        B_inv = np.linalg.inv(mass_matrix(plant, pdata, qk))
-        M1 = gear[:, None] * B_inv * nominal[None, :] / gear[None, :]  # Kr B^-1 B-bar Kr^-1
-        M2 = B_inv @ mass_matrix(ctrl, cdata, qk)
-        reach1 = np.maximum(reach1, np.abs(M1) @ K1)
-        reach2 = np.maximum(reach2, np.abs(M2) @ K2)
-    band = np.empty((2, setup.robot.nv))
-    rows = ((s.mode1, reach1, h["mode1"], gear), (s.mode2, reach2, h["mode2"], 1.0))
-    for row, (cfg, reach, h_mode, scale) in enumerate(rows):
-        noise = NOISE_SIGMAS * scale * np.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
-        band[row] = 2 * setup.dt * (reach + np.max(np.abs(h_mode), axis=0)) + noise
-        if cfg.law == "boundary_layer":  # a continuous law inside the layer: |Sigma| settles in it
-            band[row] = np.maximum(band[row], cfg.boundary_width + noise)
-    return band
-
-
-def _mode_loops(strategy) -> dict[int, object]:
-    """Row of the band (0: Mode 1, 1: Mode 2) -> the IntegralSlidingMode a strategy runs there."""
-    from .control import MODE_DEC
-
-    strategy = getattr(strategy, "inner", strategy)  # a wrapper such as TorqueSaturation
-    loops = {}
-    for part in (getattr(strategy, "dec", None), getattr(strategy, "cen", None), strategy):
-        ism = getattr(part, "ism", None)
-        if ism is not None:
-            loops.setdefault(0 if part.mode == MODE_DEC else 1, ism)
-    return loops
-
-
-def strategy_band(setup, strategy) -> np.ndarray:
-    """:func:`sliding_band` for the laws the strategy actually runs (a registry variant swaps the
-    scenario's sign law for its own): inside a boundary layer |Sigma| settles within the layer
-    plus the noise, whatever the sign law's reach."""
-    from .control.ism import BoundaryLayerLaw
-
-    band = setup.sliding_band.copy()
-    s = setup.scenario
-    for row, ism in _mode_loops(strategy).items():
-        if isinstance(ism.law, BoundaryLayerLaw):
-            cfg, scale = (s.mode1, setup.robot.gear_ratio) if row == 0 else (s.mode2, 1.0)
-            noise = NOISE_SIGMAS * scale * np.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
-            band[row] = np.maximum(band[row], ism.law.width + noise)
-    return band
-
-
-def reaching_samples(reaching_s: float, dt: float) -> int:
-    """First sample after the reaching phase (``checks.reaching_s``, s)."""
-    return int(np.ceil(reaching_s / dt - 1e-9))
+MODE_NAMES = {"mode1": "Mode 1", "mode2": "Mode 2"}
+ESTIMATOR_LIMIT = 0.25  # relative error of h_hat against F[h] while sliding beyond which it is broken
 
 
 def run_bounds(setup, limit: np.ndarray, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What the streaming metrics need to judge one run: ``starts`` (2,) and ``bounds`` (3, n)
     (layouts in :mod:`ism_robot.kernels.accumulate`), from the torque limits and the sliding band
-    of the laws the run's strategy runs (:func:`strategy_band`)."""
-    from .metrics import late_from
-
+    of the laws the run's strategy runs (:func:`ism_robot.analysis.laws.strategy_band`)."""
     starts = np.empty(2, dtype=np.int64)
     starts[accumulate.S_LATE] = late_from(np.arange(min(setup.n_steps, int(np.ceil(0.02 / setup.dt)) + 2)) * setup.dt)
     starts[accumulate.S_SLIDING] = reaching_samples(setup.scenario.checks.reaching_s, setup.dt)
@@ -132,12 +51,98 @@ def toggles(switch_times: list[float], dwell_s: float, dt: float, index_period_s
 def toggle_gap(dwell_s: float, dt: float, index_period_s: float = 0.0) -> float:
     """The longest gap between two switches that :func:`toggles` counts: one dwell, one index
     period (whole samples, at least one; none for older files without a period) and two samples."""
-    every = max(1, int(round(index_period_s / dt))) if index_period_s > 0 else 0
+    every = index_period_samples(index_period_s, dt) if index_period_s > 0 else 0
     return dwell_s + every * dt + 2 * dt
 
 
-def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
+@dataclass(frozen=True)
+class Finding:
+    """One failed check of a run.
+
+    Attributes
+    ----------
+    check
+        ``"sliding"`` (max |Sigma| beyond the band after the reaching phase), ``"gain"``
+        (K <= sup|F[h]| there), ``"toggling"`` or ``"estimator"`` (more than
+        :data:`ESTIMATOR_LIMIT` off the filtered h while sliding).
+    mode
+        ``"mode1"`` or ``"mode2"`` (``None`` for ``"toggling"``).
+    joint
+        From 1 (``None`` for ``"toggling"`` and ``"estimator"``).
+    value
+        What was measured: max |Sigma| / band, sup|F[h]|, the number of toggles, or the
+        estimator's relative error.
+    bound
+        What it was measured against: 1 (the band), K, the dwell (s), or :data:`ESTIMATOR_LIMIT`.
+    """
+
+    check: str
+    mode: str | None = None
+    joint: int | None = None
+    value: float = 0.0
+    bound: float = 0.0
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """The checks of one run (:func:`judge`).
+
+    Attributes
+    ----------
+    sliding_kept, gain_ok
+        Per mode, per joint, or ``None`` for a mode not used after the reaching phase.
+    toggles
+        Switches at the first decision the dwell allowed (:func:`toggles`).
+    findings
+        What failed, in the order the warnings list it: per mode its sliding then its gain
+        findings by joint, then the toggling, then the estimators.
+    """
+
+    sliding_kept: dict[str, list[bool] | None]
+    gain_ok: dict[str, list[bool] | None]
+    toggles: int
+    findings: list[Finding] = field(default_factory=list)
+
+    def of(self, *checks: str) -> list[Finding]:
+        """The findings of the named checks, in order."""
+        return [f for f in self.findings if f.check in checks]
+
+
+def judge(metrics: dict, scenario: dict) -> Judgement:
     """The checks of one run from its metrics and its scenario (as stored in the result).
+
+    Parameters
+    ----------
+    metrics
+        :func:`ism_robot.metrics.summarize` of the run (its ``sigma_band_ratio``,
+        ``sup_abs_filtered_h``, ``switch_times_s`` and ``estimator_rel_error``).
+    scenario
+        The scenario as a dict (``Result.scenario``; an older file without
+        ``switching.index_period_s`` counts no period).
+    """
+    sliding_kept, gain_ok, findings = {}, {}, []
+    for mode in ("mode1", "mode2"):
+        ratio, sup = metrics["sigma_band_ratio"][mode], metrics["sup_abs_filtered_h"][mode]
+        if ratio is None:
+            sliding_kept[mode] = gain_ok[mode] = None
+            continue
+        K = scenario[mode]["K"]
+        sliding_kept[mode] = [r <= 1.0 for r in ratio]
+        gain_ok[mode] = [k > h for k, h in zip(K, sup)]
+        findings += [Finding("sliding", mode, j + 1, r, 1.0) for j, r in enumerate(ratio) if r > 1.0]
+        findings += [Finding("gain", mode, j + 1, h, k) for j, (k, h) in enumerate(zip(K, sup)) if not k > h]
+    switching = scenario["switching"]
+    toggled = toggles(metrics["switch_times_s"], switching["dwell_s"], scenario["sample_time_s"],
+                      switching.get("index_period_s", 0.0))  # older files: no period
+    if toggled:
+        findings.append(Finding("toggling", value=toggled, bound=switching["dwell_s"]))
+    findings += estimator_findings(metrics)
+    return Judgement(sliding_kept, gain_ok, toggled, findings)
+
+
+def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
+    """The checks of one run (:func:`judge`), with a warning line for each failed one but the
+    estimators'.
 
     Returns
     -------
@@ -146,49 +151,46 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
         reaching phase), ``gain_ok`` (K > sup|F[h]| after the reaching phase, likewise),
         ``toggles`` (int) and ``warnings`` (one line each, naming strategy, mode and joint).
     """
+    judged = judge(metrics, scenario)
+    return {"sliding_kept": judged.sliding_kept, "gain_ok": judged.gain_ok, "toggles": judged.toggles,
+            "warnings": warning_lines(judged, scenario, label=label)}
+
+
+def warning_lines(judged: Judgement, scenario: dict, *, label: str = "") -> list[str]:
+    """One line per sliding, gain or toggling finding of ``judged``, prefixed by ``label``."""
     prefix = f"{label}: " if label else ""
-    out = {"sliding_kept": {}, "gain_ok": {}, "toggles": 0, "warnings": []}
     reaching = scenario["checks"]["reaching_s"]
-    for mode in ("mode1", "mode2"):
-        ratio, sup = metrics["sigma_band_ratio"][mode], metrics["sup_abs_filtered_h"][mode]
-        if ratio is None:
-            out["sliding_kept"][mode] = out["gain_ok"][mode] = None
-            continue
-        K = scenario[mode]["K"]
-        out["sliding_kept"][mode] = [r <= 1.0 for r in ratio]
-        out["gain_ok"][mode] = [k > h for k, h in zip(K, sup)]
-        name = {"mode1": "Mode 1", "mode2": "Mode 2"}[mode]
-        for j, r in enumerate(ratio):
-            if r > 1.0:
-                out["warnings"].append(f"{prefix}sliding lost in {name} on joint {j + 1} after the reaching phase "
-                                       f"(t > {reaching:g} s): max |Sigma| is {r:.3g} x the discrete band")
-        for j, (k, h) in enumerate(zip(K, sup)):
-            if not k > h:
-                out["warnings"].append(f"{prefix}K <= sup|h| in {name} on joint {j + 1} after the reaching phase: "
-                                       f"K = {k:.4g}, sup|F[h]| = {h:.4g}")
-    out["toggles"] = toggles(metrics["switch_times_s"], scenario["switching"]["dwell_s"], scenario["sample_time_s"],
-                             scenario["switching"].get("index_period_s", 0.0))  # older files: no period
-    if out["toggles"]:
-        out["warnings"].append(f"{prefix}the switching rule toggled: {out['toggles']} switch(es) at the first "
-                               f"decision the dwell ({scenario['switching']['dwell_s']:g} s) allowed after the "
-                               "previous one")
-    return out
-
-
-ESTIMATOR_LIMIT = 0.25  # relative error of h_hat against F[h] while sliding beyond which it is broken
+    lines = []
+    for f in judged.of("sliding", "gain", "toggling"):
+        if f.check == "sliding":
+            lines.append(f"{prefix}sliding lost in {MODE_NAMES[f.mode]} on joint {f.joint} after the reaching phase "
+                         f"(t > {reaching:g} s): max |Sigma| is {f.value:.3g} x the discrete band")
+        elif f.check == "gain":
+            lines.append(f"{prefix}K <= sup|h| in {MODE_NAMES[f.mode]} on joint {f.joint} after the reaching phase: "
+                         f"K = {f.bound:.4g}, sup|F[h]| = {f.value:.4g}")
+        else:
+            lines.append(f"{prefix}the switching rule toggled: {f.value} switch(es) at the first "
+                         f"decision the dwell ({f.bound:g} s) allowed after the previous one")
+    return lines
 
 
 def inadmissible(metrics: dict, assessment: dict) -> list[str]:
     """Why a run cannot stand for the paper's scheme (empty if it can): sliding lost after the
     reaching phase, the rule toggling, or an estimator more than :data:`ESTIMATOR_LIMIT` off
-    the filtered true h while sliding."""
+    the filtered true h while sliding (``assessment``: :func:`assess` of the same metrics)."""
     reasons = []
     for mode, kept in assessment["sliding_kept"].items():
         if kept is not None and not all(kept):
             reasons.append(f"sliding lost in {mode} on joint(s) {[j + 1 for j, k in enumerate(kept) if not k]}")
     if assessment["toggles"]:
         reasons.append(f"the rule toggled {assessment['toggles']} time(s)")
-    for mode, error in metrics["estimator_rel_error"].items():
-        if error is not None and error > ESTIMATOR_LIMIT:
-            reasons.append(f"{mode} estimator {100 * error:.0f} % off")
+    for f in estimator_findings(metrics):
+        reasons.append(f"{f.mode} estimator {100 * f.value:.0f} % off")
     return reasons
+
+
+def estimator_findings(metrics: dict) -> list[Finding]:
+    """The modes whose estimator is more than :data:`ESTIMATOR_LIMIT` off the filtered true h."""
+    return [Finding("estimator", mode, value=error, bound=ESTIMATOR_LIMIT)
+            for mode, error in metrics["estimator_rel_error"].items()
+            if error is not None and error > ESTIMATOR_LIMIT]

@@ -165,7 +165,7 @@ class ChecksConfig:
 
     At t0 the nominal PD meets the initial error and the perturbation exceeds K for the first
     ~0.15 s of the paper's scenario (the reaching phase); after it, |Sigma| must stay in the
-    discrete sliding band (:func:`ism_robot.checks.sliding_band`).
+    discrete sliding band (:func:`ism_robot.analysis.band.sliding_band`).
     """
 
     reaching_s: float = 0.3

@@ -1,14 +1,8 @@
 """Gain checks from the model: how large is h along the reference, is K > sup|h|?
 
 Along perfect tracking (q = q_ref, dq = dq_ref, ddq = ddq_ref) the perturbations of the two
-modes have closed forms:
-
-- Mode 1: h_dec = Kr ddq_ref + Kr B-bar^-1 ((B - B-bar) ddq_ref + n) = Kr B-bar^-1 tau_ID, with
-  tau_ID = B ddq_ref + n the plant's inverse dynamics (friction included);
-- Mode 2: h_cen = B_hat^-1 (tau_ID - n_hat), the controller model against the plant; with
-  B_hat = B (the paper's assumption) it is the paper's ddq_ref - B^-1 (n_hat - n).
-
-Their suprema are the existence condition of sliding, K > sup|h| (Section IV). They leave out
+modes have closed forms (:func:`ism_robot.analysis.model.perturbation_along_reference`). Their
+suprema are the existence condition of sliding, K > sup|h| (Section IV). They leave out
 the transient from the initial error and the noise, so a margin is added on top.
 
 What :func:`gain_check` and :func:`design` compute is a proposal from the model along perfect
@@ -28,61 +22,18 @@ the reference's acceleration.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
+from . import checks, config, paper
+from .analysis.model import (
+    mass_matrices_along_reference,
+    mode1_coupling,
+    perturbation_along_reference,
+    switching_indices_along_reference,
+)
 from .errors import InputError
-from .plant import friction_torque
-from .setup import Setup
-
-
-def mass_matrix(model: pin.Model, data, q: np.ndarray) -> np.ndarray:
-    """B(q), symmetric (Pinocchio's CRBA fills the upper triangle only)."""
-    B = pin.crba(model, data, q)
-    return np.triu(B) + np.triu(B, 1).T
-
-
-def _mass_matrices_along_reference(setup: Setup, t: np.ndarray) -> list[np.ndarray]:
-    """The controller model's B(q) at about 200 instants of the reference."""
-    model, data = setup.controller_model, setup.controller_model.createData()
-    q, _, _ = setup.reference.sample(t[:: max(1, len(t) // 200)])
-    return [mass_matrix(model, data, qk) for qk in q]
-
-
-def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[str, np.ndarray]:
-    """h_dec and h_cen along perfect tracking of the reference.
-
-    Parameters
-    ----------
-    setup
-        The scenario's setup.
-    samples
-        Number of evenly spaced instants over the horizon.
-
-    Returns
-    -------
-    dict
-        ``"t"`` (samples,), ``"mode1"`` and ``"mode2"`` (samples, n).
-    """
-    plant = setup.new_plant()
-    ctrl_model = setup.controller_model
-    ctrl_data = ctrl_model.createData()
-    vs = setup.scenario.plant.coulomb_velocity
-    t = np.linspace(0.0, setup.scenario.horizon_s, samples)
-    q, dq, ddq = setup.reference.sample(t)
-    gear, nominal = setup.robot.gear_ratio, setup.nominal_inertia
-    h1, h2 = np.empty_like(q), np.empty_like(q)
-    zero = np.zeros(setup.robot.nv)
-    for k in range(samples):
-        tau_id = pin.rnea(plant.model, plant.data, q[k], dq[k], ddq[k]) + friction_torque(
-            dq[k], plant.viscous, plant.coulomb, vs
-        )
-        n_hat = pin.rnea(ctrl_model, ctrl_data, q[k], dq[k], zero) + friction_torque(
-            dq[k], setup.controller_viscous_friction, setup.controller_coulomb_friction, vs
-        )
-        B_hat = mass_matrix(ctrl_model, ctrl_data, q[k])
-        h1[k] = gear / nominal * tau_id
-        h2[k] = np.linalg.solve(B_hat, tau_id - n_hat)
-    return {"t": t, "mode1": h1, "mode2": h2}
+from .metrics import summarize
+from .setup import Setup, SimulationError, build
+from .simulate import simulate
 
 
 def check_margin(margin) -> float:
@@ -118,29 +69,6 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
     return out
 
 
-def _indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The switching block's two indices along perfect tracking, the run's own: Mode 1's as the
-    scenario's ``switching.mode1_index`` says (the compiled pieces the run evaluates).
-
-    ``h``: ``"t"``, and the estimates ``"mode1"``, ``"mode2"`` at those instants (h along the
-    reference for the indices perfect tracking gives; zeros for what a restarted filter reads).
-    """
-    from .kernels import pieces
-    from .kernels.dynamics import for_model
-
-    n = setup.robot.nv
-    q, _, _ = setup.reference.sample(h["t"])
-    model = for_model(setup.controller_model).arguments()
-    g2h = np.ascontiguousarray(setup.robot.gear_ratio / setup.nominal_inertia, dtype=float)
-    zero, grav = np.zeros(n), np.zeros(n)
-    gravity_index = setup.scenario.switching.mode1_index == "rms_minus_gravity"
-    h1, h2 = np.ascontiguousarray(h["mode1"], dtype=float), np.ascontiguousarray(h["mode2"], dtype=float)
-    index1 = np.array([pieces.rms_minus_gravity(model, h1[k], np.ascontiguousarray(q[k]), g2h, zero, grav)
-                       if gravity_index else pieces.rms(h1[k]) for k in range(q.shape[0])])
-    index2 = np.array([pieces.rms(h2[k]) for k in range(q.shape[0])])
-    return index1, index2
-
-
 def _mode1_pd(setup: Setup, masses: list[np.ndarray]) -> tuple[float, float]:
     """Mode-1 PD gains: the scenario's, with KD lowered where the sampled loop would ring.
 
@@ -168,11 +96,10 @@ def _mode1_gains(setup: Setup, masses: list[np.ndarray], needed: np.ndarray) -> 
     constant K guarantees it: the needed K is returned unchanged with the radius, to report.
     ``masses``: B(q) along the reference.
     """
-    gear, nominal = setup.robot.gear_ratio, np.diag(setup.nominal_inertia)
     n = setup.robot.nv
     D, O = np.full(n, np.inf), np.zeros((n, n))
     for B in masses:
-        M = (gear[:, None] * np.linalg.solve(B, nominal)) / gear[None, :]
+        M = mode1_coupling(B, setup.robot.gear_ratio, setup.nominal_inertia)
         D = np.minimum(D, np.diag(M))
         O = np.maximum(O, np.abs(M - np.diag(np.diag(M))))
     R = O / D[:, None]
@@ -254,7 +181,7 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
     """
     margin = check_margin(margin)
     h = perturbation_along_reference(setup)
-    masses = _mass_matrices_along_reference(setup, h["t"])
+    masses = mass_matrices_along_reference(setup, h["t"])
     kp1, kd1 = _mode1_pd(setup, masses)
     sup1, sup2 = np.max(np.abs(h["mode1"]), axis=0), np.max(np.abs(h["mode2"]), axis=0)
     floor = 1e-3  # a joint the motion never disturbs still needs a positive gain
@@ -264,11 +191,11 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
     min_blend = float(np.min(blends[blends > 0])) if np.any(blends > 0) else setup.scenario.horizon_s
     mu = float(np.sqrt(20 * setup.dt * min_blend / 20))
     mu = max(mu, 20 * setup.dt)
-    index1, index2 = _indices_along_reference(setup, h)
+    index1, index2 = switching_indices_along_reference(setup, h)
     t_max, a_min = 0.5 * float(np.max(index1)), 0.25 * float(np.max(index2))
     toggle_free = bool(np.all(index1[index2 < a_min] < t_max))
     restarted = {"t": h["t"], "mode1": np.zeros_like(h["mode1"]), "mode2": h["mode2"]}
-    restart_index = float(np.max(_indices_along_reference(setup, restarted)[0]))
+    restart_index = float(np.max(switching_indices_along_reference(setup, restarted)[0]))
     dwell = settling_dwell(mu, setup.scenario.switching.window_s, restart_index, t_max)
     # With the plant's model in the controller, h_cen is the reference's acceleration only.
     _, _, ddq_ref = setup.reference.sample(h["t"])
@@ -298,8 +225,6 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
 
 def apply_design(scenario, designed: dict):
     """The scenario with the designed gains, mu, dwell and thresholds."""
-    from . import config
-
     return config.from_dict(
         {
             "mode1": {"K": designed["mode1_K"], "mu_s": designed["mu_s"], "kp": designed["mode1_kp"],
@@ -335,8 +260,7 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
     """Run a scenario with the compiled engine and judge it with the checks of ``compare``.
 
     Each strategy runs once (the scenario's seed) and is judged as ``compare`` and ``sweep``
-    judge it, by :func:`ism_robot.checks.assess` and the estimator limit of
-    :func:`ism_robot.checks.inadmissible`: sliding kept after the reaching phase on every joint
+    judge it, by :func:`ism_robot.checks.judge`: sliding kept after the reaching phase on every joint
     of every mode it uses, K > sup|F[h]| there (the existence condition on the run's own
     perturbation), no toggling, the estimators within :data:`~ism_robot.checks.ESTIMATOR_LIMIT`.
     A run that diverges is a failure too.
@@ -360,17 +284,14 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
         (``"sliding"``, ``"gain"``, ``"toggling"``, ``"estimator"`` or ``"diverged"``),
         ``mode``, ``joint`` (from 1) where it applies, and ``text``).
     """
-    from . import checks, paper
-    from .metrics import summarize
-    from .simulate import SimulationError, build, simulate
-
     full = horizon_s is None or horizon_s >= scenario.horizon_s
     if not full:
         scenario = scenario.replace(horizon_s=float(horizon_s))
     setup = build(scenario)
-    names = {"mode1": "Mode 1", "mode2": "Mode 2"}
+    names = checks.MODE_NAMES
+    reaching = scenario.checks.reaching_s
     by_name = {v: k for k, v in paper.LABELS.items()}
-    evidence = {"horizon_s": scenario.horizon_s, "full_horizon": full, "reaching_s": scenario.checks.reaching_s,
+    evidence = {"horizon_s": scenario.horizon_s, "full_horizon": full, "reaching_s": reaching,
                 "seed": scenario.seed, "engine": "fast", "strategies": {}, "failures": []}
     failures = evidence["failures"]
     for name in strategies:
@@ -382,45 +303,39 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
             evidence["strategies"][label] = {"diverged": str(exc)}
             continue
         metrics = summarize(result)
-        judged = checks.assess(metrics, result.scenario, label=label)
+        judged = checks.judge(metrics, result.scenario)
         entry = {
             "switches": metrics["n_switches"],
             "mode1_share": metrics["mode1_share"],
-            "toggles": judged["toggles"],
-            "sliding_kept": judged["sliding_kept"],
-            "gain_ok": judged["gain_ok"],
+            "toggles": judged.toggles,
+            "sliding_kept": judged.sliding_kept,
+            "gain_ok": judged.gain_ok,
             "sigma_band_ratio": metrics["sigma_band_ratio"],
             "sup_abs_filtered_h": metrics["sup_abs_filtered_h"],
             "estimator_rel_error": metrics["estimator_rel_error"],
-            "warnings": judged["warnings"],
+            "warnings": checks.warning_lines(judged, result.scenario, label=label),
         }
-        for mode, kept in judged["sliding_kept"].items():
-            for j, ok in enumerate(kept or []):
-                if not ok:
-                    ratio = metrics["sigma_band_ratio"][mode][j]
-                    shown = f"{ratio:.3g}" if ratio >= 1.005 else f"{ratio:.4f}"  # not "1 x" for a near miss
-                    failures.append({"strategy": label, "check": "sliding", "mode": mode, "joint": j + 1,
-                                     "ratio": ratio, "text": f"{label}: sliding lost in {names[mode]} on joint {j + 1} "
-                                                             f"after {scenario.checks.reaching_s:g} s (max |Sigma| "
-                                                             f"{shown} x the band)"})
-            for j, ok in enumerate(judged["gain_ok"][mode] or []):
-                if not ok:
-                    K, sup = getattr(scenario, mode).K[j], metrics["sup_abs_filtered_h"][mode][j]
-                    failures.append({"strategy": label, "check": "gain", "mode": mode, "joint": j + 1,
-                                     "text": f"{label}: K <= sup|F[h]| in {names[mode]} on joint {j + 1} after "
-                                             f"{scenario.checks.reaching_s:g} s (K = {K:.4g}, sup|F[h]| = {sup:.4g})"})
-        if judged["toggles"]:
-            sw = scenario.switching
-            entry["toggle_decisions"] = _toggle_decisions(result, checks.toggle_gap(sw.dwell_s, setup.dt,
-                                                                                    sw.index_period_s))
-            failures.append({"strategy": label, "check": "toggling", "toggles": judged["toggles"],
-                             "text": f"{label}: the rule toggled {judged['toggles']} time(s) in "
-                                     f"{metrics['n_switches']} switches (dwell {sw.dwell_s:.4g} s)"})
-        for mode, error in metrics["estimator_rel_error"].items():
-            if error is not None and error > checks.ESTIMATOR_LIMIT:
-                failures.append({"strategy": label, "check": "estimator", "mode": mode,
-                                 "text": f"{label}: the {names[mode]} estimator is {100 * error:.0f} % off the "
-                                         f"filtered h (limit {100 * checks.ESTIMATOR_LIMIT:.0f} %)"})
+        for f in judged.findings:
+            where = {"strategy": label, "check": f.check, "mode": f.mode, "joint": f.joint}
+            if f.check == "sliding":
+                shown = f"{f.value:.3g}" if f.value >= 1.005 else f"{f.value:.4f}"  # not "1 x" for a near miss
+                failures.append({**where, "ratio": f.value,
+                                 "text": f"{label}: sliding lost in {names[f.mode]} on joint {f.joint} after "
+                                         f"{reaching:g} s (max |Sigma| {shown} x the band)"})
+            elif f.check == "gain":
+                failures.append({**where, "text": f"{label}: K <= sup|F[h]| in {names[f.mode]} on joint {f.joint} "
+                                                  f"after {reaching:g} s (K = {f.bound:.4g}, sup|F[h]| = {f.value:.4g})"})
+            elif f.check == "toggling":
+                sw = scenario.switching
+                entry["toggle_decisions"] = _toggle_decisions(result, checks.toggle_gap(sw.dwell_s, setup.dt,
+                                                                                        sw.index_period_s))
+                failures.append({"strategy": label, "check": "toggling", "toggles": f.value,
+                                 "text": f"{label}: the rule toggled {f.value} time(s) in "
+                                         f"{metrics['n_switches']} switches (dwell {sw.dwell_s:.4g} s)"})
+            else:
+                failures.append({"strategy": label, "check": "estimator", "mode": f.mode,
+                                 "text": f"{label}: the {names[f.mode]} estimator is {100 * f.value:.0f} % off the "
+                                         f"filtered h (limit {100 * f.bound:.0f} %)"})
         evidence["strategies"][label] = entry
     evidence["passed"] = not failures
     return evidence
@@ -464,7 +379,7 @@ def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict
         needed = (1 + margin) * np.maximum(np.max(np.abs(h[mode]), axis=0), measured)
         K = np.asarray(designed[f"{mode}_K"], dtype=float)
         if mode == "mode1":
-            masses = masses or _mass_matrices_along_reference(setup, h["t"])
+            masses = masses or mass_matrices_along_reference(setup, h["t"])
             target, rho = _mode1_gains(setup, masses, needed)
         else:
             target = needed
@@ -485,7 +400,7 @@ def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict
                        f"joints by max |Sigma| / band at least (x {1 + margin:g} to x 2): " + ", ".join(raised))
     decisions = [d for run in runs for d in run.get("toggle_decisions", [])]
     if decisions:
-        index1, index2 = _indices_along_reference(setup, h)
+        index1, index2 = switching_indices_along_reference(setup, h)
         spurious = {"mode1": [], "mode2": []}
         for d in decisions:
             k = int(np.clip(np.searchsorted(h["t"], d["t_s"]), 0, len(h["t"]) - 1))
@@ -523,7 +438,8 @@ def guarantee(verification: dict) -> str:
     if repairs:
         built += f", then {repairs} repair round(s) from what the closed loop measured"
     return (f"{built}. Verified: sliding kept after {ev['reaching_s']:g} s on every joint and mode, "
-            f"K > sup|F[h]| there, no toggling, estimators within 25 %, in one closed-loop run each of "
+            f"K > sup|F[h]| there, no toggling, estimators within {100 * checks.ESTIMATOR_LIMIT:.0f} %, in one "
+            f"closed-loop run each of "
             f"{', '.join(ev['strategies'])} over {horizon}, compiled engine, seed {ev['seed']}. "
             "A check of these runs, not a proof: another seed, horizon or mismatch can still fail.")
 

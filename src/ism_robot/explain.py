@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from .analysis.model import mode1_torque_gain, perturbation_along_reference
 from .fit import entries
 
 BEYOND_FACTOR = 3.0  # entries further than this from the paper's get a reason
@@ -35,14 +36,12 @@ def gravity_share(setup, q: np.ndarray) -> np.ndarray:
     data = model.createData()
     rows = q[:: max(1, len(q) // 2000)]
     g = np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in rows])
-    return np.sqrt(np.mean((setup.robot.gear_ratio / setup.nominal_inertia * g) ** 2, axis=0))
+    return np.sqrt(np.mean((mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia) * g) ** 2, axis=0))
 
 
 def along_reference(setup) -> dict:
-    """Both modes' h along perfect tracking (:func:`ism_robot.design.perturbation_along_reference`),
+    """Both modes' h along perfect tracking (:func:`ism_robot.analysis.model.perturbation_along_reference`),
     the input of :func:`tracking_torque` and :func:`h_cen_along_reference`."""
-    from .design import perturbation_along_reference
-
     return perturbation_along_reference(setup, samples=2000)
 
 

@@ -17,7 +17,7 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
   5 mu), where |h| > K saturates the estimate. ``estimator_rel_error_raw`` compares with the
   raw true h instead (it carries the chattering at the sample rate, so it reads worse).
 - ``sigma_band_ratio``: per mode, max |Sigma_j| after the reaching phase over the discrete
-  sliding band (:func:`ism_robot.checks.sliding_band`); above 1, sliding was lost.
+  sliding band (:func:`ism_robot.analysis.band.sliding_band`); above 1, sliding was lost.
   ``sup_abs_filtered_h``: per mode, max |F[h_j]| after the reaching phase (against K).
 """
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .checks import reaching_samples
+from .analysis.model import reaching_samples
 from .config import ChecksConfig
 from .control.ism import EquivalentControlFilter
 from .kernels import accumulate

@@ -1,7 +1,8 @@
 """A scenario made concrete: the robot, the reference, the controller model and the sizes.
 
 :func:`build` turns a :class:`~ism_robot.config.Scenario` into a :class:`Setup`; strategies
-(:mod:`ism_robot.control`), engines and tools read it. It sits below them: it imports none.
+(:mod:`ism_robot.control`), engines and tools read it. It sits below them: it imports none (its
+sliding band comes from :mod:`ism_robot.analysis.band`, a model bound).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from . import config
+from .analysis.band import sliding_band
 from .config import Scenario
 from .errors import InputError
 from .plant import Plant, Sensor, with_mass_scale
@@ -68,13 +71,10 @@ class Setup:
 
     @functools.cached_property
     def sliding_band(self) -> np.ndarray:
-        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.checks.sliding_band`).
+        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.analysis.band.sliding_band`).
 
         It does not depend on the seed, so setups that differ only by it (a seed sweep) share
         one evaluation (sup|h| along the reference costs about 0.1 s)."""
-        from . import config
-        from .checks import sliding_band
-
         values = config.to_dict(self.scenario)
         values.pop("seed", None)
         key = json.dumps(values, sort_keys=True, default=str)

@@ -19,10 +19,10 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from . import config as config_mod
+from .analysis.laws import strategy_band
 from .config import Scenario
 from .control import MODE_DEC, Strategy, make
 from .control.base import takes_ddq_ref
-from .checks import strategy_band
 from .errors import InputError
 from .kernels import pieces
 from .plant import PlantState, Sensor

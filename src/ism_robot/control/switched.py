@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from ..analysis.model import index_period_samples
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
@@ -163,7 +164,7 @@ class SwitchedISM(CompiledStrategy):
             dt=setup.dt,
             mode1_index=index1,
             mode2_index=RmsIndex(),
-            every=max(1, int(round(cfg.index_period_s / setup.dt))),
+            every=index_period_samples(cfg.index_period_s, setup.dt),
         )
         return cls(dec, cen, block, initial_mode=cfg.initial_mode)
 

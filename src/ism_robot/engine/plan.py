@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..checks import run_bounds, strategy_band
+from ..analysis.laws import strategy_band
+from ..checks import run_bounds
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
 from ..kernels.dynamics import for_model
