@@ -1,6 +1,7 @@
 """Controllers as strategy classes: ISM pieces, the two modes, the switched scheme, wrappers."""
 
-from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, make, register, strategy_class
+from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, register, strategy_class
+from .factory import make
 from .ism import (
     BoundaryLayerLaw,
     CompiledLaw,

@@ -239,17 +239,6 @@ def strategy_class(name: str) -> type[Strategy]:
     return _REGISTRY[key]
 
 
-def make(name: str, setup: "Setup") -> Strategy:
-    """Build the registered strategy ``name`` for ``setup``, wrapped in torque saturation if the
-    scenario asks."""
-    strategy = strategy_class(name).from_setup(setup)
-    if setup.scenario.saturation.enabled:
-        from .wrappers import TorqueSaturation
-
-        strategy = TorqueSaturation(strategy, setup.robot.torque_limit)
-    return strategy
-
-
 def _file_module(path: Path, option: str) -> tuple[str, bool]:
     """The module name of the .py file ``path`` (its stem), and whether importing that name loads the file.
 
