@@ -50,8 +50,7 @@ import numpy as np
 from . import config as config_mod
 from ._io import atomic_open, read_toml
 from .config import Scenario
-from .control import strategy_class
-from .control.base import import_strategy_modules
+from .control.base import import_strategy_modules, strategy_class
 from .errors import InputError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
@@ -116,7 +115,7 @@ class Campaign:
         InputError
             Naming the first run whose scenario does not build, and its values.
         """
-        from .simulate import build
+        from .setup import build
 
         seen = set()
         for run in self.runs:
@@ -381,9 +380,10 @@ def _flatten(run: Run, metrics: dict) -> dict:
 def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
     """Metrics rows of a chunk of runs: batched engine per (strategy, model) group."""
     from .engine.batched import _model_key, run_batch
-    from .engine.fast import FastPathUnavailable
+    from .engine.plan import FastPathUnavailable
     from .metrics import summarize
-    from .simulate import build, simulate
+    from .setup import build
+    from .simulate import simulate
 
     setups = {run.run_id: build(run.scenario) for run in runs}
     groups: dict = {}

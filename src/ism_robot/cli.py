@@ -19,13 +19,13 @@ from . import config as config_mod
 from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
-from .control import available, strategy_class
-from .control.base import PluginWarning, import_strategy_modules
+from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
 from .errors import InputError
 from .checks import assess
 from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
-from .simulate import EngineFallbackWarning, SimulationError, build, check_memory, set_memory_limit, simulate
+from .setup import SimulationError, build
+from .simulate import EngineFallbackWarning, check_memory, set_memory_limit, simulate
 
 EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2

@@ -14,7 +14,8 @@ from .checks import assess
 from .config import Scenario
 from .metrics import summarize
 from .results import Result, library_versions
-from .simulate import Observer, build, simulate
+from .setup import build
+from .simulate import Observer, simulate
 
 
 def _fmt(value, spec: str) -> str:

@@ -5,7 +5,7 @@ TOML table and rejects unknown keys and wrong types, naming the key; :func:`to_d
 inverse. :meth:`Scenario.replace` and :meth:`Scenario.with_changes` change keys of a scenario
 (top-level, section tables, dotted keys) through :func:`from_dict`, held to the same checks as a
 file. Sizes that depend on the robot (one entry per joint) are checked when the scenario is
-built into a simulation (:func:`ism_robot.simulate.build`).
+built into a simulation (:func:`ism_robot.setup.build`).
 """
 
 from __future__ import annotations

@@ -173,7 +173,7 @@ def _html_table(header: list[str], rows: list[list[str]], table_id: str) -> str:
 
 
 def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[list[str]]]]:
-    from .simulate import build
+    from .setup import build
 
     counts = report["table_ii_counts"]
     rows = robot_settings(build(scenario)) + settings(scenario)

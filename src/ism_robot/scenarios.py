@@ -42,7 +42,7 @@ def with_designed_gains(scenario: Scenario, *, margin: float = 0.3) -> Scenario:
     """The scenario with both modes' ISM gains K from :func:`ism_robot.design.design` (the
     existence condition K > sup|h| along the reference, with the margin); everything else kept."""
     from .design import design
-    from .simulate import build
+    from .setup import build
 
     d = design(build(scenario), margin=margin)
     return config.from_dict({"mode1": {"K": d["mode1_K"]}, "mode2": {"K": d["mode2_K"]}}, base=scenario)
@@ -147,7 +147,7 @@ def for_robot(robot_name: str, *, move_rad: float = 0.4, duration_s: float = 2.0
     """
     from .design import apply_design, design
     from .robot import load_robot
-    from .simulate import build
+    from .setup import build
 
     robot = load_robot(robot_name)
     n = robot.nv

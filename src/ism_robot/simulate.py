@@ -1,9 +1,9 @@
-"""The fixed-step sampled-data loop: scenario -> setup -> (plant, sensor, strategy) -> Result.
+"""One run, the public entry point: scenario -> setup -> (plant, sensor, strategy) -> Result.
 
-At each sample t_k = k T: the sensor measures the plant, the strategy computes the torque, the
-plant integrates over [t_k, t_k + T) with that torque held (ZOH). The true perturbation of the
-active mode follows from the plant's acceleration: scale * (ddq_ref - ddq) - v, the definition
-of h in de2/dt = v + h, which only a simulator can know; it measures the estimator.
+:func:`simulate` builds the strategy and the sensor, runs one of the engines (the compiled
+:mod:`ism_robot.engine.fast`, or the step-by-step Python loop :mod:`ism_robot.engine.reference`)
+and packs the series and the run's facts into a :class:`~ism_robot.results.Result`; it also
+guards the memory the full logs take.
 
 Progress and logging beyond the result go through observers, called once per chunk of samples,
 so the hot loop carries nothing it does not need.
@@ -12,7 +12,6 @@ so the hot loop carries nothing it does not need.
 from __future__ import annotations
 
 import os
-import time
 import warnings
 from typing import Protocol, Sequence
 
@@ -21,13 +20,11 @@ import numpy as np
 from . import config as config_mod
 from .analysis.laws import strategy_band
 from .config import Scenario
-from .control import MODE_DEC, Strategy, make
-from .control.base import takes_ddq_ref
+from .control.factory import make
+from .engine import reference as reference_engine
 from .errors import InputError
-from .kernels import pieces
-from .plant import PlantState, Sensor
 from .results import Result, library_versions
-from .setup import MAX_PAYLOAD_RATIO, Setup, SimulationError, build  # noqa: F401  (re-exported)
+from .setup import Setup, build
 
 
 DEFAULT_MEMORY_LIMIT = 4 * 2**30  # bytes of full logs a command may hold (lifted by --max-memory)
@@ -150,7 +147,8 @@ def simulate(
     t = np.arange(N) * setup.dt
     note = None
     if engine == "fast":
-        from .engine.fast import FastPathUnavailable, run
+        from .engine.fast import run
+        from .engine.plan import FastPathUnavailable
 
         try:
             out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000))
@@ -162,7 +160,7 @@ def simulate(
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
     if engine == "reference":
         references = setup.reference.sample(t)
-        out = _reference_loop(setup, ctrl, sensor, t, references, observers, chunk)
+        out = reference_engine.run(setup, ctrl, sensor, t, references, observers, chunk)
         out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references), tool=None)
     switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     wall = out.pop("wall_s")
@@ -193,52 +191,3 @@ def simulate(
         versions=library_versions(),
         facts=facts,
     )
-
-
-def _reference_loop(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references, observers, chunk: int):
-    """The plain loop: strategy objects and Pinocchio, one sample at a time."""
-    scenario = setup.scenario
-    plant = setup.new_plant()
-    n, N = setup.robot.nv, setup.n_steps
-    q_ref, dq_ref, ddq_ref = references
-    out = {name: np.empty((N, n)) for name in ("q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true")}
-    p_sw, threshold = np.empty(N), np.empty(N)
-    mode_flag = np.empty(N, dtype=np.int8)
-    controller_ns = np.empty(N, dtype=np.int64)
-
-    state = PlantState(q=np.array(scenario.initial.q, dtype=float), dq=np.array(scenario.initial.dq, dtype=float))
-    cstate = ctrl.new_state()
-    info = cstate.info
-    with_ddq_ref = takes_ddq_ref(ctrl)  # a strategy written before ddq_ref is called without it
-    for obs in observers:
-        obs.on_start(ctrl.name, N)
-    wall0 = time.perf_counter()
-    clock = time.perf_counter_ns
-    for k in range(N):
-        q_meas, dq_meas = sensor.measure(state)
-        if k == 0:
-            ctrl.start(cstate, t[0], q_meas, dq_meas, q_ref[0], dq_ref[0])
-        c0 = clock()
-        if with_ddq_ref:
-            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k], ddq_ref=ddq_ref[k])
-        else:
-            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
-        controller_ns[k] = clock() - c0
-        out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
-        ddq = plant.step(state, tau, t[k])
-        out["ddq"][k] = ddq
-        pieces.true_perturbation(np.ascontiguousarray(info.scale, dtype=float), ddq_ref[k], ddq,
-                                 np.ascontiguousarray(info.v, dtype=float), out["h_true"][k])
-        out["sigma"][k], out["Sigma"][k], out["h_hat"][k] = info.sigma, info.Sigma, info.h_hat
-        p_sw[k], threshold[k] = info.p_sw, info.threshold
-        mode_flag[k] = 1 if info.mode == MODE_DEC else -1
-        if (k + 1) % chunk == 0 or k + 1 == N:
-            if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
-                raise SimulationError(f"strategy '{ctrl.name}': the state is not finite at t = {t[k]:.6g} s")
-            for obs in observers:
-                obs.on_progress(k + 1)
-    wall = time.perf_counter() - wall0
-    for obs in observers:
-        obs.on_end()
-    out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns, wall_s=wall)
-    return out

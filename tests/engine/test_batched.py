@@ -70,7 +70,7 @@ def test_mixed_models_are_refused(scenarios):
 
 
 def test_a_diverging_scenario_is_named():
-    from ism_robot.simulate import SimulationError
+    from ism_robot.setup import SimulationError
 
     # Euler at T = 2e-3 cannot hold Mode 1's fast pole with KD = 5e3; with KD = 50 it can.
     base = {"sample_time_s": 2e-3, "horizon_s": 2.0}

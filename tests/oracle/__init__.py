@@ -50,9 +50,9 @@ def make(name: str, setup: Setup):
 def run(setup: Setup, name: str, strategy=None) -> dict:
     """The oracle's series of ``name`` on ``setup`` (the keys of the engines' outputs), or of an
     oracle ``strategy`` built by the caller."""
-    from ism_robot.simulate import _reference_loop
+    from ism_robot.engine import reference as reference_engine
 
     rng = np.random.default_rng(np.random.SeedSequence(setup.scenario.seed))
     t = np.arange(setup.n_steps) * setup.dt
     strategy = strategy if strategy is not None else make(name, setup)
-    return _reference_loop(setup, strategy, setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)
+    return reference_engine.run(setup, strategy, setup.new_sensor(rng), t, setup.reference.sample(t), (), 2000)

@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 
-from ..control import make
+from ..control.factory import make
 from ..errors import InputError
 from ..reference import ProfileBatch
 from . import plan

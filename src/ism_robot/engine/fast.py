@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control import make
+from ..control.factory import make
 from . import plan
 from ..kernels import layout as L
 from ..kernels.dynamics import tool_tracker
