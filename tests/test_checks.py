@@ -107,3 +107,20 @@ def test_run_and_compare_warn_through_the_console_script(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "warning: Dec: sliding lost in Mode 1 on joint 3" in proc.stdout
     assert "RMS values over different horizons" in proc.stdout  # 1 s beside the paper's 10 s, said
+
+
+def test_the_judgement_is_a_typed_record_with_the_json_of_assess():
+    from ism_robot.checks import Finding, judge
+
+    metrics = {"sigma_band_ratio": {"mode1": [0.5, 2.0, 0.9], "mode2": None},
+               "sup_abs_filtered_h": {"mode1": [10.0, 20.0, 600.0], "mode2": None},
+               "switch_times_s": [], "estimator_rel_error": {"mode1": 0.3, "mode2": None}}
+    scenario = config.to_dict(Scenario())
+    judged = judge(metrics, scenario)
+    assert judged.findings == [Finding("sliding", "mode1", 2, 2.0, 1.0), Finding("gain", "mode1", 3, 600.0, 500.0),
+                               Finding("estimator", "mode1", None, 0.3, 0.25)]
+    assert judged.to_json(scenario, label="Dec") == assess(metrics, scenario, label="Dec")
+    assert list(assess(metrics, scenario)) == ["sliding_kept", "gain_ok", "toggles", "warnings"]
+    assert judged.findings[0].to_row() == {"check": "sliding", "mode": "mode1", "joint": 2, "value": 2.0, "bound": 1.0}
+    assert inadmissible(metrics, assess(metrics, scenario)) == ["sliding lost in mode1 on joint(s) [2]",
+                                                                "mode1 estimator 30 % off"]

@@ -82,6 +82,10 @@ class Finding:
     value: float = 0.0
     bound: float = 0.0
 
+    def to_row(self) -> dict:
+        """The finding as one flat, JSON-ready row (a table of findings has these columns)."""
+        return {"check": self.check, "mode": self.mode, "joint": self.joint, "value": self.value, "bound": self.bound}
+
 
 @dataclass(frozen=True)
 class Judgement:
@@ -106,6 +110,13 @@ class Judgement:
     def of(self, *checks: str) -> list[Finding]:
         """The findings of the named checks, in order."""
         return [f for f in self.findings if f.check in checks]
+
+    def to_json(self, scenario: dict, *, label: str = "") -> dict:
+        """The judgement as ``compare --json`` stores it under ``checks``: ``sliding_kept``,
+        ``gain_ok``, ``toggles`` and ``warnings`` (:func:`warning_lines`, prefixed by ``label``;
+        ``scenario``: the run's, as a dict)."""
+        return {"sliding_kept": self.sliding_kept, "gain_ok": self.gain_ok, "toggles": self.toggles,
+                "warnings": warning_lines(self, scenario, label=label)}
 
 
 def judge(metrics: dict, scenario: dict) -> Judgement:
@@ -151,9 +162,7 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
         reaching phase), ``gain_ok`` (K > sup|F[h]| after the reaching phase, likewise),
         ``toggles`` (int) and ``warnings`` (one line each, naming strategy, mode and joint).
     """
-    judged = judge(metrics, scenario)
-    return {"sliding_kept": judged.sliding_kept, "gain_ok": judged.gain_ok, "toggles": judged.toggles,
-            "warnings": warning_lines(judged, scenario, label=label)}
+    return judge(metrics, scenario).to_json(scenario, label=label)
 
 
 def warning_lines(judged: Judgement, scenario: dict, *, label: str = "") -> list[str]:
