@@ -7,6 +7,6 @@
 - :mod:`.laws`: the band of the laws a strategy actually runs.
 
 This layer sits below :mod:`ism_robot.checks` and :mod:`ism_robot.design` (both call it; it
-imports neither) and below :mod:`ism_robot.setup`'s callers: :mod:`.model` and :mod:`.band`
-import no strategy, engine or tool.
+imports neither). :mod:`.model` and :mod:`.band` import no strategy, engine or tool, so that
+:class:`~ism_robot.setup.Setup` can hold the band; :mod:`.laws` reads the strategy classes.
 """
