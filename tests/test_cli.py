@@ -343,7 +343,10 @@ import time
 def _interrupt_once_running(args, marker, cwd=None):
     """Start ``ism-robot`` with a terminal as stderr, SIGINT it once ``marker`` shows there."""
     master, slave = pty.openpty()
-    proc = subprocess.Popen([EXE, *args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=slave, cwd=cwd)
+    # SIGINT's default disposition in the child: a shell that starts pytest in the background
+    # makes it ignored, which is inherited, and Python then installs no KeyboardInterrupt for it.
+    proc = subprocess.Popen([EXE, *args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=slave, cwd=cwd,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.close(slave)
     seen = b""
 
@@ -395,7 +398,9 @@ def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     code, stderr = _interrupt_once_running(args, marker)
     assert code == 130, stderr[-2000:]
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
-    assert [line for line in stderr.splitlines() if "ism-robot:" in line] == ["ism-robot: interrupted"]
+    # (A first run on a terminal also says, once, that it compiles.)
+    assert [line for line in stderr.splitlines()
+            if "ism-robot:" in line and "ism-robot: compiling" not in line] == ["ism-robot: interrupted"]
     assert not (tmp_path / "r.npz").exists() and not (tmp_path / "c.json").exists()
     assert not list(tmp_path.glob(".*.tmp"))
 

@@ -609,7 +609,8 @@ def _say_compiling_once():
     said = []
 
     def say(what: str) -> None:
-        if not said:
+        # On a terminal only, like the progress bar: a log or a pipe gets the results alone.
+        if not said and sys.stderr.isatty():
             said.append(what)
             print("ism-robot: compiling the simulation code for this machine (first run only; later runs load "
                   "it from the cache)", file=sys.stderr, flush=True)
