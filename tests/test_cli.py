@@ -335,6 +335,7 @@ def test_bench_help_in_the_checkout_is_the_benchmarks_own():
 # --- Ctrl-C, a closed pipe, duplicate runs ----------------------------------------------------
 
 import pty
+import re
 import select
 import signal
 import time
@@ -362,13 +363,13 @@ def _interrupt_once_running(args, marker, cwd=None):
                 if not chunk:
                     return
                 seen += chunk
-                if marker is not None and marker in seen:
+                if marker is not None and re.search(marker, seen):
                     return
             elif proc.poll() is not None:
                 return
 
-    # The progress bar says the command is running; failing that, 20 s is far past the imports
-    # (about 2 s), and well within the run (minutes).
+    # The progress bar says the loop is running (a measured rate, so past any first compile);
+    # failing that, 20 s is far past the imports (about 2 s), and well within the run (minutes).
     read(time.monotonic() + 20)
     try:
         assert proc.poll() is None, seen[-2000:]
@@ -388,12 +389,13 @@ def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     # Minutes on the batched engine (about 1e6 scenario-steps/s here): 256 runs of 30 s.
     campaign.write_text('strategies = ["sw"]\nhorizon_s = 30.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(256)))
     args, marker = {
-        # The reference engine: minutes for 30 s (the compiled default could finish before the signal).
-        "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "30", "--out", str(tmp_path / "r.npz")],
-                b"step/s"),
-        "compare": (["compare", "--engine", "reference", "--horizon", "30", "--json", str(tmp_path / "c.json")],
-                    b"step/s"),
-        "sweep": (["sweep", str(campaign), "--out", str(tmp_path / "out")], b"run/s"),
+        # The reference engine: minutes for 300 s, about 30 us a step here (the compiled default
+        # could finish before the signal). The marker is a measured rate: the loop runs.
+        "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "300", "--out", str(tmp_path / "r.npz")],
+                rb"[0-9][kM]?step/s"),
+        "compare": (["compare", "--engine", "reference", "--horizon", "300", "--json", str(tmp_path / "c.json")],
+                    rb"[0-9][kM]?step/s"),
+        "sweep": (["sweep", str(campaign), "--out", str(tmp_path / "out")], rb"run/s"),
     }[command]
     code, stderr = _interrupt_once_running(args, marker)
     assert code == 130, stderr[-2000:]
