@@ -334,16 +334,21 @@ def test_bench_help_in_the_checkout_is_the_benchmarks_own():
 
 # --- Ctrl-C, a closed pipe, duplicate runs ----------------------------------------------------
 
+import fcntl
 import pty
 import re
 import select
 import signal
+import struct
+import termios
 import time
 
 
 def _interrupt_once_running(args, marker, cwd=None):
     """Start ``ism-robot`` with a terminal as stderr, SIGINT it once ``marker`` shows there."""
     master, slave = pty.openpty()
+    # A terminal of 80 columns: a new pty has none, and tqdm then draws its bar in zero columns.
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
     # SIGINT's default disposition in the child: a shell that starts pytest in the background
     # makes it ignored, which is inherited, and Python then installs no KeyboardInterrupt for it.
     proc = subprocess.Popen([EXE, *args], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=slave, cwd=cwd,
@@ -400,9 +405,11 @@ def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     code, stderr = _interrupt_once_running(args, marker)
     assert code == 130, stderr[-2000:]
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
-    # (A first run on a terminal also says, once, that it compiles.)
-    assert [line for line in stderr.splitlines()
-            if "ism-robot:" in line and "ism-robot: compiling" not in line] == ["ism-robot: interrupted"]
+    # The progress bar's line is cleared ("\x1b[K") first. (A first run on a terminal also says,
+    # once, that it compiles.)
+    lines = [line.replace("\x1b[K", "") for line in stderr.splitlines()]
+    assert [line for line in lines if "ism-robot:" in line and "ism-robot: compiling" not in line] \
+        == ["ism-robot: interrupted"]
     assert not (tmp_path / "r.npz").exists() and not (tmp_path / "c.json").exists()
     assert not list(tmp_path.glob(".*.tmp"))
 

@@ -604,6 +604,13 @@ def main(argv: list[str] | None = None) -> int:
         return _main(sys.argv[1:] if argv is None else list(argv))
 
 
+def _say_interrupted() -> None:
+    """The one line of a Ctrl-C; on a terminal it first clears the line, where a progress bar
+    may be drawn (an interrupted bar is not closed)."""
+    clear = "\r\x1b[K" if sys.stderr.isatty() else ""
+    print(f"{clear}ism-robot: interrupted", file=sys.stderr)
+
+
 def _say_compiling_once():
     """A listener of :mod:`ism_robot.kernels.compiling` that prints one line, the first time."""
     said = []
@@ -642,14 +649,14 @@ def _main(argv: list[str]) -> int:
         return EXIT_DIVERGED
     except KeyboardInterrupt:
         # Output files are written atomically, so an interrupted command leaves none half-written.
-        print("ism-robot: interrupted", file=sys.stderr)
+        _say_interrupted()
         return EXIT_INTERRUPTED
     except SystemError as exc:
         # Ctrl-C while a compiled kernel runs from Python: the interpreter reports the pending
         # KeyboardInterrupt as the cause of "returned a result with an exception set".
         if not isinstance(exc.__cause__, KeyboardInterrupt):
             raise
-        print("ism-robot: interrupted", file=sys.stderr)
+        _say_interrupted()
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         # https://docs.python.org/3/library/signal.html#note-on-sigpipe: point stdout at devnull so
