@@ -13,25 +13,43 @@ import math
 import numba
 import numpy as np
 
+from .declare import Blocks
 from .pieces import low_pass
 
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
+SUMS_AXIS = Blocks(
+    "sums",
+    "e2", "tau2", "tau2_late", "f2_m1", "f2_m2", "raw2_m1", "raw2_m2", "hat2_m1", "hat2_m2",
+    "err_m1", "err_m2", "ref_m1", "ref_m2", "errraw_m1", "errraw_m2", "refraw_m1", "refraw_m2",
+    "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", "filter",
+    "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching",
+)
 (E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
  ERR_M1, ERR_M2, REF_M1, REF_M2, ERRRAW_M1, ERRRAW_M2, REFRAW_M1, REFRAW_M2,
  PEAK_TAU, MAX_SIGMA, TV_TAU, OVER_LIMIT, LAST_TAU, FILTER,
- BAND_RATIO_M1, BAND_RATIO_M2, MAX_FILTERED_M1, MAX_FILTERED_M2, ERR_REACHING, REF_REACHING) = range(29)
-FIELDS = 29
+ BAND_RATIO_M1, BAND_RATIO_M2, MAX_FILTERED_M1, MAX_FILTERED_M2, ERR_REACHING, REF_REACHING) = SUMS_AXIS(
+    "e2", "tau2", "tau2_late", "f2_m1", "f2_m2", "raw2_m1", "raw2_m2", "hat2_m1", "hat2_m2",
+    "err_m1", "err_m2", "ref_m1", "ref_m2", "errraw_m1", "errraw_m2", "refraw_m1", "refraw_m2",
+    "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", "filter",
+    "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching")
+FIELDS = SUMS_AXIS.size
 # Per-run counters, ``counts`` (B, COUNTERS).
+COUNTS_AXIS = Blocks("counts", "total", "late", "m1", "m2", "settled_m1", "settled_m2", "segment", "mode",
+                     "switches", "sliding_m1", "sliding_m2")
 (C_TOTAL, C_LATE, C_M1, C_M2, C_SETTLED_M1, C_SETTLED_M2, C_SEGMENT, C_MODE, C_SWITCHES,
- C_SLIDING_M1, C_SLIDING_M2) = range(11)
-COUNTERS = 11
+ C_SLIDING_M1, C_SLIDING_M2) = COUNTS_AXIS("total", "late", "m1", "m2", "settled_m1", "settled_m2", "segment", "mode",
+                                           "switches", "sliding_m1", "sliding_m2")
+COUNTERS = COUNTS_AXIS.size
 # Per-joint bounds of a run, rows of ``bounds`` (3, n): the torque limit, and the discrete
-# sliding band of each mode (:func:`ism_robot.checks.sliding_band`).
-B_LIMIT, B_BAND_M1, B_BAND_M2 = range(3)
-NBOUNDS = 3
+# sliding band of each mode (:func:`ism_robot.analysis.band.sliding_band`); the driver passes
+# the program's rows PJ[limit], PJ[band] (:mod:`.layout`), in this order.
+BOUNDS_AXIS = Blocks("bounds", "limit", "band_m1", "band_m2")
+B_LIMIT, B_BAND_M1, B_BAND_M2 = BOUNDS_AXIS("limit", "band_m1", "band_m2")
+NBOUNDS = BOUNDS_AXIS.size
 # First samples of a run's late windows, ``starts`` (2,): tau_rms_after_10ms, and the end of
-# the reaching phase (:func:`ism_robot.checks.reaching_samples`).
-S_LATE, S_SLIDING = range(2)
+# the reaching phase (:func:`ism_robot.analysis.model.reaching_samples`).
+STARTS_AXIS = Blocks("starts", "late", "sliding")
+S_LATE, S_SLIDING = STARTS_AXIS("late", "sliding")
 
 
 def new_state(batch: int, n: int, max_switches: int = 256):
