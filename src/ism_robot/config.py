@@ -122,6 +122,8 @@ class IsmConfig:
 
     ``law``: ``"sign"`` (the paper's), ``"boundary_layer"`` (saturated sign, layer
     ``boundary_width`` in Sigma's units) or ``"super_twisting"`` (second order, gains from K).
+    ``filter``: the equivalent-control filter (:data:`ism_robot.control.ism.FILTERS`):
+    ``"first_order"``, the paper's eq. (21) with time constant ``mu_s``, or a registered plug-in.
     """
 
     kp: float
@@ -131,6 +133,7 @@ class IsmConfig:
     mu_s: float = 0.01
     law: str = "sign"
     boundary_width: float = 0.05
+    filter: str = "first_order"
 
 
 @dataclass(frozen=True)

@@ -28,9 +28,11 @@ import numpy as np
 
 from .analysis.model import reaching_samples
 from .config import ChecksConfig
-from .control.ism import EquivalentControlFilter
-from .kernels import accumulate
-from .kernels.pieces import low_pass
+from .config import from_dict as scenario_from_dict
+from .control.ism import filter_from_config
+from .kernels import accumulate, failures
+from .kernels import layout as L
+from .kernels.pieces import FILTER_SIGNATURE, call_filter, compiled_address, record_filter_failure
 from .results import Result
 
 SETTLE_MU = 5.0  # filter time constants skipped after t0 and each switch
@@ -47,36 +49,64 @@ def segments(mode_flag: np.ndarray) -> list[tuple[int, int, int]]:
 
 
 @numba.njit(cache=True)
-def _filter_segments(h, flag, alpha1, alpha2, out):
-    f = np.zeros(h.shape[1])
+def _filter_segments(h, flag, filters, parameters, dt, out, fail):
+    state = np.zeros((L.FILTER_STATES, h.shape[1]))
     for k in range(h.shape[0]):
         if k == 0 or flag[k] != flag[k - 1]:
-            f[:] = 0.0
-        alpha = alpha1 if flag[k] == 1 else alpha2
+            state[:] = 0.0
+        m = 0 if flag[k] == 1 else 1
+        block = parameters[m * L.FILTER_SLOTS:(m + 1) * L.FILTER_SLOTS]
         for j in range(h.shape[1]):
-            out[k, j] = f[j]
-            f[j] = low_pass(f[j], h[k, j], alpha)
+            ok, out[k, j] = call_filter(filters[m], h[k, j], block, state[:, j], dt)
+            if not ok:
+                record_filter_failure(fail, L.C_FILTER + m, j, h[k, j], dt, block, state[:, j])
+                fail[L.F_SAMPLE] = k
+                return out
     return out
 
 
-def _filter_gains(result: Result) -> tuple[float, float]:
-    dt = result.sample_time
-    return tuple(EquivalentControlFilter(result.scenario[m]["mu_s"], dt).gain for m in ("mode1", "mode2"))
+class RunFilters:
+    """The equivalent-control filters of a result's run, as its scenario configures them
+    (``modeN.filter``, :func:`~ism_robot.control.ism.filter_from_config`): F[h] and the
+    estimator metrics use the filter the loop estimated with."""
+
+    def __init__(self, result: Result) -> None:
+        scenario = scenario_from_dict(result.scenario)
+        dt = result.sample_time
+        self.filters = tuple(filter_from_config(getattr(scenario, m), dt, key=f"{m}.filter") for m in ("mode1", "mode2"))
+        self.addresses = np.array([compiled_address(f.function, FILTER_SIGNATURE) for f in self.filters],
+                                  dtype=np.intp)
+        self.parameters = np.zeros(2 * L.FILTER_SLOTS)
+        for m, f in enumerate(self.filters):
+            values = f.parameters()
+            self.parameters[m * L.FILTER_SLOTS:m * L.FILTER_SLOTS + len(values)] = values
+        self.time_constants = tuple(float(f.time_constant_s) for f in self.filters)
+        self.components = {L.C_FILTER + m: f.function for m, f in enumerate(self.filters)}
 
 
 def filtered_true_h(result: Result) -> np.ndarray:
     """F[h_true]: the true perturbation through the estimator's filter, restarted per segment.
 
-    Sample k holds the filter output before the update with h_true[k], as h_hat[k] does (the
-    same recursion as the streaming metrics of :mod:`ism_robot.kernels.accumulate`).
+    Sample k holds the filter's output for h_true[k], as h_hat[k] holds it for u_ISM (the
+    filter of :mod:`ism_robot.kernels.accumulate`'s streaming metrics, called the same way).
+
+    Raises
+    ------
+    ism_robot.errors.ComponentError
+        If the filter raises on the true h.
     """
-    a1, a2 = _filter_gains(result)
-    return _filter_segments(result["h_true"], result["mode_flag"], a1, a2, np.empty_like(result["h_true"]))
+    filters = RunFilters(result)
+    fail = np.zeros(L.NFAIL)
+    out = _filter_segments(result["h_true"], result["mode_flag"], filters.addresses, filters.parameters,
+                           result.sample_time, np.empty_like(result["h_true"]), fail)
+    failures.check(fail, dt=result.sample_time, functions=filters.components, where="F[h] of the run")
+    return out
 
 
-def settle_samples(mu: float, dt: float) -> int:
-    """Samples skipped after t0 and each switch before the estimator is judged: 5 mu."""
-    return int(np.ceil(SETTLE_MU * mu / dt))
+def settle_samples(time_constant_s: float, dt: float) -> int:
+    """Samples skipped after t0 and each switch before the estimator is judged: five of the
+    filter's time constants (mu for the paper's filter)."""
+    return int(np.ceil(SETTLE_MU * time_constant_s / dt))
 
 
 def late_from(t: np.ndarray) -> int:
@@ -87,7 +117,8 @@ def late_from(t: np.ndarray) -> int:
 def summarize(result: Result) -> dict:
     """All metrics of one run as a JSON-ready dict (see the module docstring)."""
     dt = result.sample_time
-    mu = (result.scenario["mode1"]["mu_s"], result.scenario["mode2"]["mu_s"])
+    filters = RunFilters(result)
+    mu = filters.time_constants
     n = result["q"].shape[1]
     sums, counts, switches = accumulate.new_state(1, n, max_switches=max(1, result.n_samples))
     bounds = np.full((1, accumulate.NBOUNDS, n), np.inf)
@@ -97,14 +128,15 @@ def summarize(result: Result) -> dict:
     starts[0, accumulate.S_LATE] = late_from(result["t"])
     reaching_s = result.scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s)  # older files
     starts[0, accumulate.S_SLIDING] = reaching_samples(reaching_s, dt)
+    fail = np.zeros((1, L.NFAIL))
     accumulate.update(
-        0, dt, starts,
-        np.array([_filter_gains(result)]),
+        0, dt, starts, filters.addresses, filters.parameters[None],
         np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]]),
         bounds,
         *(result[k][:, None] for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
-        sums, counts, switches,
+        sums, counts, switches, fail,
     )
+    failures.check(fail, dt=dt, functions=filters.components, where="F[h] of the run")
     out = accumulate.summary(sums[0], counts[0], switches[0], dt=dt, mu=mu)
     # The switch instants as the strategy recorded them (the same as the flag's changes).
     out["switch_times_s"] = list(result.facts.get("switch_times_s", out["switch_times_s"]))

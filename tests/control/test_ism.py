@@ -48,16 +48,23 @@ def test_pieces_compute_their_formulas():
 
     # One sample of the loop: u = -3*1 - 2*(-2) = 1, sigma = 2*1 - 2 = 0, Sigma = 0 + phi = -0.5.
     K, a, b = np.array([4.0]), np.zeros(1), np.zeros(1)
-    phi, filt, w, out = np.array([-0.5]), np.array([0.25]), np.zeros(1), np.zeros((5, 1))
+    from ism_robot.kernels import layout
+
+    phi, w, out = np.array([-0.5]), np.zeros(1), np.zeros((5, 1))
+    filt = np.zeros((layout.FILTER_STATES, 1))
+    filt[0, 0] = 0.25  # u~ of the paper's filter
     alpha = EquivalentControlFilter(mu=0.01, dt=T).gain
-    fail = np.zeros(9)
-    assert pieces.ism_step(3.0, 2.0, 2.0, alpha, T, K, a, b, pieces.law_address(pieces.sign_law), 1.0, np.array([1.0]),
-                           np.array([-2.0]), phi, filt, w, out, fail)
+    filter_parameters = np.zeros(layout.FILTER_SLOTS)
+    filter_parameters[0] = alpha
+    fail = np.zeros(layout.NFAIL)
+    assert pieces.ism_step(3.0, 2.0, 2.0, T, K, a, b, pieces.law_address(pieces.sign_law), 1.0,
+                           pieces.compiled_address(pieces.first_order_filter, pieces.FILTER_SIGNATURE),
+                           filter_parameters, 4.0, np.array([1.0]), np.array([-2.0]), phi, filt, w, out, fail)
     assert not fail.any()
     v, sigma, Sigma, h_hat, u_ism = out[:, 0]
     assert (sigma, Sigma, u_ism, v, h_hat) == (0.0, -0.5, 4.0, 5.0, -0.25)
     assert phi[0] == pytest.approx(-0.5 + T * -(2.0 * -2.0 + 1.0))  # dphi/dt = -(m e2 + u)
-    assert filt[0] == pytest.approx(0.25 + alpha * (4.0 - 0.25))
+    assert filt[0, 0] == pytest.approx(0.25 + alpha * (4.0 - 0.25))
     assert alpha == pytest.approx(1 - np.exp(-T / 0.01))
     assert pieces.boundary_layer_law(0.05, 4.0, 0.1, 0.0, 0.0, T) == (-2.0, 0.0)
     assert pieces.boundary_layer_law(-3.0, 4.0, 0.1, 0.0, 0.0, T) == (4.0, 0.0)

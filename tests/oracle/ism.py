@@ -203,6 +203,8 @@ class IntegralSlidingMode:
         state.phi[:] = self.manifold.phi_start(e1, e2)
         state.u_filtered[:] = 0.0
         state.w = np.zeros(self.n)
+        if hasattr(self.estimator, "reset"):  # a stateful oracle filter of a plug-in (tests/test_plugin_filter.py)
+            self.estimator.reset(state)
 
     def step(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
         """Control v at the current sample, then advance phi and u~ over the hold interval.
@@ -217,8 +219,11 @@ class IntegralSlidingMode:
         Sigma = sigma + state.phi
         u_ism = self.law(Sigma, state)
         state.u, state.sigma, state.Sigma, state.u_ism = u, sigma, Sigma, u_ism
+        state.phi += self.estimator.dt * self.manifold.phi_rate(e2, u)
+        if hasattr(self.estimator, "output"):  # y for u_ism, its memory advanced: h_hat = -y
+            state.h_hat = -self.estimator.output(state, u_ism)
+            return u + u_ism
         # The estimate reported for this sample is the filter output before this update.
         state.h_hat = -state.u_filtered
-        state.phi += self.estimator.dt * self.manifold.phi_rate(e2, u)
         state.u_filtered = self.estimator.update(state.u_filtered, u_ism)
         return u + u_ism

@@ -4,14 +4,18 @@ from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, register, s
 from .factory import make
 from .ism import (
     BoundaryLayerLaw,
+    CompiledFilter,
     CompiledLaw,
     EquivalentControlFilter,
+    FILTERS,
     IntegralManifold,
     IntegralSlidingMode,
     IsmState,
     NominalPD,
     SignLaw,
     SuperTwistingLaw,
+    filter_from_config,
+    register_filter,
 )
 from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
@@ -22,7 +26,9 @@ from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
 __all__ = [
     "BoundaryLayerLaw",
+    "CompiledFilter",
     "CompiledLaw",
+    "FILTERS",
     "CompiledRule",
     "CompiledStrategy",
     "runs_compiled",
@@ -49,7 +55,9 @@ __all__ = [
     "available",
     "make",
     "register",
+    "register_filter",
     "register_rule",
+    "filter_from_config",
     "rule_from_config",
     "strategy_class",
 ]

@@ -29,6 +29,7 @@ from functools import cached_property
 
 import numpy as np
 
+from ..errors import InputError
 from ..kernels import failures, layout, pieces
 
 
@@ -148,10 +149,81 @@ class EquivalentControlFilter:
     mu: float
     dt: float
 
+    function = staticmethod(pieces.first_order_filter)
+
     @cached_property
     def gain(self) -> float:
         """alpha = 1 - exp(-T / mu): u~[k+1] = u~[k] + alpha (u_ISM[k] - u~[k])."""
         return -np.expm1(-self.dt / self.mu)
+
+    @property
+    def time_constant_s(self) -> float:
+        """mu: the metrics skip a few after each (re)start and judge an estimate only over a
+        segment at least this long."""
+        return self.mu
+
+    def parameters(self) -> tuple[float, ...]:
+        """The compiled filter's parameters (:func:`~ism_robot.kernels.pieces.first_order_filter`): alpha."""
+        return (self.gain,)
+
+
+@dataclass(frozen=True)
+class CompiledFilter:
+    """An equivalent-control filter brought as a compiled function: the plug-in point for a new
+    estimator filter.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit`` function ``filter(x, parameters, state, dt) -> y`` for one joint, of
+        :data:`ism_robot.kernels.pieces.FILTER_SIGNATURE`: the output at the sample for the
+        input ``x`` (the loop's u_ISM; the estimate is h_hat = -y), its ``state`` (at most
+        :data:`ism_robot.kernels.layout.FILTER_STATES` values per joint, zero at each (re)start)
+        advanced in place over the hold interval.
+    values
+        Its parameters, in the order it reads them (at most :data:`ism_robot.kernels.layout.FILTER_SLOTS`).
+    time_constant_s
+        Its time constant, s: the metrics skip five of them after each (re)start before judging
+        the estimate, as they do with mu for the paper's filter.
+    dt
+        Sample time, s.
+    """
+
+    function: object
+    values: tuple
+    time_constant_s: float
+    dt: float
+
+    def parameters(self) -> tuple[float, ...]:
+        return tuple(float(v) for v in self.values)
+
+
+FILTERS: dict = {"first_order": lambda cfg, dt: EquivalentControlFilter(cfg.mu_s, dt)}
+"""Equivalent-control filters by name (the scenario key ``mode1.filter`` / ``mode2.filter``):
+each ``factory(mode_config, dt)`` builds one from the mode's table (``mu_s`` among its keys)."""
+
+
+def register_filter(name: str, factory) -> None:
+    """Make a filter available as ``modeN.filter = name``; ``factory(mode_config, dt)`` builds it.
+    Registering a name again replaces it (a notebook may redefine its filter)."""
+    if not name or name != name.lower():
+        raise ValueError(f"filter name {name!r} must be non-empty and lowercase")
+    FILTERS[name] = factory
+
+
+def filter_from_config(cfg, dt: float, *, key: str = "filter"):
+    """The registered filter ``cfg.filter``, built from the mode's configuration.
+
+    Raises
+    ------
+    InputError
+        If no filter has that name (the message names ``key``).
+    """
+    factory = FILTERS.get(str(cfg.filter).lower())
+    if factory is None:
+        raise InputError(f"scenario key '{key}': unknown filter '{cfg.filter}'; available: "
+                         f"{', '.join(sorted(FILTERS))}")
+    return factory(cfg, dt)
 
 
 @dataclass
@@ -163,9 +235,14 @@ class IsmState:
     """
 
     phi: np.ndarray
-    u_filtered: np.ndarray
+    filter_state: np.ndarray  # (FILTER_STATES, n): the filter's state (u~ in row 0 for the paper's)
     w: np.ndarray  # state of the law (the super-twisting integral; unused by the others)
     outputs: np.ndarray
+
+    @property
+    def u_filtered(self) -> np.ndarray:
+        """The paper's filter's state u~ (row 0 of ``filter_state``)."""
+        return self.filter_state[0]
 
     @property
     def v(self) -> np.ndarray:
@@ -202,15 +279,16 @@ class IntegralSlidingMode:
     nominal: NominalPD
     manifold: IntegralManifold
     law: SignLaw | BoundaryLayerLaw | SuperTwistingLaw | CompiledLaw
-    estimator: EquivalentControlFilter
+    estimator: EquivalentControlFilter | CompiledFilter
 
     @classmethod
     def from_gains(cls, *, kp, kd, K, m: float, mu: float, dt: float, law: str = "sign",
-                   width: float = 0.01) -> "IntegralSlidingMode":
+                   width: float = 0.01, estimator=None) -> "IntegralSlidingMode":
         """Build the loop from gains (K one entry per joint).
 
         ``law`` is ``"sign"`` (eq. 20), ``"boundary_layer"`` (layer ``width`` in Sigma's units) or
-        ``"super_twisting"`` (gains from K).
+        ``"super_twisting"`` (gains from K); ``estimator`` the filter (default: the paper's,
+        :class:`EquivalentControlFilter` with ``mu``).
         """
         K = np.asarray(K, dtype=float)
         laws = {
@@ -219,11 +297,9 @@ class IntegralSlidingMode:
             "super_twisting": lambda: SuperTwistingLaw.from_bound(K, dt),
         }
         if law not in laws:
-            from ..errors import InputError
-
             raise InputError(f"unknown sliding law '{law}'; available: {', '.join(laws)}")
         return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)), laws[law](),
-                   EquivalentControlFilter(mu, dt))
+                   estimator if estimator is not None else EquivalentControlFilter(mu, dt))
 
     @property
     def n(self) -> int:
@@ -235,6 +311,13 @@ class IntegralSlidingMode:
         return pieces.law_address(self.law.function)
 
     @cached_property
+    def _filter(self) -> tuple[int, np.ndarray]:
+        values = np.zeros(layout.FILTER_SLOTS)
+        parameters = self.estimator.parameters()
+        values[:len(parameters)] = parameters
+        return pieces.compiled_address(self.estimator.function, pieces.FILTER_SIGNATURE), values
+
+    @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.law.parameters()
         return (np.ascontiguousarray(self.law.K, dtype=float), np.ascontiguousarray(a, dtype=float),
@@ -243,18 +326,20 @@ class IntegralSlidingMode:
     def compile_into(self, program, mode: int) -> None:
         """Write this loop as ``mode``'s loop of a :class:`~ism_robot.kernels.program.Program`."""
         K, a, b = self._arrays
-        program.set_loop(mode, kp=self.nominal.kp, kd=self.nominal.kd, m=self.manifold.m, alpha=self.estimator.gain,
-                         dt=self.estimator.dt, K=K, a=a, b=b, law=self.law.function)
+        program.set_loop(mode, kp=self.nominal.kp, kd=self.nominal.kd, m=self.manifold.m, dt=self.estimator.dt, K=K,
+                         a=a, b=b, law=self.law.function, estimator=self.estimator.function,
+                         estimator_parameters=self.estimator.parameters(),
+                         time_constant_s=self.estimator.time_constant_s)
 
     def new_state(self) -> IsmState:
         """Fresh memory (call :meth:`start` before the first step)."""
         n = self.n
-        return IsmState(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((5, n)))
+        return IsmState(np.zeros(n), np.zeros((layout.FILTER_STATES, n)), np.zeros(n), np.zeros((5, n)))
 
     def start(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> None:
         """Start (or restart, at a switch) at the current errors: Sigma = 0, u~ = 0."""
         pieces.ism_start(self.manifold.m, np.ascontiguousarray(e1, dtype=float), np.ascontiguousarray(e2, dtype=float),
-                         state.phi, state.u_filtered, state.w)
+                         state.phi, state.filter_state, state.w)
 
     def step(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
         """Control v at the current sample, then advance phi and u~ over the hold interval.
@@ -265,12 +350,15 @@ class IntegralSlidingMode:
             v, shape (n,) (a view of ``state.outputs``).
         """
         K, a, b = self._arrays
+        estimator, estimator_parameters = self._filter
         fail = np.zeros(layout.NFAIL)
         pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m),
-                                    float(self.estimator.gain), float(self.estimator.dt), K, a, b, self._law_address,
-                                    float(layout.C_LAW), np.ascontiguousarray(e1, dtype=float),
-                                    np.ascontiguousarray(e2, dtype=float), state.phi, state.u_filtered, state.w,
-                                    state.outputs, fail)
-        failures.check(fail, dt=float(self.estimator.dt), functions={layout.C_LAW: self.law.function},
-                       names={layout.C_LAW: "the ISM loop's reaching law"})
+                                    float(self.estimator.dt), K, a, b, self._law_address, float(layout.C_LAW),
+                                    estimator, estimator_parameters, float(layout.C_FILTER),
+                                    np.ascontiguousarray(e1, dtype=float), np.ascontiguousarray(e2, dtype=float),
+                                    state.phi, state.filter_state, state.w, state.outputs, fail)
+        failures.check(fail, dt=float(self.estimator.dt),
+                       functions={layout.C_LAW: self.law.function, layout.C_FILTER: self.estimator.function},
+                       names={layout.C_LAW: "the ISM loop's reaching law",
+                              layout.C_FILTER: "the ISM loop's equivalent-control filter"})
         return state.outputs[0]

@@ -20,21 +20,23 @@ from ..analysis.model import mode1_torque_gain
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
-from .ism import IntegralSlidingMode
+from .ism import IntegralSlidingMode, filter_from_config
 
 if TYPE_CHECKING:
     from ..config import IsmConfig
     from ..setup import Setup
 
 
-def ism_from_config(cfg: "IsmConfig", dt: float, n: int) -> IntegralSlidingMode:
-    """An ISM loop from one mode's configuration; checks that K has one entry per joint."""
+def ism_from_config(cfg: "IsmConfig", dt: float, n: int, *, mode_key: str = "a mode") -> IntegralSlidingMode:
+    """An ISM loop from one mode's configuration (``mode_key``, ``"mode1"`` or ``"mode2"``, names
+    it in messages); checks that K has one entry per joint and that the filter is registered."""
     from ..errors import InputError
 
     if len(cfg.K) != n:
-        raise InputError(f"scenario key 'K' of a mode has {len(cfg.K)} entries; the robot has {n} joints")
+        raise InputError(f"scenario key 'K' of {mode_key} has {len(cfg.K)} entries; the robot has {n} joints")
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,
-                                          width=cfg.boundary_width)
+                                          width=cfg.boundary_width,
+                                          estimator=filter_from_config(cfg, dt, key=f"{mode_key}.filter"))
 
 
 class IsmModeStrategy(CompiledStrategy):
@@ -89,7 +91,7 @@ class DecentralizedISM(IsmModeStrategy):
     def from_setup(cls, setup: "Setup") -> "DecentralizedISM":
         robot = setup.robot
         return cls(
-            ism_from_config(setup.scenario.mode1, setup.dt, robot.nv),
+            ism_from_config(setup.scenario.mode1, setup.dt, robot.nv, mode_key="mode1"),
             gear_ratio=robot.gear_ratio,
             nominal_inertia=setup.nominal_inertia,
         )
@@ -144,7 +146,7 @@ class CentralizedISM(IsmModeStrategy):
     @classmethod
     def from_setup(cls, setup: "Setup") -> "CentralizedISM":
         return cls(
-            ism_from_config(setup.scenario.mode2, setup.dt, setup.robot.nv),
+            ism_from_config(setup.scenario.mode2, setup.dt, setup.robot.nv, mode_key="mode2"),
             model=setup.controller_model,
             viscous_friction=setup.controller_viscous_friction,
             coulomb_friction=setup.controller_coulomb_friction,

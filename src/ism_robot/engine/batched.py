@@ -85,7 +85,7 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     done = advance(batch, setups, sensors, references, chunk=size, full=full, fold_metrics=True, threads=threads,
                    observers=observers, label=strategy, progress_scale=B)
     wall = done["wall_s"]
-    out = {"metrics": summaries(setups, done["accumulators"], wall / B), "wall_s": wall}
+    out = {"metrics": summaries(setups, done["accumulators"], wall / B, batch.time_constants), "wall_s": wall}
     if full:
         out["series"] = [series(*done["log"], b) for b in range(B)]
     return out

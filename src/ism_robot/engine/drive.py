@@ -49,14 +49,14 @@ def series(LOG, LOGS, b: int) -> dict:
     return out
 
 
-def summaries(setups, accumulators, wall_each: float) -> list[dict]:
+def summaries(setups, accumulators, wall_each: float, time_constants: np.ndarray) -> list[dict]:
     """Each scenario's metrics from the streaming accumulators (as
-    :func:`ism_robot.metrics.summarize`, without controller timing)."""
+    :func:`ism_robot.metrics.summarize`, without controller timing); ``time_constants`` (B, 2)
+    are the filters' (:attr:`~.plan.Batch.time_constants`)."""
     sums, counts, switches = accumulators
     out = []
     for b, setup in enumerate(setups):
-        mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
-        metrics = accumulate.summary(sums[b], counts[b], switches[b], dt=setup.dt, mu=mu)
+        metrics = accumulate.summary(sums[b], counts[b], switches[b], dt=setup.dt, mu=tuple(time_constants[b]))
         metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
         metrics["wall_s"] = wall_each
         out.append(metrics)

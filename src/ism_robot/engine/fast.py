@@ -99,4 +99,4 @@ def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = CHUNK) 
     batch = plan.batch([setup], [strategy])
     done = advance(batch, [setup], [sensor], _Single(setup.reference, setup.dt), chunk=chunk, full=False,
                    fold_metrics=True, threads=1, observers=observers, label=strategy.name)
-    return summaries([setup], done["accumulators"], done["wall_s"])[0]
+    return summaries([setup], done["accumulators"], done["wall_s"], batch.time_constants)[0]

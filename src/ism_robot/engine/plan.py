@@ -38,6 +38,8 @@ class Batch:
     components: dict = field(default_factory=dict)
     """The compiled components by code (:data:`~ism_robot.kernels.layout.COMPONENTS`), kept
     alive while their ``addresses`` are in use."""
+    time_constants: np.ndarray | None = None
+    """(B, 2): each scenario's filters' time constants, s (the metrics' settling windows)."""
 
 
 def program(setup, strategy) -> Program:
@@ -74,7 +76,7 @@ def metrics_rows(setup, strategy, prog: Program) -> np.ndarray:
     strategy runs, as a single run's summary uses); return its integer row IP."""
     starts, bounds = run_bounds(setup, prog.PJ[L.J_LIMIT].copy(), strategy_band(setup, strategy))
     prog.PJ[L.J_LIMIT:L.J_BAND + 2] = bounds
-    mu = (setup.scenario.mode1.mu_s, setup.scenario.mode2.mu_s)
+    mu = prog.time_constants
     ip = np.zeros(L.NIP, dtype=np.int64)
     ip[L.I_STARTS:L.I_STARTS + 2] = starts
     ip[L.I_SETTLE:L.I_SETTLE + 2] = [settle_samples(mu[0], setup.dt), settle_samples(mu[1], setup.dt)]
@@ -87,24 +89,27 @@ def batch(setups, strategies) -> Batch:
     Raises
     ------
     NotCompiled
-        As :func:`program`, or when the scenarios' compiled components differ (one law per mode
-        and one rule per batch).
+        As :func:`program`, or when the scenarios' compiled components differ (one law and one
+        filter per mode, one rule per batch).
     """
     n = setups[0].robot.nv
     B = len(setups)
     P, PJ, IP = np.zeros((B, L.NP)), np.zeros((B, L.NPJ, n)), np.zeros((B, L.NIP), dtype=np.int64)
     components = None
     controller = None
+    time_constants = np.zeros((B, 2))
     for b, (setup, strategy) in enumerate(zip(setups, strategies)):
         prog = program(setup, strategy)
         IP[b] = metrics_rows(setup, strategy, prog)
         P[b], PJ[b] = prog.P, prog.PJ
+        time_constants[b] = prog.time_constants
         if components is None:
             components, controller, addresses = prog.components, prog.controller, prog.addresses()
         elif prog.components != components:
-            raise NotCompiled("the scenarios of one batch must share each mode's reaching law and the switching rule")
+            raise NotCompiled("the scenarios of one batch must share each mode's reaching law and filter and the "
+                              "switching rule")
     true_plant = setups[0].new_plant()
     plant = for_model(true_plant.model).arguments()
     # Before a payload picked up mid-run: the robot without it (Plant keeps that model).
     plant_before = for_model(true_plant.model_before).arguments() if true_plant.payload_from_s > 0 else plant
-    return Batch(P, PJ, IP, addresses, plant, plant_before, controller, n, components)
+    return Batch(P, PJ, IP, addresses, plant, plant_before, controller, n, components, time_constants)

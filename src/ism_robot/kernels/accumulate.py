@@ -14,14 +14,15 @@ import numba
 import numpy as np
 
 from .declare import Blocks
-from .pieces import low_pass
+from .layout import C_FILTER, F_COMPONENT, F_SAMPLE, FILTER_SLOTS, FILTER_STATES
+from .pieces import call_filter, record_filter_failure
 
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
 SUMS_AXIS = Blocks(
     "sums",
     "e2", "tau2", "tau2_late", "f2_m1", "f2_m2", "raw2_m1", "raw2_m2", "hat2_m1", "hat2_m2",
     "err_m1", "err_m2", "ref_m1", "ref_m2", "errraw_m1", "errraw_m2", "refraw_m1", "refraw_m2",
-    "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", "filter",
+    "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", ("filter", FILTER_STATES),
     "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching",
 )
 (E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
@@ -61,7 +62,8 @@ def new_state(batch: int, n: int, max_switches: int = 256):
 
 
 @numba.njit(cache=True, inline="always")
-def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigma, sums, counts, switches):
+def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau, h_true, h_hat, Sigma, sums, counts,
+         switches, fail):
     """Fold sample ``k`` of one run into its accumulators (the batched engine calls this per
     sample and scenario, :func:`update` per chunk).
 
@@ -72,8 +74,11 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
     starts
         (2,) int: the first sample counted in ``tau_rms_after_10ms`` and the first after the
         reaching phase (rows :data:`S_LATE`, :data:`S_SLIDING`).
-    alpha, settle
-        (2,): the estimator filter's gain and the samples skipped after a segment start, per mode.
+    filters, filter_parameters
+        (2,) the addresses of the modes' equivalent-control filters and (2 FILTER_SLOTS,) their
+        parameters: F[h] is the true h through the active mode's filter (:func:`~.pieces.call_filter`).
+    settle
+        (2,): the samples skipped after a segment start, per mode.
     bounds
         (3, n): torque limits and the two modes' sliding bands (rows :data:`B_LIMIT`, ...).
     mode
@@ -82,6 +87,9 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
         (n,): the run's values at the sample.
     sums, counts, switches
         This run's accumulators: (FIELDS, n), (COUNTERS,), (cap,).
+    fail
+        The run's failure row (:data:`~.layout.NFAIL`): a filter that raises is recorded there,
+        with the sample, and the sample is not folded.
     """
     n = e.shape[0]
     if k == 0 or mode != counts[C_MODE]:
@@ -92,9 +100,11 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
             counts[C_SWITCHES] = s + 1
         counts[C_MODE] = mode
         counts[C_SEGMENT] = 0
-        for j in range(n):
-            sums[FILTER, j] = 0.0
+        for i in range(FILTER_STATES):
+            for j in range(n):
+                sums[FILTER + i, j] = 0.0
     m = mode - 1
+    parameters = filter_parameters[m * FILTER_SLOTS:(m + 1) * FILTER_SLOTS]
     settled = counts[C_SEGMENT] >= settle[m]
     counts[C_TOTAL] += 1
     counts[C_M1 + m] += 1
@@ -107,7 +117,14 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
         if settled:
             counts[C_SETTLED_M1 + m] += 1
     for j in range(n):
-        tj, hj, fj, hh = tau[j], h_true[j], sums[FILTER, j], h_hat[j]
+        tj, hj, hh = tau[j], h_true[j], h_hat[j]
+        # F[h]: the estimator's filter on the true h, restarted with each segment.
+        state = sums[FILTER:FILTER + FILTER_STATES, j]
+        ok, fj = call_filter(filters[m], hj, parameters, state, dt)
+        if not ok:
+            record_filter_failure(fail, C_FILTER + m, j, hj, dt, parameters, state)
+            fail[F_SAMPLE] = k
+            return
         sums[E2, j] += e[j] * e[j]
         sums[TAU2, j] += tj * tj
         if late:
@@ -140,13 +157,12 @@ def fold(k, dt, starts, alpha, settle, bounds, mode, e, tau, h_true, h_hat, Sigm
         if a >= bounds[B_LIMIT, j] * (1 - 1e-12):
             sums[OVER_LIMIT, j] += 1.0
         sums[LAST_TAU, j] = tj
-        # F[h]: the estimator's filter on the true h, restarted with each segment.
-        sums[FILTER, j] = low_pass(fj, hj, alpha[m])
     counts[C_SEGMENT] += 1
 
 
 @numba.njit(cache=True)
-def update(k0, dt, starts, alpha, settle, bounds, e, tau, h_true, h_hat, Sigma, flag, sums, counts, switches):
+def update(k0, dt, starts, filters, filter_parameters, settle, bounds, e, tau, h_true, h_hat, Sigma, flag, sums, counts,
+           switches, fail):
     """Fold samples k0 .. k0 + count - 1 of B runs into the accumulators.
 
     Parameters
@@ -157,21 +173,26 @@ def update(k0, dt, starts, alpha, settle, bounds, e, tau, h_true, h_hat, Sigma, 
         Sample time.
     starts
         (B, 2) int: per run, as in :func:`fold`.
-    alpha, settle
-        (B, 2): the estimator filter's gain and the samples skipped after a segment start,
-        per mode.
+    filters, filter_parameters
+        (2,) the modes' filter addresses, shared; (B, 2 FILTER_SLOTS) their parameters per run.
+    settle
+        (B, 2): the samples skipped after a segment start, per mode.
     bounds
         (B, 3, n): per run, as in :func:`fold`.
     e, tau, h_true, h_hat, Sigma
         (count, B, n): time first, the runs side by side.
     flag
         (count, B) mode flag (+1 / -1).
+    fail
+        (B, NFAIL) failure rows: a run whose filter fails stops being folded.
     """
     count, B, n = e.shape
     for c in range(count):  # time outer: the chunk is read in memory order
         for b in range(B):
-            fold(k0 + c, dt, starts[b], alpha[b], settle[b], bounds[b], 1 if flag[c, b] == 1 else 2,
-                 e[c, b], tau[c, b], h_true[c, b], h_hat[c, b], Sigma[c, b], sums[b], counts[b], switches[b])
+            if fail[b, F_COMPONENT] == 0.0:
+                fold(k0 + c, dt, starts[b], filters, filter_parameters[b], settle[b], bounds[b],
+                     1 if flag[c, b] == 1 else 2, e[c, b], tau[c, b], h_true[c, b], h_hat[c, b], Sigma[c, b], sums[b],
+                     counts[b], switches[b], fail[b])
 
 
 def _ratio(num, den):

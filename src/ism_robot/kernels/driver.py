@@ -22,13 +22,13 @@ from numba import types
 from . import accumulate
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    C_LAW, C_RULE, F_COMPONENT, F_SAMPLE, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND,
-    J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H, J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE,
-    L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_ALPHA, P_DT,
-    P_EVERY, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE, P_KD, P_KP, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING,
-    P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX,
-    W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO,
-    X_DQ, X_PHI, X_Q, X_U_FILTERED, X_W,
+    C_FILTER, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, ISM_H_HAT, ISM_SIGMA,
+    ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H,
+    J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE,
+    O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE,
+    P_KD, P_KP, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
+    S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV,
+    W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_FILTER, X_PHI, X_Q, X_W,
 )
 from .pieces import (
     ADDRESSES, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
@@ -74,12 +74,15 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
     e1, e2 = wk[W_E1], wk[W_E2]
     mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2)
-    phi, u_filtered, w = x[X_PHI + r], x[X_U_FILTERED + r], x[X_W + r]
+    phi, w = x[X_PHI + r], x[X_W + r]
+    filter_state = x[X_FILTER + r * FILTER_STATES:X_FILTER + (r + 1) * FILTER_STATES]
     if restart:
-        ism_start(p[P_M + r], e1, e2, phi, u_filtered, w)
+        ism_start(p[P_M + r], e1, e2, phi, filter_state, w)
     ism = wk[W_ISM:]
-    if not ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_ALPHA + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
-                    pj[J_LAW_B + r], components[C_LAW + r], C_LAW + r, e1, e2, phi, u_filtered, w, ism, fail):
+    if not ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r], pj[J_LAW_B + r],
+                    components[C_LAW + r], C_LAW + r, components[C_FILTER + r],
+                    p[P_FILTER + r * FILTER_SLOTS:P_FILTER + (r + 1) * FILTER_SLOTS], C_FILTER + r, e1, e2, phi,
+                    filter_state, w, ism, fail):
         fail[F_SAMPLE] = k
         return mode, np.nan, np.nan
     tau = wk[W_TAU]
@@ -160,9 +163,12 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
     logs[L_THRESHOLD, slot] = threshold
     logs[L_MODE, slot] = mode
     if fold_metrics:
-        accumulate.fold(k, p[P_DT], ip[I_STARTS:I_STARTS + 2], p[P_ALPHA:P_ALPHA + 2], ip[I_SETTLE:I_SETTLE + 2],
-                        pj[J_LIMIT:J_BAND + 2], mode, log[O_E, slot], log[O_TAU, slot], log[O_H_TRUE, slot],
-                        log[O_H_HAT, slot], log[O_SIGMA_INTEGRAL, slot], sums, counts, switches)
+        accumulate.fold(k, p[P_DT], ip[I_STARTS:I_STARTS + 2], components[C_FILTER:C_FILTER + 2],
+                        p[P_FILTER:P_FILTER + 2 * FILTER_SLOTS], ip[I_SETTLE:I_SETTLE + 2], pj[J_LIMIT:J_BAND + 2],
+                        mode, log[O_E, slot], log[O_TAU, slot], log[O_H_TRUE, slot], log[O_H_HAT, slot],
+                        log[O_SIGMA_INTEGRAL, slot], sums, counts, switches, fail)
+        if fail[F_COMPONENT] != 0.0:
+            return False
     return True
 
 

@@ -58,7 +58,12 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
 
 def _arguments(code: int, recorded: np.ndarray) -> tuple:
     """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
-    rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`)."""
+    rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`);
+    a filter's input, parameters, state (as the failed call left it) and sample time."""
     if code == L.C_RULE:
         return (*(float(x) for x in recorded[:3]), np.array(recorded[3:3 + L.RULE_SLOTS]))
+    if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)
+        parameters = np.array(recorded[2:2 + L.FILTER_SLOTS])
+        state = np.array(recorded[2 + L.FILTER_SLOTS:2 + L.FILTER_SLOTS + L.FILTER_STATES])
+        return float(recorded[0]), parameters, state, float(recorded[1])
     return tuple(float(x) for x in recorded[:6])

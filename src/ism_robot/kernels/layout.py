@@ -18,23 +18,26 @@ import numpy as np
 from .declare import Blocks
 
 RULE_SLOTS = 8  # parameters a switching rule may declare
+FILTER_SLOTS = 8  # parameters an equivalent-control filter may declare
+FILTER_STATES = 4  # state values per joint a filter may declare
 
 # --- P (B, NP): scalar parameters per scenario (per-mode pairs: mode r + 1 at +r) ---
 P_AXIS = Blocks(
     "P",
     "dt",  # sample time T
-    ("kp", 2), ("kd", 2), ("m", 2), ("alpha", 2),  # nominal PD, manifold slope, filter gain, per mode
+    ("kp", 2), ("kd", 2), ("m", 2),  # nominal PD, manifold slope, per mode
     "fixed_mode",  # 1 or 2 for a single-mode strategy, 0 for the switched one
     "smoothing", "every", "initial_mode", "gravity_index",  # the switching block
     "coulomb_velocity",  # Coulomb smoothing velocity v_s (plant and controller model)
     "substeps",  # plant integration substeps per sample
     "payload_from",  # the plant carries its payload from this time on (0: from the start)
     ("rule", RULE_SLOTS),  # the switching rule's parameters, in the order the rule declares them
+    ("filter", 2 * FILTER_SLOTS),  # each mode's filter's parameters: mode r + 1's at + r FILTER_SLOTS
 )
-(P_DT, P_KP, P_KD, P_M, P_ALPHA, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX, P_VS,
- P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE) = P_AXIS(
-    "dt", "kp", "kd", "m", "alpha", "fixed_mode", "smoothing", "every", "initial_mode", "gravity_index",
-    "coulomb_velocity", "substeps", "payload_from", "rule")
+(P_DT, P_KP, P_KD, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX, P_VS,
+ P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER) = P_AXIS(
+    "dt", "kp", "kd", "m", "fixed_mode", "smoothing", "every", "initial_mode", "gravity_index",
+    "coulomb_velocity", "substeps", "payload_from", "rule", "filter")
 NP = P_AXIS.size
 
 # --- PJ (B, NPJ, n): per-joint parameters per scenario ---
@@ -73,9 +76,10 @@ NS = S_AXIS.size
 X_AXIS = Blocks(
     "X",
     "q", "dq",
-    ("phi", 2), ("u_filtered", 2), ("w", 2),  # per mode: integral term, equivalent-control filter, law state
+    ("phi", 2), ("w", 2),  # per mode: integral term, law state
+    ("filter", 2 * FILTER_STATES),  # each mode's filter state: mode r + 1's at + r FILTER_STATES
 )
-X_Q, X_DQ, X_PHI, X_U_FILTERED, X_W = X_AXIS("q", "dq", "phi", "u_filtered", "w")
+X_Q, X_DQ, X_PHI, X_W, X_FILTER = X_AXIS("q", "dq", "phi", "w", "filter")
 NX = X_AXIS.size
 
 # --- WK (B, NWK, n): work vectors of one sample ---
@@ -97,10 +101,12 @@ COMPONENT_AXIS = Blocks(
     "none",  # code 0: no failure
     ("law", 2),  # Mode r + 1's reaching law is component C_LAW + r
     "rule",  # the switching rule
+    ("filter", 2),  # Mode r + 1's equivalent-control filter is component C_FILTER + r
 )
-C_LAW, C_RULE = COMPONENT_AXIS("law", "rule")
+C_LAW, C_RULE, C_FILTER = COMPONENT_AXIS("law", "rule", "filter")
 NCOMPONENTS = COMPONENT_AXIS.size
-COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule"}
+COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
+              C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter"}
 """Each component's name in messages, by its code (its entry in the address table)."""
 
 # --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---
@@ -108,8 +114,9 @@ FAIL_AXIS = Blocks(
     "FAIL",
     "component", "sample", "joint",  # which component (its code), at which sample and joint
     # The failing call's arguments, to call it again from Python for its message; room for the
-    # widest call: the rule's 3 scalars and its parameters.
-    ("args", 3 + RULE_SLOTS),
+    # widest call: a law's 6 scalars, the rule's 3 and its parameters, a filter's 2, its
+    # parameters and its state.
+    ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES)),
 )
 F_COMPONENT, F_SAMPLE, F_JOINT, F_ARGS = FAIL_AXIS("component", "sample", "joint", "args")
 NFAIL = FAIL_AXIS.size

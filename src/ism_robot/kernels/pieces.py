@@ -30,7 +30,7 @@ from numba.extending import intrinsic
 
 from .calls import address_of, call_at
 from .compiling import compiling
-from .layout import C_RULE, F_ARGS, F_COMPONENT, F_JOINT
+from .layout import C_RULE, F_ARGS, F_COMPONENT, F_JOINT, FILTER_SLOTS
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -44,6 +44,15 @@ RULE_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, 
 the time since t0 or the last switch, ``parameters`` the rule's (:data:`~.layout.RULE_SLOTS`,
 in the order it declares them). It returns 1.0 to switch (0.0 to stay) and the threshold the
 index is compared with, which the run logs beside the index."""
+
+FILTER_SIGNATURE = types.float64(types.float64, types.Array(types.float64, 1, "C", readonly=False),
+                                  types.Array(types.float64, 1, "A", readonly=False), types.float64)
+"""numba signature of an equivalent-control filter, for one joint: (x, parameters, state, dt) -> y.
+
+It returns the filter's output at the sample for the input ``x`` (u_ISM in the loops; the
+estimate is h_hat = -y) and advances its ``state`` (:data:`~.layout.FILTER_STATES` values, zero
+at t0 and at each switch) over the hold interval; ``parameters`` are its own
+(:data:`~.layout.FILTER_SLOTS`, in the order it declares them), ``dt`` the sample time."""
 
 LAW = types.intp
 """The numba type of a reaching law as an argument of the compiled functions: the address of
@@ -89,37 +98,43 @@ def borrow(typingctx, array):
     return array(array), codegen
 
 
-_PAIR = types.UniTuple(types.float64, 2)
-_CHECKED_PAIR = types.Tuple((types.boolean, types.float64, types.float64))
-
-
-def _call_returning_pair(args):
-    """The codegen of an intrinsic ``(address, *args) -> (ok, x, y)`` that calls the function of
-    numba type ``(x, y)(*args)`` at ``address``: ``ok`` is false when it raised (its exception is
-    not propagated: the caller records the failure and stops the run; x, y are then meaningless)."""
+def _checked_call(signature):
+    """The signature and codegen of an intrinsic ``(address, *args) -> (ok, *results)`` that
+    calls the function of numba ``signature`` compiled at ``address`` (numba's own calling
+    convention, as numba calls a first-class function). ``ok`` is false when it raised: its
+    exception is not propagated (the caller records the failure and stops the run), and the
+    results are then meaningless. A function returning one value gives ``(ok, value)``."""
+    result, args = signature.return_type, signature.args
+    fields = tuple(result) if isinstance(result, types.BaseTuple) else (result,)
+    checked = types.Tuple((types.boolean, *fields))
 
     def codegen(context, builder, sig, llargs):
-        status, value = call_at(context, builder, llargs[0], _PAIR, args, llargs[1:])
-        x, y = (builder.extract_value(value, i) for i in range(2))
-        return context.make_tuple(builder, sig.return_type, (builder.not_(status.is_error), x, y))
+        status, value = call_at(context, builder, llargs[0], result, args, llargs[1:])
+        values = ([builder.extract_value(value, i) for i in range(len(fields))]
+                  if isinstance(result, types.BaseTuple) else [value])
+        return context.make_tuple(builder, sig.return_type, (builder.not_(status.is_error), *values))
 
-    return codegen
+    return checked(types.intp, *args), codegen
 
 
 @intrinsic
 def call_law(typingctx, address, Sigma, K, a, b, w, dt):
-    """``(ok, *law(Sigma, K, a, b, w, dt))`` for the law compiled at ``address``
-    (:data:`LAW_SIGNATURE`; numba's own calling convention, as numba calls a first-class function)."""
-    args = LAW_SIGNATURE.args
-    return _CHECKED_PAIR(types.intp, *args), _call_returning_pair(args)
+    """``(ok, *law(Sigma, K, a, b, w, dt))`` for the law compiled at ``address`` (:data:`LAW_SIGNATURE`)."""
+    return _checked_call(LAW_SIGNATURE)
 
 
 @intrinsic
 def call_rule(typingctx, address, mode, index, elapsed, parameters):
     """``(ok, *rule(mode, index, elapsed, parameters))`` for the rule compiled at ``address``
     (:data:`RULE_SIGNATURE`)."""
-    args = RULE_SIGNATURE.args
-    return _CHECKED_PAIR(types.intp, *args), _call_returning_pair(args)
+    return _checked_call(RULE_SIGNATURE)
+
+
+@intrinsic
+def call_filter(typingctx, address, x, parameters, state, dt):
+    """``(ok, filter(x, parameters, state, dt))`` for the filter compiled at ``address``
+    (:data:`FILTER_SIGNATURE`)."""
+    return _checked_call(FILTER_SIGNATURE)
 
 
 class CompiledOnFirstCall:
@@ -206,13 +221,24 @@ def mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2):
         e2[j] = scale[j] * (dq_ref[j] - dqm[j])
 
 
+@numba.njit(cache=True)
+def first_order_filter(x, parameters, state, dt):
+    """The paper's filter mu du~/dt = u_ISM - u~, eq. (21) (:data:`FILTER_SIGNATURE`; parameter
+    alpha = 1 - exp(-T / mu), one state u~): the output u~ at the sample, then :func:`low_pass`."""
+    y = state[0]
+    state[0] = low_pass(y, x, parameters[0])
+    return y
+
+
 @numba.njit(cache=True, inline="always")
-def ism_start(m, e1, e2, phi, u_filtered, w):
+def ism_start(m, e1, e2, phi, filter_state, w):
     """Start (or restart, at a switch) a loop at the current errors: phi = -sigma, so Sigma = 0,
-    eq. (19); the equivalent-control filter and the law's state from zero."""
+    eq. (19); the equivalent-control filter (``filter_state``, (FILTER_STATES, n)) and the law's
+    state from zero."""
     for j in range(e1.shape[0]):
         phi[j] = -(m * e1[j] + e2[j])
-        u_filtered[j] = 0.0
+        for i in range(filter_state.shape[0]):
+            filter_state[i, j] = 0.0
         w[j] = 0.0
 
 
@@ -236,6 +262,18 @@ def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
 
 
 @numba.njit(cache=True, inline="always")
+def record_filter_failure(fail, component, joint, x, dt, parameters, state):
+    """Record a filter's failure: its input, the sample time, its parameters and its state as
+    the failed call left it (:func:`~.failures.check` calls it again with them)."""
+    if fail[F_COMPONENT] == 0.0:
+        record_failure(fail, component, joint, x, dt, 0.0, 0.0, 0.0, 0.0)
+        for i in range(parameters.shape[0]):
+            fail[F_ARGS + 2 + i] = parameters[i]
+        for i in range(state.shape[0]):
+            fail[F_ARGS + 2 + FILTER_SLOTS + i] = state[i]
+
+
+@numba.njit(cache=True, inline="always")
 def switching_rule(address, mode, index, elapsed, parameters, fail):
     """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters) and
     reads as no switch. Returns ``(switch, threshold)``."""
@@ -250,27 +288,32 @@ def switching_rule(address, mode, index, elapsed, parameters, fail):
 
 
 @numba.njit(cache=True, inline="always")
-def ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail):
+def ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1, e2, phi,
+             filter_state, w, out, fail):
     """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
     interval.
 
     u = -KP e1 - KD e2 (nominal PD); sigma = m e1 + e2; Sigma = sigma + phi, eq. (18);
     u_ISM = law(Sigma), eq. (20); dphi/dt = -(m e2 + u), eq. (19), exact over the held interval;
-    u~ += alpha (u_ISM - u~), the exact discretisation of mu du~/dt = u_ISM - u~, eq. (21), with
-    alpha = 1 - exp(-T / mu). The estimate h_hat = -u~ is the filter's output before this update.
+    the equivalent-control filter's output y for u_ISM gives the estimate h_hat = -y, eq. (21)
+    (:func:`first_order_filter` by default, any filter of :data:`FILTER_SIGNATURE`).
 
     Parameters
     ----------
-    kp, kd, m, alpha, dt
-        Nominal gains, manifold slope, filter gain, sample time.
+    kp, kd, m, dt
+        Nominal gains, manifold slope, sample time.
     K, a, b, law
         The reaching law and its per-joint gain and parameters (:data:`LAW_SIGNATURE`).
-    component
+    law_code
         The law's code in ``fail`` (:data:`~.layout.COMPONENTS`).
+    estimator, estimator_parameters, estimator_code
+        The filter's address, its parameters and its code in ``fail``.
     e1, e2
         The mode's error coordinates, (n,).
-    phi, u_filtered, w
-        The loop's memory, (n,), advanced in place.
+    phi, w
+        The loop's integral term and the law's state, (n,), advanced in place.
+    filter_state
+        (FILTER_STATES, n): the filter's state per joint, advanced in place.
     out
         (5, n), written: rows v, sigma, Sigma, h_hat, u_ism.
     fail
@@ -279,7 +322,7 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filte
     Returns
     -------
     bool
-        False if the law raised: the failure is in ``fail`` and the step stops there.
+        False if the law or the filter raised: the failure is in ``fail`` and the step stops there.
     """
     for j in range(e1.shape[0]):
         u = -kp * e1[j] - kd * e2[j]
@@ -287,12 +330,16 @@ def ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filte
         Sigma = sigma + phi[j]
         ok, u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
         if not ok:
-            record_failure(fail, component, j, Sigma, K[j], a[j], b[j], w[j], dt)
+            record_failure(fail, law_code, j, Sigma, K[j], a[j], b[j], w[j], dt)
             return False
         w[j] = w_next
-        out[3, j] = -u_filtered[j]
+        state = filter_state[:, j]
+        ok, y = call_filter(estimator, u_ism, estimator_parameters, state, dt)
+        if not ok:
+            record_filter_failure(fail, estimator_code, j, u_ism, dt, estimator_parameters, state)
+            return False
+        out[3, j] = -y
         phi[j] += dt * (-(m * e2[j] + u))
-        u_filtered[j] = low_pass(u_filtered[j], u_ism, alpha)
         out[0, j] = u + u_ism
         out[1, j] = sigma
         out[2, j] = Sigma
@@ -388,13 +435,15 @@ def true_perturbation(scale, ddq_ref, ddq, v, out):
         out[j] = scale[j] * (ddq_ref[j] - ddq[j]) - v[j]
 
 
-def _ism_step_from_python(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail):
-    return ism_step(kp, kd, m, alpha, dt, K, a, b, law, component, e1, e2, phi, u_filtered, w, out, fail)
+def _ism_step_from_python(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1,
+                          e2, phi, filter_state, w, out, fail):
+    return ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1, e2,
+                    phi, filter_state, w, out, fail)
 
 
 _V = types.float64[::1]
+_M = types.float64[:, ::1]
 ism_step_from_python = CompiledOnFirstCall(
-    _ism_step_from_python, types.boolean(types.float64, types.float64, types.float64, types.float64, types.float64,
-                                         _V, _V, _V, LAW, types.float64, _V, _V, _V, _V, _V, types.float64[:, ::1],
-                                         _V))
-""":func:`ism_step` for Python callers (any law, compiled once)."""
+    _ism_step_from_python, types.boolean(types.float64, types.float64, types.float64, types.float64, _V, _V, _V, LAW,
+                                         types.float64, LAW, _V, types.float64, _V, _V, _V, _M, _V, _M, _V))
+""":func:`ism_step` for Python callers (any law and filter, compiled once)."""

@@ -14,9 +14,11 @@ import numpy as np
 from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
-from .pieces import LAW_SIGNATURE, RULE_SIGNATURE, compiled_address, hysteresis_rule, sign_law
+from .pieces import (FILTER_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE, compiled_address, first_order_filter,
+                     hysteresis_rule, sign_law)
 
-SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE}
+SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
+              L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE}
 """Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
 
 
@@ -38,6 +40,11 @@ class Program:
     rule
         The switching rule (a compiled function of :data:`~.pieces.RULE_SIGNATURE`); its
         parameters are ``P[P_RULE:]`` (:meth:`set_rule`).
+    filters, time_constants
+        The equivalent-control filter of Mode 1 and of Mode 2 (compiled functions of
+        :data:`~.pieces.FILTER_SIGNATURE`; their parameters are ``P[P_FILTER:]``) and their time
+        constants, s (0 for a mode the strategy does not set), which the metrics' settling
+        windows are made of.
     controller_model
         The Pinocchio model Mode 2 and the gravity index evaluate (:meth:`set_controller`);
         ``None`` if the strategy needs neither.
@@ -48,6 +55,8 @@ class Program:
     PJ: np.ndarray = field(init=False)
     laws: list = field(init=False)
     rule: object = field(init=False)
+    filters: list = field(init=False)
+    time_constants: list = field(init=False)
     controller_model: object = None
     _controller: tuple | None = field(default=None, init=False, repr=False)
 
@@ -55,24 +64,38 @@ class Program:
         self.P = np.zeros(L.NP)
         self.P[L.P_SUBSTEPS] = 1.0
         self.P[L.P_VS] = np.nan  # the controller's, if it has a friction model; the engine sets the plant's
-        self.P[L.P_ALPHA:L.P_ALPHA + 2] = 1.0
         self.PJ = np.zeros((L.NPJ, self.n))
         self.PJ[L.J_LIMIT] = np.inf
         self.PJ[L.J_BAND:L.J_BAND + 2] = np.inf
         self.PJ[L.J_GEAR] = 1.0
         self.laws = [sign_law, sign_law]
         self.rule = hysteresis_rule
+        self.filters = [first_order_filter, first_order_filter]
+        self.time_constants = [0.0, 0.0]
+        for r in range(2):  # alpha = 1: the filter passes u_ISM through (a mode the strategy does not set)
+            self.P[L.P_FILTER + r * L.FILTER_SLOTS] = 1.0
 
-    def set_loop(self, mode: int, *, kp: float, kd: float, m: float, alpha: float, dt: float, K, a, b, law) -> None:
-        """The ISM loop of ``mode`` (1 or 2): gains, filter gain, and its reaching law."""
+    def set_loop(self, mode: int, *, kp: float, kd: float, m: float, dt: float, K, a, b, law, estimator,
+                 estimator_parameters, time_constant_s: float) -> None:
+        """The ISM loop of ``mode`` (1 or 2): gains, its reaching law, and its equivalent-control
+        filter with the filter's parameters (at most :data:`~.layout.FILTER_SLOTS`)."""
         r = mode - 1
         for name, value in (("kp", kp), ("kd", kd)):
             if np.ndim(value):
                 raise NotCompiled(f"per-joint {name} gains are not in the compiled driver")
-        self.P[L.P_KP + r], self.P[L.P_KD + r], self.P[L.P_M + r], self.P[L.P_ALPHA + r] = kp, kd, m, alpha
+        values = np.asarray(estimator_parameters, dtype=float).ravel()
+        if values.size > L.FILTER_SLOTS:
+            raise InputError(f"the filter '{getattr(estimator, '__name__', estimator)}' has {values.size} parameters; "
+                             f"the compiled driver holds at most {L.FILTER_SLOTS}")
+        self.P[L.P_KP + r], self.P[L.P_KD + r], self.P[L.P_M + r] = kp, kd, m
         self.P[L.P_DT] = dt
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
+        block = self.P[L.P_FILTER + r * L.FILTER_SLOTS:L.P_FILTER + (r + 1) * L.FILTER_SLOTS]
+        block[:] = 0.0
+        block[:values.size] = values
+        self.filters[r] = estimator
+        self.time_constants[r] = float(time_constant_s)
 
     def set_rule(self, function, parameters) -> None:
         """The switching rule and its parameters, in the order the rule reads them (at most
@@ -88,7 +111,8 @@ class Program:
     @property
     def components(self) -> dict:
         """The compiled components called by address, by their code (:data:`~.layout.COMPONENTS`)."""
-        return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule}
+        return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule,
+                L.C_FILTER: self.filters[0], L.C_FILTER + 1: self.filters[1]}
 
     def addresses(self) -> np.ndarray:
         """The components' address table, the driver's ``components`` argument (compiled, or
