@@ -4,6 +4,7 @@ import shutil
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -56,6 +57,10 @@ def test_random_sampling_is_seeded():
         ({"parameters": {"noise.q_std": ["loud"]}}, "noise.q_std"),
         ({"parameters": {"seed": [0.5]}}, "seed"),
         ({"strategies": ["sw", "nope"]}, "nope"),
+        # A registered name is checked for every run before any work, also for a strategy that does not use it.
+        ({"strategies": ["dec"], "parameters": {"switching.rule": ["hysteresis", "nosuch"]}},
+         r"campaign run 1 .*'switching.rule': unknown rule 'nosuch'"),
+        ({"parameters": {"mode2.filter": ["nosuch"]}}, r"'mode2.filter': unknown filter 'nosuch'"),
         ({"chunk_runs": 0}, "chunk_runs"),
         ({"colour": 1}, "colour"),
         ({"sampling": "latin"}, "sampling"),
@@ -553,3 +558,26 @@ def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path
         row_band = next(a for a in axes[2, c].collections if a.get_gid() == "failed")
         assert row_band.get_offsets()[0][1] == pytest.approx(band) and band > 1.0  # its worst joint and mode
     assert fig.legends and any("sliding lost" in t.get_text() for t in fig.legends[0].get_texts())
+
+
+def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
+    plugin = Path(__file__).resolve().parent / "data" / "failing_law.py"
+    path = tmp_path / "c.toml"
+    path.write_text(f'imports = ["{plugin}"]\nstrategies = ["sw_failing"]\nhorizon_s = 0.02\nchunk_runs = 2\n'
+                    '[parameters]\nseed = [0, 1]\n')
+    import sys
+
+    from ism_robot.control import base
+    from ism_robot.errors import ComponentError
+
+    registry, module = dict(base._REGISTRY), sys.modules.get("failing_law")
+    try:
+        with pytest.raises(ComponentError, match=r"campaign run 0 \(values \{'seed': 0\}\): .*'failing_law' failed "
+                                                 r"at t = 0.005 s"):
+            sweep(path, tmp_path / "out", progress=False, echo=lambda *_: None)
+    finally:  # what the plug-in registered does not reach the other tests
+        base._REGISTRY.clear()
+        base._REGISTRY.update(registry)
+        if module is None:
+            sys.modules.pop("failing_law", None)
+    assert not (tmp_path / "out").exists()  # no chunk finished: nothing is left

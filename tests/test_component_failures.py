@@ -1,6 +1,7 @@
 """A compiled component that fails stops the run by name, on every engine; an incomplete
 composition is refused before any run; nothing reaches a segfault."""
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -22,11 +23,15 @@ MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 10
 
 @pytest.fixture(scope="module")
 def plugin():
-    registry = dict(base._REGISTRY)
+    import sys
+
+    registry, module = dict(base._REGISTRY), sys.modules.get("failing_law")
     base.import_strategy_modules([str(PLUGIN)])
     yield
     base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
     base._REGISTRY.update(registry)
+    if module is None:
+        sys.modules.pop("failing_law", None)
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +53,20 @@ def test_a_failing_rule_stops_the_run_at_its_evaluation_with_its_error(plugin, s
         simulate(setup, "sw_failing_rule", engine=engine)
     assert str(caught.value) == ("strategy 'sw_failing_rule': the switching rule 'failing_rule' failed at t = 0.01 s "
                                  "(sample 200): ZeroDivisionError: division by zero")
+
+
+def test_a_state_that_leaves_the_finite_numbers_is_reported_where_it_does_on_both_engines(plugin, setup):
+    from ism_robot.errors import SimulationError
+
+    messages = []
+    for engine in ("fast", "reference"):
+        with pytest.raises(SimulationError) as caught:
+            simulate(setup, "dec_nan", engine=engine)
+        messages.append(str(caught.value))
+    # The law returns NaN at sample 100: the state after that sample's hold interval, t = 101 T.
+    assert messages[0] == messages[1]
+    assert messages[0].startswith("strategy 'dec_nan': the state is not finite at t = 0.00505 s (joint 1, after the "
+                                  "hold interval of sample 100); the torque held was [nan, "), messages[0]
 
 
 def test_a_failing_law_stops_a_batch_naming_the_scenario(plugin, setup):
@@ -102,3 +121,27 @@ def test_a_composition_without_controller_model_exits_2_through_the_console_scri
     assert proc.returncode == 2, proc.stderr
     assert "no controller model" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o.npz").exists()
+
+
+@pytest.mark.parametrize("strategy, message", [
+    ("sw_fourarg", "Mode 1's reaching law 'four_argument_law' does not compile for its signature"),
+    ("sw_pylaw", "Mode 1's reaching law 'python_law' is not a compiled function: decorate it with @numba.njit"),
+    ("sw_shortk", "Mode 1's reaching law 'failing_law': K has 2 entries; the robot has 3 joints"),
+])
+def test_a_component_that_cannot_run_is_refused_before_the_run_naming_it(plugin, setup, strategy, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        simulate(setup, strategy, engine="fast")
+
+
+def test_a_bad_component_exits_2_with_one_line_through_the_console_script(tmp_path):
+    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_fourarg", "--horizon", "0.02", "--out", "o.npz",
+                cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "does not compile for its signature" in proc.stderr, proc.stderr
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_an_unregistered_rule_is_refused_for_every_strategy(setup):
+    bad = build(Scenario().replace(horizon_s=0.02, **{"switching.rule": "nope"}))
+    with pytest.raises(InputError, match="'switching.rule': unknown rule 'nope'"):
+        simulate(bad, "dec")

@@ -9,12 +9,12 @@ Data flows one way: scenario -> setup (robot, plant, reference, strategy) -> sim
 
 from .config import Scenario
 from .control import available as available_strategies
-from .errors import InputError
+from .errors import InputError, SimulationError
 from .metrics import summarize
 from .reference import TrapezoidalProfile
 from .results import Result
 from .robot import Robot, load_robot
-from .setup import Setup, SimulationError, build
+from .setup import Setup, build
 from .simulate import simulate
 
 try:

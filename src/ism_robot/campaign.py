@@ -51,7 +51,7 @@ from . import config as config_mod
 from ._io import atomic_open, read_toml
 from .config import Scenario
 from .control.base import import_strategy_modules, strategy_class
-from .errors import InputError
+from .errors import ComponentError, InputError, SimulationError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
 MANIFEST_FORMAT = 2  # 2: the fingerprint covers the chunking
@@ -108,22 +108,32 @@ class Campaign:
                 "source": self.source}
 
     def check(self) -> None:
-        """Build every distinct scenario of the campaign (robot files, per-joint sizes, reference).
+        """Build every distinct scenario of the campaign (robot files, per-joint sizes, reference)
+        and every run's strategy on it, with the program the compiled engine would run (the
+        registered names of its rule and filters, its components' signatures and shapes).
 
         Raises
         ------
         InputError
-            Naming the first run whose scenario does not build, and its values.
+            Naming the first run whose scenario or strategy does not build, and its values.
         """
+        from .control.compiled import runs_compiled
+        from .control.factory import make
+        from .engine.plan import program
         from .setup import build
 
-        seen = set()
+        setups, checked = {}, set()
         for run in self.runs:
-            if id(run.scenario) in seen:  # the strategies of one combination share its scenario
-                continue
-            seen.add(id(run.scenario))
             try:
-                build(run.scenario)
+                setup = setups.get(id(run.scenario))
+                if setup is None:  # the strategies of one combination share its scenario
+                    setup = setups[id(run.scenario)] = build(run.scenario)
+                if (id(run.scenario), run.strategy) in checked:
+                    continue
+                checked.add((id(run.scenario), run.strategy))
+                strategy = make(run.strategy, setup)
+                if runs_compiled(strategy) is None:
+                    program(setup, strategy)
             except InputError as exc:
                 raise InputError(f"campaign run {run.run_id} (values {run.values}): {exc}") from exc
 
@@ -392,10 +402,18 @@ def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
     rows = {}
     for (strategy, _), members in groups.items():
         try:
-            out = run_batch([setups[r.run_id] for r in members], strategy, threads=threads)
-            metrics = out["metrics"]
-        except FastPathUnavailable:
-            metrics = [summarize(simulate(setups[r.run_id], strategy)) for r in members]
+            try:
+                out = run_batch([setups[r.run_id] for r in members], strategy, threads=threads)
+                metrics = out["metrics"]
+            except FastPathUnavailable:
+                metrics = [summarize(simulate(setups[r.run_id], strategy)) for r in members]
+        except (ComponentError, SimulationError) as exc:
+            # The batch's scenario index, when there is one, is the group's member: name the run.
+            b = getattr(exc, "scenario", None)
+            failed = members[b] if b is not None and b < len(members) else None
+            where = (f"campaign run {failed.run_id} (values {failed.values})" if failed is not None else
+                     f"campaign runs {', '.join(str(r.run_id) for r in members)}")
+            raise type(exc)(f"{where}: {exc}") from exc
         for run, m in zip(members, metrics):
             rows[run.run_id] = _flatten(run, m)
     return [rows[r.run_id] for r in runs]

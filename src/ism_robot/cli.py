@@ -20,12 +20,12 @@ from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
-from .errors import ComponentError, InputError
+from .errors import ComponentError, InputError, SimulationError
 from .kernels import compiling
 from .checks import assess
 from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
-from .setup import SimulationError, build
+from .setup import build
 from .simulate import EngineFallbackWarning, check_memory, set_memory_limit, simulate
 
 EXIT_DIVERGED = 1
@@ -277,8 +277,18 @@ def cmd_figures(args) -> int:
     return 0
 
 
+SWEEP_NEEDS = ("pandas", "pyarrow", "matplotlib")
+"""What ``sweep`` imports for its table and its summary figure (the ``campaigns`` extra)."""
+
+
 def cmd_sweep(args) -> int:
+    import importlib.util
+
     from .campaign import sweep
+
+    missing = [name for name in SWEEP_NEEDS if importlib.util.find_spec(name) is None]
+    if missing:  # before any work: a campaign would otherwise fail after its first chunk
+        raise InputError(f"ism-robot sweep needs {', '.join(missing)}: pip install 'ism_robot[campaigns]'")
 
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be a positive integer, got {args.threads}")

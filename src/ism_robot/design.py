@@ -30,9 +30,9 @@ from .analysis.model import (
     perturbation_along_reference,
     switching_indices_along_reference,
 )
-from .errors import InputError
+from .errors import InputError, SimulationError
 from .metrics import summarize
-from .setup import Setup, SimulationError, build
+from .setup import Setup, build
 from .simulate import simulate
 
 

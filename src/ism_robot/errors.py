@@ -12,5 +12,17 @@ class ComponentError(RuntimeError):
     """A compiled component (a reaching law, ...) raised during a run, which stopped there.
 
     The message names the component, the sample time and the error. The CLI turns it into one
-    line and exit code 1, with no result file written.
+    line and exit code 1, with no result file written. ``scenario`` is the index of the failed
+    scenario in its batch, when there is one.
     """
+
+    scenario: int | None = None
+
+
+class SimulationError(RuntimeError):
+    """The simulation left the finite numbers (gains or step too large for the plant).
+
+    ``scenario`` is the index of the failed scenario in its batch, when there is one.
+    """
+
+    scenario: int | None = None

@@ -74,8 +74,8 @@ class RunFilters:
         scenario = scenario_from_dict(result.scenario)
         dt = result.sample_time
         self.filters = tuple(filter_from_config(getattr(scenario, m), dt, key=f"{m}.filter") for m in ("mode1", "mode2"))
-        self.addresses = np.array([compiled_address(f.function, FILTER_SIGNATURE) for f in self.filters],
-                                  dtype=np.intp)
+        self.addresses = np.array([compiled_address(f.function, FILTER_SIGNATURE, what=L.COMPONENTS[L.C_FILTER + m])
+                                   for m, f in enumerate(self.filters)], dtype=np.intp)
         self.parameters = np.zeros(2 * L.FILTER_SLOTS)
         for m, f in enumerate(self.filters):
             values = f.parameters()

@@ -25,10 +25,6 @@ from .reference import SegmentedProfile, TrapezoidalProfile
 from .robot import Robot, load_robot, mean_inertia_diagonal
 
 
-class SimulationError(RuntimeError):
-    """The simulation left the finite numbers (gains or step too large for the plant)."""
-
-
 _BANDS: dict[str, np.ndarray] = {}  # sliding bands by scenario without its seed
 _MAX_BANDS = 512
 

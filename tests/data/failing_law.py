@@ -84,3 +84,70 @@ class SwitchedFailingRule(SwitchedISM):
         sw = SwitchedISM.from_setup(setup)
         block = dataclasses.replace(sw.block, rule=CompiledRule(failing_rule, (1.0,), ("unused",)))
         return cls(sw.dec, sw.cen, block, initial_mode=sw.initial_mode)
+
+
+@numba.njit
+def nan_law(Sigma, K, a, b, w, dt):
+    """The sign law until the loop's 100th sample, then NaN: the torque, then the state, are not finite."""
+    return (-K * np.sign(Sigma) if w < 100.0 else np.nan), w + 1.0
+
+
+@register
+class DecentralizedNan(DecentralizedISM):
+    """The decentralized loop whose law returns NaN from its 100th sample."""
+
+    name = "dec_nan"
+
+    @classmethod
+    def from_setup(cls, setup):
+        dec = super().from_setup(setup)
+        dec.ism = dataclasses.replace(dec.ism, law=CompiledLaw(nan_law, K=np.asarray(dec.ism.law.K, dtype=float)))
+        return dec
+
+
+@numba.njit
+def four_argument_law(Sigma, K, a, b):
+    """Not the law signature: four arguments."""
+    return -K * np.sign(Sigma), 0.0
+
+
+def python_law(Sigma, K, a, b, w, dt):
+    """Not compiled."""
+    return -K * np.sign(Sigma), w
+
+
+def _with_mode1_law(setup, law, K=None):
+    sw = SwitchedISM.from_setup(setup)
+    K = np.asarray(sw.dec.ism.law.K, dtype=float) if K is None else K
+    sw.dec.ism = dataclasses.replace(sw.dec.ism, law=CompiledLaw(law, K=K))
+    return sw
+
+
+@register
+class SwitchedFourArgumentLaw(SwitchedISM):
+    name = "sw_fourarg"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = _with_mode1_law(setup, four_argument_law)
+        return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)
+
+
+@register
+class SwitchedPythonLaw(SwitchedISM):
+    name = "sw_pylaw"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = _with_mode1_law(setup, python_law)
+        return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)
+
+
+@register
+class SwitchedShortK(SwitchedISM):
+    name = "sw_shortk"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = _with_mode1_law(setup, failing_law, K=np.array([1.0, 2.0]))
+        return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)

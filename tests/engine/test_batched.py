@@ -70,14 +70,14 @@ def test_mixed_models_are_refused(scenarios):
 
 
 def test_a_diverging_scenario_is_named():
-    from ism_robot.setup import SimulationError
+    from ism_robot.errors import SimulationError
 
     # Euler at T = 2e-3 cannot hold Mode 1's fast pole with KD = 5e3; with KD = 50 it can.
     base = {"sample_time_s": 2e-3, "horizon_s": 2.0}
     stable = build(config.from_dict({**base, "mode1": {"kd": 50.0, "kp": 500.0}}))
     diverging = build(config.from_dict({**base, "seed": 1}))
     assert np.isfinite(run_batch([stable], "dec")["metrics"][0]["joints"][0]["e_rms"])
-    with pytest.raises(SimulationError, match="scenario 1 of the batch: the state is not finite"):
+    with pytest.raises(SimulationError, match="scenario 1 of the batch, the state is not finite at t = "):
         run_batch([stable, diverging], "dec")
 
 

@@ -195,7 +195,11 @@ class CompiledFilter:
     dt: float
 
     def parameters(self) -> tuple[float, ...]:
-        return tuple(float(v) for v in self.values)
+        try:
+            return tuple(float(v) for v in self.values)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"the filter '{getattr(self.function, '__name__', self.function)}': its parameters must "
+                             f"be numbers, got {self.values!r}") from exc
 
 
 FILTERS: dict = {"first_order": lambda cfg, dt: EquivalentControlFilter(cfg.mu_s, dt)}
@@ -308,20 +312,25 @@ class IntegralSlidingMode:
 
     @cached_property
     def _law_address(self) -> int:
-        return pieces.law_address(self.law.function)
+        return pieces.law_address(self.law.function, what="the ISM loop's reaching law")
 
     @cached_property
     def _filter(self) -> tuple[int, np.ndarray]:
         values = np.zeros(layout.FILTER_SLOTS)
         parameters = self.estimator.parameters()
         values[:len(parameters)] = parameters
-        return pieces.compiled_address(self.estimator.function, pieces.FILTER_SIGNATURE), values
+        return pieces.compiled_address(self.estimator.function, pieces.FILTER_SIGNATURE,
+                                       what="the ISM loop's equivalent-control filter"), values
 
     @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        a, b = self.law.parameters()
-        return (np.ascontiguousarray(self.law.K, dtype=float), np.ascontiguousarray(a, dtype=float),
-                np.ascontiguousarray(b, dtype=float))
+        what = f"the reaching law '{getattr(self.law.function, '__name__', self.law.function)}'"
+        try:
+            a, b = self.law.parameters()
+            return (np.ascontiguousarray(self.law.K, dtype=float), np.ascontiguousarray(a, dtype=float),
+                    np.ascontiguousarray(b, dtype=float))
+        except (TypeError, ValueError) as exc:  # a, b that do not fit K, strings, ...
+            raise InputError(f"{what}: its gain K and parameters a, b must be numbers, one per joint ({exc})") from exc
 
     def compile_into(self, program, mode: int) -> None:
         """Write this loop as ``mode``'s loop of a :class:`~ism_robot.kernels.program.Program`."""

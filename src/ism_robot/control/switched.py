@@ -60,7 +60,7 @@ class CompiledRule:
 
     def __post_init__(self) -> None:
         if len(self.names) != len(self.parameters):
-            raise ValueError(f"rule '{getattr(self.function, '__name__', self.function)}': {len(self.parameters)} "
+            raise InputError(f"rule '{getattr(self.function, '__name__', self.function)}': {len(self.parameters)} "
                              f"parameters but {len(self.names)} names")
 
     def compile_into(self, program) -> None:

@@ -18,7 +18,6 @@ from ..kernels import accumulate, failures
 from ..kernels import layout as L
 from ..kernels.driver import run_chunk, run_chunk_single
 from ..kernels.program import new_state
-from ..setup import SimulationError
 
 PARALLEL_CHUNKSIZE = 4
 """Scenarios a worker takes at a time (dynamic schedule): a worker slowed by a competing
@@ -142,13 +141,10 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             driver(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
                    LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller, batch.addresses,
                    FAIL)
-            failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "")
+            # A component's failure, or the state's leaving the finite numbers, stopped its scenario.
+            failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "",
+                           n=n)
             stop = start + count
-            finite = np.all(np.isfinite(X[:, L.X_Q:L.X_DQ + 1]), axis=(1, 2))
-            if not finite.all():
-                bad = int(np.flatnonzero(~finite)[0])
-                where = f"scenario {bad} of the batch" if B > 1 else f"strategy '{label}'"
-                raise SimulationError(f"{where}: the state is not finite at t = {(stop - 1) * dt:.6g} s")
             if upcoming is not None:
                 ready = upcoming.result()
             elif i + 1 < len(starts):

@@ -18,7 +18,7 @@ import numpy as np
 from ..control.base import MODE_DEC, takes_ddq_ref
 from ..kernels import pieces
 from ..plant import PlantState
-from ..setup import SimulationError
+from ..errors import SimulationError
 
 if TYPE_CHECKING:
     from ..control.base import Strategy
@@ -97,7 +97,7 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
         mode_flag[k] = 1 if info.mode == MODE_DEC else -1
         if (k + 1) % chunk == 0 or k + 1 == N:
             if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
-                raise SimulationError(f"strategy '{ctrl.name}': the state is not finite at t = {t[k]:.6g} s")
+                raise _not_finite(ctrl.name, out, state, k, chunk, setup.dt)
             for obs in observers:
                 obs.on_progress(k + 1)
     wall = time.perf_counter() - wall0
@@ -105,3 +105,19 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
         obs.on_end()
     out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns, wall_s=wall)
     return out
+
+
+def _not_finite(name: str, out: dict, state, k: int, chunk: int, dt: float) -> SimulationError:
+    """The error of a state found not finite after sample ``k``: the first sample of the chunk
+    after whose hold interval it was, as the compiled driver reports it."""
+    first = k - (k % chunk)
+    logged = ~(np.isfinite(out["q"][first + 1:k + 1]) & np.isfinite(out["dq"][first + 1:k + 1]))
+    rows = np.flatnonzero(logged.any(axis=1))
+    if rows.size:  # the logged state at sample s + 1 is the state after the interval of sample s
+        sample, bad = first + int(rows[0]), logged[rows[0]]
+    else:
+        sample, bad = k, ~(np.isfinite(state.q) & np.isfinite(state.dq))
+    joint = int(np.flatnonzero(bad)[0])
+    held = ", ".join(f"{x:.4g}" for x in out["tau"][sample])
+    return SimulationError(f"strategy '{name}': the state is not finite at t = {(sample + 1) * dt:.6g} s (joint "
+                           f"{joint + 1}, after the hold interval of sample {sample}); the torque held was [{held}] N m")

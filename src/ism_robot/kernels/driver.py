@@ -32,7 +32,7 @@ from .layout import (
 )
 from .pieces import (
     ADDRESSES, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
-    mode_errors, rms, rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
+    finite_state, mode_errors, rms, rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
     switching_rule,
 )
 
@@ -151,6 +151,9 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
         return False
     ism = wk[W_ISM:]
     plant_interval(k * p[P_DT], p, pj, x, wk, plant, plant_before)
+    if not finite_state(x[X_Q], x[X_DQ], wk[W_TAU], fail):
+        fail[F_SAMPLE] = k
+        return False
     scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
     true_perturbation(scale, ddq_ref, wk[W_DDQ], ism[ISM_V], log[O_H_TRUE, slot])
     for j in range(n):

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ComponentError
+from ..errors import ComponentError, SimulationError
 from . import layout as L
 
 
-def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", names: dict | None = None) -> None:
-    """Raise :class:`~ism_robot.errors.ComponentError` for the first failed scenario of ``fail``.
+def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", names: dict | None = None,
+          n: int = 0) -> None:
+    """Raise :class:`~ism_robot.errors.ComponentError` for the first failed scenario of ``fail``
+    (:class:`~ism_robot.errors.SimulationError` if it is the plant's state that is not finite).
 
     Parameters
     ----------
@@ -32,6 +34,8 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     names
         Component code -> its name in the message, where it is not that of
         :data:`.layout.COMPONENTS`.
+    n
+        Joints: a state failure's message gives the torque held on them (up to the row's room).
     """
     rows = np.atleast_2d(fail)
     failed = np.flatnonzero(rows[:, L.F_COMPONENT] != 0.0)
@@ -40,6 +44,15 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     b = int(failed[0])
     row = rows[b]
     code, k, joint = int(row[L.F_COMPONENT]), int(row[L.F_SAMPLE]), int(row[L.F_JOINT])
+    scenario = f"scenario {b} of the batch, " if rows.shape[0] > 1 else ""
+    prefix = f"{where}: " if where else ""
+    if code == L.C_STATE:
+        held = row[L.F_ARGS:L.F_ARGS + min(n, L.NFAIL - L.F_ARGS)]
+        torque = f"; the torque held was [{', '.join(f'{x:.4g}' for x in held)}] N m" if n else ""
+        error = SimulationError(f"{prefix}{scenario}the state is not finite at t = {(k + 1) * dt:.6g} s (joint "
+                                f"{joint + 1}, after the hold interval of sample {k}){torque}")
+        error.scenario = b if rows.shape[0] > 1 else None
+        raise error
     function = functions.get(code)
     name = getattr(function, "__name__", None) or repr(function)
     args = _arguments(code, row[L.F_ARGS:])
@@ -49,11 +62,11 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         error = f"{type(exc).__name__}: {exc}"
     else:
         error = f"it raised in the compiled run, but not when called again with the same arguments {args}"
-    scenario = f"scenario {b} of the batch, " if rows.shape[0] > 1 else ""
-    prefix = f"{where}: " if where else ""
     at = f"sample {k}" if code == L.C_RULE else f"sample {k}, joint {joint + 1}"
-    raise ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' failed at "
-                         f"t = {k * dt:.6g} s ({at}): {error}")
+    failure = ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' "
+                             f"failed at t = {k * dt:.6g} s ({at}): {error}")
+    failure.scenario = b if rows.shape[0] > 1 else None
+    raise failure
 
 
 def _arguments(code: int, recorded: np.ndarray) -> tuple:

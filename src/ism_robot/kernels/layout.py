@@ -102,11 +102,13 @@ COMPONENT_AXIS = Blocks(
     ("law", 2),  # Mode r + 1's reaching law is component C_LAW + r
     "rule",  # the switching rule
     ("filter", 2),  # Mode r + 1's equivalent-control filter is component C_FILTER + r
+    "state",  # not a component: the plant's state left the finite numbers (its code in FAIL)
 )
-C_LAW, C_RULE, C_FILTER = COMPONENT_AXIS("law", "rule", "filter")
+C_LAW, C_RULE, C_FILTER, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "state")
 NCOMPONENTS = COMPONENT_AXIS.size
 COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
-              C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter"}
+              C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter",
+              C_STATE: "the plant's state"}
 """Each component's name in messages, by its code (its entry in the address table)."""
 
 # --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---

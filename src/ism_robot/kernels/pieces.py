@@ -28,9 +28,10 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
+from ..errors import InputError
 from .calls import address_of, call_at
 from .compiling import compiling
-from .layout import C_RULE, F_ARGS, F_COMPONENT, F_JOINT, FILTER_SLOTS
+from .layout import C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT, FILTER_SLOTS
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -63,17 +64,32 @@ ADDRESSES = types.Array(types.intp, 1, "C")
 """The numba type of the components' address table (indexed by :data:`~.layout.COMPONENTS`' codes)."""
 
 
-def compiled_address(function, signature) -> int:
+def compiled_address(function, signature, *, what: str = "the component") -> int:
     """The address of a component's compiled code for ``signature`` (compiled, or loaded from
     the cache, on first use). The function object must stay alive while the address is used:
-    the programs keep it."""
-    function.compile(signature)
+    the programs keep it.
+
+    Raises
+    ------
+    InputError
+        Naming ``what`` and the function, if it is not a numba-compiled function or does not
+        compile for ``signature`` (a wrong number of arguments, a wrong return type, ...).
+    """
+    name = getattr(function, "__name__", repr(function))
+    if not (hasattr(function, "compile") and hasattr(function, "overloads")):
+        raise InputError(f"{what} '{name}' is not a compiled function: decorate it with @numba.njit "
+                         f"(signature {signature})")
+    try:
+        function.compile(signature)
+    except Exception as exc:  # numba's TypingError, TypeError for a wrong arity, ...
+        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
+        raise InputError(f"{what} '{name}' does not compile for its signature {signature}: {first}") from exc
     return address_of(function, signature)
 
 
-def law_address(function) -> int:
+def law_address(function, *, what: str = "the reaching law") -> int:
     """:func:`compiled_address` of a reaching law (:data:`LAW_SIGNATURE`)."""
-    return compiled_address(function, LAW_SIGNATURE)
+    return compiled_address(function, LAW_SIGNATURE, what=what)
 
 
 @intrinsic
@@ -271,6 +287,21 @@ def record_filter_failure(fail, component, joint, x, dt, parameters, state):
             fail[F_ARGS + 2 + i] = parameters[i]
         for i in range(state.shape[0]):
             fail[F_ARGS + 2 + FILTER_SLOTS + i] = state[i]
+
+
+@numba.njit(cache=True, inline="always")
+def finite_state(q, dq, tau, fail):
+    """Whether the plant's state is finite after a hold interval; if not, the first joint that is
+    not and the torque held (its first joints) are recorded in ``fail`` (the driver adds the
+    sample), so the run stops where it left the finite numbers."""
+    for j in range(q.shape[0]):
+        if not (np.isfinite(q[j]) and np.isfinite(dq[j])):
+            if fail[F_COMPONENT] == 0.0:
+                fail[F_COMPONENT], fail[F_JOINT] = C_STATE, j
+                for i in range(min(tau.shape[0], fail.shape[0] - F_ARGS)):
+                    fail[F_ARGS + i] = tau[i]
+            return False
+    return True
 
 
 @numba.njit(cache=True, inline="always")

@@ -83,7 +83,9 @@ class Program:
         for name, value in (("kp", kp), ("kd", kd)):
             if np.ndim(value):
                 raise NotCompiled(f"per-joint {name} gains are not in the compiled driver")
-        values = np.asarray(estimator_parameters, dtype=float).ravel()
+        law_name = f"{L.COMPONENTS[L.C_LAW + r]} '{getattr(law, '__name__', law)}'"
+        K, a, b = (_joint_values(x, self.n, f"{law_name}: {key}") for x, key in ((K, "K"), (a, "a"), (b, "b")))
+        values = _values(estimator_parameters, f"{L.COMPONENTS[L.C_FILTER + r]} '{getattr(estimator, '__name__', estimator)}'")
         if values.size > L.FILTER_SLOTS:
             raise InputError(f"the filter '{getattr(estimator, '__name__', estimator)}' has {values.size} parameters; "
                              f"the compiled driver holds at most {L.FILTER_SLOTS}")
@@ -100,7 +102,7 @@ class Program:
     def set_rule(self, function, parameters) -> None:
         """The switching rule and its parameters, in the order the rule reads them (at most
         :data:`~.layout.RULE_SLOTS`)."""
-        values = np.asarray(parameters, dtype=float).ravel()
+        values = _values(parameters, f"the switching rule '{getattr(function, '__name__', function)}'")
         if values.size > L.RULE_SLOTS:
             raise InputError(f"the switching rule '{getattr(function, '__name__', function)}' has {values.size} "
                              f"parameters; the compiled driver holds at most {L.RULE_SLOTS}")
@@ -119,7 +121,7 @@ class Program:
         loaded from the cache, on first use)."""
         table = np.zeros(L.NCOMPONENTS, dtype=np.intp)
         for code, function in self.components.items():
-            table[code] = compiled_address(function, SIGNATURES[code])
+            table[code] = compiled_address(function, SIGNATURES[code], what=L.COMPONENTS[code])
         return table
 
     def set_controller(self, model) -> None:
@@ -166,6 +168,22 @@ class Program:
             self._controller = (no_dynamics() if self.controller_model is None
                                 else for_model(self.controller_model).arguments())
         return self._controller
+
+
+def _values(values, what: str) -> np.ndarray:
+    """A component's parameters as floats, flat; an InputError naming ``what`` otherwise."""
+    try:
+        return np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what}: its parameters must be numbers, got {values!r}") from exc
+
+
+def _joint_values(values, n: int, what: str) -> np.ndarray:
+    """One number per joint (a scalar is taken for every joint); an InputError naming ``what``."""
+    array = _values(values, what) if np.ndim(values) else _values([values] * n, what)
+    if array.shape != (n,):
+        raise InputError(f"{what} has {array.size} entries; the robot has {n} joints")
+    return array
 
 
 def new_state(batch: int, n: int) -> dict:
