@@ -25,7 +25,7 @@ _F1, _F2 = (types.Array(types.float64, d, "C") for d in (1, 2))
 REPLAY_SIGNATURE = types.float64(types.int64, _F1, _F2, _F1, _F2, _F2, _F2, _F2, _F2, _F2, MODEL, ADDRESSES, _F2)
 
 
-@numba.njit(REPLAY_SIGNATURE, cache=True)
+@numba.njit(REPLAY_SIGNATURE)  # not cached: numba's stamp would be this file's, not the kernels' it inlines
 def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, tau_out):
     """``repetitions`` passes of :func:`control` over the recorded samples (``qm``, ``dqm``,
     ``q_ref``, ``dq_ref``: (N, n)); the last pass's torques go to ``tau_out``. Returns the sum of

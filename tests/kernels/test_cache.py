@@ -12,7 +12,16 @@ def test_the_kernels_are_cached_under_the_package_stamp():
     for dispatcher in (driver.control, pieces.rms):
         locator = dispatcher._cache._impl._locator
         assert getattr(type(locator), "_ism_robot", False), type(locator)
-        assert locator.get_source_stamp() == _cache.package_stamp()
+        assert locator.get_source_stamp() == (_cache.package_stamp(), ())
+
+
+def test_a_compiled_function_elsewhere_in_the_package_is_stamped_by_the_layer_and_its_own_file():
+    from ism_robot import metrics
+
+    locator = metrics._filter_segments._cache._impl._locator
+    assert getattr(type(locator), "_ism_robot", False), type(locator)
+    layer, own = locator.get_source_stamp()
+    assert layer == _cache.package_stamp() and own  # an edit of metrics.py or of the layer recompiles it
 
 
 def test_editing_any_module_of_the_layer_changes_the_stamp(tmp_path):

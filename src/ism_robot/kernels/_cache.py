@@ -3,10 +3,12 @@
 numba stamps a cached function with the hash of its own source file only. The driver inlines the
 pieces of other files (:mod:`.pieces`, :mod:`.chain`, :mod:`.accumulate`), so after an edit of
 ``pieces.py`` it would load a driver compiled from the old pieces. For the functions of this
-package the stamp is therefore the hash of every module of the package: editing any of them
-invalidates them all. (An installed release is unaffected either way: an upgrade replaces every
-file.) This uses numba's cache-locator classes, which are internal; if they are not there, numba's
-own stamps stay in force.
+layer the stamp is therefore the hash of every module of the layer: editing any of them
+invalidates them all; a compiled function elsewhere in the package (which may inline the
+layer's pieces, as :mod:`ism_robot.metrics` does) is stamped by that hash and its own file's.
+(An installed release is unaffected either way: an upgrade replaces every file.) This uses
+numba's cache-locator classes, which are internal; if they are not there, numba's own stamps
+stay in force.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import hashlib
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+PACKAGE = HERE.parent
 
 
 def package_stamp(folder: Path = HERE) -> str:
@@ -43,13 +46,20 @@ def install() -> bool:
             _ism_robot = True
 
             def get_source_stamp(self):
-                return stamp
+                # A function of the layer: the layer's stamp. One elsewhere in the package (that
+                # inlines the layer's pieces, as metrics.py does): its own file's stamp beside it.
+                own = () if self._ism_robot_in_layer else super().get_source_stamp()
+                return (stamp, own)
 
             @classmethod
             def from_function(cls, py_func, py_file):
-                if Path(py_file).resolve().parent != HERE:
+                path = Path(py_file).resolve()
+                if PACKAGE not in path.parents:
                     return None
-                return super().from_function(py_func, py_file)
+                locator = super().from_function(py_func, py_file)
+                if locator is not None:
+                    locator._ism_robot_in_layer = path.parent == HERE
+                return locator
 
         Locator.__name__ = f"IsmRobot{base.__name__}"
         return Locator
