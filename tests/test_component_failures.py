@@ -69,6 +69,14 @@ def test_a_state_that_leaves_the_finite_numbers_is_reported_where_it_does_on_bot
                                   "hold interval of sample 100); the torque held was [nan, "), messages[0]
 
 
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_failing_index_stops_the_run_at_its_evaluation_with_its_error(plugin, setup, engine):
+    with pytest.raises(ComponentError) as caught:
+        simulate(setup, "sw_failing_index", engine=engine)
+    assert str(caught.value) == ("strategy 'sw_failing_index': Mode 1's switching index 'failing_index' failed at "
+                                 "t = 0 s (sample 0): ZeroDivisionError: division by zero")
+
+
 def test_a_failing_law_stops_a_batch_naming_the_scenario(plugin, setup):
     with pytest.raises(ComponentError, match=r"scenario 0 of the batch, Mode 1's reaching law 'failing_law' "
                                              r"failed at t = 0.005 s \(sample 100, joint 1\): ZeroDivisionError"):

@@ -140,8 +140,10 @@ class IsmConfig:
 class SwitchingConfig:
     """Switching block (Section III-C): index, thresholds, hysteresis by mode, dwell.
 
-    ``mode1_index`` is ``"rms"`` (the paper's) or ``"rms_minus_gravity"`` (the RMS of
-    h_dec minus the static load that the nominal gravity explains). The block evaluates the index
+    ``mode1_index`` and ``mode2_index`` name each mode's index
+    (:data:`ism_robot.control.switched.INDICES`): ``"rms"`` (the paper's), ``"rms_minus_gravity"``
+    (Mode 1's: the RMS of h_dec minus the static load that the nominal gravity explains) or a
+    registered plug-in. The block evaluates the index
     every ``index_period_s`` (a supervisory rate, rounded to whole samples, at least one);
     ``window_s`` > 0 smooths it with an exponential window. ``rule`` names the rule the index goes
     through (:data:`ism_robot.control.switched.RULES`): ``"hysteresis"``, the paper's (13)-(15)
@@ -155,6 +157,7 @@ class SwitchingConfig:
     window_s: float = 0.05
     initial_mode: int = 1
     mode1_index: str = "rms_minus_gravity"
+    mode2_index: str = "rms"
     rule: str = "hysteresis"
 
 
@@ -314,11 +317,8 @@ def _validate(scenario: Scenario) -> None:
     walk(scenario, "")
     if scenario.switching.initial_mode not in (1, 2):
         raise InputError(f"scenario key 'switching.initial_mode' must be 1 or 2, got {scenario.switching.initial_mode}")
-    if scenario.switching.mode1_index not in ("rms", "rms_minus_gravity"):
-        raise InputError(
-            "scenario key 'switching.mode1_index' must be 'rms' or 'rms_minus_gravity', "
-            f"got {scenario.switching.mode1_index!r}"
-        )
+    # switching.mode1_index / mode2_index, .rule and modeN.filter name registered components: checked
+    # against their registries when a strategy is built (ism_robot.control.factory.make).
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
     ref = scenario.reference

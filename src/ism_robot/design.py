@@ -24,12 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import checks, config, paper
-from .analysis.model import (
-    mass_matrices_along_reference,
-    mode1_coupling,
-    perturbation_along_reference,
-    switching_indices_along_reference,
-)
+from .analysis.laws import switching_indices_along_reference
+from .analysis.model import mass_matrices_along_reference, mode1_coupling, perturbation_along_reference
 from .errors import InputError, SimulationError
 from .metrics import summarize
 from .setup import Setup, build

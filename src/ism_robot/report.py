@@ -70,6 +70,7 @@ SOURCES = {
     "switching.initial_mode": (OURS, "not stated"),
     "switching.mode1_index": (OURS, "the plain RMS of h_dec is held above T_max by gravity at rest, "
                                     "and the rule toggles; the static gravity load is discounted"),
+    "switching.mode2_index": (PAPER, "eq. (13): the RMS of h_cen-hat"),
     "switching.rule": (PAPER, "eq. (13)-(15): hysteresis by mode (with the dwell)"),
     "checks.reaching_s": (OURS, "how the run is judged: sliding after the initial transient"),
 }

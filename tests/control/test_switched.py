@@ -8,16 +8,19 @@ from ism_robot.control import (
     MODE_DEC,
     CentralizedISM,
     DecentralizedISM,
-    RmsIndex,
-    RmsMinusGravityIndex,
+    CompiledIndex,
     SwitchedISM,
     SwitchingBlock,
 )
+from ism_robot.kernels.pieces import rms_index
+
+
+RMS = CompiledIndex(rms_index)  # the paper's index
 
 
 def make_block(*, t_max=150.0, a_min=0.08, dwell=0.01, dt=5e-5, every=1, window=0.0, index1=None):
     return SwitchingBlock(t_max=t_max, a_min=a_min, dwell=dwell, window=window, dt=dt,
-                          mode1_index=index1 or RmsIndex(), mode2_index=RmsIndex(), every=every)
+                          mode1_index=index1 or RMS, mode2_index=RMS, every=every)
 
 
 ALWAYS = dict(t_max=-1.0, a_min=np.inf)  # an index >= 0 always crosses: only the dwell holds the rule
@@ -119,21 +122,32 @@ def test_index_is_evaluated_at_its_own_period(short_setup, loops):
 def test_gravity_index_discounts_exactly_the_static_gravity_load(short_setup, loops):
     import pinocchio as pin
 
+    from ism_robot.control import index_from_config
     from ism_robot.kernels.dynamics import for_model
-    from ism_robot.kernels.pieces import rms_minus_gravity
+    from ism_robot.kernels.pieces import controller_gravity
 
     dec, _ = loops
-    index = RmsMinusGravityIndex(short_setup.controller_model, dec.gear_ratio, dec.nominal_inertia)
+    index = index_from_config(short_setup, MODE_DEC)  # the scenario's: rms_minus_gravity
+    assert index.gravity and index.model is short_setup.controller_model
     q = np.array([0.3, 0.2, 1.0])
     g = pin.computeGeneralizedGravity(short_setup.controller_model, short_setup.controller_model.createData(), q)
+    gravity = controller_gravity(for_model(short_setup.controller_model).arguments(), q, np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(gravity, g, rtol=0, atol=1e-9)
     static = dec.gear_ratio / dec.nominal_inertia * g
-    model = for_model(short_setup.controller_model).arguments()
+    assert index.evaluate(static, gravity) == pytest.approx(0.0, abs=1e-9)
+    assert index.evaluate(static + 3.0, gravity) == pytest.approx(3.0)
+    assert index_from_config(short_setup, MODE_CEN).evaluate(static + 3.0, gravity) == pytest.approx(
+        np.sqrt(np.mean((static + 3.0) ** 2)))  # Mode 2's: the plain RMS
 
-    def index_of(h_hat):
-        return rms_minus_gravity(model, h_hat, q, index.gravity_to_h, np.zeros(3), np.zeros(3))
 
-    assert index_of(static) == pytest.approx(0.0, abs=1e-9)
-    assert index_of(static + 3.0) == pytest.approx(3.0)
+def test_an_unknown_index_is_refused_naming_its_key():
+    from ism_robot import Scenario, build
+    from ism_robot.errors import InputError
+
+    with pytest.raises(InputError, match=r"'switching.mode2_index': unknown index 'nope'; available: .*rms"):
+        SwitchedISM.from_setup(build(Scenario().replace(**{"switching.mode2_index": "nope"})))
+    with pytest.raises(InputError, match="'rms_minus_gravity' is Mode 1's index"):
+        SwitchedISM.from_setup(build(Scenario().replace(**{"switching.mode2_index": "rms_minus_gravity"})))
 
 
 def test_exponential_window_smooths_the_index():

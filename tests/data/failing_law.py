@@ -8,7 +8,7 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM, register
+from ism_robot.control import CompiledIndex, CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM, register
 
 FAILING_SAMPLE = 100
 
@@ -151,3 +151,22 @@ class SwitchedShortK(SwitchedISM):
     def from_setup(cls, setup):
         sw = _with_mode1_law(setup, failing_law, K=np.array([1.0, 2.0]))
         return cls(sw.dec, sw.cen, sw.block, initial_mode=sw.initial_mode)
+
+
+@numba.njit
+def failing_index(h_hat, gravity, parameters):
+    """Divides by zero at its first evaluation."""
+    return 1.0 / (h_hat[0] - h_hat[0])
+
+
+@register
+class SwitchedFailingIndex(SwitchedISM):
+    """The switched scheme whose Mode-1 index fails."""
+
+    name = "sw_failing_index"
+
+    @classmethod
+    def from_setup(cls, setup):
+        sw = SwitchedISM.from_setup(setup)
+        block = dataclasses.replace(sw.block, mode1_index=CompiledIndex(failing_index))
+        return cls(sw.dec, sw.cen, block, initial_mode=sw.initial_mode)

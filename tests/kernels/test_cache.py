@@ -8,8 +8,8 @@ from ism_robot.kernels import _cache, driver, pieces
 
 def test_the_kernels_are_cached_under_the_package_stamp():
     assert _cache.INSTALLED
-    pieces.rms  # noqa: B018  (a cached kernel of another module than the driver)
-    for dispatcher in (driver.control, pieces.rms):
+    pieces.rms_index  # noqa: B018  (a cached kernel of another module than the driver)
+    for dispatcher in (driver.control, pieces.rms_index):
         locator = dispatcher._cache._impl._locator
         assert getattr(type(locator), "_ism_robot", False), type(locator)
         assert locator.get_source_stamp() == _cache.package_stamp()

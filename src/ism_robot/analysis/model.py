@@ -18,8 +18,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from ..kernels import pieces
-from ..kernels.dynamics import for_model
 from ..plant import friction_torque
 
 if TYPE_CHECKING:
@@ -97,37 +95,6 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
         h1[k] = torque_to_h * tau_id
         h2[k] = np.linalg.solve(B_hat, tau_id - n_hat)
     return {"t": t, "mode1": h1, "mode2": h2}
-
-
-def switching_indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The switching block's two indices along perfect tracking, the run's own: Mode 1's as the
-    scenario's ``switching.mode1_index`` says (the compiled pieces the run evaluates).
-
-    Parameters
-    ----------
-    setup
-        The scenario's setup.
-    h
-        ``"t"``, and the estimates ``"mode1"``, ``"mode2"`` at those instants (h along the
-        reference for the indices perfect tracking gives; zeros for what a restarted filter
-        reads).
-
-    Returns
-    -------
-    tuple of numpy.ndarray
-        Mode 1's index and Mode 2's, each shape (len(h["t"]),).
-    """
-    n = setup.robot.nv
-    q, _, _ = setup.reference.sample(h["t"])
-    model = for_model(setup.controller_model).arguments()
-    g2h = np.ascontiguousarray(mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia), dtype=float)
-    zero, grav = np.zeros(n), np.zeros(n)
-    gravity_index = setup.scenario.switching.mode1_index == "rms_minus_gravity"
-    h1, h2 = np.ascontiguousarray(h["mode1"], dtype=float), np.ascontiguousarray(h["mode2"], dtype=float)
-    index1 = np.array([pieces.rms_minus_gravity(model, h1[k], np.ascontiguousarray(q[k]), g2h, zero, grav)
-                       if gravity_index else pieces.rms(h1[k]) for k in range(q.shape[0])])
-    index2 = np.array([pieces.rms(h2[k]) for k in range(q.shape[0])])
-    return index1, index2
 
 
 def index_period_samples(index_period_s: float, dt: float) -> int:

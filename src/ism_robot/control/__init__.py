@@ -19,8 +19,8 @@ from .ism import (
 )
 from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
-from .switched import (RULES, CompiledRule, RmsIndex, RmsMinusGravityIndex, SwitchedISM, SwitchingBlock, register_rule,
-                       rule_from_config)
+from .switched import (INDICES, RULES, CompiledIndex, CompiledRule, SwitchedISM, SwitchingBlock, index_from_config,
+                       register_index, register_rule, rule_from_config)
 from .wrappers import TorqueSaturation
 from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
@@ -44,8 +44,8 @@ __all__ = [
     "IsmState",
     "NominalPD",
     "RULES",
-    "RmsIndex",
-    "RmsMinusGravityIndex",
+    "INDICES",
+    "CompiledIndex",
     "SignLaw",
     "StepInfo",
     "Strategy",
@@ -56,6 +56,8 @@ __all__ = [
     "make",
     "register",
     "register_filter",
+    "register_index",
+    "index_from_config",
     "register_rule",
     "filter_from_config",
     "rule_from_config",

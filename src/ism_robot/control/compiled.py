@@ -85,7 +85,7 @@ class CompiledStrategy(Strategy):
             state.k, program.P, program.PJ, state.S, state.X, np.ascontiguousarray(q_ref, dtype=float),
             np.ascontiguousarray(dq_ref, dtype=float), wk, program.controller, self._addresses, state.fail)
         failures.check(state.fail, dt=float(program.P[L.P_DT]), functions=program.components,
-                       where=f"strategy '{self.name}'")
+                       where=f"strategy '{self.name}'", n=self.n, PJ=program.PJ[None])
         state.k += 1
         info = state.info
         info.mode = mode

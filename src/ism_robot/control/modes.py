@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from ..analysis.model import mode1_torque_gain
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
@@ -105,7 +104,6 @@ class DecentralizedISM(IsmModeStrategy):
         super().compile_mode_into(program)
         program.PJ[L.J_GEAR] = self.gear_ratio
         program.PJ[L.J_TORQUE_PER_V] = self.torque_per_v
-        program.PJ[L.J_GRAVITY_TO_H] = mode1_torque_gain(self.gear_ratio, self.nominal_inertia)
 
 
 @register

@@ -20,9 +20,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import pinocchio as pin
 
-from ..analysis.model import index_period_samples
+from ..analysis.model import index_period_samples, mode1_torque_gain
 from ..errors import InputError
 from ..kernels import layout as L
 from ..kernels import pieces
@@ -101,44 +100,100 @@ def rule_from_config(cfg: "SwitchingConfig") -> CompiledRule:
     return factory(cfg)
 
 
-class RmsIndex:
-    """The paper's index: RMS over joints of the active loop's h_hat
-    (:func:`~ism_robot.kernels.pieces.rms`)."""
+@dataclass(frozen=True)
+class CompiledIndex:
+    """A switching index as a compiled function: the plug-in point for a new index.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit`` function ``index(h_hat, gravity, parameters) -> p_sw`` of
+        :data:`ism_robot.kernels.pieces.INDEX_SIGNATURE`: the active loop's estimate h_hat (n,),
+        the controller model's gravity g_hat(q) at the measured q (n,; zeros unless
+        ``gravity``), the rows below (at least one row, zeros if none).
+    rows
+        Its per-joint parameters, (rows, n) with at most
+        :data:`ism_robot.kernels.layout.INDEX_ROWS` rows (``None``: none).
+    gravity
+        Whether it takes g_hat(q) (one RNEA of the controller model at each evaluation).
+    model
+        The controller model g_hat comes from (needed if ``gravity``).
+    """
+
+    function: object
+    rows: np.ndarray | None = None
+    gravity: bool = False
+    model: object = None
 
     def compile_into(self, program, mode: int) -> None:
         """Make this ``mode``'s index in the program."""
-        if mode == MODE_DEC:
-            program.P[L.P_GRAVITY_INDEX] = 0.0
+        program.set_index(mode, self.function, self.rows, gravity=self.gravity)
+        if self.gravity and program.controller_model is None:
+            program.set_controller(self.model)
+
+    def evaluate(self, h_hat: np.ndarray, gravity: np.ndarray) -> float:
+        """The index of one sample, from Python (the analysis of :mod:`ism_robot.analysis`
+        evaluates it along the reference): the same compiled function the run calls."""
+        n = np.shape(h_hat)[0]
+        rows = np.zeros((L.INDEX_ROWS, n))
+        if self.rows is not None:
+            given = np.atleast_2d(np.asarray(self.rows, dtype=float))
+            rows[:given.shape[0]] = given
+        return float(self.function(np.ascontiguousarray(h_hat, dtype=float), np.ascontiguousarray(gravity, dtype=float),
+                                   rows))
 
 
-class RmsMinusGravityIndex(RmsIndex):
+def rms_index(setup: "Setup", mode: int) -> CompiledIndex:
+    """The paper's index: RMS over joints of the active loop's h_hat, eq. (13)
+    (:func:`~ism_robot.kernels.pieces.rms_index`)."""
+    return CompiledIndex(pieces.rms_index)
+
+
+def rms_minus_gravity_index(setup: "Setup", mode: int) -> CompiledIndex:
     """RMS over joints of h_hat_dec minus the static load its nominal gravity explains
-    (:func:`~ism_robot.kernels.pieces.rms_minus_gravity`).
+    (:func:`~ism_robot.kernels.pieces.rms_minus_gravity_index`), Mode 1's.
 
     In Mode 1, h_dec contains Kr B-bar^-1 g(q): gravity holds it in the hundreds even at rest on
     the SMART3-S2, so the paper's plain RMS cannot tell demand from posture. This index
     subtracts Kr B-bar^-1 g_hat(q) (the controller model's gravity, one RNEA) before taking the
     RMS, so it measures what moving asks of the loop: acceleration, coupling, friction.
-
-    Parameters
-    ----------
-    model
-        Controller model (its gravity g_hat).
-    gear_ratio, nominal_inertia
-        Kr and B-bar of the decentralized loop, shape (n,).
     """
+    if mode != MODE_DEC:
+        raise InputError("scenario key 'switching.mode2_index': 'rms_minus_gravity' is Mode 1's index (it removes "
+                         "Kr B-bar^-1 g_hat(q), a motor-side term of h_dec)")
+    rows = mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)[None]
+    return CompiledIndex(pieces.rms_minus_gravity_index, rows, gravity=True, model=setup.controller_model)
 
-    def __init__(self, model: pin.Model, gear_ratio: np.ndarray, nominal_inertia: np.ndarray) -> None:
-        self.model = model
-        self.gravity_to_h = np.asarray(gear_ratio, dtype=float) / np.asarray(nominal_inertia, dtype=float)
 
-    def compile_into(self, program, mode: int) -> None:
-        if mode != MODE_DEC:
-            raise ValueError("the gravity index is Mode 1's")
-        program.P[L.P_GRAVITY_INDEX] = 1.0
-        program.PJ[L.J_GRAVITY_TO_H] = self.gravity_to_h
-        if program.controller_model is None:
-            program.set_controller(self.model)
+INDICES: dict[str, Callable[["Setup", int], CompiledIndex]] = {"rms": rms_index,
+                                                               "rms_minus_gravity": rms_minus_gravity_index}
+"""Switching indices by name (the scenario keys ``switching.mode1_index`` and
+``switching.mode2_index``): each ``factory(setup, mode)`` builds one for that mode."""
+
+
+def register_index(name: str, factory: Callable[["Setup", int], CompiledIndex]) -> None:
+    """Make an index available as ``switching.modeN_index = name``; ``factory(setup, mode)``
+    builds it. Registering a name again replaces it (a notebook may redefine its index)."""
+    if not name or name != name.lower():
+        raise ValueError(f"index name {name!r} must be non-empty and lowercase")
+    INDICES[name] = factory
+
+
+def index_from_config(setup: "Setup", mode: int) -> CompiledIndex:
+    """The registered index ``switching.mode{mode}_index`` of the setup's scenario, for ``mode``.
+
+    Raises
+    ------
+    InputError
+        If no index has that name.
+    """
+    key = f"mode{mode}_index"
+    name = str(getattr(setup.scenario.switching, key)).lower()
+    factory = INDICES.get(name)
+    if factory is None:
+        raise InputError(f"scenario key 'switching.{key}': unknown index '{name}'; available: "
+                         f"{', '.join(sorted(INDICES))}")
+    return factory(setup, mode)
 
 
 @dataclass(frozen=True)
@@ -160,7 +215,7 @@ class SwitchingBlock:
     every
         The index is evaluated (and the rule applied) every ``every`` samples.
     mode1_index, mode2_index
-        The index of each mode (:class:`RmsIndex` or :class:`RmsMinusGravityIndex`).
+        The index of each mode (:class:`CompiledIndex`).
     rule
         The rule the index goes through (:class:`CompiledRule`); by default the paper's
         hysteresis with ``t_max``, ``a_min`` and ``dwell``.
@@ -171,8 +226,8 @@ class SwitchingBlock:
     dwell: float
     window: float
     dt: float
-    mode1_index: RmsIndex
-    mode2_index: RmsIndex
+    mode1_index: CompiledIndex
+    mode2_index: CompiledIndex
     every: int = 1
     rule: CompiledRule | None = None
 
@@ -227,18 +282,14 @@ class SwitchedISM(CompiledStrategy):
         cfg = setup.scenario.switching
         dec = DecentralizedISM.from_setup(setup)
         cen = CentralizedISM.from_setup(setup)
-        if cfg.mode1_index == "rms_minus_gravity":
-            index1 = RmsMinusGravityIndex(setup.controller_model, dec.gear_ratio, dec.nominal_inertia)
-        else:
-            index1 = RmsIndex()
         block = SwitchingBlock(
             t_max=cfg.t_max,
             a_min=cfg.a_min,
             dwell=cfg.dwell_s,
             window=cfg.window_s,
             dt=setup.dt,
-            mode1_index=index1,
-            mode2_index=RmsIndex(),
+            mode1_index=index_from_config(setup, MODE_DEC),
+            mode2_index=index_from_config(setup, MODE_CEN),
             every=index_period_samples(cfg.index_period_s, setup.dt),
             rule=rule_from_config(cfg),
         )

@@ -143,7 +143,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
                    FAIL)
             # A component's failure, or the state's leaving the finite numbers, stopped its scenario.
             failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "",
-                           n=n)
+                           n=n, PJ=batch.PJ)
             stop = start + count
             if upcoming is not None:
                 ready = upcoming.result()

@@ -22,18 +22,18 @@ from numba import types
 from . import accumulate
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    C_FILTER, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, ISM_H_HAT, ISM_SIGMA,
-    ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_GRAVITY_TO_H,
+    C_FILTER, C_INDEX, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT,
+    ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX,
     J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE,
-    O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_GRAVITY_INDEX, P_INITIAL_MODE,
+    O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_INDEX_GRAVITY, P_INITIAL_MODE,
     P_KD, P_KP, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
     S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV,
     W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_FILTER, X_PHI, X_Q, X_W,
 )
 from .pieces import (
     ADDRESSES, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
-    finite_state, mode_errors, rms, rms_minus_gravity, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
-    switching_rule,
+    controller_gravity, finite_state, mode_errors, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
+    switching_index, switching_rule,
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
@@ -95,10 +95,13 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     if fixed == 0:
         if s[S_TO_INDEX] == 0.0:
             s[S_TO_INDEX] = p[P_EVERY]
-            if mode == 1 and p[P_GRAVITY_INDEX] != 0.0:
-                raw = rms_minus_gravity(ctrl, ism[ISM_H_HAT], qm, pj[J_GRAVITY_TO_H], wk[W_ZERO], wk[W_GRAV])
-            else:
-                raw = rms(ism[ISM_H_HAT])
+            gravity = controller_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV]) if p[P_INDEX_GRAVITY + r] != 0.0 \
+                else wk[W_ZERO]
+            ok, raw = switching_index(components[C_INDEX + r], C_INDEX + r, ism[ISM_H_HAT], gravity,
+                                      pj[J_INDEX + r * INDEX_ROWS:J_INDEX + (r + 1) * INDEX_ROWS], fail)
+            if not ok:
+                fail[F_SAMPLE] = k
+                return mode, np.nan, np.nan
             s[S_INDEX] = smoothed_index(s[S_INDEX], raw, p[P_SMOOTHING])
             switch, s[S_THRESHOLD] = switching_rule(components[C_RULE], mode, s[S_INDEX], t - s[S_LAST_SWITCH],
                                                     p[P_RULE:P_RULE + RULE_SLOTS], fail)

@@ -16,7 +16,7 @@ from . import layout as L
 
 
 def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", names: dict | None = None,
-          n: int = 0) -> None:
+          n: int = 0, PJ: np.ndarray | None = None) -> None:
     """Raise :class:`~ism_robot.errors.ComponentError` for the first failed scenario of ``fail``
     (:class:`~ism_robot.errors.SimulationError` if it is the plant's state that is not finite).
 
@@ -36,6 +36,8 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         :data:`.layout.COMPONENTS`.
     n
         Joints: a state failure's message gives the torque held on them (up to the row's room).
+    PJ
+        (B, NPJ, n) the per-joint parameters: a switching index is called again with its rows.
     """
     rows = np.atleast_2d(fail)
     failed = np.flatnonzero(rows[:, L.F_COMPONENT] != 0.0)
@@ -55,24 +57,37 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         raise error
     function = functions.get(code)
     name = getattr(function, "__name__", None) or repr(function)
-    args = _arguments(code, row[L.F_ARGS:])
-    try:
-        function(*args)
-    except Exception as exc:  # the component's own error, whatever it is
-        error = f"{type(exc).__name__}: {exc}"
+    args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
+    if args is None:
+        error = (f"it raised in the compiled run (its arguments are recorded for at most "
+                 f"{(L.NFAIL - L.F_ARGS) // 2} joints, so its own message cannot be shown)")
     else:
-        error = f"it raised in the compiled run, but not when called again with the same arguments {args}"
-    at = f"sample {k}" if code == L.C_RULE else f"sample {k}, joint {joint + 1}"
+        try:
+            function(*args)
+        except Exception as exc:  # the component's own error, whatever it is
+            error = f"{type(exc).__name__}: {exc}"
+        else:
+            error = f"it raised in the compiled run, but not when called again with the same arguments {args}"
+    at = f"sample {k}" if code in (L.C_RULE, L.C_INDEX, L.C_INDEX + 1) else f"sample {k}, joint {joint + 1}"
     failure = ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' "
                              f"failed at t = {k * dt:.6g} s ({at}): {error}")
     failure.scenario = b if rows.shape[0] > 1 else None
     raise failure
 
 
-def _arguments(code: int, recorded: np.ndarray) -> tuple:
+def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -> tuple | None:
     """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
     rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`);
-    a filter's input, parameters, state (as the failed call left it) and sample time."""
+    a filter's input, parameters, state (as the failed call left it) and sample time; an
+    index's h_hat and gravity (:func:`~.pieces.switching_index`) and its rows of ``pj``
+    (``None`` if they do not fit the row)."""
+    if code in (L.C_INDEX, L.C_INDEX + 1):
+        half = (L.NFAIL - L.F_ARGS) // 2
+        if pj is None or not 0 < n <= half:
+            return None
+        r = code - L.C_INDEX
+        rows = np.ascontiguousarray(pj[L.J_INDEX + r * L.INDEX_ROWS:L.J_INDEX + (r + 1) * L.INDEX_ROWS])
+        return np.array(recorded[:n]), np.array(recorded[half:half + n]), rows
     if code == L.C_RULE:
         return (*(float(x) for x in recorded[:3]), np.array(recorded[3:3 + L.RULE_SLOTS]))
     if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)

@@ -20,6 +20,7 @@ from .declare import Blocks
 RULE_SLOTS = 8  # parameters a switching rule may declare
 FILTER_SLOTS = 8  # parameters an equivalent-control filter may declare
 FILTER_STATES = 4  # state values per joint a filter may declare
+INDEX_ROWS = 2  # per-joint parameter rows a switching index may declare
 
 # --- P (B, NP): scalar parameters per scenario (per-mode pairs: mode r + 1 at +r) ---
 P_AXIS = Blocks(
@@ -27,16 +28,17 @@ P_AXIS = Blocks(
     "dt",  # sample time T
     ("kp", 2), ("kd", 2), ("m", 2),  # nominal PD, manifold slope, per mode
     "fixed_mode",  # 1 or 2 for a single-mode strategy, 0 for the switched one
-    "smoothing", "every", "initial_mode", "gravity_index",  # the switching block
+    "smoothing", "every", "initial_mode",  # the switching block
+    ("index_gravity", 2),  # per mode: 1 if its index takes the controller model's gravity g_hat(q)
     "coulomb_velocity",  # Coulomb smoothing velocity v_s (plant and controller model)
     "substeps",  # plant integration substeps per sample
     "payload_from",  # the plant carries its payload from this time on (0: from the start)
     ("rule", RULE_SLOTS),  # the switching rule's parameters, in the order the rule declares them
     ("filter", 2 * FILTER_SLOTS),  # each mode's filter's parameters: mode r + 1's at + r FILTER_SLOTS
 )
-(P_DT, P_KP, P_KD, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_GRAVITY_INDEX, P_VS,
+(P_DT, P_KP, P_KD, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_INDEX_GRAVITY, P_VS,
  P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER) = P_AXIS(
-    "dt", "kp", "kd", "m", "fixed_mode", "smoothing", "every", "initial_mode", "gravity_index",
+    "dt", "kp", "kd", "m", "fixed_mode", "smoothing", "every", "initial_mode", "index_gravity",
     "coulomb_velocity", "substeps", "payload_from", "rule", "filter")
 NP = P_AXIS.size
 
@@ -47,13 +49,13 @@ PJ_AXIS = Blocks(
     "gear",  # Kr (Mode 1's error scale)
     "torque_per_v",  # -B-bar / Kr (Mode 1's torque)
     "fv_hat", "fs_hat",  # the controller's friction model (Mode 2)
-    "gravity_to_h",  # Kr / B-bar (Mode 1's gravity index)
+    ("index", 2 * INDEX_ROWS),  # each mode's switching index's rows: mode r + 1's at + r INDEX_ROWS
     # The metrics' bounds, in accumulate's order (B_LIMIT, B_BAND_M1, B_BAND_M2):
     "limit", ("band", 2),  # torque limit; the discrete sliding band per mode
     "fv", "fs",  # the plant's true friction
 )
-(J_K, J_LAW_A, J_LAW_B, J_GEAR, J_TORQUE_PER_V, J_FV_HAT, J_FS_HAT, J_GRAVITY_TO_H, J_LIMIT, J_BAND, J_FV,
- J_FS) = PJ_AXIS("K", "law_a", "law_b", "gear", "torque_per_v", "fv_hat", "fs_hat", "gravity_to_h", "limit", "band",
+(J_K, J_LAW_A, J_LAW_B, J_GEAR, J_TORQUE_PER_V, J_FV_HAT, J_FS_HAT, J_INDEX, J_LIMIT, J_BAND, J_FV,
+ J_FS) = PJ_AXIS("K", "law_a", "law_b", "gear", "torque_per_v", "fv_hat", "fs_hat", "index", "limit", "band",
                  "fv", "fs")
 NPJ = PJ_AXIS.size
 
@@ -102,12 +104,14 @@ COMPONENT_AXIS = Blocks(
     ("law", 2),  # Mode r + 1's reaching law is component C_LAW + r
     "rule",  # the switching rule
     ("filter", 2),  # Mode r + 1's equivalent-control filter is component C_FILTER + r
+    ("index", 2),  # Mode r + 1's switching index is component C_INDEX + r
     "state",  # not a component: the plant's state left the finite numbers (its code in FAIL)
 )
-C_LAW, C_RULE, C_FILTER, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "state")
+C_LAW, C_RULE, C_FILTER, C_INDEX, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "index", "state")
 NCOMPONENTS = COMPONENT_AXIS.size
 COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
               C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter",
+              C_INDEX: "Mode 1's switching index", C_INDEX + 1: "Mode 2's switching index",
               C_STATE: "the plant's state"}
 """Each component's name in messages, by its code (its entry in the address table)."""
 

@@ -55,6 +55,16 @@ estimate is h_hat = -y) and advances its ``state`` (:data:`~.layout.FILTER_STATE
 at t0 and at each switch) over the hold interval; ``parameters`` are its own
 (:data:`~.layout.FILTER_SLOTS`, in the order it declares them), ``dt`` the sample time."""
 
+INDEX_SIGNATURE = types.float64(types.Array(types.float64, 1, "A", readonly=False),
+                                 types.Array(types.float64, 1, "A", readonly=False),
+                                 types.Array(types.float64, 2, "A", readonly=False))
+"""numba signature of a switching index: (h_hat, gravity, parameters) -> p_sw.
+
+``h_hat`` is the active loop's estimate (n,), ``gravity`` the controller model's g_hat(q) at the
+measured q if the index declares it takes it (zeros otherwise), ``parameters`` its per-joint
+rows ((:data:`~.layout.INDEX_ROWS`, n), in the order it declares them). It returns the index
+before the block's smoothing."""
+
 LAW = types.intp
 """The numba type of a reaching law as an argument of the compiled functions: the address of
 its compiled code (:func:`law_address`), called by :func:`call_law`. An address, not a numba
@@ -144,6 +154,13 @@ def call_rule(typingctx, address, mode, index, elapsed, parameters):
     """``(ok, *rule(mode, index, elapsed, parameters))`` for the rule compiled at ``address``
     (:data:`RULE_SIGNATURE`)."""
     return _checked_call(RULE_SIGNATURE)
+
+
+@intrinsic
+def call_index(typingctx, address, h_hat, gravity, parameters):
+    """``(ok, index(h_hat, gravity, parameters))`` for the switching index compiled at ``address``
+    (:data:`INDEX_SIGNATURE`)."""
+    return _checked_call(INDEX_SIGNATURE)
 
 
 @intrinsic
@@ -305,6 +322,20 @@ def finite_state(q, dq, tau, fail):
 
 
 @numba.njit(cache=True, inline="always")
+def switching_index(address, component, h_hat, gravity, parameters, fail):
+    """:func:`call_index`; a failure is recorded in ``fail`` (the first joints' h_hat and gravity)
+    and reads as NaN. Returns ``(ok, index)``."""
+    ok, value = call_index(address, h_hat, gravity, parameters)
+    if not ok and fail[F_COMPONENT] == 0.0:
+        fail[F_COMPONENT] = component
+        half = (fail.shape[0] - F_ARGS) // 2
+        for j in range(min(h_hat.shape[0], half)):
+            fail[F_ARGS + j] = h_hat[j]
+            fail[F_ARGS + half + j] = gravity[j]
+    return ok, value
+
+
+@numba.njit(cache=True, inline="always")
 def switching_rule(address, mode, index, elapsed, parameters, fail):
     """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters) and
     reads as no switch. Returns ``(switch, threshold)``."""
@@ -398,27 +429,35 @@ def centralized_torque(model, qm, dqm, v, viscous, coulomb, velocity, minus_v, f
         tau[j] = tau[j] + fric[j]
 
 
-@numba.njit(cache=True, inline="always")
-def rms(x):
-    """sqrt(mean(x^2)) over the joints: the paper's switching index p_sw, eq. (13)."""
-    acc = 0.0
-    for j in range(x.shape[0]):
-        acc += x[j] * x[j]
-    return np.sqrt(acc / x.shape[0])
-
-
-@numba.njit(cache=True, inline="always")
-def rms_minus_gravity(model, h_hat, qm, gravity_to_h, zero, grav):
-    """RMS over joints of h_hat - Kr B-bar^-1 g_hat(q): Mode 1's index without the static load its
-    nominal gravity explains (g_hat from the controller's model, :data:`~.dynamics.MODEL`).
-    ``zero`` (n,) must be zeros; ``grav`` is scratch."""
-    _, rnea, parameters = model
-    call_dynamics(rnea, parameters, qm, zero, zero, grav)
+@numba.njit(cache=True)
+def rms_index(h_hat, gravity, parameters):
+    """sqrt(mean(h_hat^2)) over the joints: the paper's switching index p_sw, eq. (13)
+    (:data:`INDEX_SIGNATURE`; no gravity, no parameters)."""
     acc = 0.0
     for j in range(h_hat.shape[0]):
-        d = h_hat[j] - gravity_to_h[j] * grav[j]
+        acc += h_hat[j] * h_hat[j]
+    return np.sqrt(acc / h_hat.shape[0])
+
+
+@numba.njit(cache=True)
+def rms_minus_gravity_index(h_hat, gravity, parameters):
+    """RMS over joints of h_hat - Kr B-bar^-1 g_hat(q) (:data:`INDEX_SIGNATURE`; it takes the
+    gravity; parameter row 0: Kr / B-bar): Mode 1's index without the static load its nominal
+    gravity explains."""
+    acc = 0.0
+    for j in range(h_hat.shape[0]):
+        d = h_hat[j] - parameters[0, j] * gravity[j]
         acc += d * d
     return np.sqrt(acc / h_hat.shape[0])
+
+
+@numba.njit(cache=True, inline="always")
+def controller_gravity(model, q, zero, out):
+    """g_hat(q) of the controller's model (:data:`~.dynamics.MODEL`), one RNEA at zero velocity
+    and acceleration, into ``out``; ``zero`` (n,) must be zeros."""
+    _, rnea, parameters = model
+    call_dynamics(rnea, parameters, q, zero, zero, out)
+    return out
 
 
 @numba.njit(cache=True, inline="always")

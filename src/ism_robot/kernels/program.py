@@ -14,11 +14,12 @@ import numpy as np
 from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
-from .pieces import (FILTER_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE, compiled_address, first_order_filter,
-                     hysteresis_rule, sign_law)
+from .pieces import (FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE, compiled_address,
+                     first_order_filter, hysteresis_rule, rms_index, sign_law)
 
 SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
-              L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE}
+              L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE,
+              L.C_INDEX: INDEX_SIGNATURE, L.C_INDEX + 1: INDEX_SIGNATURE}
 """Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
 
 
@@ -45,6 +46,10 @@ class Program:
         :data:`~.pieces.FILTER_SIGNATURE`; their parameters are ``P[P_FILTER:]``) and their time
         constants, s (0 for a mode the strategy does not set), which the metrics' settling
         windows are made of.
+    indices
+        The switching index of Mode 1 and of Mode 2 (compiled functions of
+        :data:`~.pieces.INDEX_SIGNATURE`); their rows are ``PJ[J_INDEX:]``, whether they take
+        the gravity ``P[P_INDEX_GRAVITY:]`` (:meth:`set_index`).
     controller_model
         The Pinocchio model Mode 2 and the gravity index evaluate (:meth:`set_controller`);
         ``None`` if the strategy needs neither.
@@ -57,6 +62,7 @@ class Program:
     rule: object = field(init=False)
     filters: list = field(init=False)
     time_constants: list = field(init=False)
+    indices: list = field(init=False)
     controller_model: object = None
     _controller: tuple | None = field(default=None, init=False, repr=False)
 
@@ -72,6 +78,7 @@ class Program:
         self.rule = hysteresis_rule
         self.filters = [first_order_filter, first_order_filter]
         self.time_constants = [0.0, 0.0]
+        self.indices = [rms_index, rms_index]
         for r in range(2):  # alpha = 1: the filter passes u_ISM through (a mode the strategy does not set)
             self.P[L.P_FILTER + r * L.FILTER_SLOTS] = 1.0
 
@@ -110,11 +117,30 @@ class Program:
         self.P[L.P_RULE:L.P_RULE + L.RULE_SLOTS] = 0.0
         self.P[L.P_RULE:L.P_RULE + values.size] = values
 
+    def set_index(self, mode: int, function, rows, *, gravity: bool) -> None:
+        """The switching index of ``mode`` (1 or 2), its per-joint rows (at most
+        :data:`~.layout.INDEX_ROWS` of n) and whether it takes the controller model's gravity."""
+        r = mode - 1
+        what = f"{L.COMPONENTS[L.C_INDEX + r]} '{getattr(function, '__name__', function)}'"
+        try:
+            values = np.zeros((0, self.n)) if rows is None else np.atleast_2d(np.asarray(rows, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{what}: its parameters must be numbers, got {rows!r}") from exc
+        if values.ndim != 2 or values.shape[0] > L.INDEX_ROWS or (values.size and values.shape[1] != self.n):
+            raise InputError(f"{what}: its parameters are {values.shape[0]} rows of {values.shape[1]}; the compiled "
+                             f"driver holds at most {L.INDEX_ROWS} rows of one value per joint ({self.n})")
+        block = self.PJ[L.J_INDEX + r * L.INDEX_ROWS:L.J_INDEX + (r + 1) * L.INDEX_ROWS]
+        block[:] = 0.0
+        block[:values.shape[0]] = values
+        self.P[L.P_INDEX_GRAVITY + r] = 1.0 if gravity else 0.0
+        self.indices[r] = function
+
     @property
     def components(self) -> dict:
         """The compiled components called by address, by their code (:data:`~.layout.COMPONENTS`)."""
         return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule,
-                L.C_FILTER: self.filters[0], L.C_FILTER + 1: self.filters[1]}
+                L.C_FILTER: self.filters[0], L.C_FILTER + 1: self.filters[1],
+                L.C_INDEX: self.indices[0], L.C_INDEX + 1: self.indices[1]}
 
     def addresses(self) -> np.ndarray:
         """The components' address table, the driver's ``components`` argument (compiled, or
@@ -129,13 +155,11 @@ class Program:
         self.controller_model, self._controller = model, None
 
     def needs_controller(self) -> str | None:
-        """What of the program evaluates the controller model (Mode 2's inverse dynamics, the
-        gravity index), or ``None``."""
+        """What of the program evaluates the controller model (Mode 2's inverse dynamics; an index
+        that takes the gravity runs only in a switched program, which has Mode 2), or ``None``."""
         fixed = self.P[L.P_FIXED_MODE]
         if fixed in (0.0, 2.0):
             return "Mode 2 (the centralized loop's inverse dynamics)"
-        if self.P[L.P_GRAVITY_INDEX] != 0.0:
-            return "the gravity index of Mode 1"
         return None
 
     def check_complete(self, what: str = "the strategy") -> None:
