@@ -570,14 +570,24 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
     from ism_robot.control import base
     from ism_robot.errors import ComponentError
 
-    registry, module = dict(base._REGISTRY), sys.modules.get("failing_law")
+    from ism_robot.control import FILTERS
+
+    registry, filters, module = dict(base._REGISTRY), dict(FILTERS), sys.modules.get("failing_law")
     try:
         with pytest.raises(ComponentError, match=r"campaign run 0 \(values \{'seed': 0\}\): .*'failing_law' failed "
                                                  r"at t = 0.005 s"):
             sweep(path, tmp_path / "out", progress=False, echo=lambda *_: None)
+        assert not (tmp_path / "out").exists()  # no chunk finished: nothing is left
+        # Runs naming different filters are different batches: the failure is the failing run's alone.
+        path.write_text(f'imports = ["{plugin}"]\nstrategies = ["cen"]\nhorizon_s = 0.02\nchunk_runs = 2\n'
+                        '[parameters]\n"mode2.filter" = ["first_order", "failing"]\n')
+        with pytest.raises(ComponentError, match=r"^campaign run 1 \(values \{'mode2.filter': 'failing'\}\): strategy "
+                                                 r"'cen': Mode 2's equivalent-control filter 'dividing_filter' failed"):
+            sweep(path, tmp_path / "out2", progress=False, echo=lambda *_: None)
     finally:  # what the plug-in registered does not reach the other tests
         base._REGISTRY.clear()
         base._REGISTRY.update(registry)
+        FILTERS.clear()
+        FILTERS.update(filters)
         if module is None:
             sys.modules.pop("failing_law", None)
-    assert not (tmp_path / "out").exists()  # no chunk finished: nothing is left

@@ -25,11 +25,15 @@ MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 10
 def plugin():
     import sys
 
-    registry, module = dict(base._REGISTRY), sys.modules.get("failing_law")
+    from ism_robot.control import FILTERS
+
+    registry, filters, module = dict(base._REGISTRY), dict(FILTERS), sys.modules.get("failing_law")
     base.import_strategy_modules([str(PLUGIN)])
     yield
     base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
     base._REGISTRY.update(registry)
+    FILTERS.clear()
+    FILTERS.update(filters)
     if module is None:
         sys.modules.pop("failing_law", None)
 
@@ -75,6 +79,14 @@ def test_a_failing_index_stops_the_run_at_its_evaluation_with_its_error(plugin, 
         simulate(setup, "sw_failing_index", engine=engine)
     assert str(caught.value) == ("strategy 'sw_failing_index': Mode 1's switching index 'failing_index' failed at "
                                  "t = 0 s (sample 0): ZeroDivisionError: division by zero")
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_plugin_writing_past_its_state_stops_the_run_instead_of_corrupting_memory(plugin, setup, engine):
+    with pytest.raises(ComponentError, match=r"strategy 'dec_oob_filter': the ISM loop's equivalent-control filter|"
+                                             r"strategy 'dec_oob_filter': Mode 1's equivalent-control filter") as caught:
+        simulate(setup, "dec_oob_filter", engine=engine)
+    assert "'out_of_bounds_filter' failed at t = 0 s (sample 0, joint 1): IndexError" in str(caught.value)
 
 
 def test_a_failing_law_stops_a_batch_naming_the_scenario(plugin, setup):

@@ -398,25 +398,42 @@ def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
     setups = {run.run_id: build(run.scenario) for run in runs}
     groups: dict = {}
     for run in runs:
-        groups.setdefault((run.strategy, _model_key(setups[run.run_id])), []).append(run)
+        # One batch runs one compiled law, filter, index and rule per mode: group by their names too.
+        groups.setdefault((run.strategy, _model_key(setups[run.run_id]), _component_names(run.scenario)),
+                          []).append(run)
     rows = {}
-    for (strategy, _), members in groups.items():
+    for (strategy, _, _), members in groups.items():
         try:
-            try:
-                out = run_batch([setups[r.run_id] for r in members], strategy, threads=threads)
-                metrics = out["metrics"]
-            except FastPathUnavailable:
-                metrics = [summarize(simulate(setups[r.run_id], strategy)) for r in members]
+            out = run_batch([setups[r.run_id] for r in members], strategy, threads=threads)
+            metrics = out["metrics"]
+        except FastPathUnavailable:
+            metrics = []
+            for r in members:  # one by one, on the reference engine
+                try:
+                    metrics.append(summarize(simulate(setups[r.run_id], strategy)))
+                except (ComponentError, SimulationError) as exc:
+                    raise _in_run(exc, r) from exc
         except (ComponentError, SimulationError) as exc:
-            # The batch's scenario index, when there is one, is the group's member: name the run.
-            b = getattr(exc, "scenario", None)
-            failed = members[b] if b is not None and b < len(members) else None
-            where = (f"campaign run {failed.run_id} (values {failed.values})" if failed is not None else
-                     f"campaign runs {', '.join(str(r.run_id) for r in members)}")
-            raise type(exc)(f"{where}: {exc}") from exc
+            b = getattr(exc, "scenario", None)  # the failed scenario's index in the batch
+            if b is None and len(members) == 1:
+                b = 0
+            if b is None or b >= len(members):
+                raise type(exc)(f"campaign runs {', '.join(str(r.run_id) for r in members)}: {exc}") from exc
+            raise _in_run(exc, members[b]) from exc
         for run, m in zip(members, metrics):
             rows[run.run_id] = _flatten(run, m)
     return [rows[r.run_id] for r in runs]
+
+
+def _component_names(scenario: Scenario) -> tuple:
+    """The registered components a scenario names (rule, filters, indices)."""
+    sw = scenario.switching
+    return sw.rule, sw.mode1_index, sw.mode2_index, scenario.mode1.filter, scenario.mode2.filter
+
+
+def _in_run(exc: Exception, run: Run) -> Exception:
+    """``exc`` (a run's failure) with the campaign run it happened in, id and values, in front."""
+    return type(exc)(f"campaign run {run.run_id} (values {run.values}): {exc}")
 
 
 def _chunk_path(out_dir: Path, index: int) -> Path:

@@ -8,7 +8,8 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import CompiledIndex, CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM, register
+from ism_robot.control import (CompiledFilter, CompiledIndex, CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM,
+                               register, register_filter)
 
 FAILING_SAMPLE = 100
 
@@ -170,3 +171,32 @@ class SwitchedFailingIndex(SwitchedISM):
         sw = SwitchedISM.from_setup(setup)
         block = dataclasses.replace(sw.block, mode1_index=CompiledIndex(failing_index))
         return cls(sw.dec, sw.cen, block, initial_mode=sw.initial_mode)
+
+
+@numba.njit
+def out_of_bounds_filter(x, parameters, state, dt):
+    """Writes past its state (a filter has FILTER_STATES values a joint)."""
+    state[10] = x
+    return 0.0
+
+
+@numba.njit
+def dividing_filter(x, parameters, state, dt):
+    """Divides by zero at its first call."""
+    return 1.0 / (x - x)
+
+
+@register
+class DecentralizedOutOfBoundsFilter(DecentralizedISM):
+    """The decentralized loop whose filter writes past its state."""
+
+    name = "dec_oob_filter"
+
+    @classmethod
+    def from_setup(cls, setup):
+        dec = super().from_setup(setup)
+        dec.ism = dataclasses.replace(dec.ism, estimator=CompiledFilter(out_of_bounds_filter, (), 0.01, setup.dt))
+        return dec
+
+
+register_filter("failing", lambda cfg, dt: CompiledFilter(dividing_filter, (), cfg.mu_s, dt))

@@ -13,6 +13,8 @@ import numpy as np
 
 from ..errors import ComponentError, SimulationError
 from . import layout as L
+from .pieces import checked
+from .program import SIGNATURES
 
 
 def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", names: dict | None = None,
@@ -57,6 +59,8 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         raise error
     function = functions.get(code)
     name = getattr(function, "__name__", None) or repr(function)
+    if code in SIGNATURES and function is not None:  # the build that ran (a plug-in's is bounds-checked)
+        function = checked(function, SIGNATURES[code])
     args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
     if args is None:
         error = (f"it raised in the compiled run (its arguments are recorded for at most "

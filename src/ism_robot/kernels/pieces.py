@@ -74,10 +74,31 @@ ADDRESSES = types.Array(types.intp, 1, "C")
 """The numba type of the components' address table (indexed by :data:`~.layout.COMPONENTS`' codes)."""
 
 
+_CHECKED: dict = {}  # (plug-in function, signature) -> its bounds-checked build, kept for the process's life
+
+
+def checked(function, signature):
+    """The dispatcher whose code the driver calls for a component: the layer's own as they are
+    (tested against their oracles), a plug-in's built again from its Python source with numba's
+    bounds checks on (its own options kept), so that an index past a state or parameter array
+    raises an IndexError, which stops the run by name, instead of writing over the driver's
+    memory. Not cached on disk: a plug-in file may be imported under several module names."""
+    py_func = getattr(function, "py_func", None)
+    if py_func is None or getattr(py_func, "__module__", "").startswith(__name__.rpartition(".")[0]):
+        return function
+    key = (function, signature)
+    built = _CHECKED.get(key)
+    if built is None:
+        options = {key: value for key, value in getattr(function, "targetoptions", {}).items() if key != "nopython"}
+        options["boundscheck"] = True  # (njit implies nopython; numba warns when it is given again)
+        built = _CHECKED[key] = numba.njit(signature, **options)(py_func)
+    return built
+
+
 def compiled_address(function, signature, *, what: str = "the component") -> int:
     """The address of a component's compiled code for ``signature`` (compiled, or loaded from
-    the cache, on first use). The function object must stay alive while the address is used:
-    the programs keep it.
+    the cache, on first use; a plug-in's bounds-checked, :func:`checked`). The function object
+    must stay alive while the address is used: the programs keep it.
 
     Raises
     ------
@@ -91,10 +112,13 @@ def compiled_address(function, signature, *, what: str = "the component") -> int
                          f"(signature {signature})")
     try:
         function.compile(signature)
+        dispatcher = checked(function, signature)
     except Exception as exc:  # numba's TypingError, TypeError for a wrong arity, ...
-        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
-        raise InputError(f"{what} '{name}' does not compile for its signature {signature}: {first}") from exc
-    return address_of(function, signature)
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        detail = next((line for line in lines if "No conversion" in line or "Signature mismatch" in line),
+                      lines[0] if lines else type(exc).__name__)
+        raise InputError(f"{what} '{name}' does not compile for its signature {signature}: {detail}") from exc
+    return address_of(dispatcher, signature)
 
 
 def law_address(function, *, what: str = "the reaching law") -> int:
