@@ -165,3 +165,22 @@ def test_an_unregistered_rule_is_refused_for_every_strategy(setup):
     bad = build(Scenario().replace(horizon_s=0.02, **{"switching.rule": "nope"}))
     with pytest.raises(InputError, match="'switching.rule': unknown rule 'nope'"):
         simulate(bad, "dec")
+
+
+@pytest.mark.parametrize("kind, options, message", [
+    ("index", ["--strategy", "sw_failing_index"],
+     "strategy 'sw_failing_index': Mode 1's switching index 'failing_index' failed at t = 0 s (sample 0): "
+     "ZeroDivisionError: division by zero"),
+    ("filter", ["--strategy", "cen", "--config", "FILTER_CONFIG"],
+     "strategy 'cen': Mode 2's equivalent-control filter 'dividing_filter' failed at t = 0 s (sample 0, joint 1): "
+     "ZeroDivisionError: division by zero"),
+])
+def test_a_failing_index_or_filter_through_the_console_script(tmp_path_factory, kind, options, message):
+    config = tmp_path_factory.mktemp("config") / "failing_filter.toml"
+    config.write_text('[mode2]\nfilter = "failing"\n')
+    out = tmp_path_factory.mktemp("out")
+    args = [str(config) if a == "FILTER_CONFIG" else a for a in options]
+    proc = _cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"ism-robot: run stopped: {message}"], proc.stderr
+    assert list(out.iterdir()) == []

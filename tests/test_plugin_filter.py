@@ -4,33 +4,24 @@ compiled, single and batched, and equals an oracle that filters with ``scipy.sig
 sample by sample, on every series; the metrics' F[h] goes through the same filter."""
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import signal
 
 from ism_robot import Scenario, build, simulate
-from ism_robot.control import FILTERS
 from ism_robot.engine.batched import run_batch
 from ism_robot.metrics import filtered_true_h
-from tests import oracle
+from tests import examples, oracle
 from tests.engine.test_fast import assert_equals_oracle
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_filter.py"
 BUTTERWORTH = {"mode1.filter": "butterworth2", "mode2.filter": "butterworth2"}
 
 
 @pytest.fixture(scope="module")
 def plugin():
-    filters = dict(FILTERS)
-    spec = importlib.util.spec_from_file_location("plugin_filter_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    yield module
-    FILTERS.clear()  # what the example registered does not reach the other tests
-    FILTERS.update(filters)
+    with examples.imported("plugin_filter") as module:
+        yield module
 
 
 class LfilterOracle:

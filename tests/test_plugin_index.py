@@ -4,32 +4,23 @@ takes the controller model's gravity and a per-joint row, chosen by name through
 every series; the design evaluates it along the reference with the same compiled function."""
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from ism_robot import Scenario, build, simulate
-from ism_robot.control import INDICES
 from ism_robot.engine.batched import run_batch
-from tests import oracle
+from tests import examples, oracle
 from tests.engine.test_fast import assert_equals_oracle
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_index.py"
 PEAK = {"switching.mode1_index": "peak_minus_gravity"}
 
 
 @pytest.fixture(scope="module")
 def plugin():
-    indices = dict(INDICES)
-    spec = importlib.util.spec_from_file_location("plugin_index_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    yield module
-    INDICES.clear()  # what the example registered does not reach the other tests
-    INDICES.update(indices)
+    with examples.imported("plugin_index") as module:
+        yield module
 
 
 class PeakMinusGravityOracle:

@@ -1,31 +1,21 @@
 """The README's plug-in (examples/plugin_law.py): a new compiled law runs compiled, single and
 batched, and equals the numpy oracle of the same law."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ism_robot import Scenario, build, simulate
 from ism_robot.engine.batched import run_batch
-from tests import oracle
+from tests import examples, oracle
 from tests.engine.test_fast import assert_equals_oracle
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_law.py"
 
 
 @pytest.fixture(scope="module")
 def plugin():
-    from ism_robot.control import base
-
-    registry = dict(base._REGISTRY)
-    spec = importlib.util.spec_from_file_location("plugin_law_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    yield module
-    base._REGISTRY.clear()  # what the example registered does not reach the other tests
-    base._REGISTRY.update(registry)
+    with examples.imported("plugin_law") as module:
+        yield module
 
 
 class ProportionalRateOracle:

@@ -3,34 +3,23 @@ compiled, single and batched, equals a numpy oracle of the same rule on every se
 chosen by name through the scenario key ``switching.rule``."""
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ism_robot import Scenario, build, simulate
-from ism_robot.control import RULES, base
 from ism_robot.engine.batched import run_batch
-from tests import oracle
+from tests import examples, oracle
 from tests.engine.test_fast import assert_equals_oracle
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugin_rule.py"
 BUDGET_S = 0.1  # short enough that the budget ends a stay in Mode 2 within the run
 
 
 @pytest.fixture(scope="module")
 def plugin():
-    registry, rules = dict(base._REGISTRY), dict(RULES)
-    spec = importlib.util.spec_from_file_location("plugin_rule_example", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    module.BUDGET_S = BUDGET_S
-    yield module
-    base._REGISTRY.clear()  # what the example registered does not reach the other tests
-    base._REGISTRY.update(registry)
-    RULES.clear()
-    RULES.update(rules)
+    with examples.imported("plugin_rule") as module:
+        module.BUDGET_S = BUDGET_S
+        yield module
 
 
 def budgeted_oracle(t_max, a_min, dwell, budget):
