@@ -120,8 +120,9 @@ class MismatchConfig:
 class IsmConfig:
     """One integral sliding mode loop: nominal PD, manifold, sliding law, estimator filter.
 
-    ``law``: ``"sign"`` (the paper's), ``"boundary_layer"`` (saturated sign, layer
-    ``boundary_width`` in Sigma's units) or ``"super_twisting"`` (second order, gains from K).
+    ``law``: a registered law (:data:`ism_robot.control.ism.LAWS`): ``"sign"`` (the paper's),
+    ``"boundary_layer"`` (saturated sign, layer ``boundary_width`` in Sigma's units),
+    ``"super_twisting"`` (second order, gains from K) or a plug-in.
     ``filter``: the equivalent-control filter (:data:`ism_robot.control.ism.FILTERS`):
     ``"first_order"``, the paper's eq. (21) with time constant ``mu_s``, or a registered plug-in.
     """
@@ -328,10 +329,7 @@ def _validate(scenario: Scenario) -> None:
         raise InputError("scenario key 'reference.durations' must be positive")
     if scenario.sensor.velocity not in ("measured", "levant"):
         raise InputError(f"scenario key 'sensor.velocity' must be 'measured' or 'levant', got {scenario.sensor.velocity!r}")
-    for mode in ("mode1", "mode2"):
-        law = getattr(scenario, mode).law
-        if law not in ("sign", "boundary_layer", "super_twisting"):
-            raise InputError(f"scenario key '{mode}.law' must be 'sign', 'boundary_layer' or 'super_twisting', got {law!r}")
+    for mode in ("mode1", "mode2"):  # (modeN.law names a registered law: checked when a strategy is built)
         if getattr(scenario, mode).mu_s < scenario.sample_time_s:
             raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
         if getattr(scenario, mode).mu_s > MAX_MU_HORIZONS * scenario.horizon_s:

@@ -136,3 +136,24 @@ def test_loops_do_not_share_state():
     ism.start(a, np.array([1.0]), np.array([0.0]))
     ism.start(b, np.array([-1.0]), np.array([0.0]))
     assert a.phi[0] == -1.0 and b.phi[0] == 1.0
+
+
+def test_laws_are_chosen_from_their_registry_and_an_unknown_one_is_refused_naming_its_key():
+    from ism_robot import Scenario, build, simulate
+    from ism_robot.control import LAWS, CompiledLaw, SignLaw, register_law
+    from ism_robot.errors import InputError
+    from ism_robot.kernels import pieces
+
+    assert {"sign", "boundary_layer", "super_twisting"} <= set(LAWS)
+    assert isinstance(LAWS["sign"](np.ones(3), width=0.1, dt=T), SignLaw)
+    with pytest.raises(InputError, match=r"'mode2.law': unknown law 'nope'; available: boundary_layer, sign"):
+        simulate(build(Scenario().replace(horizon_s=0.01, **{"mode2.law": "nope"})), "dec")  # every strategy
+    saved = dict(LAWS)
+    try:  # a registered law runs by name, as the built-ins do
+        register_law("sign_again", lambda K, *, width, dt: CompiledLaw(pieces.sign_law, K=K))
+        setup = build(Scenario().replace(horizon_s=0.05, **{"mode1.law": "sign_again", "mode2.law": "sign_again"}))
+        np.testing.assert_array_equal(simulate(setup, "sw")["tau"],
+                                      simulate(build(Scenario().replace(horizon_s=0.05)), "sw")["tau"])
+    finally:
+        LAWS.clear()
+        LAWS.update(saved)

@@ -8,6 +8,7 @@ from .ism import (
     CompiledLaw,
     EquivalentControlFilter,
     FILTERS,
+    LAWS,
     IntegralManifold,
     IntegralSlidingMode,
     IsmState,
@@ -16,6 +17,7 @@ from .ism import (
     SuperTwistingLaw,
     filter_from_config,
     register_filter,
+    register_law,
 )
 from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
@@ -29,6 +31,7 @@ __all__ = [
     "CompiledFilter",
     "CompiledLaw",
     "FILTERS",
+    "LAWS",
     "CompiledRule",
     "CompiledStrategy",
     "runs_compiled",
@@ -56,6 +59,7 @@ __all__ = [
     "make",
     "register",
     "register_filter",
+    "register_law",
     "register_index",
     "index_from_config",
     "register_rule",

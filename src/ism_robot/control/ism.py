@@ -202,6 +202,31 @@ class CompiledFilter:
                              f"be numbers, got {self.values!r}") from exc
 
 
+LAWS: dict = {
+    "sign": lambda K, *, width, dt: SignLaw(K),
+    "boundary_layer": lambda K, *, width, dt: BoundaryLayerLaw(K, width),
+    "super_twisting": lambda K, *, width, dt: SuperTwistingLaw.from_bound(K, dt),
+}
+"""Reaching laws by name (the scenario keys ``mode1.law`` / ``mode2.law``): each
+``factory(K, width=, dt=)`` builds one from the mode's gain K (per joint), its ``boundary_width``
+and the sample time."""
+
+
+def register_law(name: str, factory) -> None:
+    """Make a law available as ``modeN.law = name``; ``factory(K, width=, dt=)`` builds it (a
+    :class:`CompiledLaw`, say). Registering a name again replaces it (a notebook may redefine
+    its law)."""
+    if not name or name != name.lower():
+        raise ValueError(f"law name {name!r} must be non-empty and lowercase")
+    LAWS[name] = factory
+
+
+def check_law(name: str, *, key: str) -> None:
+    """Refuse a law name that is not registered, naming the scenario ``key``."""
+    if str(name).lower() not in LAWS:
+        raise InputError(f"scenario key '{key}': unknown law '{name}'; available: {', '.join(sorted(LAWS))}")
+
+
 FILTERS: dict = {"first_order": lambda cfg, dt: EquivalentControlFilter(cfg.mu_s, dt)}
 """Equivalent-control filters by name (the scenario key ``mode1.filter`` / ``mode2.filter``):
 each ``factory(mode_config, dt)`` builds one from the mode's table (``mu_s`` among its keys)."""
@@ -290,19 +315,16 @@ class IntegralSlidingMode:
                    width: float = 0.01, estimator=None) -> "IntegralSlidingMode":
         """Build the loop from gains (K one entry per joint).
 
-        ``law`` is ``"sign"`` (eq. 20), ``"boundary_layer"`` (layer ``width`` in Sigma's units) or
-        ``"super_twisting"`` (gains from K); ``estimator`` the filter (default: the paper's,
-        :class:`EquivalentControlFilter` with ``mu``).
+        ``law`` names a registered law (:data:`LAWS`): ``"sign"`` (eq. 20), ``"boundary_layer"``
+        (layer ``width`` in Sigma's units), ``"super_twisting"`` (gains from K) or a plug-in;
+        ``estimator`` the filter (default: the paper's, :class:`EquivalentControlFilter` with
+        ``mu``).
         """
-        K = np.asarray(K, dtype=float)
-        laws = {
-            "sign": lambda: SignLaw(K),
-            "boundary_layer": lambda: BoundaryLayerLaw(K, width),
-            "super_twisting": lambda: SuperTwistingLaw.from_bound(K, dt),
-        }
-        if law not in laws:
-            raise InputError(f"unknown sliding law '{law}'; available: {', '.join(laws)}")
-        return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)), laws[law](),
+        factory = LAWS.get(str(law).lower())
+        if factory is None:
+            raise InputError(f"unknown sliding law '{law}'; available: {', '.join(sorted(LAWS))}")
+        return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)),
+                   factory(np.asarray(K, dtype=float), width=width, dt=dt),
                    estimator if estimator is not None else EquivalentControlFilter(mu, dt))
 
     @property
