@@ -28,6 +28,23 @@ def test_a_name_cannot_be_taken_twice():
         register(Impostor)
 
 
+def test_a_notebook_cell_run_again_replaces_its_strategy():
+    from ism_robot.control import base
+
+    saved = dict(base._REGISTRY)
+    try:
+        defined = []
+        for _ in range(2):  # the same cell twice: a new class object of the same module and name
+            @register
+            class Rerun(DecentralizedISM):
+                name = "rerun_cell"
+            defined.append(Rerun)
+        assert defined[0] is not defined[1] and strategy_class("rerun_cell") is defined[1]
+    finally:
+        base._REGISTRY.clear()
+        base._REGISTRY.update(saved)
+
+
 def test_a_new_strategy_is_a_small_class(short_setup):
     """The README's example, run end to end."""
 

@@ -156,8 +156,12 @@ def register(cls: type[Strategy]) -> type[Strategy]:
         raise ValueError(f"{cls.__name__} has no name")
     if cls.name != cls.name.lower():  # names are looked up lowercased: another would be unreachable
         raise ValueError(f"strategy name {cls.name!r} of {cls.__name__} must be lowercase")
-    if cls.name in _REGISTRY and _REGISTRY[cls.name] is not cls:
-        raise ValueError(f"strategy name '{cls.name}' is already registered by {_REGISTRY[cls.name].__name__}")
+    known = _REGISTRY.get(cls.name)
+    # The same class defined again (a notebook cell run twice: same module, same qualified name)
+    # replaces it; another class cannot take a registered name.
+    redefined = known is not None and (known.__module__, known.__qualname__) == (cls.__module__, cls.__qualname__)
+    if known is not None and known is not cls and not redefined:
+        raise ValueError(f"strategy name '{cls.name}' is already registered by {known.__name__}")
     _REGISTRY[cls.name] = cls
     return cls
 
