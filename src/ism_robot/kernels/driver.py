@@ -3,14 +3,18 @@
 At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run the switching
 block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
 torque, the switching index and rule, saturation; then the plant over the hold interval with the
-torque held, the true perturbation, and, for a metrics-only run, the sample folded into the
-scenario's streaming metrics. Every formula is a call into :mod:`.pieces` (or :mod:`.dynamics`,
-:mod:`.accumulate`); this module only sequences them.
+torque held, the check that the state is finite, the true perturbation, and, for a metrics-only
+run, the sample folded into the scenario's streaming metrics. Every formula is a call into
+:mod:`.pieces` (or :mod:`.dynamics`, :mod:`.accumulate`); the law, filter, index and rule are
+components called through the ``components`` address table, and a failed call (or a state that
+is not finite) stops its scenario at that sample, recorded in its ``FAIL`` row. This module
+only sequences them.
 
 :func:`run_chunk` advances every scenario of a batch over a chunk of samples, each scenario
 start to end of the chunk on one worker (``prange`` over scenarios): there is no barrier per
-sample, so a loaded machine costs the batch its fair share of the cores, not a collapse. The
-array layouts are those of :mod:`.layout`.
+sample, so a loaded machine costs the batch its fair share of the cores, not a collapse;
+:func:`run_chunk_single` is the same loop compiled without the parallel machinery, for one
+scenario. The array layouts are those of :mod:`.layout`.
 """
 
 from __future__ import annotations

@@ -5,16 +5,20 @@ at a time, from Python), and the compiled driver of :mod:`ism_robot.kernels.driv
 scenario or B scenarios, chunk by chunk). They work on one scenario's vectors of n joints,
 write into arrays they are given and allocate nothing.
 
-The reaching laws share one documented signature, :data:`LAW_SIGNATURE`::
+Four kinds of piece are components, each with one documented signature, built-ins here, and
+plug-ins of the same signature that run exactly as the built-ins do:
 
-    law(Sigma, K, a, b, w, dt) -> (u_ism, w_next)
+- the reaching law, :data:`LAW_SIGNATURE`, ``law(Sigma, K, a, b, w, dt) -> (u_ism, w_next)``
+  for one joint (``Sigma`` the integral sliding variable, ``K`` the joint's gain, ``a``, ``b``
+  two per-joint parameters, ``w`` the law's own state, ``dt`` the sample time);
+- the equivalent-control filter, :data:`FILTER_SIGNATURE`;
+- the switching index, :data:`INDEX_SIGNATURE`;
+- the switching rule, :data:`RULE_SIGNATURE`.
 
-for one joint: ``Sigma`` the integral sliding variable, ``K`` the joint's gain, ``a`` and ``b``
-two per-joint parameters of the law, ``w`` the law's own state (0 for a memoryless law) and
-``dt`` the sample time. A user's law compiled with ``@numba.njit`` (or
-``@numba.njit(LAW_SIGNATURE)``) plugs into both drivers like the three built in (see
-:class:`ism_robot.control.ism.CompiledLaw`): they take the law as the address of its compiled
-code (:func:`law_address`, :func:`call_law`), so a new law does not recompile them.
+The drivers take them as the addresses of their compiled code (:func:`compiled_address`, a table
+indexed by :data:`~.layout.COMPONENTS`' codes), call them through :func:`call_law`,
+:func:`call_filter`, :func:`call_index`, :func:`call_rule`, which return the call's status, and
+record a failure instead of running on; a new component does not recompile them.
 
 Functions called from Python with a law (and the driver) are compiled on their first call, for
 that signature (:class:`CompiledOnFirstCall`), not when the package is imported: importing
