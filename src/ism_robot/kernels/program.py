@@ -1,8 +1,10 @@
 """What the compiled driver runs for one scenario: the strategy's composition as arrays.
 
-A strategy object fills a :class:`Program` with its parameters
-(:meth:`ism_robot.control.base.Strategy.compile_into`); the engines add the plant's and the
-metrics' rows. The layouts are those of :mod:`.layout`.
+A strategy object fills a :class:`Program` with its parameters and components
+(:meth:`ism_robot.control.base.Strategy.compile_into`: each mode's law and filter, each mode's
+index, the rule); the engines add the plant's and the metrics' rows. :meth:`Program.addresses`
+is the driver's table of the components' compiled code, :meth:`Program.check_complete` refuses
+a composition the driver cannot run. The layouts are those of :mod:`.layout`.
 """
 
 from __future__ import annotations
