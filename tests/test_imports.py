@@ -16,6 +16,16 @@ PACKAGE = Path(ism_robot.__file__).parent
 ROOT = PACKAGE.name
 
 
+def imported_module(node: ast.ImportFrom, here: str) -> str:
+    """The module a ``from ... import`` names, its relative level resolved against the package
+    ``here``."""
+    if node.level:
+        base = here.split(".")
+        base = base[: len(base) - (node.level - 1)]
+        return ".".join(base + ([node.module] if node.module else []))
+    return node.module or ""
+
+
 def module_name(path: Path) -> str:
     parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
     if parts[-1] == "__init__":
@@ -47,12 +57,7 @@ def imports_of(tree: ast.Module, name: str, is_package: bool, modules) -> set[st
         if isinstance(node, ast.Import):
             out.update(alias.name for alias in node.names if alias.name.split(".")[0] == ROOT)
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = here.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                target = ".".join(base + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
+            target = imported_module(node, here)
             if target.split(".")[0] == ROOT:
                 for alias in node.names:
                     sub = f"{target}.{alias.name}"
@@ -225,12 +230,7 @@ def imports_through_reexports(sources: dict[str, tuple[str, bool]]) -> list[str]
         for node in ast.walk(tree):
             if not isinstance(node, ast.ImportFrom):
                 continue
-            if node.level:
-                base = here.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                target = ".".join(base + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
+            target = imported_module(node, here)
             if target not in trees:
                 continue
             for alias in node.names:
