@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..kernels import failures, layout, pieces
+from ..kernels.program import slot_values
 
 
 @dataclass(frozen=True)
@@ -338,11 +339,9 @@ class IntegralSlidingMode:
 
     @cached_property
     def _filter(self) -> tuple[int, np.ndarray]:
-        values = np.zeros(layout.FILTER_SLOTS)
-        parameters = self.estimator.parameters()
-        values[:len(parameters)] = parameters
-        return pieces.compiled_address(self.estimator.function, pieces.FILTER_SIGNATURE,
-                                       what="the ISM loop's equivalent-control filter"), values
+        what = "the ISM loop's equivalent-control filter"
+        values = slot_values(self.estimator.parameters(), layout.FILTER_SLOTS, what)
+        return pieces.compiled_address(self.estimator.function, pieces.FILTER_SIGNATURE, what=what), values
 
     @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

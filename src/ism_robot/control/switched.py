@@ -25,6 +25,7 @@ from ..analysis.model import index_period_samples, mode1_torque_gain
 from ..errors import InputError
 from ..kernels import layout as L
 from ..kernels import pieces
+from ..kernels.program import index_rows
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
 from .modes import CentralizedISM, DecentralizedISM
@@ -134,13 +135,11 @@ class CompiledIndex:
     def evaluate(self, h_hat: np.ndarray, gravity: np.ndarray) -> float:
         """The index of one sample, from Python (the analysis of :mod:`ism_robot.analysis`
         evaluates it along the reference): the same compiled function the run calls."""
-        n = np.shape(h_hat)[0]
-        rows = np.zeros((L.INDEX_ROWS, n))
-        if self.rows is not None:
-            given = np.atleast_2d(np.asarray(self.rows, dtype=float))
-            rows[:given.shape[0]] = given
-        return float(self.function(np.ascontiguousarray(h_hat, dtype=float), np.ascontiguousarray(gravity, dtype=float),
-                                   rows))
+        name = getattr(self.function, "__name__", self.function)
+        rows = index_rows(self.rows, np.shape(h_hat)[0], f"the switching index '{name}'")
+        function = pieces.checked(self.function, pieces.INDEX_SIGNATURE)  # the build the driver runs
+        return float(function(np.ascontiguousarray(h_hat, dtype=float), np.ascontiguousarray(gravity, dtype=float),
+                              rows))
 
 
 def rms_index(setup: "Setup", mode: int) -> CompiledIndex:

@@ -92,48 +92,29 @@ class Program:
         for name, value in (("kp", kp), ("kd", kd)):
             if np.ndim(value):
                 raise NotCompiled(f"per-joint {name} gains are not in the compiled driver")
-        law_name = f"{L.COMPONENTS[L.C_LAW + r]} '{getattr(law, '__name__', law)}'"
+        law_name = _named(L.C_LAW + r, law)
         K, a, b = (_joint_values(x, self.n, f"{law_name}: {key}") for x, key in ((K, "K"), (a, "a"), (b, "b")))
-        values = _values(estimator_parameters, f"{L.COMPONENTS[L.C_FILTER + r]} '{getattr(estimator, '__name__', estimator)}'")
-        if values.size > L.FILTER_SLOTS:
-            raise InputError(f"the filter '{getattr(estimator, '__name__', estimator)}' has {values.size} parameters; "
-                             f"the compiled driver holds at most {L.FILTER_SLOTS}")
         self.P[L.P_KP + r], self.P[L.P_KD + r], self.P[L.P_M + r] = kp, kd, m
         self.P[L.P_DT] = dt
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
-        block = self.P[L.P_FILTER + r * L.FILTER_SLOTS:L.P_FILTER + (r + 1) * L.FILTER_SLOTS]
-        block[:] = 0.0
-        block[:values.size] = values
+        self.P[L.P_FILTER + r * L.FILTER_SLOTS:L.P_FILTER + (r + 1) * L.FILTER_SLOTS] = slot_values(
+            estimator_parameters, L.FILTER_SLOTS, _named(L.C_FILTER + r, estimator))
         self.filters[r] = estimator
         self.time_constants[r] = float(time_constant_s)
 
     def set_rule(self, function, parameters) -> None:
         """The switching rule and its parameters, in the order the rule reads them (at most
         :data:`~.layout.RULE_SLOTS`)."""
-        values = _values(parameters, f"the switching rule '{getattr(function, '__name__', function)}'")
-        if values.size > L.RULE_SLOTS:
-            raise InputError(f"the switching rule '{getattr(function, '__name__', function)}' has {values.size} "
-                             f"parameters; the compiled driver holds at most {L.RULE_SLOTS}")
+        self.P[L.P_RULE:L.P_RULE + L.RULE_SLOTS] = slot_values(parameters, L.RULE_SLOTS, _named(L.C_RULE, function))
         self.rule = function
-        self.P[L.P_RULE:L.P_RULE + L.RULE_SLOTS] = 0.0
-        self.P[L.P_RULE:L.P_RULE + values.size] = values
 
     def set_index(self, mode: int, function, rows, *, gravity: bool) -> None:
         """The switching index of ``mode`` (1 or 2), its per-joint rows (at most
         :data:`~.layout.INDEX_ROWS` of n) and whether it takes the controller model's gravity."""
         r = mode - 1
-        what = f"{L.COMPONENTS[L.C_INDEX + r]} '{getattr(function, '__name__', function)}'"
-        try:
-            values = np.zeros((0, self.n)) if rows is None else np.atleast_2d(np.asarray(rows, dtype=float))
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{what}: its parameters must be numbers, got {rows!r}") from exc
-        if values.ndim != 2 or values.shape[0] > L.INDEX_ROWS or (values.size and values.shape[1] != self.n):
-            raise InputError(f"{what}: its parameters are {values.shape[0]} rows of {values.shape[1]}; the compiled "
-                             f"driver holds at most {L.INDEX_ROWS} rows of one value per joint ({self.n})")
-        block = self.PJ[L.J_INDEX + r * L.INDEX_ROWS:L.J_INDEX + (r + 1) * L.INDEX_ROWS]
-        block[:] = 0.0
-        block[:values.shape[0]] = values
+        self.PJ[L.J_INDEX + r * L.INDEX_ROWS:L.J_INDEX + (r + 1) * L.INDEX_ROWS] = index_rows(
+            rows, self.n, _named(L.C_INDEX + r, function))
         self.P[L.P_INDEX_GRAVITY + r] = 1.0 if gravity else 0.0
         self.indices[r] = function
 
@@ -196,12 +177,55 @@ class Program:
         return self._controller
 
 
+def _named(code: int, function) -> str:
+    """The component ``code`` and its function's name, for messages."""
+    return f"{L.COMPONENTS[code]} '{getattr(function, '__name__', function)}'"
+
+
 def _values(values, what: str) -> np.ndarray:
     """A component's parameters as floats, flat; an InputError naming ``what`` otherwise."""
     try:
         return np.asarray(values, dtype=float).ravel()
     except (TypeError, ValueError) as exc:
         raise InputError(f"{what}: its parameters must be numbers, got {values!r}") from exc
+
+
+def slot_values(values, slots: int, what: str) -> np.ndarray:
+    """A component's parameters as its ``slots`` of the driver's arrays: floats, in order, zeros
+    after them.
+
+    Raises
+    ------
+    InputError
+        Naming ``what``, if they are not numbers or more than ``slots``.
+    """
+    given = _values(values, what)
+    if given.size > slots:
+        raise InputError(f"{what} has {given.size} parameters; the compiled driver holds at most {slots}")
+    block = np.zeros(slots)
+    block[:given.size] = given
+    return block
+
+
+def index_rows(rows, n: int, what: str) -> np.ndarray:
+    """A switching index's per-joint rows as the driver holds them, (INDEX_ROWS, n), zero rows
+    after them (``rows`` ``None``: none).
+
+    Raises
+    ------
+    InputError
+        Naming ``what``, if they are not numbers, more rows than INDEX_ROWS or not one per joint.
+    """
+    try:
+        given = np.zeros((0, n)) if rows is None else np.atleast_2d(np.asarray(rows, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what}: its parameters must be numbers, got {rows!r}") from exc
+    if given.ndim != 2 or given.shape[0] > L.INDEX_ROWS or (given.size and given.shape[1] != n):
+        raise InputError(f"{what}: its parameters are {given.shape[0]} rows of {given.shape[1]}; the compiled "
+                         f"driver holds at most {L.INDEX_ROWS} rows of one value per joint ({n})")
+    block = np.zeros((L.INDEX_ROWS, n))
+    block[:given.shape[0]] = given
+    return block
 
 
 def _joint_values(values, n: int, what: str) -> np.ndarray:
