@@ -32,7 +32,8 @@ from .config import from_dict as scenario_from_dict
 from .control.ism import filter_from_config
 from .kernels import accumulate, failures
 from .kernels import layout as L
-from .kernels.pieces import FILTER_SIGNATURE, call_filter, compiled_address, record_filter_failure
+from .kernels.pieces import FILTER_SIGNATURE, compiled_address, filter_step
+from .kernels.program import slot_values
 from .results import Result
 
 SETTLE_MU = 5.0  # filter time constants skipped after t0 and each switch
@@ -57,9 +58,8 @@ def _filter_segments(h, flag, filters, parameters, dt, out, fail):
         m = 0 if flag[k] == 1 else 1
         block = parameters[m * L.FILTER_SLOTS:(m + 1) * L.FILTER_SLOTS]
         for j in range(h.shape[1]):
-            ok, out[k, j] = call_filter(filters[m], h[k, j], block, state[:, j], dt)
+            ok, out[k, j] = filter_step(filters[m], L.C_FILTER + m, j, h[k, j], block, state[:, j], dt, fail)
             if not ok:
-                record_filter_failure(fail, L.C_FILTER + m, j, h[k, j], dt, block, state[:, j])
                 fail[L.F_SAMPLE] = k
                 return out
     return out
@@ -73,13 +73,12 @@ class RunFilters:
     def __init__(self, result: Result) -> None:
         scenario = scenario_from_dict(result.scenario)
         dt = result.sample_time
-        self.filters = tuple(filter_from_config(getattr(scenario, m), dt, key=f"{m}.filter") for m in ("mode1", "mode2"))
+        self.filters = tuple(filter_from_config(getattr(scenario, mode), dt, key=f"{mode}.filter")
+                             for mode in ("mode1", "mode2"))
         self.addresses = np.array([compiled_address(f.function, FILTER_SIGNATURE, what=L.COMPONENTS[L.C_FILTER + m])
                                    for m, f in enumerate(self.filters)], dtype=np.intp)
-        self.parameters = np.zeros(2 * L.FILTER_SLOTS)
-        for m, f in enumerate(self.filters):
-            values = f.parameters()
-            self.parameters[m * L.FILTER_SLOTS:m * L.FILTER_SLOTS + len(values)] = values
+        self.parameters = np.concatenate([slot_values(f.parameters(), L.FILTER_SLOTS, L.COMPONENTS[L.C_FILTER + m])
+                                          for m, f in enumerate(self.filters)])
         self.time_constants = tuple(float(f.time_constant_s) for f in self.filters)
         self.components = {L.C_FILTER + m: f.function for m, f in enumerate(self.filters)}
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..control.base import MODE_DEC, takes_ddq_ref
 from ..kernels import pieces
+from ..kernels.failures import state_not_finite
 from ..plant import PlantState
 from ..errors import SimulationError
 
@@ -117,7 +118,4 @@ def _not_finite(name: str, out: dict, state, k: int, chunk: int, dt: float) -> S
         sample, bad = first + int(rows[0]), logged[rows[0]]
     else:
         sample, bad = k, ~(np.isfinite(state.q) & np.isfinite(state.dq))
-    joint = int(np.flatnonzero(bad)[0])
-    held = ", ".join(f"{x:.4g}" for x in out["tau"][sample])
-    return SimulationError(f"strategy '{name}': the state is not finite at t = {(sample + 1) * dt:.6g} s (joint "
-                           f"{joint + 1}, after the hold interval of sample {sample}); the torque held was [{held}] N m")
+    return state_not_finite(f"strategy '{name}': ", sample, int(np.flatnonzero(bad)[0]), dt, out["tau"][sample])

@@ -107,9 +107,9 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
                 fail[F_SAMPLE] = k
                 return mode, np.nan, np.nan
             s[S_INDEX] = smoothed_index(s[S_INDEX], raw, p[P_SMOOTHING])
-            switch, s[S_THRESHOLD] = switching_rule(components[C_RULE], mode, s[S_INDEX], t - s[S_LAST_SWITCH],
-                                                    p[P_RULE:P_RULE + RULE_SLOTS], fail)
-            if fail[F_COMPONENT] != 0.0:
+            ok, switch, s[S_THRESHOLD] = switching_rule(components[C_RULE], mode, s[S_INDEX], t - s[S_LAST_SWITCH],
+                                                        p[P_RULE:P_RULE + RULE_SLOTS], fail)
+            if not ok:
                 fail[F_SAMPLE] = k
                 return mode, np.nan, np.nan
             if switch:
@@ -222,7 +222,7 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
         without a payload step), and the controller's, as :data:`~.dynamics.MODEL`.
     components
         The compiled components' addresses by their codes (:data:`~.layout.COMPONENTS`): each
-        mode's reaching law and the switching rule.
+        mode's reaching law, filter and index, and the switching rule.
     FAIL
         (B, NFAIL) each scenario's first component failure (:data:`~.layout.NFAIL`); a failed
         scenario is not advanced.
@@ -245,13 +245,13 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
 
 run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
 """The driver of B scenarios (see ``_run_chunk``): compiled with its signature on the first call,
-the laws as addresses of their compiled code, so one compiled driver serves every law and rule. It
+the components as addresses of their compiled code, so one compiled driver serves every one. It
 releases the GIL, so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
 
 run_chunk_single = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
 """The same driver compiled without numba's parallel loop, for one scenario: numba's parallel
-passes over the whole inlined loop were half of a first run's compile (28 -> 12 s for the first
-``ism-robot compare`` here), and one scenario has one worker anyway. A batch compiles
+passes over the whole inlined loop were half of a first run's compile (the first in-process
+paper run, empty caches, 26 -> 13 s here), and one scenario has one worker anyway. A batch compiles
 :data:`run_chunk` on its first use."""
 
 

@@ -52,9 +52,7 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     prefix = f"{where}: " if where else ""
     if code == L.C_STATE:
         held = row[L.F_ARGS:L.F_ARGS + min(n, L.NFAIL - L.F_ARGS)]
-        torque = f"; the torque held was [{', '.join(f'{x:.4g}' for x in held)}] N m" if n else ""
-        error = SimulationError(f"{prefix}{scenario}the state is not finite at t = {(k + 1) * dt:.6g} s (joint "
-                                f"{joint + 1}, after the hold interval of sample {k}){torque}")
+        error = state_not_finite(f"{prefix}{scenario}", k, joint, dt, held)
         error.scenario = b if rows.shape[0] > 1 else None
         raise error
     function = functions.get(code)
@@ -64,7 +62,7 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
     if args is None:
         error = (f"it raised in the compiled run (its arguments are recorded for at most "
-                 f"{(L.NFAIL - L.F_ARGS) // 2} joints, so its own message cannot be shown)")
+                 f"{L.A_INDEX_GRAVITY} joints, so its own message cannot be shown)")
     else:
         try:
             function(*args)
@@ -79,6 +77,15 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     raise failure
 
 
+def state_not_finite(where: str, sample: int, joint: int, dt: float, torque) -> SimulationError:
+    """The error of a plant state that left the finite numbers over the hold interval of
+    ``sample`` (the first such ``joint``), under ``torque`` (its first joints; none: not shown):
+    one wording for every engine. ``where`` ("strategy 'sw': ") leads the message."""
+    held = f"; the torque held was [{', '.join(f'{x:.4g}' for x in torque)}] N m" if len(torque) else ""
+    return SimulationError(f"{where}the state is not finite at t = {(sample + 1) * dt:.6g} s (joint {joint + 1}, after "
+                           f"the hold interval of sample {sample}){held}")
+
+
 def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -> tuple | None:
     """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
     rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`);
@@ -86,16 +93,16 @@ def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -
     index's h_hat and gravity (:func:`~.pieces.switching_index`) and its rows of ``pj``
     (``None`` if they do not fit the row)."""
     if code in (L.C_INDEX, L.C_INDEX + 1):
-        half = (L.NFAIL - L.F_ARGS) // 2
-        if pj is None or not 0 < n <= half:
+        if pj is None or not 0 < n <= L.A_INDEX_GRAVITY:
             return None
         r = code - L.C_INDEX
         rows = np.ascontiguousarray(pj[L.J_INDEX + r * L.INDEX_ROWS:L.J_INDEX + (r + 1) * L.INDEX_ROWS])
-        return np.array(recorded[:n]), np.array(recorded[half:half + n]), rows
+        return np.array(recorded[:n]), np.array(recorded[L.A_INDEX_GRAVITY:L.A_INDEX_GRAVITY + n]), rows
     if code == L.C_RULE:
-        return (*(float(x) for x in recorded[:3]), np.array(recorded[3:3 + L.RULE_SLOTS]))
-    if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)
-        parameters = np.array(recorded[2:2 + L.FILTER_SLOTS])
-        state = np.array(recorded[2 + L.FILTER_SLOTS:2 + L.FILTER_SLOTS + L.FILTER_STATES])
+        return (*(float(x) for x in recorded[:L.A_RULE_PARAMETERS]),
+                np.array(recorded[L.A_RULE_PARAMETERS:L.A_RULE_PARAMETERS + L.RULE_SLOTS]))
+    if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.filter_step)
+        parameters = np.array(recorded[L.A_FILTER_PARAMETERS:L.A_FILTER_PARAMETERS + L.FILTER_SLOTS])
+        state = np.array(recorded[L.A_FILTER_STATE:L.A_FILTER_STATE + L.FILTER_STATES])
         return float(recorded[0]), parameters, state, float(recorded[1])
     return tuple(float(x) for x in recorded[:6])

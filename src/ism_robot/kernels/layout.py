@@ -126,6 +126,14 @@ FAIL_AXIS = Blocks(
 )
 F_COMPONENT, F_SAMPLE, F_JOINT, F_ARGS = FAIL_AXIS("component", "sample", "joint", "args")
 NFAIL = FAIL_AXIS.size
+# Within "args": a law's 6 scalars from 0; the rule's mode, index, elapsed from 0, its parameters
+# from A_RULE_PARAMETERS; a filter's input and dt from 0, its parameters and state from
+# A_FILTER_PARAMETERS, A_FILTER_STATE; an index's h_hat from 0 and gravity from A_INDEX_GRAVITY
+# (the first joints that fit). pieces writes them, failures reads them.
+A_RULE_PARAMETERS = 3
+A_FILTER_PARAMETERS = 2
+A_FILTER_STATE = A_FILTER_PARAMETERS + FILTER_SLOTS
+A_INDEX_GRAVITY = FAIL_AXIS.widths["args"] // 2
 
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---
 LOG_AXIS = Blocks("LOG", "q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true", "e")

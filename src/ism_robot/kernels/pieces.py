@@ -35,7 +35,8 @@ from numba.extending import intrinsic
 from ..errors import InputError
 from .calls import address_of, call_at
 from .compiling import compiling
-from .layout import C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT, FILTER_SLOTS
+from .layout import (A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY, A_RULE_PARAMETERS, C_RULE, C_STATE, F_ARGS,
+                     F_COMPONENT, F_JOINT)
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -93,7 +94,7 @@ def checked(function, signature):
     key = (function, signature)
     built = _CHECKED.get(key)
     if built is None:
-        options = {key: value for key, value in getattr(function, "targetoptions", {}).items() if key != "nopython"}
+        options = {name: value for name, value in getattr(function, "targetoptions", {}).items() if name != "nopython"}
         options["boundscheck"] = True  # (njit implies nopython; numba warns when it is given again)
         built = _CHECKED[key] = numba.njit(signature, **options)(py_func)
     return built
@@ -323,15 +324,18 @@ def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
 
 
 @numba.njit(cache=True, inline="always")
-def record_filter_failure(fail, component, joint, x, dt, parameters, state):
-    """Record a filter's failure: its input, the sample time, its parameters and its state as
-    the failed call left it (:func:`~.failures.check` calls it again with them)."""
-    if fail[F_COMPONENT] == 0.0:
+def filter_step(address, component, joint, x, parameters, state, dt, fail):
+    """:func:`call_filter` for one joint; a failure is recorded in ``fail``: the input, the sample
+    time, the parameters and the state as the failed call left it (:func:`~.failures.check`
+    calls the filter again with them; the caller adds the sample). Returns ``(ok, y)``."""
+    ok, y = call_filter(address, x, parameters, state, dt)
+    if not ok and fail[F_COMPONENT] == 0.0:
         record_failure(fail, component, joint, x, dt, 0.0, 0.0, 0.0, 0.0)
         for i in range(parameters.shape[0]):
-            fail[F_ARGS + 2 + i] = parameters[i]
+            fail[F_ARGS + A_FILTER_PARAMETERS + i] = parameters[i]
         for i in range(state.shape[0]):
-            fail[F_ARGS + 2 + FILTER_SLOTS + i] = state[i]
+            fail[F_ARGS + A_FILTER_STATE + i] = state[i]
+    return ok, y
 
 
 @numba.njit(cache=True, inline="always")
@@ -356,25 +360,22 @@ def switching_index(address, component, h_hat, gravity, parameters, fail):
     ok, value = call_index(address, h_hat, gravity, parameters)
     if not ok and fail[F_COMPONENT] == 0.0:
         fail[F_COMPONENT] = component
-        half = (fail.shape[0] - F_ARGS) // 2
-        for j in range(min(h_hat.shape[0], half)):
+        for j in range(min(h_hat.shape[0], A_INDEX_GRAVITY)):
             fail[F_ARGS + j] = h_hat[j]
-            fail[F_ARGS + half + j] = gravity[j]
+            fail[F_ARGS + A_INDEX_GRAVITY + j] = gravity[j]
     return ok, value
 
 
 @numba.njit(cache=True, inline="always")
 def switching_rule(address, mode, index, elapsed, parameters, fail):
-    """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters) and
-    reads as no switch. Returns ``(switch, threshold)``."""
+    """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters).
+    Returns ``(ok, switch, threshold)``."""
     ok, switch, threshold = call_rule(address, float(mode), index, elapsed, parameters)
-    if not ok:
-        if fail[F_COMPONENT] == 0.0:
-            record_failure(fail, C_RULE, 0, float(mode), index, elapsed, 0.0, 0.0, 0.0)
-            for i in range(parameters.shape[0]):
-                fail[F_ARGS + 3 + i] = parameters[i]
-        return False, np.nan
-    return switch != 0.0, threshold
+    if not ok and fail[F_COMPONENT] == 0.0:
+        record_failure(fail, C_RULE, 0, float(mode), index, elapsed, 0.0, 0.0, 0.0)
+        for i in range(parameters.shape[0]):
+            fail[F_ARGS + A_RULE_PARAMETERS + i] = parameters[i]
+    return ok, switch != 0.0, threshold
 
 
 @numba.njit(cache=True, inline="always")
@@ -423,10 +424,8 @@ def ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_paramet
             record_failure(fail, law_code, j, Sigma, K[j], a[j], b[j], w[j], dt)
             return False
         w[j] = w_next
-        state = filter_state[:, j]
-        ok, y = call_filter(estimator, u_ism, estimator_parameters, state, dt)
+        ok, y = filter_step(estimator, estimator_code, j, u_ism, estimator_parameters, filter_state[:, j], dt, fail)
         if not ok:
-            record_filter_failure(fail, estimator_code, j, u_ism, dt, estimator_parameters, state)
             return False
         out[3, j] = -y
         phi[j] += dt * (-(m * e2[j] + u))
