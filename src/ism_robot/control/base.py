@@ -132,6 +132,35 @@ def takes_ddq_ref(strategy: Strategy) -> bool:
                for p in parameters)
 
 
+class Registry(dict):
+    """Components of one kind by name (laws, filters, indices, rules), each a factory the scenario
+    key naming it builds from. Names are lowercase; registering a name again replaces its
+    factory (a notebook may redefine its component)."""
+
+    def __init__(self, kind: str, factories: dict) -> None:
+        super().__init__(factories)
+        self.kind = kind
+
+    def register(self, name: str, factory) -> None:
+        """Make ``factory`` available under ``name``."""
+        if not name or name != name.lower():
+            raise ValueError(f"{self.kind} name {name!r} must be non-empty and lowercase")
+        self[name] = factory
+
+    def factory(self, name, *, key: str):
+        """The factory registered as ``name`` (case-insensitive).
+
+        Raises
+        ------
+        InputError
+            Naming the scenario ``key``, if no component of this kind has that name.
+        """
+        found = self.get(str(name).lower())
+        if found is None:
+            raise InputError(f"scenario key '{key}': unknown {self.kind} '{name}'; available: {', '.join(sorted(self))}")
+        return found
+
+
 _REGISTRY: dict[str, type[Strategy]] = {}
 
 ENTRY_POINT_GROUP = "ism_robot.strategies"

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
-from .ism import check_law, filter_from_config
+from .ism import LAWS, filter_from_config
 from .switched import index_from_config, rule_from_config
 from .wrappers import TorqueSaturation
 
@@ -26,7 +26,7 @@ def make(name: str, setup: Setup) -> Strategy:
     scenario = setup.scenario
     rule_from_config(scenario.switching)
     for mode, key in ((MODE_DEC, "mode1"), (MODE_CEN, "mode2")):
-        check_law(getattr(scenario, key).law, key=f"{key}.law")
+        LAWS.factory(getattr(scenario, key).law, key=f"{key}.law")
         filter_from_config(getattr(scenario, key), setup.dt, key=f"{key}.filter")
         index_from_config(setup, mode)
     strategy = strategy_class(name).from_setup(setup)

@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import InputError
 from ..kernels import failures, layout, pieces
 from ..kernels.program import slot_values
+from .base import Registry
 
 
 @dataclass(frozen=True)
@@ -203,42 +204,20 @@ class CompiledFilter:
                              f"be numbers, got {self.values!r}") from exc
 
 
-LAWS: dict = {
+LAWS = Registry("law", {
     "sign": lambda K, *, width, dt: SignLaw(K),
     "boundary_layer": lambda K, *, width, dt: BoundaryLayerLaw(K, width),
     "super_twisting": lambda K, *, width, dt: SuperTwistingLaw.from_bound(K, dt),
-}
+})
 """Reaching laws by name (the scenario keys ``mode1.law`` / ``mode2.law``): each
 ``factory(K, width=, dt=)`` builds one from the mode's gain K (per joint), its ``boundary_width``
-and the sample time."""
+and the sample time (a :class:`CompiledLaw` for a plug-in)."""
+register_law = LAWS.register
 
-
-def register_law(name: str, factory) -> None:
-    """Make a law available as ``modeN.law = name``; ``factory(K, width=, dt=)`` builds it (a
-    :class:`CompiledLaw`, say). Registering a name again replaces it (a notebook may redefine
-    its law)."""
-    if not name or name != name.lower():
-        raise ValueError(f"law name {name!r} must be non-empty and lowercase")
-    LAWS[name] = factory
-
-
-def check_law(name: str, *, key: str) -> None:
-    """Refuse a law name that is not registered, naming the scenario ``key``."""
-    if str(name).lower() not in LAWS:
-        raise InputError(f"scenario key '{key}': unknown law '{name}'; available: {', '.join(sorted(LAWS))}")
-
-
-FILTERS: dict = {"first_order": lambda cfg, dt: EquivalentControlFilter(cfg.mu_s, dt)}
+FILTERS = Registry("filter", {"first_order": lambda cfg, dt: EquivalentControlFilter(cfg.mu_s, dt)})
 """Equivalent-control filters by name (the scenario key ``mode1.filter`` / ``mode2.filter``):
 each ``factory(mode_config, dt)`` builds one from the mode's table (``mu_s`` among its keys)."""
-
-
-def register_filter(name: str, factory) -> None:
-    """Make a filter available as ``modeN.filter = name``; ``factory(mode_config, dt)`` builds it.
-    Registering a name again replaces it (a notebook may redefine its filter)."""
-    if not name or name != name.lower():
-        raise ValueError(f"filter name {name!r} must be non-empty and lowercase")
-    FILTERS[name] = factory
+register_filter = FILTERS.register
 
 
 def filter_from_config(cfg, dt: float, *, key: str = "filter"):
@@ -249,11 +228,7 @@ def filter_from_config(cfg, dt: float, *, key: str = "filter"):
     InputError
         If no filter has that name (the message names ``key``).
     """
-    factory = FILTERS.get(str(cfg.filter).lower())
-    if factory is None:
-        raise InputError(f"scenario key '{key}': unknown filter '{cfg.filter}'; available: "
-                         f"{', '.join(sorted(FILTERS))}")
-    return factory(cfg, dt)
+    return FILTERS.factory(cfg.filter, key=key)(cfg, dt)
 
 
 @dataclass
@@ -321,9 +296,7 @@ class IntegralSlidingMode:
         ``estimator`` the filter (default: the paper's, :class:`EquivalentControlFilter` with
         ``mu``).
         """
-        factory = LAWS.get(str(law).lower())
-        if factory is None:
-            raise InputError(f"unknown sliding law '{law}'; available: {', '.join(sorted(LAWS))}")
+        factory = LAWS.factory(law, key="law")
         return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)),
                    factory(np.asarray(K, dtype=float), width=width, dt=dt),
                    estimator if estimator is not None else EquivalentControlFilter(mu, dt))

@@ -19,7 +19,7 @@ import pinocchio as pin
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
-from .ism import IntegralSlidingMode, check_law, filter_from_config
+from .ism import LAWS, IntegralSlidingMode, filter_from_config
 
 if TYPE_CHECKING:
     from ..config import IsmConfig
@@ -33,7 +33,7 @@ def ism_from_config(cfg: "IsmConfig", dt: float, n: int, *, mode_key: str = "a m
 
     if len(cfg.K) != n:
         raise InputError(f"scenario key 'K' of {mode_key} has {len(cfg.K)} entries; the robot has {n} joints")
-    check_law(cfg.law, key=f"{mode_key}.law")
+    LAWS.factory(cfg.law, key=f"{mode_key}.law")
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,
                                           width=cfg.boundary_width,
                                           estimator=filter_from_config(cfg, dt, key=f"{mode_key}.filter"))

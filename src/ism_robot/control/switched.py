@@ -17,7 +17,7 @@ sequence is compiled with the loops (:func:`ism_robot.kernels.driver.control`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..kernels import layout as L
 from ..kernels import pieces
 from ..kernels.program import index_rows
-from .base import MODE_CEN, MODE_DEC, register
+from .base import MODE_CEN, MODE_DEC, Registry, register
 from .compiled import CompiledStrategy
 from .modes import CentralizedISM, DecentralizedISM
 
@@ -68,22 +68,15 @@ class CompiledRule:
         program.set_rule(self.function, self.parameters)
 
 
-def hysteresis_rule(cfg: "SwitchingConfig") -> CompiledRule:
+def hysteresis(t_max: float, a_min: float, dwell_s: float) -> CompiledRule:
     """The paper's rule (13)-(15) with a dwell time (:func:`~ism_robot.kernels.pieces.hysteresis_rule`)."""
-    return CompiledRule(pieces.hysteresis_rule, (cfg.t_max, cfg.a_min, cfg.dwell_s), ("t_max", "a_min", "dwell_s"))
+    return CompiledRule(pieces.hysteresis_rule, (t_max, a_min, dwell_s), ("t_max", "a_min", "dwell_s"))
 
 
-RULES: dict[str, Callable[["SwitchingConfig"], CompiledRule]] = {"hysteresis": hysteresis_rule}
-"""Switching rules by name (the scenario key ``switching.rule``): each builds a
-:class:`CompiledRule` from the scenario's ``[switching]`` table."""
-
-
-def register_rule(name: str, factory: Callable[["SwitchingConfig"], CompiledRule]) -> None:
-    """Make a rule available as ``switching.rule = name``; ``factory(switching_config)`` builds it.
-    Registering a name again replaces it (a notebook may redefine its rule)."""
-    if not name or name != name.lower():
-        raise ValueError(f"rule name {name!r} must be non-empty and lowercase")
-    RULES[name] = factory
+RULES = Registry("rule", {"hysteresis": lambda cfg: hysteresis(cfg.t_max, cfg.a_min, cfg.dwell_s)})
+"""Switching rules by name (the scenario key ``switching.rule``): each ``factory(switching_config)``
+builds a :class:`CompiledRule` from the scenario's ``[switching]`` table."""
+register_rule = RULES.register
 
 
 def rule_from_config(cfg: "SwitchingConfig") -> CompiledRule:
@@ -94,11 +87,7 @@ def rule_from_config(cfg: "SwitchingConfig") -> CompiledRule:
     InputError
         If no rule has that name.
     """
-    factory = RULES.get(str(cfg.rule).lower())
-    if factory is None:
-        raise InputError(f"scenario key 'switching.rule': unknown rule '{cfg.rule}'; available: "
-                         f"{', '.join(sorted(RULES))}")
-    return factory(cfg)
+    return RULES.factory(cfg.rule, key="switching.rule")(cfg)
 
 
 @dataclass(frozen=True)
@@ -164,18 +153,10 @@ def rms_minus_gravity_index(setup: "Setup", mode: int) -> CompiledIndex:
     return CompiledIndex(pieces.rms_minus_gravity_index, rows, gravity=True, model=setup.controller_model)
 
 
-INDICES: dict[str, Callable[["Setup", int], CompiledIndex]] = {"rms": rms_index,
-                                                               "rms_minus_gravity": rms_minus_gravity_index}
+INDICES = Registry("index", {"rms": rms_index, "rms_minus_gravity": rms_minus_gravity_index})
 """Switching indices by name (the scenario keys ``switching.mode1_index`` and
 ``switching.mode2_index``): each ``factory(setup, mode)`` builds one for that mode."""
-
-
-def register_index(name: str, factory: Callable[["Setup", int], CompiledIndex]) -> None:
-    """Make an index available as ``switching.modeN_index = name``; ``factory(setup, mode)``
-    builds it. Registering a name again replaces it (a notebook may redefine its index)."""
-    if not name or name != name.lower():
-        raise ValueError(f"index name {name!r} must be non-empty and lowercase")
-    INDICES[name] = factory
+register_index = INDICES.register
 
 
 def index_from_config(setup: "Setup", mode: int) -> CompiledIndex:
@@ -187,12 +168,7 @@ def index_from_config(setup: "Setup", mode: int) -> CompiledIndex:
         If no index has that name.
     """
     key = f"mode{mode}_index"
-    name = str(getattr(setup.scenario.switching, key)).lower()
-    factory = INDICES.get(name)
-    if factory is None:
-        raise InputError(f"scenario key 'switching.{key}': unknown index '{name}'; available: "
-                         f"{', '.join(sorted(INDICES))}")
-    return factory(setup, mode)
+    return INDICES.factory(getattr(setup.scenario.switching, key), key=f"switching.{key}")(setup, mode)
 
 
 @dataclass(frozen=True)
@@ -242,9 +218,7 @@ class SwitchingBlock:
     def compile_into(self, program) -> None:
         """The block's thresholds, dwell, smoothing, period and indices in the program."""
         P = program.P
-        rule = self.rule or CompiledRule(pieces.hysteresis_rule, (self.t_max, self.a_min, self.dwell),
-                                         ("t_max", "a_min", "dwell_s"))
-        rule.compile_into(program)
+        (self.rule or hysteresis(self.t_max, self.a_min, self.dwell)).compile_into(program)
         P[L.P_SMOOTHING], P[L.P_EVERY] = self.smoothing, self.every
         self.mode1_index.compile_into(program, MODE_DEC)
         self.mode2_index.compile_into(program, MODE_CEN)
