@@ -329,13 +329,21 @@ def filter_step(address, component, joint, x, parameters, state, dt, fail):
     time, the parameters and the state as the failed call left it (:func:`~.failures.check`
     calls the filter again with them; the caller adds the sample). Returns ``(ok, y)``."""
     ok, y = call_filter(address, x, parameters, state, dt)
-    if not ok and fail[F_COMPONENT] == 0.0:
+    if not ok:
+        record_filter_failure(fail, component, joint, x, dt, parameters, state)
+    return ok, y
+
+
+@numba.njit(cache=True)
+def record_filter_failure(fail, component, joint, x, dt, parameters, state):
+    """:func:`filter_step`'s record of a failure, compiled apart: the cold path stays out of the
+    loops the filter is called in (inlined, it cost the batched loop 10-15 %, measured)."""
+    if fail[F_COMPONENT] == 0.0:
         record_failure(fail, component, joint, x, dt, 0.0, 0.0, 0.0, 0.0)
         for i in range(parameters.shape[0]):
             fail[F_ARGS + A_FILTER_PARAMETERS + i] = parameters[i]
         for i in range(state.shape[0]):
             fail[F_ARGS + A_FILTER_STATE + i] = state[i]
-    return ok, y
 
 
 @numba.njit(cache=True, inline="always")
