@@ -584,6 +584,12 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
         with pytest.raises(ComponentError, match=r"^campaign run 1 \(values \{'mode2.filter': 'failing'\}\): strategy "
                                                  r"'cen': Mode 2's equivalent-control filter 'dividing_filter' failed"):
             sweep(path, tmp_path / "out2", progress=False, echo=lambda *_: None)
+        # A component that does not compile for its signature is refused before any work.
+        path.write_text(f'imports = ["{plugin}"]\nstrategies = ["sw", "sw_fourarg"]\nhorizon_s = 0.02\n'
+                        'chunk_runs = 1\n[parameters]\nseed = [0]\n')
+        with pytest.raises(InputError, match=r"campaign run 1 .*'four_argument_law' does not compile for its signature"):
+            sweep(path, tmp_path / "out3", progress=False, echo=lambda *_: None)
+        assert not (tmp_path / "out3").exists()
     finally:  # what the plug-in registered does not reach the other tests
         base._REGISTRY.clear()
         base._REGISTRY.update(registry)

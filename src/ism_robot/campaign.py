@@ -132,8 +132,8 @@ class Campaign:
                     continue
                 checked.add((id(run.scenario), run.strategy))
                 strategy = make(run.strategy, setup)
-                if runs_compiled(strategy) is None:
-                    program(setup, strategy)
+                if runs_compiled(strategy) is None:  # its components compile for their signatures, too
+                    program(setup, strategy).addresses()
             except InputError as exc:
                 raise InputError(f"campaign run {run.run_id} (values {run.values}): {exc}") from exc
 
