@@ -32,7 +32,7 @@ from .config import from_dict as scenario_from_dict
 from .control.ism import filter_from_config
 from .kernels import accumulate, failures
 from .kernels import layout as L
-from .kernels.pieces import FILTER_SIGNATURE, compiled_address, filter_step
+from .kernels.pieces import FILTER_SIGNATURE, call_filter, compiled_address, record_filter_failure
 from .kernels.program import slot_values
 from .results import Result
 
@@ -58,8 +58,9 @@ def _filter_segments(h, flag, filters, parameters, dt, out, fail):
         m = 0 if flag[k] == 1 else 1
         block = parameters[m * L.FILTER_SLOTS:(m + 1) * L.FILTER_SLOTS]
         for j in range(h.shape[1]):
-            ok, out[k, j] = filter_step(filters[m], L.C_FILTER + m, j, h[k, j], block, state[:, j], dt, fail)
+            ok, out[k, j] = call_filter(filters[m], h[k, j], block, state[:, j], dt)
             if not ok:
+                record_filter_failure(fail, L.C_FILTER + m, j, h[k, j], dt, block, state[:, j])
                 fail[L.F_SAMPLE] = k
                 return out
     return out

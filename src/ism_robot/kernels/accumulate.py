@@ -15,7 +15,7 @@ import numpy as np
 
 from .declare import Blocks
 from .layout import C_FILTER, F_COMPONENT, F_SAMPLE, FILTER_SLOTS, FILTER_STATES
-from .pieces import filter_step
+from .pieces import call_filter, record_filter_failure
 
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
 SUMS_AXIS = Blocks(
@@ -119,9 +119,10 @@ def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau
     for j in range(n):
         tj, hj, hh = tau[j], h_true[j], h_hat[j]
         # F[h]: the estimator's filter on the true h, restarted with each segment.
-        ok, fj = filter_step(filters[m], C_FILTER + m, j, hj, parameters, sums[FILTER:FILTER + FILTER_STATES, j], dt,
-                             fail)
+        state = sums[FILTER:FILTER + FILTER_STATES, j]
+        ok, fj = call_filter(filters[m], hj, parameters, state, dt)
         if not ok:
+            record_filter_failure(fail, C_FILTER + m, j, hj, dt, parameters, state)
             fail[F_SAMPLE] = k
             return
         sums[E2, j] += e[j] * e[j]

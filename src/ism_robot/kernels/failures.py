@@ -101,7 +101,7 @@ def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -
     if code == L.C_RULE:
         return (*(float(x) for x in recorded[:L.A_RULE_PARAMETERS]),
                 np.array(recorded[L.A_RULE_PARAMETERS:L.A_RULE_PARAMETERS + L.RULE_SLOTS]))
-    if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.filter_step)
+    if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)
         parameters = np.array(recorded[L.A_FILTER_PARAMETERS:L.A_FILTER_PARAMETERS + L.FILTER_SLOTS])
         state = np.array(recorded[L.A_FILTER_STATE:L.A_FILTER_STATE + L.FILTER_STATES])
         return float(recorded[0]), parameters, state, float(recorded[1])
