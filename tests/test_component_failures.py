@@ -25,15 +25,18 @@ MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 10
 def plugin():
     import sys
 
-    from ism_robot.control import FILTERS
+    from ism_robot.control import ACTUATORS, FILTERS
 
-    registry, filters, module = dict(base._REGISTRY), dict(FILTERS), sys.modules.get("failing_law")
+    registry, filters, actuators, module = (dict(base._REGISTRY), dict(FILTERS), dict(ACTUATORS),
+                                            sys.modules.get("failing_law"))
     base.import_strategy_modules([str(PLUGIN)])
     yield
     base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
     base._REGISTRY.update(registry)
     FILTERS.clear()
     FILTERS.update(filters)
+    ACTUATORS.clear()
+    ACTUATORS.update(actuators)
     if module is None:
         sys.modules.pop("failing_law", None)
 
@@ -79,6 +82,16 @@ def test_a_failing_index_stops_the_run_at_its_evaluation_with_its_error(plugin, 
         simulate(setup, "sw_failing_index", engine=engine)
     assert str(caught.value) == ("strategy 'sw_failing_index': Mode 1's switching index 'failing_index' failed at "
                                  "t = 0 s (sample 0): ZeroDivisionError: division by zero")
+
+
+@pytest.mark.parametrize("strategy", ["dec", "cen", "sw"])
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_failing_actuator_stops_the_run_at_its_sample_with_its_error(plugin, strategy, engine):
+    setup = build(Scenario().replace(horizon_s=0.02, actuator={"name": "failing"}))
+    with pytest.raises(ComponentError) as caught:
+        simulate(setup, strategy, engine=engine)
+    assert str(caught.value) == (f"strategy '{strategy}': the actuator 'dividing_actuator' failed at t = 0 s (sample 0, "
+                                 "joint 1): ZeroDivisionError: division by zero")
 
 
 @pytest.mark.parametrize("engine", ["fast", "reference"])
@@ -174,10 +187,13 @@ def test_an_unregistered_rule_is_refused_for_every_strategy(setup):
     ("filter", ["--strategy", "cen", "--config", "FILTER_CONFIG"],
      "strategy 'cen': Mode 2's equivalent-control filter 'dividing_filter' failed at t = 0 s (sample 0, joint 1): "
      "ZeroDivisionError: division by zero"),
+    ("actuator", ["--strategy", "dec", "--config", "FILTER_CONFIG"],
+     "strategy 'dec': the actuator 'dividing_actuator' failed at t = 0 s (sample 0, joint 1): "
+     "ZeroDivisionError: division by zero"),
 ])
-def test_a_failing_index_or_filter_through_the_console_script(tmp_path_factory, kind, options, message):
-    config = tmp_path_factory.mktemp("config") / "failing_filter.toml"
-    config.write_text('[mode2]\nfilter = "failing"\n')
+def test_a_failing_index_filter_or_actuator_through_the_console_script(tmp_path_factory, kind, options, message):
+    config = tmp_path_factory.mktemp("config") / "failing_component.toml"
+    config.write_text('[actuator]\nname = "failing"\n' if kind == "actuator" else '[mode2]\nfilter = "failing"\n')
     out = tmp_path_factory.mktemp("out")
     args = [str(config) if a == "FILTER_CONFIG" else a for a in options]
     proc = _cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)

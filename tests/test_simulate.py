@@ -162,7 +162,7 @@ def test_with_coulomb_friction_table_i_mode1_gain_loses_sliding_on_joint3():
 def test_saturation_wrapper_clips_and_the_metrics_say_so(short_scenario):
     from ism_robot import config
 
-    scenario = config.from_dict({"horizon_s": 0.1, "saturation": {"enabled": True}})
+    scenario = config.from_dict({"horizon_s": 0.1, "actuator": {"name": "saturation"}})
     r = simulate(build(scenario), "dec")
     limit = np.array(r.facts["torque_limit"])
     assert np.all(np.abs(r["tau"]) <= limit + 1e-9)

@@ -125,6 +125,9 @@ class IsmConfig:
     ``"super_twisting"`` (second order, gains from K) or a plug-in.
     ``filter``: the equivalent-control filter (:data:`ism_robot.control.ism.FILTERS`):
     ``"first_order"``, the paper's eq. (21) with time constant ``mu_s``, or a registered plug-in.
+    ``gravity_feedforward`` (Mode 1 only): tau = -B-bar Kr^-1 v + g_hat(q), the controller
+    model's gravity added to the decentralized torque, so that h_dec no longer holds the static
+    load (a reading of the paper, which does not print Mode 1's torque with it; off by default).
     """
 
     kp: float
@@ -135,6 +138,7 @@ class IsmConfig:
     law: str = "sign"
     boundary_width: float = 0.05
     filter: str = "first_order"
+    gravity_feedforward: bool = False
 
 
 @dataclass(frozen=True)
@@ -163,10 +167,22 @@ class SwitchingConfig:
 
 
 @dataclass(frozen=True)
-class SaturationConfig:
-    """Optional torque saturation at the robot's torque limits (off in the paper)."""
+class ActuatorConfig:
+    """The actuator between the controller's torque and the plant
+    (:data:`ism_robot.control.actuators.ACTUATORS`).
 
-    enabled: bool = False
+    ``name``: ``"none"`` (the joint receives the controller's torque: the paper's simulation),
+    ``"saturation"`` (clipped at the robot's torque limits, after a rate limit of
+    ``rate_limit_nm_per_s`` N m/s if it is positive) or a registered plug-in. ``anti_windup``:
+    the ISM loop's integral is fed the control the applied torque realises, so that sliding is
+    kept while the torque is limited (off: the lost torque winds the integral up).
+    ``parameters``: a plug-in actuator's own numbers, in the order its factory reads them.
+    """
+
+    name: str = "none"
+    anti_windup: bool = True
+    rate_limit_nm_per_s: float = 0.0
+    parameters: Vector = ()
 
 
 @dataclass(frozen=True)
@@ -207,7 +223,7 @@ class Scenario:
         default_factory=lambda: IsmConfig(kp=200.0, kd=100.0, K=(2.0, 2.0, 2.0), mu_s=0.0075, boundary_width=0.02)
     )
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
-    saturation: SaturationConfig = field(default_factory=SaturationConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
     checks: ChecksConfig = field(default_factory=ChecksConfig)
 
     def __post_init__(self) -> None:
@@ -280,8 +296,8 @@ _POSITIVE = {
     "levant_lipschitz",
     "repeat",
 }
-_MAY_BE_EMPTY = {"durations"}
-_NON_NEGATIVE = {"seed", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_MAY_BE_EMPTY = {"parameters", "durations"}
+_NON_NEGATIVE = {"seed", "rate_limit_nm_per_s", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
 
 MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this
@@ -329,6 +345,9 @@ def _validate(scenario: Scenario) -> None:
         raise InputError("scenario key 'reference.durations' must be positive")
     if scenario.sensor.velocity not in ("measured", "levant"):
         raise InputError(f"scenario key 'sensor.velocity' must be 'measured' or 'levant', got {scenario.sensor.velocity!r}")
+    if scenario.mode2.gravity_feedforward:
+        raise InputError("scenario key 'mode2.gravity_feedforward' must be false: Mode 2's inverse dynamics holds "
+                         "g_hat(q) already (it is Mode 1's option)")
     for mode in ("mode1", "mode2"):  # (modeN.law names a registered law: checked when a strategy is built)
         if getattr(scenario, mode).mu_s < scenario.sample_time_s:
             raise InputError(f"scenario key '{mode}.mu_s' must be at least the sample time")
@@ -385,12 +404,18 @@ def _coerce(value, hint, key: str):
     raise TypeError(f"unsupported config type {hint} for {key}")  # a bug here, not user input
 
 
+_REPLACED = {"saturation": 'the [saturation] table is replaced by [actuator] (name = "saturation")'}
+"""Keys of earlier versions -> what replaces them, told beside an unknown key."""
+
+
 def _build(cls, table: dict, prefix: str):
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - names)
     if unknown:
-        raise InputError(f"unknown scenario key(s) {[prefix + k for k in unknown]}; known in this table: {sorted(names)}")
+        replaced = "".join(f"; {_REPLACED[prefix + k]}" for k in unknown if prefix + k in _REPLACED)
+        raise InputError(f"unknown scenario key(s) {[prefix + k for k in unknown]}; known in this table: "
+                         f"{sorted(names)}{replaced}")
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name in table:

@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from ism_robot import Scenario, build, simulate
-from ism_robot.control import DecentralizedISM, StepInfo, Strategy, TorqueSaturation, base, register
+from ism_robot.control import Actuated, DecentralizedISM, SaturatingActuator, StepInfo, Strategy, base, register
 from ism_robot.control.base import MODE_CEN, takes_ddq_ref
 
 KP, KD = 400.0, 40.0
@@ -101,13 +101,13 @@ def test_a_strategy_without_the_parameter_still_runs(registry, exact_setup):
     np.testing.assert_array_equal(old["tau"], new["tau"])
 
 
-def test_torque_saturation_passes_ddq_ref_through(registry, exact_setup):
-    with_limit = build(exact_setup.scenario.replace(saturation={"enabled": True}))
+def test_the_actuator_wrapper_passes_ddq_ref_through(registry, exact_setup):
+    with_limit = build(exact_setup.scenario.replace(actuator={"name": "saturation"}))
     result = simulate(with_limit, "test_computed_torque", engine="reference")
     np.testing.assert_array_equal(np.array(SEEN), result["ddq_ref"])
     assert np.all(np.abs(result["tau"]) <= with_limit.robot.torque_limit)
     # Around a strategy without the parameter it calls compute without it.
-    wrapped = TorqueSaturation(OldInterface(with_limit), with_limit.robot.torque_limit)
+    wrapped = Actuated(OldInterface(with_limit), SaturatingActuator(with_limit.robot.torque_limit), with_limit.dt)
     state, x = wrapped.new_state(), np.zeros(3)
     wrapped.start(state, 0.0, x, x, x, x)
     wrapped.compute(state, 0.0, x, x, x, x, ddq_ref=np.ones(3))

@@ -11,8 +11,8 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import (CompiledFilter, CompiledIndex, CompiledLaw, CompiledRule, DecentralizedISM, SwitchedISM,
-                               register, register_filter)
+from ism_robot.control import (CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw, CompiledRule,
+                               DecentralizedISM, SwitchedISM, register, register_actuator, register_filter)
 
 FAILING_SAMPLE = 100
 
@@ -144,3 +144,12 @@ class CentralizedWithoutModel(SwitchedISM):
 
 
 register_filter("failing", lambda cfg, dt: CompiledFilter(dividing_filter, (), cfg.mu_s, dt))
+
+
+@numba.njit
+def dividing_actuator(tau, limit, parameters, state, dt):
+    """tau / state[1]: state[1] is zero, so it divides by zero at its first call."""
+    return tau / state[1]
+
+
+register_actuator("failing", lambda cfg, limit, dt: CompiledActuator(dividing_actuator, (), limit, cfg.anti_windup))

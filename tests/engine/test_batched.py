@@ -15,7 +15,7 @@ def scenarios():
         {"seed": 1, "noise": {"dq_std": 3e-5}},
         {"seed": 2, "mode1": {"K": [1200.0, 700.0, 1100.0]}, "switching": {"dwell_s": 0.02}},
         {"seed": 3, "mismatch": {"friction_scale": 0.8}, "mode2": {"mu_s": 0.005}},
-        {"seed": 4, "reference": {"cruise_speed": [0.07, 0.07, 0.2]}, "saturation": {"enabled": False}},
+        {"seed": 4, "reference": {"cruise_speed": [0.07, 0.07, 0.2]}, "actuator": {"name": "none"}},
     ]
     return [build(config.from_dict(c, base=base)) for c in changes]
 

@@ -55,7 +55,7 @@ def test_every_built_in_strategy_runs_compiled_and_equals_the_oracle(setup, name
 
 
 def test_compiled_with_saturation_substeps_payload_and_mass_mismatch():
-    scenario = config.from_dict({"horizon_s": 0.2, "saturation": {"enabled": True}, "plant": {"substeps": 3},
+    scenario = config.from_dict({"horizon_s": 0.2, "actuator": {"name": "saturation"}, "plant": {"substeps": 3},
                                  "mismatch": {"payload_kg": 2.0, "mass_scale": 1.05}})
     setup = build(scenario)
     expected = oracle.run(setup, "sw")

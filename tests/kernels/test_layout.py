@@ -33,7 +33,6 @@ def test_the_sizes_the_engines_allocate_are_the_declared_ones():
     assert (layout.NP, layout.NPJ, layout.NIP, layout.NS, layout.NX, layout.NWK, layout.NFAIL, layout.NLOG,
             layout.NLOGS) == tuple(a.size for a in AXES[:6] + AXES[8:11])
     assert layout.W_ISM + layout.ISM_AXIS.size == layout.NWK  # pieces.ism_step writes the last rows
-    assert layout.P_FILTER + 2 * layout.FILTER_SLOTS == layout.NP  # the last block: the filters'
 
 
 def test_the_metrics_bounds_are_the_programs_rows_in_order():

@@ -18,20 +18,68 @@ STRUCTURES = {"sw": SwitchedISM, "dec": DecentralizedISM, "cen": CentralizedISM}
 LAWS = {"": None, "_bl": "boundary_layer", "_st": "super_twisting"}
 
 
-class Saturated:
-    """np.clip of the inner strategy's torque."""
+class Actuated:
+    """The inner strategy's torque through an actuator ``step(memory, commanded) -> applied``
+    (numpy, ``memory`` a dict kept per run); with ``anti_windup``, the active loop's integral phi
+    fed the control the applied torque realises (Mode 1: v + dtau / (-B-bar / Kr); Mode 2:
+    -B^-1 (tau - n_hat - friction) with Pinocchio's CRBA and a dense solve), and its v replaced
+    by it (the true h's reference)."""
 
-    def __init__(self, inner, limit):
-        self.inner, self.limit, self.name, self.modes = inner, np.asarray(limit, dtype=float), inner.name, inner.modes
+    def __init__(self, inner, step, *, dt, anti_windup=True):
+        self.inner, self.step, self.name, self.modes = inner, step, inner.name, inner.modes
+        self.dt, self.anti_windup = dt, anti_windup
 
     def new_state(self):
-        return self.inner.new_state()
+        state = self.inner.new_state()
+        state.actuator = {}
+        return state
 
     def start(self, state, *args):
+        state.actuator = {}
         self.inner.start(state, *args)
 
-    def compute(self, state, *args):
-        return np.clip(self.inner.compute(state, *args), -self.limit, self.limit)
+    def _active(self, state):
+        """The active loop (an oracle single-mode strategy) and its state."""
+        if isinstance(self.inner, SwitchedISM):
+            return (self.inner.dec, state.dec) if state.mode == 1 else (self.inner.cen, state.cen)
+        return self.inner, state
+
+    def compute(self, state, t, q, dq, *args):
+        commanded = np.asarray(self.inner.compute(state, t, q, dq, *args), dtype=float)
+        applied = self.step(state.actuator, commanded)
+        if self.anti_windup and np.any(applied != commanded):
+            loop, sub = self._active(state)
+            v = np.asarray(sub.info.v, dtype=float)
+            if isinstance(loop, DecentralizedISM):
+                v_applied = v + (applied - commanded) / loop.torque_per_v
+            else:
+                import pinocchio as pin
+
+                B = pin.crba(loop.model, sub.data, q)
+                B = np.triu(B) + np.triu(B, 1).T
+                n_hat = pin.rnea(loop.model, sub.data, q, dq, np.zeros_like(q))
+                friction = loop.viscous_friction * dq + loop.coulomb_friction * np.tanh(dq / loop.coulomb_velocity)
+                v_applied = -np.linalg.solve(B, applied - n_hat - friction)
+            sub.ism.phi -= self.dt * (v_applied - v)
+            sub.info.v = v_applied
+            state.info.v = v_applied
+        return applied
+
+
+def saturation(limit, rate, dt):
+    """The built-in saturation: rate-limited (``rate`` N m/s, 0: none) from zero at t0, then clipped."""
+    limit = np.asarray(limit, dtype=float)
+
+    def step(memory, commanded):
+        applied = commanded
+        if rate > 0:
+            previous = memory.get("applied", np.zeros_like(commanded))
+            applied = np.clip(applied, previous - rate * dt, previous + rate * dt)
+        applied = np.clip(applied, -limit, limit)
+        memory["applied"] = applied
+        return applied
+
+    return step
 
 
 def make(name: str, setup: Setup):
@@ -42,8 +90,12 @@ def make(name: str, setup: Setup):
         scenario = config.from_dict({"mode1": {"law": law}, "mode2": {"law": law}}, base=setup.scenario)
         setup = dataclasses.replace(setup, scenario=scenario)
     strategy = STRUCTURES[structure].from_setup(setup)
-    if setup.scenario.saturation.enabled:
-        strategy = Saturated(strategy, setup.robot.torque_limit)
+    actuator = setup.scenario.actuator
+    if actuator.name == "saturation":
+        strategy = Actuated(strategy, saturation(setup.robot.torque_limit, actuator.rate_limit_nm_per_s, setup.dt),
+                            dt=setup.dt, anti_windup=actuator.anti_windup)
+    elif actuator.name != "none":  # a plug-in's: the caller wraps the oracle in its own
+        raise ValueError(f"the oracle has no actuator '{actuator.name}'")
     return strategy
 
 

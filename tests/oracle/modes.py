@@ -104,10 +104,12 @@ class DecentralizedISM(IsmModeStrategy):
     modes = (MODE_DEC,)
     mode = MODE_DEC
 
-    def __init__(self, ism: IntegralSlidingMode, *, gear_ratio: np.ndarray, nominal_inertia: np.ndarray) -> None:
+    def __init__(self, ism: IntegralSlidingMode, *, gear_ratio: np.ndarray, nominal_inertia: np.ndarray,
+                 gravity_model=None) -> None:
         super().__init__(ism)
         self.gear_ratio = np.asarray(gear_ratio, dtype=float)
         self.nominal_inertia = np.asarray(nominal_inertia, dtype=float)
+        self.gravity_model = gravity_model  # tau adds its g(q) (mode1.gravity_feedforward)
         # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal.
         self.torque_per_v = -self.nominal_inertia / self.gear_ratio
 
@@ -118,6 +120,7 @@ class DecentralizedISM(IsmModeStrategy):
             ism_from_config(setup.scenario.mode1, setup.dt, robot.nv),
             gear_ratio=robot.gear_ratio,
             nominal_inertia=setup.nominal_inertia,
+            gravity_model=setup.controller_model if setup.scenario.mode1.gravity_feedforward else None,
         )
 
     @property
@@ -127,8 +130,16 @@ class DecentralizedISM(IsmModeStrategy):
     def errors(self, q, dq, q_ref, dq_ref):
         return self.gear_ratio * (q_ref - q), self.gear_ratio * (dq_ref - dq)
 
+    def new_state(self) -> ModeState:
+        state = super().new_state()
+        if self.gravity_model is not None:
+            state.data = self.gravity_model.createData()
+        return state
+
     def torque(self, state, q, dq, v):
-        return self.torque_per_v * v
+        if self.gravity_model is None:
+            return self.torque_per_v * v
+        return self.torque_per_v * v + pin.computeGeneralizedGravity(self.gravity_model, state.data, q)
 
 
 class CentralizedISM(IsmModeStrategy):

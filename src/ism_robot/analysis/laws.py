@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
 def mode_loops(strategy: Strategy) -> dict[int, IntegralSlidingMode]:
     """Row of the band (0: Mode 1, 1: Mode 2) -> the IntegralSlidingMode a strategy runs there."""
-    strategy = getattr(strategy, "inner", strategy)  # a wrapper such as TorqueSaturation
+    strategy = getattr(strategy, "inner", strategy)  # a wrapper such as Actuated
     loops = {}
     for part in (getattr(strategy, "dec", None), getattr(strategy, "cen", None), strategy):
         ism = getattr(part, "ism", None)

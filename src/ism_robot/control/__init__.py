@@ -1,5 +1,7 @@
 """Controllers as strategy classes: ISM pieces, the two modes, the switched scheme, wrappers."""
 
+from .actuators import (ACTUATORS, CompiledActuator, IdealActuator, SaturatingActuator, actuator_from_config,
+                        register_actuator)
 from .base import MODE_CEN, MODE_DEC, StepInfo, Strategy, available, register, strategy_class
 from .factory import make
 from .ism import (
@@ -23,10 +25,17 @@ from .compiled import CompiledStrategy, runs_compiled
 from .modes import CentralizedISM, DecentralizedISM, IsmModeStrategy
 from .switched import (INDICES, RULES, CompiledIndex, CompiledRule, SwitchedISM, SwitchingBlock, index_from_config,
                        register_index, register_rule, rule_from_config)
-from .wrappers import TorqueSaturation
+from .wrappers import Actuated
 from . import variants  # noqa: F401  (registers sw_bl, sw_st, dec_bl, ...)
 
 __all__ = [
+    "ACTUATORS",
+    "Actuated",
+    "CompiledActuator",
+    "IdealActuator",
+    "SaturatingActuator",
+    "actuator_from_config",
+    "register_actuator",
     "BoundaryLayerLaw",
     "CompiledFilter",
     "CompiledLaw",
@@ -54,7 +63,6 @@ __all__ = [
     "Strategy",
     "SwitchedISM",
     "SwitchingBlock",
-    "TorqueSaturation",
     "available",
     "make",
     "register",

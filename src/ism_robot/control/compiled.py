@@ -41,15 +41,22 @@ class CompiledStrategy(Strategy):
     """A strategy whose :meth:`compute` is the compiled controller on its :meth:`program`."""
 
     n: int
+    actuator = None
+    """The actuator (:mod:`ism_robot.control.actuators`) the program runs after the strategy's
+    torque, set by :func:`ism_robot.control.factory.make`; ``None``: the ideal one."""
 
     def compile_into(self, program: Program) -> None:
         """Write the strategy's parameters and pieces into ``program`` (subclasses)."""
         raise NotCompiled(f"{type(self).__name__} does not say which compiled pieces it composes")
 
-    def program(self) -> Program:
-        """The strategy as the compiled driver runs it (a fresh copy each call)."""
-        program = Program(self.n)
+    def program(self, n: int | None = None) -> Program:
+        """The strategy as the compiled driver runs it (a fresh copy each call), for ``n`` joints
+        (the robot's; by default the strategy's own)."""
+        program = Program(self.n if n is None else n)
         self.compile_into(program)
+        if self.actuator is not None:
+            program.set_actuator(self.actuator.function, self.actuator.parameters(), self.actuator.limit,
+                                 anti_windup=self.actuator.anti_windup)
         program.check_complete(f"strategy '{self.name}'")
         return program
 
@@ -101,10 +108,9 @@ def runs_compiled(strategy: Strategy) -> str | None:
     """``None`` if the compiled driver runs ``strategy`` as it is; else why not (the engines then
     fall back to the Python loop and say so)."""
     if not isinstance(strategy, CompiledStrategy):
-        inner = getattr(strategy, "inner", None)  # a wrapper (saturation) of a compiled strategy
-        if inner is not None and getattr(type(strategy), "compiles_with_inner", False):
-            return runs_compiled(inner)
-        return f"{type(strategy).__name__} has a Python compute(), not compiled pieces"
+        inner = getattr(strategy, "inner", None)  # a wrapper (the actuator) of a Python strategy: say why that is
+        why = runs_compiled(inner) if inner is not None else None
+        return why or f"{type(strategy).__name__} has a Python compute(), not compiled pieces"
     cls = type(strategy)
     compute_owner = next(c for c in cls.__mro__ if "compute" in c.__dict__)
     if compute_owner is not CompiledStrategy and issubclass(compute_owner, CompiledStrategy):

@@ -4,24 +4,27 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .actuators import actuator_from_config
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
+from .compiled import CompiledStrategy, runs_compiled
 from .ism import LAWS, filter_from_config
 from .switched import index_from_config, rule_from_config
-from .wrappers import TorqueSaturation
+from .wrappers import Actuated
 
 if TYPE_CHECKING:
     from ..setup import Setup
 
 
 def make(name: str, setup: Setup) -> Strategy:
-    """Build the registered strategy ``name`` for ``setup``, wrapped in torque saturation if the
-    scenario asks.
+    """Build the registered strategy ``name`` for ``setup`` with the scenario's actuator: in its
+    compiled program, or (a strategy with a Python ``compute``) as an :class:`Actuated` wrapper.
 
     Raises
     ------
     InputError
-        If the scenario names a law, rule, filter or index that is not registered (checked for every
-        strategy, also one that would not use it), or the strategy cannot be built.
+        If the scenario names a law, rule, filter, index or actuator that is not registered
+        (checked for every strategy, also one that would not use it), or the strategy cannot be
+        built.
     """
     scenario = setup.scenario
     rule_from_config(scenario.switching)
@@ -29,7 +32,9 @@ def make(name: str, setup: Setup) -> Strategy:
         LAWS.factory(getattr(scenario, key).law, key=f"{key}.law")
         filter_from_config(getattr(scenario, key), setup.dt, key=f"{key}.filter")
         index_from_config(setup, mode)
+    actuator = actuator_from_config(scenario.actuator, setup.robot.torque_limit, setup.dt)
     strategy = strategy_class(name).from_setup(setup)
-    if setup.scenario.saturation.enabled:
-        strategy = TorqueSaturation(strategy, setup.robot.torque_limit)
-    return strategy
+    if isinstance(strategy, CompiledStrategy) and runs_compiled(strategy) is None:
+        strategy.actuator = actuator
+        return strategy
+    return Actuated(strategy, actuator, setup.dt)

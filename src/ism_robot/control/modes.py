@@ -74,16 +74,21 @@ class DecentralizedISM(IsmModeStrategy):
         Kr, shape (n,).
     nominal_inertia
         B-bar, constant diagonal nominal inertia, joint side, shape (n,).
+    gravity_model
+        A controller model whose gravity g_hat(q) the torque adds (``mode1.gravity_feedforward``),
+        or ``None`` for the paper's tau = -B-bar Kr^-1 v.
     """
 
     name = "dec"
     modes = (MODE_DEC,)
     mode = MODE_DEC
 
-    def __init__(self, ism: IntegralSlidingMode, *, gear_ratio: np.ndarray, nominal_inertia: np.ndarray) -> None:
+    def __init__(self, ism: IntegralSlidingMode, *, gear_ratio: np.ndarray, nominal_inertia: np.ndarray,
+                 gravity_model: pin.Model | None = None) -> None:
         super().__init__(ism)
         self.gear_ratio = np.asarray(gear_ratio, dtype=float)
         self.nominal_inertia = np.asarray(nominal_inertia, dtype=float)
+        self.gravity_model = gravity_model
         # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal.
         self.torque_per_v = -self.nominal_inertia / self.gear_ratio
 
@@ -94,6 +99,7 @@ class DecentralizedISM(IsmModeStrategy):
             ism_from_config(setup.scenario.mode1, setup.dt, robot.nv, mode_key="mode1"),
             gear_ratio=robot.gear_ratio,
             nominal_inertia=setup.nominal_inertia,
+            gravity_model=setup.controller_model if setup.scenario.mode1.gravity_feedforward else None,
         )
 
     @property
@@ -105,6 +111,9 @@ class DecentralizedISM(IsmModeStrategy):
         super().compile_mode_into(program)
         program.PJ[L.J_GEAR] = self.gear_ratio
         program.PJ[L.J_TORQUE_PER_V] = self.torque_per_v
+        if self.gravity_model is not None:
+            program.P[L.P_GRAVITY_FEEDFORWARD] = 1.0
+            program.set_controller(self.gravity_model)
 
 
 @register

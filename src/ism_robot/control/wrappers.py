@@ -1,63 +1,88 @@
-"""Cross-cutting effects as wrappers around any strategy (Gymnasium ``ClipAction`` style)."""
+"""Cross-cutting effects as wrappers around a strategy (Gymnasium ``ClipAction`` style)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ..errors import ComponentError
 from ..kernels import layout as L
-from ..kernels.pieces import saturate
 from .base import Strategy, takes_ddq_ref
 
 
-class TorqueSaturation(Strategy):
-    """Clip the wrapped strategy's torque to +-limit per joint.
+@dataclass
+class ActuatedState:
+    """State of :class:`Actuated`: the inner strategy's and the actuator's (ACTUATOR_STATES, n)."""
 
-    The ISM loops do not know about the clipping: when it is active the lost torque appears in
-    their perturbation h and can break the sliding condition K > |h|; the run's metrics report
-    the time share saturated and max |Sigma|.
+    inner: object
+    actuator: np.ndarray
+
+    @property
+    def info(self):
+        """The inner strategy's diagnostics."""
+        return self.inner.info
+
+
+class Actuated(Strategy):
+    """A strategy with a Python ``compute`` followed by an actuator
+    (:mod:`ism_robot.control.actuators`), called joint by joint from Python.
+
+    A compiled strategy takes its actuator into its program instead (the driver then feeds the
+    ISM integral the applied control); here the inner strategy's loops do not know of it: the
+    torque the actuator takes away appears in their perturbation h.
 
     Parameters
     ----------
     inner
-        Any strategy.
-    limit
-        Link-side torque limits, shape (n,), N m.
+        A strategy that runs in Python.
+    actuator
+        The actuator (``function``, ``parameters()``, ``limit``).
+    dt
+        Sample time, s (the actuator's hold interval).
     """
 
-    def __init__(self, inner: Strategy, limit: np.ndarray) -> None:
+    def __init__(self, inner: Strategy, actuator, dt: float) -> None:
         self.inner = inner
-        self.limit = np.asarray(limit, dtype=float)
+        self.actuator = actuator
+        self.dt = float(dt)
         self.name = inner.name
         self.modes = inner.modes
+        self._parameters = np.zeros(L.ACTUATOR_SLOTS)
+        values = np.asarray(actuator.parameters(), dtype=float)
+        self._parameters[:values.size] = values
+        self._limit = np.asarray(actuator.limit, dtype=float)
         self._inner_takes_ddq_ref = takes_ddq_ref(inner)  # once, not per sample
-
-    compiles_with_inner = True  # the compiled driver saturates whatever the inner strategy computes
 
     @property
     def n(self) -> int:
         """Number of joints."""
-        return self.limit.shape[0]
-
-    def compile_into(self, program) -> None:
-        """The inner strategy's program with the torque limits."""
-        self.inner.compile_into(program)
-        program.PJ[L.J_LIMIT] = self.limit
+        return self._limit.shape[0]
 
     @classmethod
-    def from_setup(cls, setup):  # built by the simulator around a registered strategy
-        raise TypeError("TorqueSaturation wraps a strategy; it is not built from a setup by itself")
+    def from_setup(cls, setup):  # built by the factory around a registered strategy
+        raise TypeError("Actuated wraps a strategy; it is not built from a setup by itself")
 
-    def new_state(self):
-        return self.inner.new_state()
+    def new_state(self) -> ActuatedState:
+        return ActuatedState(self.inner.new_state(), np.zeros((L.ACTUATOR_STATES, self.n)))
 
     def start(self, state, t, q, dq, q_ref, dq_ref) -> None:
-        self.inner.start(state, t, q, dq, q_ref, dq_ref)
+        state.actuator[:] = 0.0
+        self.inner.start(state.inner, t, q, dq, q_ref, dq_ref)
 
     def compute(self, state, t, q, dq, q_ref, dq_ref, ddq_ref=None) -> np.ndarray:
         if self._inner_takes_ddq_ref:
-            tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref, ddq_ref=ddq_ref)
+            tau = self.inner.compute(state.inner, t, q, dq, q_ref, dq_ref, ddq_ref=ddq_ref)
         else:
-            tau = self.inner.compute(state, t, q, dq, q_ref, dq_ref)
+            tau = self.inner.compute(state.inner, t, q, dq, q_ref, dq_ref)
         tau = np.array(tau, dtype=float)
-        saturate(self.limit, tau)
+        function = self.actuator.function
+        for j in range(tau.shape[0]):
+            column = state.actuator[:, j]
+            try:
+                tau[j] = function(tau[j], self._limit[j], self._parameters, column, self.dt)
+            except Exception as exc:  # the component's own error: stop by name
+                raise ComponentError(
+                    f"strategy '{self.name}': the actuator '{getattr(function, '__name__', function)}' failed at "
+                    f"t = {t:.6g} s (joint {j + 1}): {type(exc).__name__}: {exc}") from exc
         return tau

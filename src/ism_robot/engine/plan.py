@@ -17,7 +17,7 @@ from ..checks import run_bounds
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
 from ..kernels.dynamics import for_model
-from ..kernels.program import NotCompiled, Program
+from ..kernels.program import NotCompiled
 from ..metrics import settle_samples
 
 FastPathUnavailable = NotCompiled  # the name the engines' callers catch
@@ -57,9 +57,7 @@ def program(setup, strategy) -> Program:
     scenario = setup.scenario
     if scenario.sensor.velocity != "measured":
         raise NotCompiled("a differentiated velocity is not in the compiled driver")
-    prog = Program(setup.robot.nv)
-    strategy.compile_into(prog)
-    prog.check_complete(f"strategy '{strategy.name}'")
+    prog = strategy.program(setup.robot.nv)
     if not np.isnan(prog.P[L.P_VS]) and prog.P[L.P_VS] != scenario.plant.coulomb_velocity:
         raise NotCompiled("the compiled driver uses one Coulomb smoothing velocity for plant and controller")
     prog.P[L.P_VS] = scenario.plant.coulomb_velocity

@@ -2,7 +2,7 @@
 
 At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run the switching
 block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
-torque, the switching index and rule, saturation; then the plant over the hold interval with the
+torque, the switching index and rule, the actuator (its anti-windup); then the plant over the hold interval with the
 torque held, the check that the state is finite, the true perturbation, and, for a metrics-only
 run, the sample folded into the scenario's streaming metrics. Every formula is a call into
 :mod:`.pieces` (or :mod:`.dynamics`, :mod:`.accumulate`); the law, filter, index and rule are
@@ -26,7 +26,8 @@ from numba import types
 from . import accumulate
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    C_FILTER, C_INDEX, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT,
+    ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, P_ACTUATOR, P_ANTI_WINDUP, P_GRAVITY_FEEDFORWARD, W_APPLIED_V,
+    W_COMMANDED, X_ACTUATOR, C_FILTER, C_INDEX, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT,
     ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX,
     J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE,
     O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_INDEX_GRAVITY, P_INITIAL_MODE,
@@ -35,9 +36,9 @@ from .layout import (
     W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_FILTER, X_PHI, X_Q, X_W,
 )
 from .pieces import (
-    ADDRESSES, CompiledOnFirstCall, borrow, centralized_torque, decentralized_torque, friction, ism_start, ism_step,
-    controller_gravity, finite_state, mode_errors, saturate, semi_implicit_euler, smoothed_index, true_perturbation,
-    switching_index, switching_rule,
+    ADDRESSES, CompiledOnFirstCall, actuate, add_gravity, anti_windup, borrow, centralized_applied_v, centralized_torque,
+    controller_gravity, decentralized_applied_v, decentralized_torque, finite_state, friction, ism_start, ism_step,
+    mode_errors, semi_implicit_euler, smoothed_index, switching_index, switching_rule, true_perturbation,
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
@@ -92,6 +93,8 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     tau = wk[W_TAU]
     if mode == 1:
         decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
+        if p[P_GRAVITY_FEEDFORWARD] != 0.0:
+            add_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV], tau)
     else:
         centralized_torque(ctrl, qm, dqm, ism[ISM_V], pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], wk[W_MINUS_V], wk[W_FRIC],
                            tau)
@@ -117,7 +120,19 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
         s[S_TO_INDEX] -= 1.0
         p_sw = s[S_INDEX]
         threshold = s[S_THRESHOLD]
-    saturate(pj[J_LIMIT], tau)
+    # The actuator; where it changes the torque, the loop's integral is fed the applied control.
+    ok, changed = actuate(components[C_ACTUATOR], pj[J_LIMIT], p[P_ACTUATOR:P_ACTUATOR + ACTUATOR_SLOTS],
+                          x[X_ACTUATOR:X_ACTUATOR + ACTUATOR_STATES], p[P_DT], tau, wk[W_COMMANDED], fail)
+    if not ok:
+        fail[F_SAMPLE] = k
+        return mode, np.nan, np.nan
+    if changed and p[P_ANTI_WINDUP] != 0.0:
+        applied_v = wk[W_APPLIED_V]
+        if mode == 1:
+            decentralized_applied_v(pj[J_TORQUE_PER_V], wk[W_COMMANDED], tau, ism[ISM_V], applied_v)
+        else:
+            centralized_applied_v(ctrl, qm, dqm, tau, wk[W_FRIC], wk[W_NET], applied_v)
+        anti_windup(ism[ISM_V], applied_v, p[P_DT], phi, ism[ISM_V])
     return mode, p_sw, threshold
 
 

@@ -89,7 +89,8 @@ def state_not_finite(where: str, sample: int, joint: int, dt: float, torque) -> 
 def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -> tuple | None:
     """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
     rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`);
-    a filter's input, parameters, state (as the failed call left it) and sample time; an
+    a filter's input, parameters, state (as the failed call left it) and sample time; the
+    actuator's torque, limit, parameters, state and sample time; an
     index's h_hat and gravity (:func:`~.pieces.switching_index`) and its rows of ``pj``
     (``None`` if they do not fit the row)."""
     if code in (L.C_INDEX, L.C_INDEX + 1):
@@ -101,6 +102,10 @@ def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -
     if code == L.C_RULE:
         return (*(float(x) for x in recorded[:L.A_RULE_PARAMETERS]),
                 np.array(recorded[L.A_RULE_PARAMETERS:L.A_RULE_PARAMETERS + L.RULE_SLOTS]))
+    if code == L.C_ACTUATOR:  # tau, limit, dt, the parameters, the state (pieces.actuate)
+        parameters = np.array(recorded[L.A_ACTUATOR_PARAMETERS:L.A_ACTUATOR_PARAMETERS + L.ACTUATOR_SLOTS])
+        state = np.array(recorded[L.A_ACTUATOR_STATE:L.A_ACTUATOR_STATE + L.ACTUATOR_STATES])
+        return float(recorded[0]), float(recorded[1]), parameters, state, float(recorded[2])
     if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)
         parameters = np.array(recorded[L.A_FILTER_PARAMETERS:L.A_FILTER_PARAMETERS + L.FILTER_SLOTS])
         state = np.array(recorded[L.A_FILTER_STATE:L.A_FILTER_STATE + L.FILTER_STATES])

@@ -21,6 +21,8 @@ RULE_SLOTS = 8  # parameters a switching rule may declare
 FILTER_SLOTS = 8  # parameters an equivalent-control filter may declare
 FILTER_STATES = 4  # state values per joint a filter may declare
 INDEX_ROWS = 2  # per-joint parameter rows a switching index may declare
+ACTUATOR_SLOTS = 4  # parameters an actuator may declare
+ACTUATOR_STATES = 2  # state values per joint an actuator may declare
 
 # --- P (B, NP): scalar parameters per scenario (per-mode pairs: mode r + 1 at +r) ---
 P_AXIS = Blocks(
@@ -35,11 +37,15 @@ P_AXIS = Blocks(
     "payload_from",  # the plant carries its payload from this time on (0: from the start)
     ("rule", RULE_SLOTS),  # the switching rule's parameters, in the order the rule declares them
     ("filter", 2 * FILTER_SLOTS),  # each mode's filter's parameters: mode r + 1's at + r FILTER_SLOTS
+    "gravity_feedforward",  # 1 if Mode 1's torque adds the controller model's g_hat(q)
+    ("actuator", ACTUATOR_SLOTS),  # the actuator's parameters, in the order it declares them
+    "anti_windup",  # 1: the ISM integral is fed the control the actuator applied
 )
 (P_DT, P_KP, P_KD, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_INDEX_GRAVITY, P_VS,
- P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER) = P_AXIS(
+ P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER, P_GRAVITY_FEEDFORWARD, P_ACTUATOR, P_ANTI_WINDUP) = P_AXIS(
     "dt", "kp", "kd", "m", "fixed_mode", "smoothing", "every", "initial_mode", "index_gravity",
-    "coulomb_velocity", "substeps", "payload_from", "rule", "filter")
+    "coulomb_velocity", "substeps", "payload_from", "rule", "filter", "gravity_feedforward", "actuator",
+    "anti_windup")
 NP = P_AXIS.size
 
 # --- PJ (B, NPJ, n): per-joint parameters per scenario ---
@@ -51,7 +57,7 @@ PJ_AXIS = Blocks(
     "fv_hat", "fs_hat",  # the controller's friction model (Mode 2)
     ("index", 2 * INDEX_ROWS),  # each mode's switching index's rows: mode r + 1's at + r INDEX_ROWS
     # The metrics' bounds, in accumulate's order (B_LIMIT, B_BAND_M1, B_BAND_M2):
-    "limit", ("band", 2),  # torque limit; the discrete sliding band per mode
+    "limit", ("band", 2),  # the actuator's torque limit (inf: none); the discrete sliding band per mode
     "fv", "fs",  # the plant's true friction
 )
 (J_K, J_LAW_A, J_LAW_B, J_GEAR, J_TORQUE_PER_V, J_FV_HAT, J_FS_HAT, J_INDEX, J_LIMIT, J_BAND, J_FV,
@@ -80,8 +86,9 @@ X_AXIS = Blocks(
     "q", "dq",
     ("phi", 2), ("w", 2),  # per mode: integral term, law state
     ("filter", 2 * FILTER_STATES),  # each mode's filter state: mode r + 1's at + r FILTER_STATES
+    ("actuator", ACTUATOR_STATES),  # the actuator's state (zero at t0; kept across switches)
 )
-X_Q, X_DQ, X_PHI, X_W, X_FILTER = X_AXIS("q", "dq", "phi", "w", "filter")
+X_Q, X_DQ, X_PHI, X_W, X_FILTER, X_ACTUATOR = X_AXIS("q", "dq", "phi", "w", "filter", "actuator")
 NX = X_AXIS.size
 
 # --- WK (B, NWK, n): work vectors of one sample ---
@@ -90,11 +97,12 @@ ISM_V, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_H_HAT, ISM_U = ISM_AXIS("v", "sigma", 
 WK_AXIS = Blocks(
     "WK",
     "qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep", "grav", "zero", "ones", "net",
+    "commanded", "applied_v",  # the controller's torque before the actuator; the control the applied one realises
     ("ism", ISM_AXIS.size),
 )
 (W_QM, W_DQM, W_E1, W_E2, W_TAU, W_MINUS_V, W_FRIC, W_DDQ, W_DDQ_SUBSTEP, W_GRAV, W_ZERO, W_ONES, W_NET,
- W_ISM) = WK_AXIS("qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep", "grav", "zero", "ones",
-                  "net", "ism")
+ W_COMMANDED, W_APPLIED_V, W_ISM) = WK_AXIS("qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep",
+                                            "grav", "zero", "ones", "net", "commanded", "applied_v", "ism")
 NWK = WK_AXIS.size
 
 # --- The compiled components called through an address (the driver's ``components`` table) ---
@@ -105,14 +113,16 @@ COMPONENT_AXIS = Blocks(
     "rule",  # the switching rule
     ("filter", 2),  # Mode r + 1's equivalent-control filter is component C_FILTER + r
     ("index", 2),  # Mode r + 1's switching index is component C_INDEX + r
+    "actuator",  # the actuator between the controller's torque and the plant
     "state",  # not a component: the plant's state left the finite numbers (its code in FAIL)
 )
-C_LAW, C_RULE, C_FILTER, C_INDEX, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "index", "state")
+C_LAW, C_RULE, C_FILTER, C_INDEX, C_ACTUATOR, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "index", "actuator",
+                                                                        "state")
 NCOMPONENTS = COMPONENT_AXIS.size
 COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
               C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter",
               C_INDEX: "Mode 1's switching index", C_INDEX + 1: "Mode 2's switching index",
-              C_STATE: "the plant's state"}
+              C_ACTUATOR: "the actuator", C_STATE: "the plant's state"}
 """Each component's name in messages, by its code (its entry in the address table)."""
 
 # --- FAIL (B, NFAIL): the first failure of a compiled component in the scenario (all zero: none) ---
@@ -121,18 +131,21 @@ FAIL_AXIS = Blocks(
     "component", "sample", "joint",  # which component (its code), at which sample and joint
     # The failing call's arguments, to call it again from Python for its message; room for the
     # widest call: a law's 6 scalars, the rule's 3 and its parameters, a filter's 2, its
-    # parameters and its state.
-    ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES)),
+    # parameters and its state, the actuator's 3, its parameters and its state.
+    ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES, 3 + ACTUATOR_SLOTS + ACTUATOR_STATES)),
 )
 F_COMPONENT, F_SAMPLE, F_JOINT, F_ARGS = FAIL_AXIS("component", "sample", "joint", "args")
 NFAIL = FAIL_AXIS.size
 # Within "args": a law's 6 scalars from 0; the rule's mode, index, elapsed from 0, its parameters
 # from A_RULE_PARAMETERS; a filter's input and dt from 0, its parameters and state from
 # A_FILTER_PARAMETERS, A_FILTER_STATE; an index's h_hat from 0 and gravity from A_INDEX_GRAVITY
-# (the first joints that fit). pieces writes them, failures reads them.
+# (the first joints that fit); the actuator's torque, limit and dt from 0, its parameters and
+# state from A_ACTUATOR_PARAMETERS, A_ACTUATOR_STATE. pieces writes them, failures reads them.
 A_RULE_PARAMETERS = 3
 A_FILTER_PARAMETERS = 2
 A_FILTER_STATE = A_FILTER_PARAMETERS + FILTER_SLOTS
+A_ACTUATOR_PARAMETERS = 3
+A_ACTUATOR_STATE = A_ACTUATOR_PARAMETERS + ACTUATOR_SLOTS
 A_INDEX_GRAVITY = FAIL_AXIS.widths["args"] // 2
 
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---

@@ -13,11 +13,13 @@ plug-ins of the same signature that run exactly as the built-ins do:
   two per-joint parameters, ``w`` the law's own state, ``dt`` the sample time);
 - the equivalent-control filter, :data:`FILTER_SIGNATURE`;
 - the switching index, :data:`INDEX_SIGNATURE`;
-- the switching rule, :data:`RULE_SIGNATURE`.
+- the switching rule, :data:`RULE_SIGNATURE`;
+- the actuator, :data:`ACTUATOR_SIGNATURE`, between the controller's torque and the plant.
 
 The drivers take them as the addresses of their compiled code (:func:`compiled_address`, a table
 indexed by :data:`~.layout.COMPONENTS`' codes), call them through :func:`call_law`,
-:func:`call_filter`, :func:`call_index`, :func:`call_rule`, which return the call's status, and
+:func:`call_filter`, :func:`call_index`, :func:`call_rule`, :func:`call_actuator`, which return
+the call's status, and
 record a failure instead of running on; a new component does not recompile them.
 
 Functions called from Python with a law (and the driver) are compiled on their first call, for
@@ -35,8 +37,8 @@ from numba.extending import intrinsic
 from ..errors import InputError
 from .calls import address_of, call_at
 from .compiling import compiling
-from .layout import (A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY, A_RULE_PARAMETERS, C_RULE, C_STATE, F_ARGS,
-                     F_COMPONENT, F_JOINT)
+from .layout import (A_ACTUATOR_PARAMETERS, A_ACTUATOR_STATE, A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY,
+                     A_RULE_PARAMETERS, C_ACTUATOR, C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT)
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -69,6 +71,17 @@ INDEX_SIGNATURE = types.float64(types.Array(types.float64, 1, "A", readonly=Fals
 measured q if the index declares it takes it (zeros otherwise), ``parameters`` its per-joint
 rows ((:data:`~.layout.INDEX_ROWS`, n), in the order it declares them). It returns the index
 before the block's smoothing."""
+
+ACTUATOR_SIGNATURE = types.float64(types.float64, types.float64, types.Array(types.float64, 1, "C", readonly=False),
+                                    types.Array(types.float64, 1, "A", readonly=False), types.float64)
+"""numba signature of an actuator, for one joint: (tau, limit, parameters, state, dt) -> applied.
+
+It returns the torque the joint receives over the hold interval for the controller's ``tau``;
+``limit`` is the robot's torque limit on that joint (N m), ``parameters`` the actuator's own
+(:data:`~.layout.ACTUATOR_SLOTS`, in the order it declares them), ``state`` its memory per
+joint (:data:`~.layout.ACTUATOR_STATES` values, zero at t0, kept across switches), advanced in
+place, ``dt`` the sample time. With anti-windup on, the driver feeds the active loop's integral
+the control this torque realises (:func:`actuate`)."""
 
 LAW = types.intp
 """The numba type of a reaching law as an argument of the compiled functions: the address of
@@ -199,6 +212,13 @@ def call_filter(typingctx, address, x, parameters, state, dt):
     return _checked_call(FILTER_SIGNATURE)
 
 
+@intrinsic
+def call_actuator(typingctx, address, tau, limit, parameters, state, dt):
+    """``(ok, actuator(tau, limit, parameters, state, dt))`` for the actuator compiled at
+    ``address`` (:data:`ACTUATOR_SIGNATURE`)."""
+    return _checked_call(ACTUATOR_SIGNATURE)
+
+
 class CompiledOnFirstCall:
     """``numba.njit(signature, cache=True, **options)(function)``, compiled (or loaded from the
     cache) at the first call rather than at import."""
@@ -242,6 +262,26 @@ def super_twisting_law(Sigma, K, a, b, w, dt):
     """u_ISM = -a |Sigma|^(1/2) sgn(Sigma) + w, dw/dt = -b sgn(Sigma) (Levant), w held over T."""
     s = np.sign(Sigma)
     return -a * np.sqrt(np.abs(Sigma)) * s + w, w - dt * b * s
+
+
+@numba.njit(cache=True)
+def ideal_actuator(tau, limit, parameters, state, dt):
+    """The joint receives the controller's torque as it is (:data:`ACTUATOR_SIGNATURE`): the
+    paper's simulation, which reports no saturation."""
+    return tau
+
+
+@numba.njit(cache=True)
+def saturating_actuator(tau, limit, parameters, state, dt):
+    """The torque clipped to +-limit after an optional rate limit (:data:`ACTUATOR_SIGNATURE`;
+    parameter 0: the largest |d tau / dt|, N m / s, inf for none; state 0: the torque applied
+    over the previous interval, zero at t0, where the arm is at rest)."""
+    previous = state[0]
+    step = parameters[0] * dt
+    applied = min(max(tau, previous - step), previous + step)
+    applied = min(max(applied, -limit), limit)
+    state[0] = applied
+    return applied
 
 
 @numba.njit(cache=True, inline="always")
@@ -491,6 +531,15 @@ def controller_gravity(model, q, zero, out):
 
 
 @numba.njit(cache=True, inline="always")
+def add_gravity(model, q, zero, gravity, tau):
+    """tau += g_hat(q) (:func:`controller_gravity` into ``gravity``): Mode 1's gravity
+    feed-forward, tau = -B-bar Kr^-1 v + g_hat(q)."""
+    controller_gravity(model, q, zero, gravity)
+    for j in range(tau.shape[0]):
+        tau[j] += gravity[j]
+
+
+@numba.njit(cache=True, inline="always")
 def smoothed_index(previous, raw, smoothing):
     """The index through the block's exponential window; it restarts (NaN) at each switch."""
     if np.isnan(previous):
@@ -510,13 +559,63 @@ def hysteresis_rule(mode, index, elapsed, parameters):
 
 
 @numba.njit(cache=True, inline="always")
-def saturate(limit, tau):
-    """Clip tau to ±limit per joint, in place."""
+def actuate(address, limit, parameters, state, dt, tau, commanded, fail):
+    """The actuator (:data:`ACTUATOR_SIGNATURE`) on each joint's torque ``tau``, in place, the
+    controller's kept in ``commanded``; ``state`` (ACTUATOR_STATES, n). Returns ``(ok,
+    changed)``: ``ok`` false if it raised (recorded in ``fail``: the torque, limit, dt,
+    parameters and state; the caller adds the sample), ``changed`` whether any joint receives
+    another torque than the controller's."""
+    changed = False
     for j in range(tau.shape[0]):
-        if tau[j] > limit[j]:
-            tau[j] = limit[j]
-        elif tau[j] < -limit[j]:
-            tau[j] = -limit[j]
+        commanded[j] = tau[j]
+        column = state[:, j]
+        ok, applied = call_actuator(address, tau[j], limit[j], parameters, column, dt)
+        if not ok:
+            if fail[F_COMPONENT] == 0.0:
+                record_failure(fail, C_ACTUATOR, j, tau[j], limit[j], dt, 0.0, 0.0, 0.0)
+                for i in range(parameters.shape[0]):
+                    fail[F_ARGS + A_ACTUATOR_PARAMETERS + i] = parameters[i]
+                for i in range(column.shape[0]):
+                    fail[F_ARGS + A_ACTUATOR_STATE + i] = column[i]
+            return False, changed
+        if applied != tau[j]:
+            changed = True
+            tau[j] = applied
+    return True, changed
+
+
+@numba.njit(cache=True, inline="always")
+def anti_windup(v_commanded, v_applied, dt, phi, v):
+    """Feed the loop's integral the control the actuator applied: dphi/dt = -(m e2 + u + dv)
+    with dv = v_applied - v, so that dSigma/dt = u_ISM + h holds while the torque is limited
+    (sliding is kept through saturation; the nominal loop sees its control limited), and the
+    loop's v (the true h's reference) becomes the applied one. :func:`ism_step` advanced phi by
+    -dt (m e2 + u) already; this adds -dt dv."""
+    for j in range(v.shape[0]):
+        dv = v_applied[j] - v_commanded[j]
+        phi[j] -= dt * dv
+        v[j] = v_applied[j]
+
+
+@numba.njit(cache=True, inline="always")
+def decentralized_applied_v(torque_per_v, commanded, applied, v, out):
+    """Mode 1's control realised by the ``applied`` torque where the controller asked
+    ``commanded``: v + (applied - commanded) / (-B-bar / Kr) (a gravity feed-forward cancels)."""
+    for j in range(v.shape[0]):
+        out[j] = v[j] + (applied[j] - commanded[j]) / torque_per_v[j]
+
+
+@numba.njit(cache=True, inline="always")
+def centralized_applied_v(model, qm, dqm, applied, fric, net, out):
+    """Mode 2's control realised by the ``applied`` torque: -B^-1 (tau - n_hat - friction model),
+    one articulated-body call of the controller's model (:data:`~.dynamics.MODEL`), into ``out``;
+    ``fric`` the friction model at dqm (as :func:`centralized_torque` left it), ``net`` (n,) scratch."""
+    for j in range(qm.shape[0]):
+        net[j] = applied[j] - fric[j]
+    aba, _, parameters = model
+    call_dynamics(aba, parameters, qm, dqm, net, out)
+    for j in range(qm.shape[0]):
+        out[j] = -out[j]
 
 
 @numba.njit(cache=True, inline="always")

@@ -16,12 +16,12 @@ import numpy as np
 from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
-from .pieces import (FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE, compiled_address,
-                     first_order_filter, hysteresis_rule, rms_index, sign_law)
+from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE,
+                     compiled_address, first_order_filter, hysteresis_rule, ideal_actuator, rms_index, sign_law)
 
 SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
               L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE,
-              L.C_INDEX: INDEX_SIGNATURE, L.C_INDEX + 1: INDEX_SIGNATURE}
+              L.C_INDEX: INDEX_SIGNATURE, L.C_INDEX + 1: INDEX_SIGNATURE, L.C_ACTUATOR: ACTUATOR_SIGNATURE}
 """Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
 
 
@@ -52,9 +52,14 @@ class Program:
         The switching index of Mode 1 and of Mode 2 (compiled functions of
         :data:`~.pieces.INDEX_SIGNATURE`); their rows are ``PJ[J_INDEX:]``, whether they take
         the gravity ``P[P_INDEX_GRAVITY:]`` (:meth:`set_index`).
+    actuator
+        The actuator between the controller's torque and the plant (a compiled function of
+        :data:`~.pieces.ACTUATOR_SIGNATURE`); its parameters are ``P[P_ACTUATOR:]``, its limits
+        ``PJ[J_LIMIT]``, whether the loops' integrals are fed the applied control
+        ``P[P_ANTI_WINDUP]`` (:meth:`set_actuator`). The ideal one by default.
     controller_model
-        The Pinocchio model Mode 2 and the gravity index evaluate (:meth:`set_controller`);
-        ``None`` if the strategy needs neither.
+        The Pinocchio model Mode 2, the gravity index and Mode 1's gravity feed-forward evaluate
+        (:meth:`set_controller`); ``None`` if the strategy needs none of them.
     """
 
     n: int
@@ -65,6 +70,7 @@ class Program:
     filters: list = field(init=False)
     time_constants: list = field(init=False)
     indices: list = field(init=False)
+    actuator: object = field(init=False)
     controller_model: object = None
     _controller: tuple | None = field(default=None, init=False, repr=False)
 
@@ -81,6 +87,7 @@ class Program:
         self.filters = [first_order_filter, first_order_filter]
         self.time_constants = [0.0, 0.0]
         self.indices = [rms_index, rms_index]
+        self.actuator = ideal_actuator
         for r in range(2):  # alpha = 1: the filter passes u_ISM through (a mode the strategy does not set)
             self.P[L.P_FILTER + r * L.FILTER_SLOTS] = 1.0
 
@@ -118,12 +125,22 @@ class Program:
         self.P[L.P_INDEX_GRAVITY + r] = 1.0 if gravity else 0.0
         self.indices[r] = function
 
+    def set_actuator(self, function, parameters, limit, *, anti_windup: bool) -> None:
+        """The actuator, its parameters (at most :data:`~.layout.ACTUATOR_SLOTS`), its torque
+        limit per joint (N m; inf for none: the metrics count the share at the limit) and whether
+        the loops' integrals are fed the control it applied."""
+        what = _named(L.C_ACTUATOR, function)
+        self.P[L.P_ACTUATOR:L.P_ACTUATOR + L.ACTUATOR_SLOTS] = slot_values(parameters, L.ACTUATOR_SLOTS, what)
+        self.PJ[L.J_LIMIT] = _joint_values(limit, self.n, f"{what}: its torque limit")
+        self.P[L.P_ANTI_WINDUP] = 1.0 if anti_windup else 0.0
+        self.actuator = function
+
     @property
     def components(self) -> dict:
         """The compiled components called by address, by their code (:data:`~.layout.COMPONENTS`)."""
         return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule,
                 L.C_FILTER: self.filters[0], L.C_FILTER + 1: self.filters[1],
-                L.C_INDEX: self.indices[0], L.C_INDEX + 1: self.indices[1]}
+                L.C_INDEX: self.indices[0], L.C_INDEX + 1: self.indices[1], L.C_ACTUATOR: self.actuator}
 
     def addresses(self) -> np.ndarray:
         """The components' address table, the driver's ``components`` argument (compiled, or
@@ -143,6 +160,8 @@ class Program:
         fixed = self.P[L.P_FIXED_MODE]
         if fixed in (0.0, 2.0):
             return "Mode 2 (the centralized loop's inverse dynamics)"
+        if self.P[L.P_GRAVITY_FEEDFORWARD] != 0.0:
+            return "Mode 1's gravity feed-forward"
         return None
 
     def check_complete(self, what: str = "the strategy") -> None:

@@ -1,0 +1,125 @@
+"""The actuator between a strategy's torque and the plant: a component kind of its own.
+
+A real arm cannot give the torque the controller asks at the first sample of the paper's
+scenario (the nominal PD meets the initial error with -4.6e5 N m on joint 1, 323 times its
+limit). The actuator maps the controller's torque to the torque the joint receives, per joint,
+over each hold interval: :class:`IdealActuator` passes it through (the paper's simulation);
+:class:`SaturatingActuator` clips it at the robot's torque limits after an optional rate limit.
+
+With ``anti_windup`` (the default), the compiled driver feeds the active ISM loop's integral
+the control the applied torque realises (:func:`ism_robot.kernels.pieces.anti_windup`): then
+dSigma/dt = u_ISM + h holds while the torque is limited, sliding is kept through saturation, and
+the nominal loop sees its control limited. Without it the lost torque enters the loop's
+perturbation and its integral winds up.
+
+Each actuator holds parameters; its arithmetic is one compiled function of
+:data:`ism_robot.kernels.pieces.ACTUATOR_SIGNATURE`, and a plug-in (:class:`CompiledActuator`,
+registered with :func:`register_actuator`) runs exactly as the built-ins do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..kernels import pieces
+from .base import Registry
+
+
+@dataclass(frozen=True)
+class IdealActuator:
+    """The joint receives the controller's torque (:func:`~ism_robot.kernels.pieces.ideal_actuator`).
+
+    Parameters
+    ----------
+    limit
+        The robot's torque limits, N m (n,): not applied; the metrics report the share of the
+        run at or over them.
+    """
+
+    limit: np.ndarray
+    anti_windup: bool = True
+    function = staticmethod(pieces.ideal_actuator)
+
+    def parameters(self) -> tuple[float, ...]:
+        return ()
+
+
+@dataclass(frozen=True)
+class SaturatingActuator:
+    """The torque clipped at the robot's limits, after an optional rate limit
+    (:func:`~ism_robot.kernels.pieces.saturating_actuator`).
+
+    Parameters
+    ----------
+    limit
+        Torque limits, N m (n,).
+    rate_limit
+        The largest |d tau / dt|, N m / s; 0 for none.
+    anti_windup
+        Feed the ISM integral the applied control (see the module docstring).
+    """
+
+    limit: np.ndarray
+    rate_limit: float = 0.0
+    anti_windup: bool = True
+    function = staticmethod(pieces.saturating_actuator)
+
+    def parameters(self) -> tuple[float, ...]:
+        return (np.inf if self.rate_limit == 0.0 else float(self.rate_limit),)
+
+
+@dataclass(frozen=True)
+class CompiledActuator:
+    """An actuator brought as a compiled function: the plug-in point for a new actuator.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit`` function ``actuator(tau, limit, parameters, state, dt) -> applied`` for
+        one joint, of :data:`ism_robot.kernels.pieces.ACTUATOR_SIGNATURE`: its state (at most
+        :data:`ism_robot.kernels.layout.ACTUATOR_STATES` values per joint, zero at t0) advanced
+        in place over the hold interval.
+    values
+        Its parameters, in the order it reads them (at most
+        :data:`ism_robot.kernels.layout.ACTUATOR_SLOTS`).
+    limit
+        The robot's torque limits, N m (n,), passed to it joint by joint.
+    anti_windup
+        Feed the ISM integral the applied control.
+    """
+
+    function: object
+    values: tuple
+    limit: np.ndarray
+    anti_windup: bool = True
+
+    def parameters(self) -> tuple[float, ...]:
+        try:
+            return tuple(float(v) for v in self.values)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"the actuator '{getattr(self.function, '__name__', self.function)}': its parameters "
+                             f"must be numbers, got {self.values!r}") from exc
+
+
+ACTUATORS = Registry("actuator", {
+    "none": lambda cfg, limit, dt: IdealActuator(limit, cfg.anti_windup),
+    "saturation": lambda cfg, limit, dt: SaturatingActuator(limit, cfg.rate_limit_nm_per_s, cfg.anti_windup),
+})
+"""Actuators by name (the scenario key ``actuator.name``): each ``factory(actuator_config,
+limit, dt)`` builds one from the ``[actuator]`` table, the robot's torque limits (n,) and the
+sample time (a :class:`CompiledActuator` for a plug-in)."""
+register_actuator = ACTUATORS.register
+
+
+def actuator_from_config(cfg, limit: np.ndarray, dt: float):
+    """The registered actuator ``cfg.name`` for the robot's torque ``limit``.
+
+    Raises
+    ------
+    InputError
+        If no actuator has that name (naming the key ``actuator.name``).
+    """
+    return ACTUATORS.factory(cfg.name, key="actuator.name")(cfg, np.asarray(limit, dtype=float), dt)
