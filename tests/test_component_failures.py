@@ -25,10 +25,10 @@ MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 10
 def plugin():
     import sys
 
-    from ism_robot.control import ACTUATORS, FILTERS
+    from ism_robot.control import ACTUATORS, FILTERS, NOMINALS
 
-    registry, filters, actuators, module = (dict(base._REGISTRY), dict(FILTERS), dict(ACTUATORS),
-                                            sys.modules.get("failing_law"))
+    registry, filters, actuators, nominals, module = (dict(base._REGISTRY), dict(FILTERS), dict(ACTUATORS),
+                                                      dict(NOMINALS), sys.modules.get("failing_law"))
     base.import_strategy_modules([str(PLUGIN)])
     yield
     base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
@@ -37,6 +37,8 @@ def plugin():
     FILTERS.update(filters)
     ACTUATORS.clear()
     ACTUATORS.update(actuators)
+    NOMINALS.clear()
+    NOMINALS.update(nominals)
     if module is None:
         sys.modules.pop("failing_law", None)
 
@@ -190,10 +192,14 @@ def test_an_unregistered_rule_is_refused_for_every_strategy(setup):
     ("actuator", ["--strategy", "dec", "--config", "FILTER_CONFIG"],
      "strategy 'dec': the actuator 'dividing_actuator' failed at t = 0 s (sample 0, joint 1): "
      "ZeroDivisionError: division by zero"),
+    ("nominal", ["--strategy", "sw", "--config", "FILTER_CONFIG"],
+     "strategy 'sw': Mode 1's nominal law 'dividing_nominal' failed at t = 0 s (sample 0, joint 1): "
+     "ZeroDivisionError: division by zero"),
 ])
-def test_a_failing_index_filter_or_actuator_through_the_console_script(tmp_path_factory, kind, options, message):
+def test_a_failing_index_filter_actuator_or_nominal_law_through_the_console_script(tmp_path_factory, kind, options, message):
     config = tmp_path_factory.mktemp("config") / "failing_component.toml"
-    config.write_text('[actuator]\nname = "failing"\n' if kind == "actuator" else '[mode2]\nfilter = "failing"\n')
+    config.write_text({"actuator": '[actuator]\nname = "failing"\n',
+                       "nominal": '[mode1]\nnominal = "failing"\n'}.get(kind, '[mode2]\nfilter = "failing"\n'))
     out = tmp_path_factory.mktemp("out")
     args = [str(config) if a == "FILTER_CONFIG" else a for a in options]
     proc = _cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)

@@ -125,6 +125,9 @@ class IsmConfig:
     ``"super_twisting"`` (second order, gains from K) or a plug-in.
     ``filter``: the equivalent-control filter (:data:`ism_robot.control.ism.FILTERS`):
     ``"first_order"``, the paper's eq. (21) with time constant ``mu_s``, or a registered plug-in.
+    ``nominal``: the nominal law (:data:`ism_robot.control.ism.NOMINALS`): ``"pd"``, the paper's
+    u = -KP e1 - KD e2, ``"pid"`` (with ``ki`` on the integral of e1 since the loop's (re)start)
+    or a registered plug-in.
     ``gravity_feedforward`` (Mode 1 only): tau = -B-bar Kr^-1 v + g_hat(q), the controller
     model's gravity added to the decentralized torque, so that h_dec no longer holds the static
     load (a reading of the paper, which does not print Mode 1's torque with it; off by default).
@@ -138,6 +141,8 @@ class IsmConfig:
     law: str = "sign"
     boundary_width: float = 0.05
     filter: str = "first_order"
+    nominal: str = "pd"
+    ki: float = 0.0
     gravity_feedforward: bool = False
 
 
@@ -297,7 +302,7 @@ _POSITIVE = {
     "repeat",
 }
 _MAY_BE_EMPTY = {"parameters", "durations"}
-_NON_NEGATIVE = {"seed", "rate_limit_nm_per_s", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_NON_NEGATIVE = {"seed", "ki", "rate_limit_nm_per_s", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
 
 
 MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this

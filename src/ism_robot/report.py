@@ -73,6 +73,11 @@ SOURCES = {
     "switching.mode2_index": (PAPER, "eq. (13): the RMS of h_cen-hat"),
     "switching.rule": (PAPER, "eq. (13)-(15): hysteresis by mode (with the dwell)"),
     "checks.reaching_s": (OURS, "how the run is judged: sliding after the initial transient"),
+    "mode1.nominal": (PAPER, "Section IV: the nominal PD u = -KP e1 - KD e2"),
+    "mode2.nominal": (PAPER, "Section IV: the nominal PD u = -KP e1 - KD e2"),
+    "mode1.gravity_feedforward": (PAPER, "Section III-A as printed: tau = -B-bar Kr^-1 v, no gravity term"),
+    "actuator.name": (PAPER, "Section V reports no saturation (the first sample's PD kick is 323x joint 1's limit)"),
+    "actuator.anti_windup": (OURS, "with saturation: the ISM integral fed the applied control"),
 }
 
 DEVIATIONS = [

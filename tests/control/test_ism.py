@@ -57,7 +57,11 @@ def test_pieces_compute_their_formulas():
     filter_parameters = np.zeros(layout.FILTER_SLOTS)
     filter_parameters[0] = alpha
     fail = np.zeros(layout.NFAIL)
-    assert pieces.ism_step(3.0, 2.0, 2.0, T, K, a, b, pieces.law_address(pieces.sign_law), 1.0,
+    nominal_parameters = np.zeros(layout.NOMINAL_SLOTS)
+    nominal_parameters[:2] = 3.0, 2.0  # KP, KD of the PD
+    nominal_state = np.zeros((layout.NOMINAL_STATES, 1))
+    assert pieces.ism_step(pieces.compiled_address(pieces.pd_nominal, pieces.NOMINAL_SIGNATURE), nominal_parameters,
+                           nominal_state, 9.0, 2.0, T, K, a, b, pieces.law_address(pieces.sign_law), 1.0,
                            pieces.compiled_address(pieces.first_order_filter, pieces.FILTER_SIGNATURE),
                            filter_parameters, 4.0, np.array([1.0]), np.array([-2.0]), phi, filt, w, out, fail)
     assert not fail.any()
@@ -66,6 +70,10 @@ def test_pieces_compute_their_formulas():
     assert phi[0] == pytest.approx(-0.5 + T * -(2.0 * -2.0 + 1.0))  # dphi/dt = -(m e2 + u)
     assert filt[0, 0] == pytest.approx(0.25 + alpha * (4.0 - 0.25))
     assert alpha == pytest.approx(1 - np.exp(-T / 0.01))
+    # The PID nominal: u = -3*1 - 2*(-2) - 5 z with z = 0.5 held, then z += T e1.
+    z = np.array([0.5, 0.0])
+    assert pieces.pid_nominal(1.0, -2.0, np.array([3.0, 2.0, 5.0, 0.0]), z, T) == 1.0 - 2.5
+    assert z[0] == pytest.approx(0.5 + T)
     assert pieces.boundary_layer_law(0.05, 4.0, 0.1, 0.0, 0.0, T) == (-2.0, 0.0)
     assert pieces.boundary_layer_law(-3.0, 4.0, 0.1, 0.0, 0.0, T) == (4.0, 0.0)
     u, w_next = pieces.super_twisting_law(0.25, 0.0, 2.0, 10.0, 1.0, T)

@@ -11,8 +11,9 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import (CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw, CompiledRule,
-                               DecentralizedISM, SwitchedISM, register, register_actuator, register_filter)
+from ism_robot.control import (CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw, CompiledNominal,
+                               CompiledRule, DecentralizedISM, SwitchedISM, register, register_actuator, register_filter,
+                               register_nominal)
 
 FAILING_SAMPLE = 100
 
@@ -153,3 +154,12 @@ def dividing_actuator(tau, limit, parameters, state, dt):
 
 
 register_actuator("failing", lambda cfg, limit, dt: CompiledActuator(dividing_actuator, (), limit, cfg.anti_windup))
+
+
+@numba.njit
+def dividing_nominal(e1, e2, parameters, state, dt):
+    """e1 / state[1]: state[1] is zero, so it divides by zero at its first call."""
+    return e1 / state[1]
+
+
+register_nominal("failing", lambda cfg: CompiledNominal(dividing_nominal, ()))

@@ -36,8 +36,23 @@ class NominalPD:
     kp: float | np.ndarray
     kd: float | np.ndarray
 
-    def __call__(self, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    def __call__(self, e1: np.ndarray, e2: np.ndarray, state: "IsmState | None" = None) -> np.ndarray:
         return -self.kp * e1 - self.kd * e2
+
+
+@dataclass(frozen=True)
+class NominalPID:
+    """u = -KP e1 - KD e2 - KI z, z the rectangle-rule integral of e1 since the (re)start."""
+
+    kp: float
+    kd: float
+    ki: float
+    dt: float
+
+    def __call__(self, e1: np.ndarray, e2: np.ndarray, state: "IsmState") -> np.ndarray:
+        u = -self.kp * e1 - self.kd * e2 - self.ki * state.z
+        state.z = state.z + self.dt * e1
+        return u
 
 
 @dataclass(frozen=True)
@@ -151,6 +166,7 @@ class IsmState:
     u_ism: np.ndarray
     h_hat: np.ndarray  # -u~ at the last computed sample: the perturbation estimate
     w: np.ndarray  # integral state of the super-twisting law (unused by the others)
+    z: np.ndarray  # the PID nominal's integral of e1 (unused by the PD)
 
 
 @dataclass(frozen=True)
@@ -170,7 +186,7 @@ class IntegralSlidingMode:
 
     @classmethod
     def from_gains(cls, *, kp, kd, K, m: float, mu: float, dt: float, law: str = "sign",
-                   width: float = 0.01) -> "IntegralSlidingMode":
+                   width: float = 0.01, ki: float | None = None) -> "IntegralSlidingMode":
         """Build the loop from gains (K one entry per joint).
 
         ``law`` is ``"sign"`` (eq. 20), ``"boundary_layer"`` (layer ``width`` in Sigma's units) or
@@ -186,7 +202,8 @@ class IntegralSlidingMode:
             from ism_robot.errors import InputError
 
             raise InputError(f"unknown sliding law '{law}'; available: {', '.join(laws)}")
-        return cls(NominalPD(kp, kd), IntegralManifold(m), laws[law](), EquivalentControlFilter(mu, dt))
+        nominal = NominalPD(kp, kd) if ki is None else NominalPID(kp, kd, ki, dt)
+        return cls(nominal, IntegralManifold(m), laws[law](), EquivalentControlFilter(mu, dt))
 
     @property
     def n(self) -> int:
@@ -195,7 +212,7 @@ class IntegralSlidingMode:
 
     def new_state(self) -> IsmState:
         """Fresh memory (call :meth:`start` before the first step)."""
-        zeros = [np.zeros(self.n) for _ in range(8)]
+        zeros = [np.zeros(self.n) for _ in range(9)]
         return IsmState(*zeros)
 
     def start(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> None:
@@ -203,6 +220,7 @@ class IntegralSlidingMode:
         state.phi[:] = self.manifold.phi_start(e1, e2)
         state.u_filtered[:] = 0.0
         state.w = np.zeros(self.n)
+        state.z = np.zeros(self.n)
         if hasattr(self.estimator, "reset"):  # a stateful oracle filter of a plug-in (tests/test_plugin_filter.py)
             self.estimator.reset(state)
 
@@ -214,7 +232,7 @@ class IntegralSlidingMode:
         numpy.ndarray
             v, shape (n,).
         """
-        u = self.nominal(e1, e2)
+        u = self.nominal(e1, e2, state)
         sigma = self.manifold.sigma(e1, e2)
         Sigma = sigma + state.phi
         u_ism = self.law(Sigma, state)

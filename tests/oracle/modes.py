@@ -32,8 +32,10 @@ def ism_from_config(cfg: "IsmConfig", dt: float, n: int) -> IntegralSlidingMode:
 
     if len(cfg.K) != n:
         raise InputError(f"scenario key 'K' of a mode has {len(cfg.K)} entries; the robot has {n} joints")
+    if cfg.nominal not in ("pd", "pid"):
+        raise ValueError(f"the oracle has no nominal law '{cfg.nominal}'")
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,
-                                          width=cfg.boundary_width)
+                                          width=cfg.boundary_width, ki=cfg.ki if cfg.nominal == "pid" else None)
 
 
 @dataclass

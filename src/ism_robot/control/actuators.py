@@ -23,9 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
 from ..kernels import pieces
-from .base import Registry
+from .base import Registry, component_parameters
 
 
 @dataclass(frozen=True)
@@ -97,11 +96,7 @@ class CompiledActuator:
     anti_windup: bool = True
 
     def parameters(self) -> tuple[float, ...]:
-        try:
-            return tuple(float(v) for v in self.values)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"the actuator '{getattr(self.function, '__name__', self.function)}': its parameters "
-                             f"must be numbers, got {self.values!r}") from exc
+        return component_parameters("actuator", self.function, self.values)
 
 
 ACTUATORS = Registry("actuator", {

@@ -132,6 +132,21 @@ def takes_ddq_ref(strategy: Strategy) -> bool:
                for p in parameters)
 
 
+def component_parameters(kind: str, function, values) -> tuple[float, ...]:
+    """A plug-in component's parameters as floats, in order.
+
+    Raises
+    ------
+    InputError
+        Naming the component (``kind`` and its function), if they are not numbers.
+    """
+    try:
+        return tuple(float(v) for v in values)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"the {kind} '{getattr(function, '__name__', function)}': its parameters must be numbers, "
+                         f"got {values!r}") from exc
+
+
 class Registry(dict):
     """Components of one kind by name (laws, filters, indices, rules), each a factory the scenario
     key naming it builds from. Names are lowercase; registering a name again replaces its

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 from .actuators import actuator_from_config
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
 from .compiled import CompiledStrategy, runs_compiled
-from .ism import LAWS, filter_from_config
+from .ism import LAWS, NOMINALS, filter_from_config
 from .switched import index_from_config, rule_from_config
 from .wrappers import Actuated
 
@@ -22,7 +22,7 @@ def make(name: str, setup: Setup) -> Strategy:
     Raises
     ------
     InputError
-        If the scenario names a law, rule, filter, index or actuator that is not registered
+        If the scenario names a nominal law, law, rule, filter, index or actuator that is not registered
         (checked for every strategy, also one that would not use it), or the strategy cannot be
         built.
     """
@@ -30,6 +30,7 @@ def make(name: str, setup: Setup) -> Strategy:
     rule_from_config(scenario.switching)
     for mode, key in ((MODE_DEC, "mode1"), (MODE_CEN, "mode2")):
         LAWS.factory(getattr(scenario, key).law, key=f"{key}.law")
+        NOMINALS.factory(getattr(scenario, key).nominal, key=f"{key}.nominal")
         filter_from_config(getattr(scenario, key), setup.dt, key=f"{key}.filter")
         index_from_config(setup, mode)
     actuator = actuator_from_config(scenario.actuator, setup.robot.torque_limit, setup.dt)

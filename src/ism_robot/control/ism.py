@@ -2,7 +2,8 @@
 
 On the error model  de1/dt = e2,  de2/dt = v + h  (one entry per joint):
 
-- :class:`NominalPD`:  u = -KP e1 - KD e2, the nominal controller;
+- :class:`NominalPD`:  u = -KP e1 - KD e2, the nominal controller (or :class:`NominalPID`, or a
+  plug-in :class:`CompiledNominal`);
 - :class:`IntegralManifold`:  Sigma = sigma + phi with sigma = m e1 + e2 and
   dphi/dt = -(m e2 + u), phi(t0) = -sigma(t0), eq. (18)-(19), so Sigma(t0) = 0 and
   dSigma/dt = u_ISM + h;
@@ -32,15 +33,57 @@ import numpy as np
 from ..errors import InputError
 from ..kernels import failures, layout, pieces
 from ..kernels.program import slot_values
-from .base import Registry
+from .base import Registry, component_parameters
 
 
 @dataclass(frozen=True)
 class NominalPD:
-    """Nominal controller u = -KP e1 - KD e2 (the compiled driver takes scalar gains)."""
+    """Nominal controller u = -KP e1 - KD e2 (:func:`~ism_robot.kernels.pieces.pd_nominal`)."""
 
     kp: float
     kd: float
+    function = staticmethod(pieces.pd_nominal)
+
+    def parameters(self) -> tuple[float, ...]:
+        """The compiled law's parameters: KP, KD."""
+        return (float(self.kp), float(self.kd))
+
+
+@dataclass(frozen=True)
+class NominalPID:
+    """Nominal controller u = -KP e1 - KD e2 - KI z, z the integral of e1 since the loop's
+    (re)start (:func:`~ism_robot.kernels.pieces.pid_nominal`): integral action on the residual
+    the ISM leaves in the nominal dynamics (a bias the discrete sliding does not reject)."""
+
+    kp: float
+    kd: float
+    ki: float
+    function = staticmethod(pieces.pid_nominal)
+
+    def parameters(self) -> tuple[float, ...]:
+        """The compiled law's parameters: KP, KD, KI."""
+        return (float(self.kp), float(self.kd), float(self.ki))
+
+
+@dataclass(frozen=True)
+class CompiledNominal:
+    """A nominal law brought as a compiled function: the plug-in point for a new nominal controller.
+
+    Parameters
+    ----------
+    function
+        ``@numba.njit`` function ``nominal(e1, e2, parameters, state, dt) -> u`` for one joint,
+        of :data:`ism_robot.kernels.pieces.NOMINAL_SIGNATURE` (its state: at most
+        :data:`ism_robot.kernels.layout.NOMINAL_STATES` values per joint, zero at each (re)start).
+    values
+        Its parameters, in the order it reads them (at most :data:`ism_robot.kernels.layout.NOMINAL_SLOTS`).
+    """
+
+    function: object
+    values: tuple
+
+    def parameters(self) -> tuple[float, ...]:
+        return component_parameters("nominal law", self.function, self.values)
 
 
 @dataclass(frozen=True)
@@ -197,12 +240,17 @@ class CompiledFilter:
     dt: float
 
     def parameters(self) -> tuple[float, ...]:
-        try:
-            return tuple(float(v) for v in self.values)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"the filter '{getattr(self.function, '__name__', self.function)}': its parameters must "
-                             f"be numbers, got {self.values!r}") from exc
+        return component_parameters("filter", self.function, self.values)
 
+
+NOMINALS = Registry("nominal law", {
+    "pd": lambda cfg: NominalPD(cfg.kp, cfg.kd),
+    "pid": lambda cfg: NominalPID(cfg.kp, cfg.kd, cfg.ki),
+})
+"""Nominal laws by name (the scenario keys ``mode1.nominal`` / ``mode2.nominal``): each
+``factory(mode_config)`` builds one from the mode's table (``kp``, ``kd``, ``ki`` among its keys;
+a :class:`CompiledNominal` for a plug-in)."""
+register_nominal = NOMINALS.register
 
 LAWS = Registry("law", {
     "sign": lambda K, *, width, dt: SignLaw(K),
@@ -241,6 +289,7 @@ class IsmState:
 
     phi: np.ndarray
     filter_state: np.ndarray  # (FILTER_STATES, n): the filter's state (u~ in row 0 for the paper's)
+    nominal_state: np.ndarray  # (NOMINAL_STATES, n): the nominal law's state (PID: the integral of e1)
     w: np.ndarray  # state of the law (the super-twisting integral; unused by the others)
     outputs: np.ndarray
 
@@ -281,23 +330,23 @@ class IntegralSlidingMode:
         :func:`~ism_robot.kernels.pieces.ism_step`, which the engines call too.
     """
 
-    nominal: NominalPD
+    nominal: NominalPD | NominalPID | CompiledNominal
     manifold: IntegralManifold
     law: SignLaw | BoundaryLayerLaw | SuperTwistingLaw | CompiledLaw
     estimator: EquivalentControlFilter | CompiledFilter
 
     @classmethod
     def from_gains(cls, *, kp, kd, K, m: float, mu: float, dt: float, law: str = "sign",
-                   width: float = 0.01, estimator=None) -> "IntegralSlidingMode":
+                   width: float = 0.01, estimator=None, nominal=None) -> "IntegralSlidingMode":
         """Build the loop from gains (K one entry per joint).
 
         ``law`` names a registered law (:data:`LAWS`): ``"sign"`` (eq. 20), ``"boundary_layer"``
         (layer ``width`` in Sigma's units), ``"super_twisting"`` (gains from K) or a plug-in;
         ``estimator`` the filter (default: the paper's, :class:`EquivalentControlFilter` with
-        ``mu``).
+        ``mu``); ``nominal`` the nominal law (default: :class:`NominalPD` with ``kp``, ``kd``).
         """
         factory = LAWS.factory(law, key="law")
-        return cls(NominalPD(float(kp), float(kd)), IntegralManifold(float(m)),
+        return cls(nominal if nominal is not None else NominalPD(float(kp), float(kd)), IntegralManifold(float(m)),
                    factory(np.asarray(K, dtype=float), width=width, dt=dt),
                    estimator if estimator is not None else EquivalentControlFilter(mu, dt))
 
@@ -309,6 +358,12 @@ class IntegralSlidingMode:
     @cached_property
     def _law_address(self) -> int:
         return pieces.law_address(self.law.function, what="the ISM loop's reaching law")
+
+    @cached_property
+    def _nominal(self) -> tuple[int, np.ndarray]:
+        what = "the ISM loop's nominal law"
+        values = slot_values(self.nominal.parameters(), layout.NOMINAL_SLOTS, what)
+        return pieces.compiled_address(self.nominal.function, pieces.NOMINAL_SIGNATURE, what=what), values
 
     @cached_property
     def _filter(self) -> tuple[int, np.ndarray]:
@@ -329,7 +384,8 @@ class IntegralSlidingMode:
     def compile_into(self, program, mode: int) -> None:
         """Write this loop as ``mode``'s loop of a :class:`~ism_robot.kernels.program.Program`."""
         K, a, b = self._arrays
-        program.set_loop(mode, kp=self.nominal.kp, kd=self.nominal.kd, m=self.manifold.m, dt=self.estimator.dt, K=K,
+        program.set_loop(mode, nominal=self.nominal.function, nominal_parameters=self.nominal.parameters(),
+                         m=self.manifold.m, dt=self.estimator.dt, K=K,
                          a=a, b=b, law=self.law.function, estimator=self.estimator.function,
                          estimator_parameters=self.estimator.parameters(),
                          time_constant_s=self.estimator.time_constant_s)
@@ -337,12 +393,13 @@ class IntegralSlidingMode:
     def new_state(self) -> IsmState:
         """Fresh memory (call :meth:`start` before the first step)."""
         n = self.n
-        return IsmState(np.zeros(n), np.zeros((layout.FILTER_STATES, n)), np.zeros(n), np.zeros((5, n)))
+        return IsmState(np.zeros(n), np.zeros((layout.FILTER_STATES, n)), np.zeros((layout.NOMINAL_STATES, n)),
+                        np.zeros(n), np.zeros((5, n)))
 
     def start(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> None:
         """Start (or restart, at a switch) at the current errors: Sigma = 0, u~ = 0."""
         pieces.ism_start(self.manifold.m, np.ascontiguousarray(e1, dtype=float), np.ascontiguousarray(e2, dtype=float),
-                         state.phi, state.filter_state, state.w)
+                         state.phi, state.filter_state, state.nominal_state, state.w)
 
     def step(self, state: IsmState, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
         """Control v at the current sample, then advance phi and u~ over the hold interval.
@@ -354,14 +411,17 @@ class IntegralSlidingMode:
         """
         K, a, b = self._arrays
         estimator, estimator_parameters = self._filter
+        nominal, nominal_parameters = self._nominal
         fail = np.zeros(layout.NFAIL)
-        pieces.ism_step_from_python(float(self.nominal.kp), float(self.nominal.kd), float(self.manifold.m),
-                                    float(self.estimator.dt), K, a, b, self._law_address, float(layout.C_LAW),
+        pieces.ism_step_from_python(nominal, nominal_parameters, state.nominal_state, float(layout.C_NOMINAL),
+                                    float(self.manifold.m), float(self.estimator.dt), K, a, b, self._law_address,
+                                    float(layout.C_LAW),
                                     estimator, estimator_parameters, float(layout.C_FILTER),
                                     np.ascontiguousarray(e1, dtype=float), np.ascontiguousarray(e2, dtype=float),
                                     state.phi, state.filter_state, state.w, state.outputs, fail)
         failures.check(fail, dt=float(self.estimator.dt),
-                       functions={layout.C_LAW: self.law.function, layout.C_FILTER: self.estimator.function},
-                       names={layout.C_LAW: "the ISM loop's reaching law",
+                       functions={layout.C_NOMINAL: self.nominal.function, layout.C_LAW: self.law.function,
+                                  layout.C_FILTER: self.estimator.function},
+                       names={layout.C_NOMINAL: "the ISM loop's nominal law", layout.C_LAW: "the ISM loop's reaching law",
                               layout.C_FILTER: "the ISM loop's equivalent-control filter"})
         return state.outputs[0]

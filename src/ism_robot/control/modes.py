@@ -19,7 +19,7 @@ import pinocchio as pin
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
-from .ism import LAWS, IntegralSlidingMode, filter_from_config
+from .ism import LAWS, NOMINALS, IntegralSlidingMode, filter_from_config
 
 if TYPE_CHECKING:
     from ..config import IsmConfig
@@ -28,15 +28,18 @@ if TYPE_CHECKING:
 
 def ism_from_config(cfg: "IsmConfig", dt: float, n: int, *, mode_key: str = "a mode") -> IntegralSlidingMode:
     """An ISM loop from one mode's configuration (``mode_key``, ``"mode1"`` or ``"mode2"``, names
-    it in messages); checks that K has one entry per joint and that the filter is registered."""
+    it in messages); checks that K has one entry per joint and that the law, filter and nominal
+    law are registered."""
     from ..errors import InputError
 
     if len(cfg.K) != n:
         raise InputError(f"scenario key 'K' of {mode_key} has {len(cfg.K)} entries; the robot has {n} joints")
     LAWS.factory(cfg.law, key=f"{mode_key}.law")
+    nominal = NOMINALS.factory(cfg.nominal, key=f"{mode_key}.nominal")(cfg)
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,
                                           width=cfg.boundary_width,
-                                          estimator=filter_from_config(cfg, dt, key=f"{mode_key}.filter"))
+                                          estimator=filter_from_config(cfg, dt, key=f"{mode_key}.filter"),
+                                          nominal=nominal)
 
 
 class IsmModeStrategy(CompiledStrategy):

@@ -31,7 +31,7 @@ from .layout import (
     ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX,
     J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE,
     O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_INDEX_GRAVITY, P_INITIAL_MODE,
-    P_KD, P_KP, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
+    C_NOMINAL, NOMINAL_SLOTS, NOMINAL_STATES, P_NOMINAL, X_NOMINAL, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
     S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV,
     W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_FILTER, X_PHI, X_Q, X_W,
 )
@@ -81,11 +81,13 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2)
     phi, w = x[X_PHI + r], x[X_W + r]
     filter_state = x[X_FILTER + r * FILTER_STATES:X_FILTER + (r + 1) * FILTER_STATES]
+    nominal_state = x[X_NOMINAL + r * NOMINAL_STATES:X_NOMINAL + (r + 1) * NOMINAL_STATES]
     if restart:
-        ism_start(p[P_M + r], e1, e2, phi, filter_state, w)
+        ism_start(p[P_M + r], e1, e2, phi, filter_state, nominal_state, w)
     ism = wk[W_ISM:]
-    if not ism_step(p[P_KP + r], p[P_KD + r], p[P_M + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r], pj[J_LAW_B + r],
-                    components[C_LAW + r], C_LAW + r, components[C_FILTER + r],
+    if not ism_step(components[C_NOMINAL + r], p[P_NOMINAL + r * NOMINAL_SLOTS:P_NOMINAL + (r + 1) * NOMINAL_SLOTS],
+                    nominal_state, C_NOMINAL + r, p[P_M + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
+                    pj[J_LAW_B + r], components[C_LAW + r], C_LAW + r, components[C_FILTER + r],
                     p[P_FILTER + r * FILTER_SLOTS:P_FILTER + (r + 1) * FILTER_SLOTS], C_FILTER + r, e1, e2, phi,
                     filter_state, w, ism, fail):
         fail[F_SAMPLE] = k

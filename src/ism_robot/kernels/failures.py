@@ -90,7 +90,8 @@ def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -
     """The failing call's arguments from what :mod:`.pieces` recorded: a law's six scalars; the
     rule's mode, index and elapsed time, then its parameters (:func:`~.pieces.switching_rule`);
     a filter's input, parameters, state (as the failed call left it) and sample time; the
-    actuator's torque, limit, parameters, state and sample time; an
+    actuator's torque and limit, or a nominal law's errors, then parameters, state and sample
+    time; an
     index's h_hat and gravity (:func:`~.pieces.switching_index`) and its rows of ``pj``
     (``None`` if they do not fit the row)."""
     if code in (L.C_INDEX, L.C_INDEX + 1):
@@ -102,9 +103,12 @@ def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -
     if code == L.C_RULE:
         return (*(float(x) for x in recorded[:L.A_RULE_PARAMETERS]),
                 np.array(recorded[L.A_RULE_PARAMETERS:L.A_RULE_PARAMETERS + L.RULE_SLOTS]))
-    if code == L.C_ACTUATOR:  # tau, limit, dt, the parameters, the state (pieces.actuate)
-        parameters = np.array(recorded[L.A_ACTUATOR_PARAMETERS:L.A_ACTUATOR_PARAMETERS + L.ACTUATOR_SLOTS])
-        state = np.array(recorded[L.A_ACTUATOR_STATE:L.A_ACTUATOR_STATE + L.ACTUATOR_STATES])
+    stateful = {L.C_ACTUATOR: (L.ACTUATOR_SLOTS, L.ACTUATOR_STATES), L.C_NOMINAL: (L.NOMINAL_SLOTS, L.NOMINAL_STATES),
+                L.C_NOMINAL + 1: (L.NOMINAL_SLOTS, L.NOMINAL_STATES)}
+    if code in stateful:  # (tau, limit) or (e1, e2), dt, the parameters, the state (pieces.record_stateful_failure)
+        slots, states = stateful[code]
+        parameters = np.array(recorded[L.A_PARAMETERS:L.A_PARAMETERS + slots])
+        state = np.array(recorded[L.A_STATE:L.A_STATE + states])
         return float(recorded[0]), float(recorded[1]), parameters, state, float(recorded[2])
     if code in (L.C_FILTER, L.C_FILTER + 1):  # x, dt, the parameters, the state (pieces.record_filter_failure)
         parameters = np.array(recorded[L.A_FILTER_PARAMETERS:L.A_FILTER_PARAMETERS + L.FILTER_SLOTS])

@@ -21,6 +21,8 @@ RULE_SLOTS = 8  # parameters a switching rule may declare
 FILTER_SLOTS = 8  # parameters an equivalent-control filter may declare
 FILTER_STATES = 4  # state values per joint a filter may declare
 INDEX_ROWS = 2  # per-joint parameter rows a switching index may declare
+NOMINAL_SLOTS = 4  # parameters a nominal law may declare
+NOMINAL_STATES = 2  # state values per joint a nominal law may declare
 ACTUATOR_SLOTS = 4  # parameters an actuator may declare
 ACTUATOR_STATES = 2  # state values per joint an actuator may declare
 
@@ -28,7 +30,8 @@ ACTUATOR_STATES = 2  # state values per joint an actuator may declare
 P_AXIS = Blocks(
     "P",
     "dt",  # sample time T
-    ("kp", 2), ("kd", 2), ("m", 2),  # nominal PD, manifold slope, per mode
+    ("nominal", 2 * NOMINAL_SLOTS),  # each mode's nominal law's parameters: mode r + 1's at + r NOMINAL_SLOTS
+    ("m", 2),  # the manifold slope, per mode
     "fixed_mode",  # 1 or 2 for a single-mode strategy, 0 for the switched one
     "smoothing", "every", "initial_mode",  # the switching block
     ("index_gravity", 2),  # per mode: 1 if its index takes the controller model's gravity g_hat(q)
@@ -41,9 +44,9 @@ P_AXIS = Blocks(
     ("actuator", ACTUATOR_SLOTS),  # the actuator's parameters, in the order it declares them
     "anti_windup",  # 1: the ISM integral is fed the control the actuator applied
 )
-(P_DT, P_KP, P_KD, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_INDEX_GRAVITY, P_VS,
+(P_DT, P_NOMINAL, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_INDEX_GRAVITY, P_VS,
  P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER, P_GRAVITY_FEEDFORWARD, P_ACTUATOR, P_ANTI_WINDUP) = P_AXIS(
-    "dt", "kp", "kd", "m", "fixed_mode", "smoothing", "every", "initial_mode", "index_gravity",
+    "dt", "nominal", "m", "fixed_mode", "smoothing", "every", "initial_mode", "index_gravity",
     "coulomb_velocity", "substeps", "payload_from", "rule", "filter", "gravity_feedforward", "actuator",
     "anti_windup")
 NP = P_AXIS.size
@@ -86,9 +89,11 @@ X_AXIS = Blocks(
     "q", "dq",
     ("phi", 2), ("w", 2),  # per mode: integral term, law state
     ("filter", 2 * FILTER_STATES),  # each mode's filter state: mode r + 1's at + r FILTER_STATES
+    ("nominal", 2 * NOMINAL_STATES),  # each mode's nominal law's state: mode r + 1's at + r NOMINAL_STATES
     ("actuator", ACTUATOR_STATES),  # the actuator's state (zero at t0; kept across switches)
 )
-X_Q, X_DQ, X_PHI, X_W, X_FILTER, X_ACTUATOR = X_AXIS("q", "dq", "phi", "w", "filter", "actuator")
+X_Q, X_DQ, X_PHI, X_W, X_FILTER, X_NOMINAL, X_ACTUATOR = X_AXIS("q", "dq", "phi", "w", "filter", "nominal",
+                                                               "actuator")
 NX = X_AXIS.size
 
 # --- WK (B, NWK, n): work vectors of one sample ---
@@ -109,6 +114,7 @@ NWK = WK_AXIS.size
 COMPONENT_AXIS = Blocks(
     "components",
     "none",  # code 0: no failure
+    ("nominal", 2),  # Mode r + 1's nominal law is component C_NOMINAL + r
     ("law", 2),  # Mode r + 1's reaching law is component C_LAW + r
     "rule",  # the switching rule
     ("filter", 2),  # Mode r + 1's equivalent-control filter is component C_FILTER + r
@@ -116,10 +122,11 @@ COMPONENT_AXIS = Blocks(
     "actuator",  # the actuator between the controller's torque and the plant
     "state",  # not a component: the plant's state left the finite numbers (its code in FAIL)
 )
-C_LAW, C_RULE, C_FILTER, C_INDEX, C_ACTUATOR, C_STATE = COMPONENT_AXIS("law", "rule", "filter", "index", "actuator",
-                                                                        "state")
+C_NOMINAL, C_LAW, C_RULE, C_FILTER, C_INDEX, C_ACTUATOR, C_STATE = COMPONENT_AXIS(
+    "nominal", "law", "rule", "filter", "index", "actuator", "state")
 NCOMPONENTS = COMPONENT_AXIS.size
-COMPONENTS = {C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
+COMPONENTS = {C_NOMINAL: "Mode 1's nominal law", C_NOMINAL + 1: "Mode 2's nominal law",
+              C_LAW: "Mode 1's reaching law", C_LAW + 1: "Mode 2's reaching law", C_RULE: "the switching rule",
               C_FILTER: "Mode 1's equivalent-control filter", C_FILTER + 1: "Mode 2's equivalent-control filter",
               C_INDEX: "Mode 1's switching index", C_INDEX + 1: "Mode 2's switching index",
               C_ACTUATOR: "the actuator", C_STATE: "the plant's state"}
@@ -131,21 +138,23 @@ FAIL_AXIS = Blocks(
     "component", "sample", "joint",  # which component (its code), at which sample and joint
     # The failing call's arguments, to call it again from Python for its message; room for the
     # widest call: a law's 6 scalars, the rule's 3 and its parameters, a filter's 2, its
-    # parameters and its state, the actuator's 3, its parameters and its state.
-    ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES, 3 + ACTUATOR_SLOTS + ACTUATOR_STATES)),
+    # parameters and its state, a nominal law's or the actuator's 3, its parameters and its state.
+    ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES,
+                 3 + max(ACTUATOR_SLOTS, NOMINAL_SLOTS) + max(ACTUATOR_STATES, NOMINAL_STATES))),
 )
 F_COMPONENT, F_SAMPLE, F_JOINT, F_ARGS = FAIL_AXIS("component", "sample", "joint", "args")
 NFAIL = FAIL_AXIS.size
 # Within "args": a law's 6 scalars from 0; the rule's mode, index, elapsed from 0, its parameters
 # from A_RULE_PARAMETERS; a filter's input and dt from 0, its parameters and state from
 # A_FILTER_PARAMETERS, A_FILTER_STATE; an index's h_hat from 0 and gravity from A_INDEX_GRAVITY
-# (the first joints that fit); the actuator's torque, limit and dt from 0, its parameters and
-# state from A_ACTUATOR_PARAMETERS, A_ACTUATOR_STATE. pieces writes them, failures reads them.
+# (the first joints that fit); a nominal law's (e1, e2, dt) and the actuator's (tau, limit, dt)
+# from 0, their parameters and state from A_PARAMETERS, A_STATE. pieces writes them, failures
+# reads them.
 A_RULE_PARAMETERS = 3
 A_FILTER_PARAMETERS = 2
 A_FILTER_STATE = A_FILTER_PARAMETERS + FILTER_SLOTS
-A_ACTUATOR_PARAMETERS = 3
-A_ACTUATOR_STATE = A_ACTUATOR_PARAMETERS + ACTUATOR_SLOTS
+A_PARAMETERS = 3
+A_STATE = A_PARAMETERS + max(ACTUATOR_SLOTS, NOMINAL_SLOTS)
 A_INDEX_GRAVITY = FAIL_AXIS.widths["args"] // 2
 
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---

@@ -5,9 +5,10 @@ at a time, from Python), and the compiled driver of :mod:`ism_robot.kernels.driv
 scenario or B scenarios, chunk by chunk). They work on one scenario's vectors of n joints,
 write into arrays they are given and allocate nothing.
 
-Four kinds of piece are components, each with one documented signature, built-ins here, and
+Six kinds of piece are components, each with one documented signature, built-ins here, and
 plug-ins of the same signature that run exactly as the built-ins do:
 
+- the nominal law, :data:`NOMINAL_SIGNATURE`, the loop's u for one joint;
 - the reaching law, :data:`LAW_SIGNATURE`, ``law(Sigma, K, a, b, w, dt) -> (u_ism, w_next)``
   for one joint (``Sigma`` the integral sliding variable, ``K`` the joint's gain, ``a``, ``b``
   two per-joint parameters, ``w`` the law's own state, ``dt`` the sample time);
@@ -17,8 +18,9 @@ plug-ins of the same signature that run exactly as the built-ins do:
 - the actuator, :data:`ACTUATOR_SIGNATURE`, between the controller's torque and the plant.
 
 The drivers take them as the addresses of their compiled code (:func:`compiled_address`, a table
-indexed by :data:`~.layout.COMPONENTS`' codes), call them through :func:`call_law`,
-:func:`call_filter`, :func:`call_index`, :func:`call_rule`, :func:`call_actuator`, which return
+indexed by :data:`~.layout.COMPONENTS`' codes), call them through :func:`call_nominal`,
+:func:`call_law`, :func:`call_filter`, :func:`call_index`, :func:`call_rule`,
+:func:`call_actuator`, which return
 the call's status, and
 record a failure instead of running on; a new component does not recompile them.
 
@@ -37,8 +39,8 @@ from numba.extending import intrinsic
 from ..errors import InputError
 from .calls import address_of, call_at
 from .compiling import compiling
-from .layout import (A_ACTUATOR_PARAMETERS, A_ACTUATOR_STATE, A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY,
-                     A_RULE_PARAMETERS, C_ACTUATOR, C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT)
+from .layout import (A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY, A_PARAMETERS, A_RULE_PARAMETERS, A_STATE,
+                     C_ACTUATOR, C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT)
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -82,6 +84,16 @@ It returns the torque the joint receives over the hold interval for the controll
 joint (:data:`~.layout.ACTUATOR_STATES` values, zero at t0, kept across switches), advanced in
 place, ``dt`` the sample time. With anti-windup on, the driver feeds the active loop's integral
 the control this torque realises (:func:`actuate`)."""
+
+NOMINAL_SIGNATURE = types.float64(types.float64, types.float64, types.Array(types.float64, 1, "C", readonly=False),
+                                   types.Array(types.float64, 1, "A", readonly=False), types.float64)
+"""numba signature of a nominal law, for one joint: (e1, e2, parameters, state, dt) -> u.
+
+It returns the nominal control u of the loop v = u + u_ISM for the mode's error coordinates
+e1, e2 at the sample (the ISM integral follows it: dphi/dt = -(m e2 + u)); ``parameters`` are
+its own (:data:`~.layout.NOMINAL_SLOTS`, in the order it declares them), ``state`` its memory
+per joint (:data:`~.layout.NOMINAL_STATES` values, zero at t0 and at each switch), advanced in
+place over the hold interval, ``dt`` the sample time."""
 
 LAW = types.intp
 """The numba type of a reaching law as an argument of the compiled functions: the address of
@@ -213,6 +225,13 @@ def call_filter(typingctx, address, x, parameters, state, dt):
 
 
 @intrinsic
+def call_nominal(typingctx, address, e1, e2, parameters, state, dt):
+    """``(ok, nominal(e1, e2, parameters, state, dt))`` for the nominal law compiled at ``address``
+    (:data:`NOMINAL_SIGNATURE`)."""
+    return _checked_call(NOMINAL_SIGNATURE)
+
+
+@intrinsic
 def call_actuator(typingctx, address, tau, limit, parameters, state, dt):
     """``(ok, actuator(tau, limit, parameters, state, dt))`` for the actuator compiled at
     ``address`` (:data:`ACTUATOR_SIGNATURE`)."""
@@ -238,6 +257,21 @@ class CompiledOnFirstCall:
 
     def __call__(self, *args):
         return self.dispatcher(*args)
+
+
+@numba.njit(cache=True)
+def pd_nominal(e1, e2, parameters, state, dt):
+    """u = -KP e1 - KD e2, the paper's nominal PD (:data:`NOMINAL_SIGNATURE`; parameters KP, KD)."""
+    return -parameters[0] * e1 - parameters[1] * e2
+
+
+@numba.njit(cache=True)
+def pid_nominal(e1, e2, parameters, state, dt):
+    """u = -KP e1 - KD e2 - KI z with z the integral of e1 since the loop's (re)start, held over
+    the interval (:data:`NOMINAL_SIGNATURE`; parameters KP, KD, KI; state 0: z)."""
+    u = -parameters[0] * e1 - parameters[1] * e2 - parameters[2] * state[0]
+    state[0] += dt * e1
+    return u
 
 
 @numba.njit(cache=True)
@@ -333,14 +367,16 @@ def first_order_filter(x, parameters, state, dt):
 
 
 @numba.njit(cache=True, inline="always")
-def ism_start(m, e1, e2, phi, filter_state, w):
+def ism_start(m, e1, e2, phi, filter_state, nominal_state, w):
     """Start (or restart, at a switch) a loop at the current errors: phi = -sigma, so Sigma = 0,
-    eq. (19); the equivalent-control filter (``filter_state``, (FILTER_STATES, n)) and the law's
-    state from zero."""
+    eq. (19); the equivalent-control filter (``filter_state``, (FILTER_STATES, n)), the nominal
+    law (``nominal_state``, (NOMINAL_STATES, n)) and the reaching law's state from zero."""
     for j in range(e1.shape[0]):
         phi[j] = -(m * e1[j] + e2[j])
         for i in range(filter_state.shape[0]):
             filter_state[i, j] = 0.0
+        for i in range(nominal_state.shape[0]):
+            nominal_state[i, j] = 0.0
         w[j] = 0.0
 
 
@@ -361,6 +397,19 @@ def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
         fail[F_COMPONENT], fail[F_JOINT] = component, joint
         a = fail[F_ARGS:]
         a[0], a[1], a[2], a[3], a[4], a[5] = x0, x1, x2, x3, x4, x5
+
+
+@numba.njit(cache=True, inline="always")
+def record_stateful_failure(fail, component, joint, x0, x1, dt, parameters, state):
+    """Record the failure of a component of the form ``(x0, x1, parameters, state, dt)`` (a
+    nominal law, the actuator): its scalars, then its parameters and its state as the failed call
+    left it (:func:`~.failures.check` calls it again with them; the caller adds the sample)."""
+    if fail[F_COMPONENT] == 0.0:
+        record_failure(fail, component, joint, x0, x1, dt, 0.0, 0.0, 0.0)
+        for i in range(parameters.shape[0]):
+            fail[F_ARGS + A_PARAMETERS + i] = parameters[i]
+        for i in range(state.shape[0]):
+            fail[F_ARGS + A_STATE + i] = state[i]
 
 
 @numba.njit(cache=True, inline="always")
@@ -420,20 +469,24 @@ def switching_rule(address, mode, index, elapsed, parameters, fail):
 
 
 @numba.njit(cache=True, inline="always")
-def ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1, e2, phi,
-             filter_state, w, out, fail):
+def ism_step(nominal, nominal_parameters, nominal_state, nominal_code, m, dt, K, a, b, law, law_code, estimator,
+             estimator_parameters, estimator_code, e1, e2, phi, filter_state, w, out, fail):
     """One sample of an ISM loop v = u + u_ISM (Section IV), then its integrators over the hold
     interval.
 
-    u = -KP e1 - KD e2 (nominal PD); sigma = m e1 + e2; Sigma = sigma + phi, eq. (18);
+    u = nominal(e1, e2) (:data:`NOMINAL_SIGNATURE`; the paper's PD, :func:`pd_nominal`, by
+    default); sigma = m e1 + e2; Sigma = sigma + phi, eq. (18);
     u_ISM = law(Sigma), eq. (20); dphi/dt = -(m e2 + u), eq. (19), exact over the held interval;
     the equivalent-control filter's output y for u_ISM gives the estimate h_hat = -y, eq. (21)
     (:func:`first_order_filter` by default, any filter of :data:`FILTER_SIGNATURE`).
 
     Parameters
     ----------
-    kp, kd, m, dt
-        Nominal gains, manifold slope, sample time.
+    nominal, nominal_parameters, nominal_state, nominal_code
+        The nominal law's address, its parameters, its state (NOMINAL_STATES, n), advanced in
+        place, and its code in ``fail``.
+    m, dt
+        Manifold slope, sample time.
     K, a, b, law
         The reaching law and its per-joint gain and parameters (:data:`LAW_SIGNATURE`).
     law_code
@@ -454,10 +507,15 @@ def ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_paramet
     Returns
     -------
     bool
-        False if the law or the filter raised: the failure is in ``fail`` and the step stops there.
+        False if the nominal law, the reaching law or the filter raised: the failure is in
+        ``fail`` and the step stops there.
     """
     for j in range(e1.shape[0]):
-        u = -kp * e1[j] - kd * e2[j]
+        column = nominal_state[:, j]
+        ok, u = call_nominal(nominal, e1[j], e2[j], nominal_parameters, column, dt)
+        if not ok:
+            record_stateful_failure(fail, nominal_code, j, e1[j], e2[j], dt, nominal_parameters, column)
+            return False
         sigma = m * e1[j] + e2[j]
         Sigma = sigma + phi[j]
         ok, u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
@@ -571,12 +629,7 @@ def actuate(address, limit, parameters, state, dt, tau, commanded, fail):
         column = state[:, j]
         ok, applied = call_actuator(address, tau[j], limit[j], parameters, column, dt)
         if not ok:
-            if fail[F_COMPONENT] == 0.0:
-                record_failure(fail, C_ACTUATOR, j, tau[j], limit[j], dt, 0.0, 0.0, 0.0)
-                for i in range(parameters.shape[0]):
-                    fail[F_ARGS + A_ACTUATOR_PARAMETERS + i] = parameters[i]
-                for i in range(column.shape[0]):
-                    fail[F_ARGS + A_ACTUATOR_STATE + i] = column[i]
+            record_stateful_failure(fail, C_ACTUATOR, j, tau[j], limit[j], dt, parameters, column)
             return False, changed
         if applied != tau[j]:
             changed = True
@@ -634,15 +687,15 @@ def true_perturbation(scale, ddq_ref, ddq, v, out):
         out[j] = scale[j] * (ddq_ref[j] - ddq[j]) - v[j]
 
 
-def _ism_step_from_python(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1,
-                          e2, phi, filter_state, w, out, fail):
-    return ism_step(kp, kd, m, dt, K, a, b, law, law_code, estimator, estimator_parameters, estimator_code, e1, e2,
-                    phi, filter_state, w, out, fail)
+def _ism_step_from_python(nominal, nominal_parameters, nominal_state, nominal_code, m, dt, K, a, b, law, law_code,
+                          estimator, estimator_parameters, estimator_code, e1, e2, phi, filter_state, w, out, fail):
+    return ism_step(nominal, nominal_parameters, nominal_state, nominal_code, m, dt, K, a, b, law, law_code, estimator,
+                    estimator_parameters, estimator_code, e1, e2, phi, filter_state, w, out, fail)
 
 
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
 ism_step_from_python = CompiledOnFirstCall(
-    _ism_step_from_python, types.boolean(types.float64, types.float64, types.float64, types.float64, _V, _V, _V, LAW,
+    _ism_step_from_python, types.boolean(LAW, _V, _M, types.float64, types.float64, types.float64, _V, _V, _V, LAW,
                                          types.float64, LAW, _V, types.float64, _V, _V, _V, _M, _V, _M, _V))
-""":func:`ism_step` for Python callers (any law and filter, compiled once)."""
+""":func:`ism_step` for Python callers (any nominal law, reaching law and filter, compiled once)."""

@@ -16,10 +16,11 @@ import numpy as np
 from ..errors import InputError
 from . import layout as L
 from .dynamics import for_model, no_dynamics
-from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, RULE_SIGNATURE,
-                     compiled_address, first_order_filter, hysteresis_rule, ideal_actuator, rms_index, sign_law)
+from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, NOMINAL_SIGNATURE,
+                     RULE_SIGNATURE, compiled_address, first_order_filter, hysteresis_rule, ideal_actuator, pd_nominal,
+                     rms_index, sign_law)
 
-SIGNATURES = {L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
+SIGNATURES = {L.C_NOMINAL: NOMINAL_SIGNATURE, L.C_NOMINAL + 1: NOMINAL_SIGNATURE, L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
               L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE,
               L.C_INDEX: INDEX_SIGNATURE, L.C_INDEX + 1: INDEX_SIGNATURE, L.C_ACTUATOR: ACTUATOR_SIGNATURE}
 """Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
@@ -37,6 +38,9 @@ class Program:
     ----------
     P, PJ
         Scalar (NP,) and per-joint (NPJ, n) parameters.
+    nominals
+        The nominal law of Mode 1 and of Mode 2 (compiled functions of
+        :data:`~.pieces.NOMINAL_SIGNATURE`); their parameters are ``P[P_NOMINAL:]``.
     laws
         The reaching law of Mode 1 and of Mode 2 (compiled functions of
         :data:`~.pieces.LAW_SIGNATURE`).
@@ -65,6 +69,7 @@ class Program:
     n: int
     P: np.ndarray = field(init=False)
     PJ: np.ndarray = field(init=False)
+    nominals: list = field(init=False)
     laws: list = field(init=False)
     rule: object = field(init=False)
     filters: list = field(init=False)
@@ -82,6 +87,7 @@ class Program:
         self.PJ[L.J_LIMIT] = np.inf
         self.PJ[L.J_BAND:L.J_BAND + 2] = np.inf
         self.PJ[L.J_GEAR] = 1.0
+        self.nominals = [pd_nominal, pd_nominal]
         self.laws = [sign_law, sign_law]
         self.rule = hysteresis_rule
         self.filters = [first_order_filter, first_order_filter]
@@ -91,17 +97,18 @@ class Program:
         for r in range(2):  # alpha = 1: the filter passes u_ISM through (a mode the strategy does not set)
             self.P[L.P_FILTER + r * L.FILTER_SLOTS] = 1.0
 
-    def set_loop(self, mode: int, *, kp: float, kd: float, m: float, dt: float, K, a, b, law, estimator,
+    def set_loop(self, mode: int, *, nominal, nominal_parameters, m: float, dt: float, K, a, b, law, estimator,
                  estimator_parameters, time_constant_s: float) -> None:
-        """The ISM loop of ``mode`` (1 or 2): gains, its reaching law, and its equivalent-control
-        filter with the filter's parameters (at most :data:`~.layout.FILTER_SLOTS`)."""
+        """The ISM loop of ``mode`` (1 or 2): its nominal law with its parameters (at most
+        :data:`~.layout.NOMINAL_SLOTS`), the manifold slope, its reaching law, and its
+        equivalent-control filter with the filter's parameters (at most :data:`~.layout.FILTER_SLOTS`)."""
         r = mode - 1
-        for name, value in (("kp", kp), ("kd", kd)):
-            if np.ndim(value):
-                raise NotCompiled(f"per-joint {name} gains are not in the compiled driver")
         law_name = _named(L.C_LAW + r, law)
         K, a, b = (_joint_values(x, self.n, f"{law_name}: {key}") for x, key in ((K, "K"), (a, "a"), (b, "b")))
-        self.P[L.P_KP + r], self.P[L.P_KD + r], self.P[L.P_M + r] = kp, kd, m
+        self.P[L.P_NOMINAL + r * L.NOMINAL_SLOTS:L.P_NOMINAL + (r + 1) * L.NOMINAL_SLOTS] = slot_values(
+            nominal_parameters, L.NOMINAL_SLOTS, _named(L.C_NOMINAL + r, nominal))
+        self.nominals[r] = nominal
+        self.P[L.P_M + r] = m
         self.P[L.P_DT] = dt
         self.PJ[L.J_K + r], self.PJ[L.J_LAW_A + r], self.PJ[L.J_LAW_B + r] = K, a, b
         self.laws[r] = law
@@ -138,7 +145,8 @@ class Program:
     @property
     def components(self) -> dict:
         """The compiled components called by address, by their code (:data:`~.layout.COMPONENTS`)."""
-        return {L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule,
+        return {L.C_NOMINAL: self.nominals[0], L.C_NOMINAL + 1: self.nominals[1],
+                L.C_LAW: self.laws[0], L.C_LAW + 1: self.laws[1], L.C_RULE: self.rule,
                 L.C_FILTER: self.filters[0], L.C_FILTER + 1: self.filters[1],
                 L.C_INDEX: self.indices[0], L.C_INDEX + 1: self.indices[1], L.C_ACTUATOR: self.actuator}
 
