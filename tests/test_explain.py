@@ -1,12 +1,14 @@
 """The reasons of Table II's far entries: each bound checked against a run of the paper's scenario."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
-from ism_robot import Scenario, build, explain, simulate, summarize
-from ism_robot.comparison import run_comparison
+from ism_robot import Scenario, build, explain, paper, simulate, summarize
+from ism_robot.comparison import format_comparison, run_comparison
+from ism_robot.comparison import label as comparison_label
 
 
 @pytest.fixture(scope="module")
@@ -63,13 +65,67 @@ def test_tracking_torque_is_below_what_the_centralized_loop_spends(runs):
     assert np.all(needed <= column(metrics["cen"], "tau_rms_after_10ms"))
 
 
+REASON = re.compile(r"= (?P<bound>[-+0-9.e]+) \S+(?: m)? (?P<side>[<>]) the paper's (?P<paper>[-+0-9.e]+)$")
+
+
+def check_reasons(table):
+    """Every entry beyond 3x has a reason or says none explains it, and no reason contradicts
+    its own numbers: the printed bound is the stored one, on the printed side of the paper's
+    number, a lower bound holds and is above the paper's, a part is on ours' side."""
+    for e in table:
+        far = e["ratio"] is not None and max(e["ratio"], 1 / e["ratio"]) > explain.BEYOND_FACTOR
+        assert (("reason" in e) or ("unexplained" in e)) == far, e
+        assert not ("reason" in e and "unexplained" in e), e
+        if "reason" in e:
+            r = e["reason"]
+            found = REASON.search(r["text"])
+            assert found, r["text"]
+            assert float(found["bound"]) == pytest.approx(r["bound"], rel=1e-3)
+            assert float(found["paper"]) == pytest.approx(e["paper"], rel=1e-3)
+            assert (found["side"] == ">") == (r["bound"] > e["paper"])
+            if r["relation"] == explain.LOWER:
+                assert e["ours"] >= r["bound"] * (1 - 1e-9) and r["bound"] > e["paper"], e
+            else:
+                assert (r["bound"] > e["paper"]) == (e["ours"] > e["paper"]), e
+        if "unexplained" in e:
+            assert e["unexplained"]["text"].startswith(explain.UNEXPLAINED)
+            for c in e["unexplained"]["candidates"]:
+                reason = explain.Reason(c["kind"], c["bound"], c["relation"], "")
+                assert not reason.explains(e["ours"], e["paper"]), e
+
+
+@pytest.mark.parametrize("horizon_s, strategies", [(0.5, ("sw", "dec", "cen")), (3.0, ("sw", "dec", "cen")),
+                                                   (0.5, ("sw", "sw_bl")), (0.5, ("dec",))])
+def test_no_reason_contradicts_its_numbers_over_horizons_and_subsets(horizon_s, strategies):
+    report = run_comparison(Scenario(horizon_s=horizon_s), strategies, engine="fast")
+    table = report["table_ii_entries"]
+    check_reasons(table)
+    ran = {comparison_label(name) for name in strategies}
+    assert {e["label"] for e in table} == ran & set(paper.TABLE_II)
+    assert len(table) == sum(1 for label in ran & set(paper.TABLE_II) for row in paper.TABLE_II[label]
+                             for v in row.values() if v is not None)
+    counts = report["table_ii_counts"]
+    assert counts["entries"] == len(table) and counts["missing"] == 0
+    assert report["table_ii_distance"] is not None and math.isfinite(report["table_ii_distance"])
+    text = format_comparison(report)
+    assert "cannot hold" not in text and "noise level" not in text and " inf" not in text
+
+
+def test_the_3s_gravity_bound_is_not_printed_above_ours():
+    """At 3 s Sw leaves Mode 1 at 0.06 s: gravity over those samples is below the paper's
+    214.3 on joint 1, so it is not offered as why ours is above it."""
+    report = run_comparison(Scenario(horizon_s=3.0), ("sw",), engine="fast")
+    e = next(e for e in report["table_ii_entries"] if (e["label"], e["joint"], e["column"]) == ("Sw", 1, "h_dec_rms"))
+    assert e["ours"] > e["paper"]
+    assert "reason" not in e or e["reason"]["bound"] > e["paper"]
+
+
 def test_compare_names_a_reason_for_every_entry_beyond_3x():
     report = run_comparison(Scenario(), engine="fast")
     table = report["table_ii_entries"]
     assert len(table) == 30
+    check_reasons(table)
     for e in table:
-        far = max(e["ratio"], 1 / e["ratio"]) > explain.BEYOND_FACTOR
-        assert ("reason" in e) == far, e
-        if far:
+        if "reason" in e:
             assert math.isfinite(e["reason"]["bound"]) and e["reason"]["text"]
     assert report["table_ii_counts"]["within_2x"] >= 10

@@ -10,7 +10,7 @@ from ism_robot import fit, paper
 def test_marks_by_factor_either_way():
     assert fit.mark(1.9) == fit.mark(1 / 1.9) == fit.WITHIN_2X
     assert fit.mark(2.5) == fit.WITHIN_3X and fit.mark(0.2) == fit.WITHIN_10X
-    assert fit.mark(11) == fit.BEYOND and fit.mark(None) == fit.BEYOND
+    assert fit.mark(11) == fit.BEYOND and fit.mark(None) == fit.NOT_COMPUTED
 
 
 def test_the_papers_own_table_is_at_distance_zero_and_a_factor_ten_at_one():
@@ -24,7 +24,20 @@ def test_the_papers_own_table_is_at_distance_zero_and_a_factor_ten_at_one():
     assert fit.distance(fit.entries(tenfold)) == pytest.approx(1.0)
 
 
-def test_a_missing_entry_makes_the_distance_infinite():
+def test_a_strategy_not_run_contributes_no_entries():
     rows = {label: rows for label, rows in paper.TABLE_II.items() if label != "Cen"}
     table = fit.entries(rows)
-    assert math.isinf(fit.distance(table))
+    assert len(table) == 21 and {e["label"] for e in table} == {"Sw", "Dec"}
+    assert fit.distance(table) == pytest.approx(0.0)
+    assert "of Sw/Dec only" in fit.counts_line(table)
+
+
+def test_an_entry_not_computed_leaves_the_distance_undetermined():
+    rows = {label: [dict(row) for row in rows] for label, rows in paper.TABLE_II.items()}
+    rows["Sw"][2]["h_cen_rms"] = None  # Sw never used Mode 2
+    table = fit.entries(rows)
+    assert fit.distance(table) is None
+    counts = fit.counts(table)
+    assert counts["missing"] == 1 and counts["within_2x"] == 29
+    assert "1 not computed" in fit.counts_line(table) and "distance undetermined" in fit.counts_line(table)
+    assert fit.distance([]) is None

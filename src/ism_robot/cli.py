@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 
 from . import config as config_mod
+from . import fit
 from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
@@ -170,9 +171,7 @@ def cmd_reproduce(args) -> int:
                             keep_results=True, engine=args.engine)
     results = report.pop("results")
     page = write_report(report, results, scenario, out)
-    counts = report["table_ii_counts"]
-    print(f"Table II: {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x; "
-          f"distance {report['table_ii_distance']:.3f}")
+    print(f"Table II: {fit.counts_line(report['table_ii_entries'])}")
     print(f"wrote {page} (self-contained), {out / 'report.md'} and {out / 'report.json'}")
     return 0
 

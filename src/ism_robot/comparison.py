@@ -34,16 +34,14 @@ PAPER_HORIZON_S = 10.0  # our reading of the paper's horizon (SPEC: not stated; 
 def format_entries(report: dict) -> list[str]:
     """Table II entry by entry: ours | paper, the ratio, its mark, and the reason beyond 3x."""
     names = {"e_rms": "e_RMS", "tau_rms": "tau_RMS", "h_dec_rms": "h_dec,RMS", "h_cen_rms": "h_cen,RMS"}
-    counts = report["table_ii_counts"]
+    from .explain import reason_text
+
     lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond 3x)"]
     for e in report["table_ii_entries"]:
         ratio = "-" if e["ratio"] is None else f"{e['ratio']:.3g}"
-        reason = e.get("reason", {}).get("text", "")
         lines.append(f"  {e['label']:4}{e['joint']:>2}  {names[e['column']]:10}{_pair(e['ours'], e['paper'], '.4g')}"
-                     f"{ratio:>8}  {e['mark']:11} {reason}".rstrip())
-    lines.append(f"  {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x, "
-                 f"{counts['within_10x']} within 10x; distance mean |log10(ours / paper)| = "
-                 f"{report['table_ii_distance']:.3f}")
+                     f"{ratio:>8}  {e['mark']:12} {reason_text(e)}".rstrip())
+    lines.append("  " + fit.counts_line(report["table_ii_entries"]))
     return lines
 
 

@@ -1,20 +1,76 @@
 """Why an entry of our Table II is far from the paper's: bounds evaluated on our own run.
 
-Each function computes one quantity from the setup and the run that bounds, or makes up most
-of, one Table II column; :func:`reasons` attaches them to the entries beyond 3x of the paper's.
+Each function computes one quantity from the setup and the run that bounds, or makes up part
+of, one Table II column; :func:`reasons` evaluates them for the entries beyond 3x of the
+paper's and prints one only where its direction is the entry's: a lower bound of ours explains
+an entry only where the bound itself is above the paper's number, and a part of ours (gravity's
+share of h_dec, the sign law's torque, ...) only where it is on the same side of the paper's
+number as ours. Where no bound qualifies the entry says so (:data:`UNEXPLAINED`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .analysis.model import mode1_torque_gain, perturbation_along_reference
+from .analysis.model import mode1_torque_gain, perturbation_along_reference, reaching_samples
 from .fit import entries
 
 BEYOND_FACTOR = 3.0  # entries further than this from the paper's get a reason
+LOWER, PART = "lower bound", "part"  # how a bound relates to our entry (:class:`Reason`)
+UNEXPLAINED = "no computed bound explains it"
+
+
+@dataclass(frozen=True)
+class Reason:
+    """One computed quantity set beside a Table II entry.
+
+    Attributes
+    ----------
+    kind
+        Which function computed it (``"first_sample_floor"``, ``"gravity_share"``, ...).
+    bound
+        Its value, in the column's unit.
+    relation
+        :data:`LOWER` (ours >= bound by construction) or :data:`PART` (a part of ours).
+    what
+        What it is, in words, for the printed line (without the comparison).
+    """
+
+    kind: str
+    bound: float
+    relation: str
+    what: str
+
+    def explains(self, ours: float, theirs: float) -> bool:
+        """Whether this quantity accounts for ours being on its side of the paper's ``theirs``:
+        a lower bound only for ours above the paper's with the bound above it too (ours >= bound
+        > paper), a part only on the same side of the paper's number as ours."""
+        if not (math.isfinite(self.bound) and ours > 0 and theirs > 0):
+            return False
+        if self.relation == LOWER:
+            return ours > theirs and self.bound > theirs and ours >= self.bound * (1 - 1e-9)
+        return (self.bound > theirs) == (ours > theirs) and self.bound != theirs
+
+    def text(self, theirs: float, unit: str) -> str:
+        """The printed reason: what it is, its value and its side of the paper's number."""
+        side = ">" if self.bound > theirs else "<"
+        return f"{self.what} = {self.bound:.4g} {unit} {side} the paper's {theirs:.4g}"
+
+    def to_json(self, theirs: float, unit: str) -> dict:
+        """The reason as ``compare --json`` stores it under an entry's ``reason``."""
+        return {"kind": self.kind, "bound": float(self.bound), "relation": self.relation,
+                "text": self.text(theirs, unit)}
+
+    def to_row(self) -> dict:
+        """The candidate as one flat row (``kind``, ``bound``, ``relation``)."""
+        return {"kind": self.kind, "bound": float(self.bound), "relation": self.relation}
+
+
+UNITS = {"e_rms": "rad", "tau_rms": "N m", "h_dec_rms": "rad/s^2", "h_cen_rms": "rad/s^2"}
 
 
 def first_sample_floor(peak_abs_tau: float, n_samples: int) -> float:
@@ -30,8 +86,9 @@ def switching_amplitude(setup) -> np.ndarray:
 
 
 def gravity_share(setup, q: np.ndarray) -> np.ndarray:
-    """RMS over the run of Kr B-bar^-1 g(q), shape (n,): the static part of h_dec that holding
-    the arm against the controller model's gravity takes (motor side, rad/s^2)."""
+    """RMS over the samples ``q`` of Kr B-bar^-1 g(q), shape (n,): the static part of h_dec that
+    holding the arm against the controller model's gravity takes (motor side, rad/s^2). Pass the
+    samples the h_dec column is taken over (a switched run's Mode-1 samples)."""
     model = setup.controller_model
     data = model.createData()
     rows = q[:: max(1, len(q) // 2000)]
@@ -66,9 +123,73 @@ def initial_error_rms(e0: float, kp: float, kd: float, horizon_s: float) -> floa
     return abs(e0) * math.sqrt((1 - math.exp(-2 * lam * horizon_s)) / (2 * lam * horizon_s))
 
 
+def reaching_share(e: np.ndarray, reaching_samples: int) -> np.ndarray:
+    """sqrt(sum over the first ``reaching_samples`` of e^2 / N), shape (n,): the RMS over the run
+    that the reaching phase alone contributes (joint 1's transient coupled into the others), a
+    lower bound of the run's e_RMS."""
+    head = e[:reaching_samples]
+    return np.sqrt(np.sum(head ** 2, axis=0) / max(1, e.shape[0]))
+
+
+class _Bounds:
+    """The bounds of one comparison, each computed on first need."""
+
+    def __init__(self, setup, report: dict, results: dict) -> None:
+        self.setup, self.report, self.results = setup, report, results
+        self._along = None
+
+    @property
+    def along(self) -> dict:
+        if self._along is None:
+            self._along = along_reference(self.setup)
+        return self._along
+
+    def candidates(self, label: str, column: str, j: int) -> list[Reason]:
+        """Every computed quantity that bears on one entry, in the order they are tried."""
+        s, entry, result = self.setup.scenario, self.report["strategies"][label], self.results[label]
+        if column == "tau_rms":
+            out = [Reason("first_sample_floor", first_sample_floor(entry["peak_abs_tau"][j], result.n_samples), LOWER,
+                          "first-sample floor (the PD meets the initial error at t0): max|tau| / sqrt(N)")]
+            share = entry["mode1_share"] or 0.0
+            if share > 0:
+                out.append(Reason("switching_amplitude", float(switching_amplitude(self.setup)[j] * math.sqrt(share)),
+                                  PART, "Mode 1's sign law alone, +-B_j K_j / Kr_j at every Mode-1 sample: RMS"))
+            out.append(Reason("tracking_torque", float(tracking_torque(self.setup, self.along)[j]), PART,
+                              "tracking the reference takes RMS tau_ID (the plant's inverse dynamics)"))
+            return out
+        if column == "h_dec_rms":
+            mode1 = result["mode_flag"] == 1
+            if not mode1.any():
+                return []
+            return [Reason("gravity_share", float(gravity_share(self.setup, result["q"][mode1])[j]), PART,
+                           "gravity alone over the Mode-1 samples: RMS of Kr B^-1 g(q)")]
+        if column == "h_cen_rms":
+            return [Reason("mismatch_along_reference", float(h_cen_along_reference(self.along)[j]), PART,
+                           "the model mismatch alone: h_cen along perfect tracking has RMS")]
+        e0 = float(np.asarray(s.initial.q)[j] - np.asarray(s.reference.q_start)[j])
+        cfg = s.mode1 if label == "Dec" else s.mode2
+        out = []
+        if e0 != 0:
+            out.append(Reason("initial_error_decay", initial_error_rms(e0, cfg.kp, cfg.kd, s.horizon_s), PART,
+                              "the initial error decaying at the PD's slow pole: RMS"))
+        head = reaching_share(result["e"], reaching_samples(s.checks.reaching_s, result.sample_time))[j]
+        out.append(Reason("reaching_share", float(head), LOWER,
+                          f"joint 1's transient through the coupling: the RMS the first {s.checks.reaching_s:g} s alone "
+                          "contribute"))
+        return out
+
+
+def reason_text(entry: dict) -> str:
+    """The printed reason of one entry of :func:`reasons`: its reason, its note that none
+    explains it, or nothing (an entry within :data:`BEYOND_FACTOR`)."""
+    return (entry.get("reason") or entry.get("unexplained") or {}).get("text", "")
+
+
 def reasons(report: dict, setup, results: dict) -> list[dict]:
     """Table II entry by entry (:func:`ism_robot.fit.entries`), each entry beyond
-    :data:`BEYOND_FACTOR` of the paper's with a ``reason``: a sentence and the bound's value.
+    :data:`BEYOND_FACTOR` of the paper's with a ``reason`` (:meth:`Reason.to_json`: the first
+    candidate that :meth:`Reason.explains` it) or, where none does, an ``unexplained`` note
+    with the candidates' values (:meth:`Reason.to_row`).
 
     Parameters
     ----------
@@ -80,47 +201,18 @@ def reasons(report: dict, setup, results: dict) -> list[dict]:
         Label -> :class:`~ism_robot.results.Result` of the same comparison.
     """
     table = entries({label: entry["joints"] for label, entry in report["strategies"].items()})
-    s = setup.scenario
-    amplitude = switching_amplitude(setup)
-    along = None  # computed on first need
-    e0 = np.asarray(s.initial.q) - np.asarray(s.reference.q_start)
+    bounds = _Bounds(setup, report, results)
     for e in table:
         ratio = e["ratio"]
         if ratio is None or max(ratio, 1 / ratio) <= BEYOND_FACTOR:
             continue
-        j, label, column = e["joint"] - 1, e["label"], e["column"]
-        entry, result = report["strategies"][label], results[label]
-        N = result.n_samples
-        if column == "tau_rms":
-            floor = first_sample_floor(entry["peak_abs_tau"][j], N)
-            if floor > e["paper"]:
-                e["reason"] = {"bound": floor, "text": f"first-sample floor: max|tau| / sqrt(N) = {floor:.4g} N m "
-                               f"> the paper's {e['paper']:.4g} (at t0 the PD meets the initial error)"}
-            elif entry["mode1_share"] and amplitude[j] > e["paper"]:
-                e["reason"] = {"bound": float(amplitude[j]), "text": f"Mode 1's sign law switches +-B_j K_j / Kr_j "
-                               f"= {amplitude[j]:.4g} N m at every sample, above the paper's {e['paper']:.4g}"}
-            else:
-                along = along or along_reference(setup)
-                needed = tracking_torque(setup, along)[j]
-                e["reason"] = {"bound": float(needed), "text": f"tracking the reference takes RMS tau_ID = {needed:.4g} "
-                               f"N m (plant's inverse dynamics); ours {e['ours']:.4g}"}
-        elif column == "h_dec_rms":
-            share = gravity_share(setup, result["q"])[j]
-            e["reason"] = {"bound": float(share), "text": f"gravity alone: RMS of Kr B^-1 g(q) = {share:.4g} rad/s^2 "
-                           f"(the paper's {e['paper']:.4g} cannot hold the identified arm)"}
-        elif column == "h_cen_rms":
-            along = along or along_reference(setup)
-            h_cen_ref = h_cen_along_reference(along)
-            e["reason"] = {"bound": float(h_cen_ref[j]), "text": f"the model mismatch: h_cen along perfect tracking "
-                           f"has RMS {h_cen_ref[j]:.3g} rad/s^2 with this mismatch (the paper's is unpublished)"}
-        elif column == "e_rms":
-            cfg = s.mode1 if label == "Dec" else s.mode2
-            decay = initial_error_rms(e0[j], cfg.kp, cfg.kd, s.horizon_s)
-            if abs(e0[j]) > 0:
-                e["reason"] = {"bound": decay, "text": f"the initial error decaying at the PD's slow pole: "
-                               f"RMS {decay:.3g} rad"}
-            else:
-                noise = s.noise.q_std
-                e["reason"] = {"bound": noise, "text": f"no initial error on this joint: it slides on the reference; "
-                               f"the paper's value is about its (unpublished) noise level, ours sigma_q = {noise:.2g}"}
+        candidates = bounds.candidates(e["label"], e["column"], e["joint"] - 1)
+        unit = UNITS[e["column"]]
+        chosen = next((c for c in candidates if c.explains(e["ours"], e["paper"])), None)
+        if chosen is not None:
+            e["reason"] = chosen.to_json(e["paper"], unit)
+        else:
+            shown = "; ".join(c.text(e["paper"], unit) for c in candidates)
+            e["unexplained"] = {"text": f"{UNEXPLAINED}" + (f" ({shown})" if shown else ""),
+                                "candidates": [c.to_row() for c in candidates]}
     return table

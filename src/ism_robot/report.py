@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 from . import config as config_mod
-from . import paper
+from . import fit, paper
 from .errors import InputError
 
 PAPER, MODEL, FITTED, OURS = "paper", "identified model", "fitted to Table II", "our choice"
@@ -132,6 +132,8 @@ def settings(scenario) -> list[dict]:
 
 
 def _entries_rows(report: dict) -> list[list[str]]:
+    from .explain import reason_text
+
     names = {"e_rms": "e_RMS [rad]", "tau_rms": "tau_RMS [N m]", "h_dec_rms": "h_dec,RMS [rad/s^2]",
              "h_cen_rms": "h_cen,RMS [rad/s^2]"}
     rows = []
@@ -139,7 +141,7 @@ def _entries_rows(report: dict) -> list[list[str]]:
         ours = "-" if e["ours"] is None else f"{e['ours']:.4g}"
         ratio = "-" if e["ratio"] is None else f"{e['ratio']:.3g}"
         rows.append([e["label"], str(e["joint"]), names[e["column"]], ours, f"{e['paper']:.4g}", ratio, e["mark"],
-                     e.get("reason", {}).get("text", "")])
+                     reason_text(e)])
     return rows
 
 
@@ -179,14 +181,11 @@ def _html_table(header: list[str], rows: list[list[str]], table_id: str) -> str:
 def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[list[str]]]]:
     from .setup import build
 
-    counts = report["table_ii_counts"]
     rows = robot_settings(build(scenario)) + settings(scenario)
     setting_rows = [[s["key"], json.dumps(s["value"]), s["source"], s["note"]] for s in rows]
     return [
         ("settings", "Every setting and its source", ["key", "value", "source", "note"], setting_rows),
-        ("table-ii", f"Table II entry by entry: {counts['within_2x']} of {counts['entries']} within 2x, "
-                     f"{counts['within_3x']} within 3x, {counts['within_10x']} within 10x; distance mean "
-                     f"|log10(ours / paper)| = {report['table_ii_distance']:.3f}",
+        ("table-ii", f"Table II entry by entry: {fit.counts_line(report['table_ii_entries'])}",
          ["strategy", "joint", "column", "ours", "paper", "ours / paper", "mark", "reason (beyond 3x, from our run)"],
          _entries_rows(report)),
         ("runs", "The runs: switches, estimator, sliding and warnings",
