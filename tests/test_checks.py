@@ -124,3 +124,70 @@ def test_the_judgement_is_a_typed_record_with_the_json_of_assess():
     assert judged.findings[0].to_row() == {"check": "sliding", "mode": "mode1", "joint": 2, "value": 2.0, "bound": 1.0}
     assert inadmissible(metrics, assess(metrics, scenario)) == ["sliding lost in mode1 on joint(s) [2]",
                                                                 "mode1 estimator 30 % off"]
+
+
+# --- A check with no data says so and never passes --------------------------------------------
+
+def test_a_horizon_within_the_reaching_phase_judges_nothing_and_does_not_pass():
+    from ism_robot.checks import judge
+
+    scenario = config.from_dict({"horizon_s": 0.2})  # checks.reaching_s = 0.3
+    r = simulate(build(scenario), "dec", engine="fast")
+    m = summarize(r)
+    judged = judge(m, r.scenario)
+    assert [f.check for f in judged.findings] == ["no_data"]
+    checks = assess(m, r.scenario, label="Dec")
+    assert checks["sliding_kept"] == {"mode1": None, "mode2": None}
+    assert any("not verified: no sample after the reaching phase" in w for w in checks["warnings"])
+    assert inadmissible(m, checks) == ["not judged: no sample after the reaching phase"]
+
+
+def test_a_campaign_row_without_a_judged_sample_is_not_admissible():
+    from ism_robot import campaign
+
+    parsed = campaign.parse({"name": "short", "strategies": ["dec"], "horizon_s": 0.05, "chunk_runs": 2,
+                             "parameters": {"seed": [0, 1]}})
+    rows = campaign.run_chunk(parsed.chunks()[0], threads=1)
+    assert [row["admissible"] for row in rows] == [False, False]
+    assert all("no sample after the reaching phase" in row["inadmissible_because"] for row in rows)
+    # Cen slides from t0: with samples after a shorter reaching phase it is judged, and passes.
+    judged = campaign.parse({"name": "judged", "strategies": ["cen"], "horizon_s": 0.05, "chunk_runs": 1,
+                             "parameters": {"checks.reaching_s": [0.02]}})
+    row = campaign.run_chunk(judged.chunks()[0], threads=1)[0]
+    assert row["admissible"], row["inadmissible_because"]
+
+
+# --- Sliding judged from t0: the reaching phase as its own figure -------------------------------
+
+def test_the_reaching_phase_is_reported_with_its_duration_and_peak(paper_runs):
+    setup, runs = paper_runs
+    reaching = setup.scenario.checks.reaching_s
+    m = summarize(runs["dec"])
+    phase = m["reaching_phase"]
+    # The PD's kick at t0 throws every joint out of the band; each is back before reaching_s.
+    assert all(0 < d < reaching for d in phase["duration_s"])
+    assert all(p > 10 for p in phase["peak_band_ratio"])
+    # From t0 the band ratio includes the reaching phase; after it, the check's own figure.
+    assert m["sigma_band_ratio_from_t0"]["mode1"] == pytest.approx(phase["peak_band_ratio"])
+    assert all(a <= 1 < b for a, b in zip(m["sigma_band_ratio"]["mode1"], m["sigma_band_ratio_from_t0"]["mode1"]))
+    assert m["sigma_band_ratio_from_t0"]["mode2"] is None
+    # What the phase's end means: |Sigma| within the band from then to reaching_s, on every joint.
+    r = runs["dec"]
+    band = np.asarray(r.facts["sliding_band"])[0]
+    for j, end in enumerate(phase["duration_s"]):
+        window = (r["t"] >= end) & (r["t"] < reaching)
+        assert np.all(np.abs(r["Sigma"][window, j]) <= band[j])
+        assert np.abs(r["Sigma"][r["t"] < end, j]).max() > band[j]
+
+
+def test_the_noise_allowance_is_reported_beside_the_band(paper_runs):
+    from ism_robot.analysis.band import noise_allowance
+
+    setup, runs = paper_runs
+    m = summarize(runs["cen"])
+    for mode in ("mode1", "mode2"):
+        assert all(0 < x < b for x, b in zip(m["band_noise"][mode], m["sliding_band"][mode]))
+    quiet = build(config.from_dict({"noise": {"q_std": 0.0, "dq_std": 0.0}}))
+    np.testing.assert_array_equal(noise_allowance(quiet), 0.0)
+    # The band is the reach plus the allowance: removing the noise removes exactly it.
+    np.testing.assert_allclose(setup.sliding_band - noise_allowance(setup), quiet.sliding_band, rtol=1e-9)

@@ -144,3 +144,30 @@ def test_the_dwell_waits_for_the_index_to_settle_from_a_restart():
     assert design_mod.restart_residual(d["dwell_s"], d["mu_s"], 0.05) <= np.exp(-5) * (1 + 1e-9)
     assert d["dwell_s"] > 5 * 0.05
     assert design_mod.restart_residual(5 * d["mu_s"], d["mu_s"], 0.0) == pytest.approx(np.exp(-5))
+
+
+def test_a_check_horizon_within_the_reaching_phase_is_not_verified(tmp_path, capsys):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text("horizon_s = 0.2\n")  # checks.reaching_s = 0.3: no sample judged
+    code = main(["design", "--config", str(scenario), "--out", str(tmp_path / "d.toml")])
+    text = capsys.readouterr()
+    assert code == 1
+    assert "not verified: no sample after the reaching phase" in text.out and "Verified" not in text.out
+    assert "\nguarantee:" not in text.out and not (tmp_path / "d.toml").exists()
+
+
+def test_design_for_another_robot_does_not_blame_a_k_the_file_never_set(tmp_path, capsys):
+    from ism_robot.scenarios import for_robot
+
+    text = config.dumps(for_robot("ur5").replace(horizon_s=0.2))
+    scenario = tmp_path / "ur5.toml"
+    scenario.write_text("\n".join(line for line in text.splitlines() if not line.startswith("K =")) + "\n")
+    code = main(["design", "--config", str(scenario)])
+    captured = capsys.readouterr()
+    assert "mode1.K" not in captured.err and "mode2.K" not in captured.err
+    assert code == 1 and "no sample after the reaching phase" in captured.out  # designed, then checked
+    assert re.search(r"Mode-1 K\s+not set", captured.out)
+    # A K the file does set, of the wrong size, is still the file's error.
+    scenario.write_text(scenario.read_text().replace("[mode1]\n", "[mode1]\nK = [1.0, 2.0]\n"))
+    assert main(["design", "--config", str(scenario)]) == 2
+    assert "mode1.K" in capsys.readouterr().err

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis.model import index_period_samples, reaching_samples
+from .config import ChecksConfig
 from .kernels import accumulate
 from .metrics import late_from
 
@@ -63,17 +64,19 @@ class Finding:
     ----------
     check
         ``"sliding"`` (max |Sigma| beyond the band after the reaching phase), ``"gain"``
-        (K <= sup|F[h]| there), ``"toggling"`` or ``"estimator"`` (more than
-        :data:`ESTIMATOR_LIMIT` off the filtered h while sliding).
+        (K <= sup|F[h]| there), ``"toggling"``, ``"estimator"`` (more than
+        :data:`ESTIMATOR_LIMIT` off the filtered h while sliding) or ``"no_data"`` (no sample
+        after the reaching phase: nothing was judged, so the run cannot pass).
     mode
         ``"mode1"`` or ``"mode2"`` (``None`` for ``"toggling"``).
     joint
         From 1 (``None`` for ``"toggling"`` and ``"estimator"``).
     value
-        What was measured: max |Sigma| / band, sup|F[h]|, the number of toggles, or the
-        estimator's relative error.
+        What was measured: max |Sigma| / band, sup|F[h]|, the number of toggles, the
+        estimator's relative error, or the horizon (s, ``"no_data"``).
     bound
-        What it was measured against: 1 (the band), K, the dwell (s), or :data:`ESTIMATOR_LIMIT`.
+        What it was measured against: 1 (the band), K, the dwell (s), :data:`ESTIMATOR_LIMIT`,
+        or the reaching phase (s, ``"no_data"``).
     """
 
     check: str
@@ -119,6 +122,11 @@ class Judgement:
                 "warnings": warning_lines(self, scenario, label=label)}
 
 
+def reaching_of(scenario: dict) -> float:
+    """``checks.reaching_s`` of a scenario dict (an older file without it: the default)."""
+    return float(scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s))
+
+
 def judge(metrics: dict, scenario: dict) -> Judgement:
     """The checks of one run from its metrics and its scenario (as stored in the result).
 
@@ -142,6 +150,9 @@ def judge(metrics: dict, scenario: dict) -> Judgement:
         gain_ok[mode] = [k > h for k, h in zip(K, sup)]
         findings += [Finding("sliding", mode, j + 1, r, 1.0) for j, r in enumerate(ratio) if r > 1.0]
         findings += [Finding("gain", mode, j + 1, h, k) for j, (k, h) in enumerate(zip(K, sup)) if not k > h]
+    if all(kept is None for kept in sliding_kept.values()):
+        # A horizon within the reaching phase: no sample judged, so no check passed either.
+        findings.append(Finding("no_data", value=float(scenario["horizon_s"]), bound=reaching_of(scenario)))
     switching = scenario["switching"]
     toggled = toggles(metrics["switch_times_s"], switching["dwell_s"], scenario["sample_time_s"],
                       switching.get("index_period_s", 0.0))  # older files: no period
@@ -168,10 +179,12 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
 def warning_lines(judged: Judgement, scenario: dict, *, label: str = "") -> list[str]:
     """One line per sliding, gain or toggling finding of ``judged``, prefixed by ``label``."""
     prefix = f"{label}: " if label else ""
-    reaching = scenario["checks"]["reaching_s"]
+    reaching = reaching_of(scenario)
     lines = []
-    for f in judged.of("sliding", "gain", "toggling"):
-        if f.check == "sliding":
+    for f in judged.of("no_data", "sliding", "gain", "toggling"):
+        if f.check == "no_data":
+            lines.append(f"{prefix}{no_data_text(f)}")
+        elif f.check == "sliding":
             lines.append(f"{prefix}sliding lost in {MODE_NAMES[f.mode]} on joint {f.joint} after the reaching phase "
                          f"(t > {reaching:g} s): max |Sigma| is {f.value:.3g} x the discrete band")
         elif f.check == "gain":
@@ -183,11 +196,20 @@ def warning_lines(judged: Judgement, scenario: dict, *, label: str = "") -> list
     return lines
 
 
+def no_data_text(finding: Finding) -> str:
+    """The words of a ``"no_data"`` finding: what was not judged and why."""
+    return (f"not verified: no sample after the reaching phase (the horizon, {finding.value:g} s, is within "
+            f"checks.reaching_s = {finding.bound:g} s), so sliding, K and the estimators were not judged")
+
+
 def inadmissible(metrics: dict, assessment: dict) -> list[str]:
-    """Why a run cannot stand for the paper's scheme (empty if it can): sliding lost after the
-    reaching phase, the rule toggling, or an estimator more than :data:`ESTIMATOR_LIMIT` off
-    the filtered true h while sliding (``assessment``: :func:`assess` of the same metrics)."""
+    """Why a run cannot stand for the paper's scheme (empty if it can): nothing judged (no
+    sample after the reaching phase), sliding lost after it, the rule toggling, or an
+    estimator more than :data:`ESTIMATOR_LIMIT` off the filtered true h while sliding
+    (``assessment``: :func:`assess` of the same metrics)."""
     reasons = []
+    if all(kept is None for kept in assessment["sliding_kept"].values()):
+        reasons.append("not judged: no sample after the reaching phase")
     for mode, kept in assessment["sliding_kept"].items():
         if kept is not None and not all(kept):
             reasons.append(f"sliding lost in {mode} on joint(s) {[j + 1 for j, k in enumerate(kept) if not k]}")

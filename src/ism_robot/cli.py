@@ -364,6 +364,27 @@ def _design_command(args) -> int:
     return cmd_design(args)
 
 
+def _gains_to_design(base: Scenario, config: str | None) -> tuple[Scenario, set[str]]:
+    """The scenario design starts from, and the modes whose K it designs from nothing.
+
+    A scenario file for another robot that leaves ``modeN.K`` out keeps the paper's three
+    gains; design replaces K anyway, so such a K is not the file's error: it becomes a
+    placeholder of the robot's size (the joints' count that ``reference.q_start`` has, which
+    :func:`~ism_robot.setup.build` checks first). A K the file sets is checked as given."""
+    if not config:
+        return base, set()
+    from ._io import read_toml
+
+    table = read_toml(config, "scenario file")
+    n = len(base.reference.q_start)
+    unset = {mode for mode in ("mode1", "mode2")
+             if "K" not in (table.get(mode) if isinstance(table.get(mode), dict) else {})
+             and len(getattr(base, mode).K) != n}
+    if unset:
+        base = config_mod.from_dict({mode: {"K": [1.0] * n} for mode in unset}, base=base)
+    return base, unset
+
+
 def cmd_design(args) -> int:
     """Propose gains from the model, check them in closed loop, print only a verified design.
 
@@ -383,6 +404,7 @@ def cmd_design(args) -> int:
         base = for_robot(args.robot, margin=args.margin)
     else:
         base = Scenario()
+    base, unset = _gains_to_design(base, args.config)
     out = _check_output(args.out, ".toml")
     setup = build(base)  # a scenario that does not fit its robot is refused before the message below
     print(f"ism-robot design: the model's proposal, then closed-loop runs of Sw, Dec and Cen over "
@@ -391,13 +413,17 @@ def cmd_design(args) -> int:
     proposed, designed, evidence = result["proposed"], result["design"], result["evidence"]
 
     def show(value):
+        if isinstance(value, str):
+            return value
         if isinstance(value, (list, tuple)):
             return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"
         return f"{value:.4g}"
 
     keys = [("Mode-1 KP", "mode1_kp"), ("Mode-1 KD", "mode1_kd"), ("Mode-1 K", "mode1_K"), ("Mode-2 K", "mode2_K"),
             ("mu [s]", "mu_s"), ("dwell [s]", "dwell_s"), ("T_max", "t_max"), ("A_min", "a_min")]
-    old = {"mode1_kp": base.mode1.kp, "mode1_kd": base.mode1.kd, "mode1_K": base.mode1.K, "mode2_K": base.mode2.K,
+    old = {"mode1_kp": base.mode1.kp, "mode1_kd": base.mode1.kd,
+           "mode1_K": "not set" if "mode1" in unset else base.mode1.K,
+           "mode2_K": "not set" if "mode2" in unset else base.mode2.K,
            "mu_s": (base.mode1.mu_s, base.mode2.mu_s), "dwell_s": base.switching.dwell_s,
            "t_max": base.switching.t_max, "a_min": base.switching.a_min}
     columns = [("scenario", old), ("model's proposal", proposed)]
@@ -441,10 +467,14 @@ def cmd_design(args) -> int:
         ratios = "; ".join(f"{m} [" + ", ".join(f"{x:.2g}" for x in r) + "]"
                            for m, r in run["sigma_band_ratio"].items() if r is not None)
         print(f"  {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
-              f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: {ratios}")
+              f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: "
+              f"{ratios or 'none judged (no sample after it)'}")
     if not result["verified"]:
         why = {"no_rule": "no repair rule covers what failed",
-               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)"}[result["stopped"]]
+               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)",
+               "no_data": f"not verified: no sample after the reaching phase ({evidence['reaching_s']:g} s) in a "
+                          f"{evidence['horizon_s']:g}-s check; give a longer horizon or a shorter checks.reaching_s"
+               }[result["stopped"]]
         print(f"\nno verified design found ({why}); the gains tried are not a design"
               + (", nothing written" if out is not None else ""))
         if not proposed["mode1_sliding_guaranteed"] and any(f.get("mode") == "mode1" for f in evidence["failures"]):

@@ -82,7 +82,10 @@ def format_comparison(report: dict) -> str:
             "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in entry["peak_abs_tau"]),
             "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
             "    estimator error vs filtered h:   "
-            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items()),
+            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items())
+            + "; vs the raw h (its sample-rate chattering included): "
+            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.0f')} %"
+                        for m, v in entry["estimator_rel_error_raw"].items()),
             "    controller time per step [us]:   " + (", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items())
                                                   if any(v is not None for v in us.values())
                                                   else "not measured by the fast engine (--engine reference)"),
@@ -91,8 +94,30 @@ def format_comparison(report: dict) -> str:
             + ", ".join(f"{m} " + ("-" if r is None else "[" + ", ".join(f"{x:.2g}" for x in r) + "]")
                         for m, r in entry["sigma_band_ratio"].items()),
         ]
+        lines += sliding_lines(entry)
         lines += [f"    warning: {w}" for w in entry["checks"]["warnings"]]
     return "\n".join(lines)
+
+
+def _joints(values, spec: str = ".2g") -> str:
+    return "-" if values is None else "[" + ", ".join(_fmt(x, spec) for x in values) + "]"
+
+
+def sliding_lines(entry: dict) -> list[str]:
+    """Sliding judged from t0: the reaching phase as its own figure, the band from t0 per mode,
+    and the band beside its noise allowance (nothing for a metrics-only run, which has no
+    series to judge them on)."""
+    phase, band, noise = entry.get("reaching_phase"), entry.get("sliding_band"), entry.get("band_noise")
+    lines = []
+    if phase is not None:
+        lines.append("    reaching phase per joint: ends at " + _joints(phase["duration_s"], ".3g")
+                     + " s, peak |Sigma| / band " + _joints(phase["peak_band_ratio"], ".3g"))
+        lines.append("    max |Sigma| / sliding band from t0: " + ", ".join(
+            f"{m} {_joints(r)}" for m, r in entry["sigma_band_ratio_from_t0"].items()))
+    if band is not None and noise is not None:
+        lines.append("    sliding band (of it, the noise allowance): " + "; ".join(
+            f"{m} {_joints(band[m], '.3g')} ({_joints(noise[m], '.3g')})" for m in ("mode1", "mode2")))
+    return lines
 
 
 # Registry-name suffix of a law variant -> the suffix of its label (sw_bl -> Sw-BL).

@@ -321,6 +321,8 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
             elif f.check == "gain":
                 failures.append({**where, "text": f"{label}: K <= sup|F[h]| in {names[f.mode]} on joint {f.joint} "
                                                   f"after {reaching:g} s (K = {f.bound:.4g}, sup|F[h]| = {f.value:.4g})"})
+            elif f.check == "no_data":
+                failures.append({**where, "text": f"{label}: {checks.no_data_text(f)}"})
             elif f.check == "toggling":
                 sw = scenario.switching
                 entry["toggle_decisions"] = _toggle_decisions(result, checks.toggle_gap(sw.dwell_s, setup.dt,
@@ -466,8 +468,8 @@ def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | Non
     -------
     dict
         JSON-ready: ``verified`` (bool), ``design`` (the last design: verified only if
-        ``verified``), ``stopped`` (``"passed"``, ``"max_repairs"`` or ``"no_rule"``: a
-        failure no repair rule covers), ``proposed`` (the first design checked), ``rounds``
+        ``verified``), ``stopped`` (``"passed"``, ``"max_repairs"``, ``"no_rule"``: a
+        failure no repair rule covers, or ``"no_data"``: no sample after the reaching phase), ``proposed`` (the first design checked), ``rounds``
         (per check: its ``failures`` and the ``changes`` made after it), ``evidence`` (the last
         check) and ``guarantee`` (text, or ``None`` when not verified).
     """
@@ -481,6 +483,9 @@ def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | Non
         rounds.append({"failures": evidence["failures"], "changes": []})
         if evidence["passed"]:
             stopped = "passed"
+            break
+        if any(f["check"] == "no_data" for f in evidence["failures"]):
+            stopped = "no_data"  # nothing was judged: no repair can make the check see
             break
         if len(rounds) > max_repairs:
             stopped = "max_repairs"

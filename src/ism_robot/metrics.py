@@ -18,6 +18,12 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
   raw true h instead (it carries the chattering at the sample rate, so it reads worse).
 - ``sigma_band_ratio``: per mode, max |Sigma_j| after the reaching phase over the discrete
   sliding band (:func:`ism_robot.analysis.band.sliding_band`); above 1, sliding was lost.
+  ``sigma_band_ratio_from_t0`` is the same from t0, and ``reaching_phase`` reports the phase
+  itself, per joint (:func:`reaching_phase`): its duration (the end of the last excursion beyond
+  the band before ``checks.reaching_s``) and its peak |Sigma| / band; ``band_noise`` is the part
+  of each mode's band that allows for the measurement noise
+  (:func:`ism_robot.analysis.band.noise_allowance`). These three need the run's full series:
+  a metrics-only (batched) run reports them as ``None``.
   ``sup_abs_filtered_h``: per mode, max |F[h_j]| after the reaching phase (against K).
 """
 
@@ -114,6 +120,47 @@ def late_from(t: np.ndarray) -> int:
     return int(np.searchsorted(t, t[0] + 0.01 - 1e-12))
 
 
+def band_ratio_series(result: Result) -> np.ndarray:
+    """|Sigma_j| over the band of the sample's mode, per sample and joint (shape (N, n))."""
+    band = np.asarray(result.facts["sliding_band"], dtype=float)
+    active = np.where(result["mode_flag"][:, None] == 1, band[0], band[1])
+    return np.abs(result["Sigma"]) / active
+
+
+def reaching_phase(result: Result, reaching_s: float) -> dict:
+    """The reaching phase of a run as its own figure, per joint, and sliding judged from t0.
+
+    Returns
+    -------
+    dict
+        ``duration_s``: per joint, the time at which the last excursion of |Sigma_j| beyond the
+        band that starts before ``reaching_s`` ends (0 if there is none: sliding from t0);
+        ``peak_band_ratio``: per joint, max |Sigma_j| / band over ``[t0, reaching_s)``;
+        ``from_t0``: per mode, max |Sigma_j| / band over all of its samples (``None`` for a mode
+        never used). The band is the active mode's at each sample.
+    """
+    ratio = band_ratio_series(result)
+    dt, flag = result.sample_time, result["mode_flag"]
+    k_reach = min(reaching_samples(reaching_s, dt), ratio.shape[0])
+    head = ratio[:k_reach]
+    out = {"duration_s": [], "peak_band_ratio": []}
+    for j in range(ratio.shape[1]):
+        outside = np.flatnonzero(ratio[:, j] > 1.0)
+        before = outside[outside < k_reach]
+        if before.size == 0:
+            out["duration_s"].append(0.0)
+        else:
+            # The excursion that contains the last outside sample before reaching_s, to its end.
+            k = int(before[-1])
+            while k + 1 < ratio.shape[0] and ratio[k + 1, j] > 1.0:
+                k += 1
+            out["duration_s"].append(float((k + 1) * dt))
+        out["peak_band_ratio"].append(float(head[:, j].max()) if head.shape[0] else None)
+    out["from_t0"] = {mode: (ratio[flag == f].max(axis=0).tolist() if (flag == f).any() else None)
+                      for f, mode in ((1, "mode1"), (-1, "mode2"))}
+    return out
+
+
 def summarize(result: Result) -> dict:
     """All metrics of one run as a JSON-ready dict (see the module docstring)."""
     dt = result.sample_time
@@ -149,4 +196,14 @@ def summarize(result: Result) -> dict:
         for f, label in ((1, "mode1"), (-1, "mode2"))
     }
     out["wall_s"] = float(result.facts.get("wall_s", float("nan")))
+    if "sliding_band" in result.facts:
+        phase = reaching_phase(result, reaching_s)
+        out["sigma_band_ratio_from_t0"] = phase.pop("from_t0")
+        out["reaching_phase"] = phase
+    else:  # an older file without its band
+        out["sigma_band_ratio_from_t0"] = out["reaching_phase"] = None
+    band = result.facts.get("sliding_band")
+    out["sliding_band"] = {"mode1": list(band[0]), "mode2": list(band[1])} if band is not None else None
+    noise = result.facts.get("sliding_band_noise")
+    out["band_noise"] = {"mode1": list(noise[0]), "mode2": list(noise[1])} if noise is not None else None
     return out

@@ -151,9 +151,15 @@ def _strategy_rows(report: dict) -> list[list[str]]:
         est = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.2f} %'}" for m, v in entry["estimator_rel_error"].items())
         band = "; ".join(f"{m} " + ("-" if r is None else ", ".join(f"{x:.2g}" for x in r))
                          for m, r in entry["sigma_band_ratio"].items())
+        raw = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.0f} %'}"
+                        for m, v in entry["estimator_rel_error_raw"].items())
+        phase = entry.get("reaching_phase")
+        reaching = "-" if phase is None else (
+            "ends " + ", ".join(f"{x:.3g}" for x in phase["duration_s"]) + " s; peak "
+            + ", ".join(f"{x:.3g}" for x in phase["peak_band_ratio"]))
         warnings = " / ".join(entry["checks"]["warnings"]) or "none"
         switches = ", ".join(f"{t:.3f}" for t in entry["switch_times_s"]) or "none"
-        rows.append([label, switches, f"{100 * entry['mode1_share']:.1f} %", est, band, warnings])
+        rows.append([label, switches, f"{100 * entry['mode1_share']:.1f} %", est, raw, reaching, band, warnings])
     return rows
 
 
@@ -189,7 +195,8 @@ def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[li
          ["strategy", "joint", "column", "ours", "paper", "ours / paper", "mark", "reason (beyond 3x, from our run)"],
          _entries_rows(report)),
         ("runs", "The runs: switches, estimator, sliding and warnings",
-         ["strategy", "switch times [s]", "Mode 1 share", "estimator error while sliding",
+         ["strategy", "switch times [s]", "Mode 1 share", "estimator error while sliding (vs filtered h)",
+          "estimator error vs raw h", "reaching phase per joint (|Sigma| / band)",
           "max |Sigma| / band after reaching", "warnings"], _strategy_rows(report)),
         ("deviations", "Where we deviate from the paper, and why", ["what", "paper", "here", "why"],
          [list(d) for d in DEVIATIONS]),

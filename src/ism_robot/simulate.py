@@ -18,6 +18,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from . import config as config_mod
+from .analysis.band import noise_allowance
 from .analysis.laws import strategy_band
 from .config import Scenario
 from .control.factory import make
@@ -180,6 +181,7 @@ def simulate(
         "gear_ratio": setup.robot.gear_ratio.tolist(),
         "torque_limit": setup.robot.torque_limit.tolist(),
         "sliding_band": strategy_band(setup, ctrl).tolist(),
+        "sliding_band_noise": noise_allowance(setup).tolist(),
     }
     if note:
         facts["engine_note"] = note

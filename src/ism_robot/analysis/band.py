@@ -39,6 +39,14 @@ def sigma_noise(cfg: IsmConfig, noise: NoiseConfig, scale) -> np.ndarray | float
     return NOISE_SIGMAS * scale * np.hypot(cfg.m * noise.q_std, noise.dq_std)
 
 
+def noise_allowance(setup: Setup) -> np.ndarray:
+    """The measurement noise each mode's band allows (:func:`sigma_noise`), shape (2, n): row 0
+    Mode 1 (motor side, scale Kr), row 1 Mode 2 (joint side); reported beside the band."""
+    s = setup.scenario
+    return np.array([sigma_noise(s.mode1, s.noise, setup.robot.gear_ratio) * np.ones(setup.robot.nv),
+                     sigma_noise(s.mode2, s.noise, 1.0) * np.ones(setup.robot.nv)])
+
+
 def sliding_band(setup: Setup) -> np.ndarray:
     """The discrete sliding band of each mode, per joint, in that mode's Sigma units.
 
@@ -78,9 +86,10 @@ def sliding_band(setup: Setup) -> np.ndarray:
         reach1 = np.maximum(reach1, np.abs(M1) @ K1)
         reach2 = np.maximum(reach2, np.abs(M2) @ K2)
     band = np.empty((2, setup.robot.nv))
-    rows = ((s.mode1, reach1, h["mode1"], gear), (s.mode2, reach2, h["mode2"], 1.0))
-    for row, (cfg, reach, h_mode, scale) in enumerate(rows):
-        noise = sigma_noise(cfg, s.noise, scale)
+    allowance = noise_allowance(setup)
+    rows = ((s.mode1, reach1, h["mode1"]), (s.mode2, reach2, h["mode2"]))
+    for row, (cfg, reach, h_mode) in enumerate(rows):
+        noise = allowance[row]
         band[row] = 2 * setup.dt * (reach + np.max(np.abs(h_mode), axis=0)) + noise
         if cfg.law == "boundary_layer":  # a continuous law inside the layer: |Sigma| settles in it
             band[row] = np.maximum(band[row], cfg.boundary_width + noise)

@@ -13,7 +13,7 @@ from ..control.ism import BoundaryLayerLaw
 from ..control.switched import index_from_config
 from ..kernels import pieces
 from ..kernels.dynamics import for_model
-from .band import sigma_noise
+from .band import noise_allowance
 
 if TYPE_CHECKING:
     from ..control.base import Strategy
@@ -43,12 +43,10 @@ def strategy_band(setup: Setup, strategy: Strategy) -> np.ndarray:
         Shape (2, n), as the scenario's band (``setup.sliding_band``).
     """
     band = setup.sliding_band.copy()
-    s = setup.scenario
+    noise = noise_allowance(setup)
     for row, ism in mode_loops(strategy).items():
         if isinstance(ism.law, BoundaryLayerLaw):
-            cfg, scale = (s.mode1, setup.robot.gear_ratio) if row == 0 else (s.mode2, 1.0)
-            noise = sigma_noise(cfg, s.noise, scale)
-            band[row] = np.maximum(band[row], ism.law.width + noise)
+            band[row] = np.maximum(band[row], ism.law.width + noise[row])
     return band
 
 

@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from ..analysis.band import noise_allowance
 from ..kernels import accumulate, failures
 from ..kernels import layout as L
 from ..kernels.driver import run_chunk, run_chunk_single
@@ -58,6 +59,10 @@ def summaries(setups, accumulators, wall_each: float, time_constants: np.ndarray
         metrics = accumulate.summary(sums[b], counts[b], switches[b], dt=setup.dt, mu=tuple(time_constants[b]))
         metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
         metrics["wall_s"] = wall_each
+        # Judged from t0 and the reaching phase need the full series (ism_robot.metrics.reaching_phase).
+        metrics["sigma_band_ratio_from_t0"] = metrics["reaching_phase"] = metrics["sliding_band"] = None
+        noise = noise_allowance(setup)
+        metrics["band_noise"] = {"mode1": noise[0].tolist(), "mode2": noise[1].tolist()}
         out.append(metrics)
     return out
 
