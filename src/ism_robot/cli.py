@@ -500,6 +500,111 @@ def cmd_design(args) -> int:
     return 0
 
 
+def _search_budget(args) -> dict:
+    """The optimizer's budget from --generations, --population, --search-seed, --threads."""
+    for name in ("generations", "population", "threads"):
+        value = getattr(args, name)
+        least = {"generations": 0, "population": 2, "threads": 1}[name]
+        if value is not None and value < least:
+            raise InputError(f"--{name} must be an integer >= {least}, got {value}")
+    return {"generations": args.generations, "population": args.population, "seed": args.search_seed,
+            "threads": args.threads}
+
+
+def _search_scenario(args) -> Scenario:
+    scenario = _scenario_from_args(args)
+    if args.robot and args.config:  # the file's scenario on another robot, as design takes it
+        scenario = config_mod.from_dict({"robot": {"urdf": args.robot, "data": ""}}, base=scenario)
+    build(scenario)  # a scenario that does not fit its robot is refused before any run
+    return scenario
+
+
+def _write_searched(out: Path, outcome, header: list[str]) -> None:
+    """The best candidate's scenario as TOML, its search in the header (atomic)."""
+    lines = [f"# {line}" for line in header]
+    lines += [f"# {key} = {value:.6g}" for key, value in outcome.values.items()]
+    with atomic_open(out, "w") as handle:
+        handle.write("\n".join(lines) + "\n" + config_mod.dumps(outcome.scenario))
+
+
+def cmd_fit(args) -> int:
+    """The paper's unpublished settings fitted to 20 Table II entries, scored on the other 10."""
+    from . import optimize
+
+    budget = _search_budget(args)
+    out = _check_output(args.out, ".toml")
+    scenario = _search_scenario(args)
+    search = optimize.Search(optimize.FIT_PARAMETERS, ("sw", "dec", "cen"), budget["generations"],
+                             budget["population"], budget["seed"], budget["threads"])
+    print(f"ism-robot fit: differential evolution over {len(search.parameters)} settings, at most "
+          f"{search.evaluations} candidates x Sw, Dec, Cen over {scenario.horizon_s:g} s ...", file=sys.stderr,
+          flush=True)
+    outcome = optimize.minimize(scenario, search, optimize.table_ii_cost,
+                                echo=None if args.no_progress else lambda line: print(line, file=sys.stderr))
+    d = outcome.detail
+    print(f"optimizer: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations in {outcome.generations} "
+          f"generation(s) ({outcome.message})")
+    for key, value in outcome.values.items():
+        print(f"  {key} = {value:.4g}")
+
+    def shown(distance):
+        return "undetermined" if distance is None else f"{distance:.3f}"
+
+    for what, key in (("fitted on", "fitted"), ("scored on (held out)", "held_out"), ("all", "all")):
+        c = d[f"counts_{key}"]
+        print(f"Table II {what}: {c['entries']} entries, distance {shown(d[f'distance_{key}'])}, "
+              f"{c['within_2x']} within 2x, {c['within_3x']} within 3x")
+    failed = d["failed_checks"]
+    print("checks: " + ("every run admissible" if not failed else "NOT admissible: " + "; ".join(failed)))
+    if out is not None:
+        _write_searched(out, outcome, [
+            f"fitted by ism-robot fit: cost {outcome.cost:.4g}, {outcome.evaluations} evaluations; distance "
+            f"fitted {shown(d['distance_fitted'])} (20 entries), held out {shown(d['distance_held_out'])} (10)"])
+        print(f"wrote {out}")
+    return 0 if not failed else EXIT_DIVERGED
+
+
+def cmd_tune(args) -> int:
+    """Gains and thresholds for a robot and scenario against the stated cost (optimize.tuning_cost)."""
+    from . import optimize
+
+    budget = _search_budget(args)
+    out = _check_output(args.out, ".toml")
+    scenario = _search_scenario(args)
+    strategies = _strategy_names(args.strategies)
+    if "sw" not in strategies:
+        raise InputError("tune judges the switched strategy: its --strategies must include 'sw'")
+    weights = {"tracking": args.tracking_weight, "torque": args.torque_weight, "chattering": args.chattering_weight}
+    for name, value in weights.items():
+        if not (value >= 0 and value < float("inf")):
+            raise InputError(f"--{name}-weight must be a finite number >= 0, got {value}")
+    params = optimize.tune_parameters(scenario)
+    evaluations = optimize.Search(params, tuple(strategies), budget["generations"], budget["population"]).evaluations
+    print(f"ism-robot tune: differential evolution over {', '.join(p.key for p in params)}; at most {evaluations} "
+          f"candidates x {', '.join(strategies)} over {scenario.horizon_s:g} s ...", file=sys.stderr, flush=True)
+    outcome = optimize.tune(scenario, strategies=strategies, weights=weights,
+                            echo=None if args.no_progress else lambda line: print(line, file=sys.stderr), **budget)
+    d = outcome.detail
+    terms = d["terms"]
+    print(f"optimizer: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations in {outcome.generations} "
+          f"generation(s) ({outcome.message})")
+    print(f"  cost = J / (1 + J) + {optimize.FAILED_CHECK_PENALTY:g} x {d['failed_count']} failed check(s); "
+          f"J = {d['J']:.4g} = {weights['tracking']:g} x tracking {terms['tracking']:.4g} + {weights['torque']:g} x "
+          f"torque {terms['torque']:.4g} + {weights['chattering']:g} x chattering {terms['chattering']:.4g}")
+    for key, value in outcome.values.items():
+        print(f"  {key} = {value:.4g}")
+    failed = d["failed_checks"]
+    print(f"Sw: {d['switches']} switch(es); checks: "
+          + ("sliding kept, no toggling, estimators within their limit in every run" if not failed
+             else "NOT admissible: " + "; ".join(failed)))
+    _write_searched(out, outcome, [
+        f"tuned by ism-robot tune: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations "
+        f"(tracking {terms['tracking']:.4g}, torque {terms['torque']:.4g}, chattering {terms['chattering']:.4g}); "
+        + ("every run admissible" if not failed else "NOT admissible: " + "; ".join(failed))])
+    print(f"wrote {out} (ism-robot compare --config {out})")
+    return 0 if not failed else EXIT_DIVERGED
+
+
 def cmd_strategies(args) -> int:
     names = available()
     width = max(map(len, names), default=0)
@@ -619,6 +724,32 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
     p.set_defaults(func=_design_command)
+
+    def add_budget(p, generations: int, population: int) -> None:
+        p.add_argument("--generations", type=int, default=generations,
+                       help=f"differential evolution's generations after the first (default {generations})")
+        p.add_argument("--population", type=int, default=population,
+                       help=f"candidates per searched parameter and generation (default {population})")
+        p.add_argument("--search-seed", type=int, default=0, help="the optimizer's seed (default 0)")
+        p.add_argument("--threads", type=int, help="threads of the batched engine (default: every core)")
+
+    p = sub.add_parser("fit", help="the paper's unpublished settings fitted to Table II (20 entries; scored on 10)")
+    _add_scenario_options(p)
+    add_budget(p, 6, 5)
+    p.add_argument("--out", metavar="FILE.toml", help="write the fitted scenario")
+    p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("tune", help="gains and thresholds for a robot and scenario against a stated cost; writes TOML")
+    _add_scenario_options(p)
+    add_budget(p, 8, 6)
+    p.add_argument("--strategies", default="sw,dec,cen", help="runs whose checks each candidate must pass (default "
+                                                              "sw,dec,cen; the cost is Sw's)")
+    p.add_argument("--tracking-weight", type=float, default=1.0, help="weight of mean e_RMS / travel (default 1)")
+    p.add_argument("--torque-weight", type=float, default=1.0, help="weight of mean tau_RMS / limit (default 1)")
+    p.add_argument("--chattering-weight", type=float, default=1.0,
+                   help="weight of mean TV(tau) per s / (100 Hz x limit) (default 1)")
+    p.add_argument("--out", required=True, metavar="FILE.toml", help="the tuned scenario, for compare --config")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("strategies", help="list the registered strategies (the installed plug-ins' included)")
     _add_import_option(p)

@@ -1,0 +1,124 @@
+"""The optimizer of fit and tune: its search, its costs and penalties, and both commands (tiny budgets)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ism_robot import InputError, Scenario, config, fit, optimize, paper
+from ism_robot.cli import main
+
+
+def test_a_log_parameter_is_searched_in_decades_and_bad_ranges_are_refused():
+    p = optimize.Parameter("noise.q_std", 1e-8, 1e-4, log=True)
+    assert p.bounds == pytest.approx((-8.0, -4.0)) and p.value(-6.0) == pytest.approx(1e-6)
+    with pytest.raises(InputError, match="noise.q_std"):
+        optimize.Parameter("noise.q_std", 0.0, 1.0, log=True)
+    with pytest.raises(InputError, match="empty or infinite"):
+        optimize.Parameter("switching.dwell_s", 0.2, 0.1)
+    with pytest.raises(InputError, match="population"):
+        optimize.Search((p,), population=1)
+
+
+def test_cross_validation_holds_out_ten_of_the_thirty_entries():
+    table = fit.entries(paper.TABLE_II)
+    fitted, scored = optimize.held_out(table)
+    assert (len(fitted), len(scored)) == (20, 10)
+    key = lambda e: (e["label"], e["joint"], e["column"])  # noqa: E731
+    assert not {key(e) for e in fitted} & {key(e) for e in scored}
+
+
+def test_the_search_runs_its_budget_and_returns_a_candidate_whose_cost_reproduces():
+    base = Scenario(horizon_s=0.4)
+    search = optimize.Search((optimize.Parameter("mode2.K_scale", 0.5, 4.0, log=True),), ("cen",), generations=1,
+                             population=3, threads=1)
+    seen = []
+
+    def cost(metrics, scenario):
+        value = float(np.mean([j["e_rms"] for j in metrics["Cen"]["joints"]]))
+        seen.append(value)
+        return value, {"e": value}
+
+    out = optimize.minimize(base, search, cost)
+    assert out.evaluations == len(seen) == search.evaluations == 10  # scipy's population: at least 5
+    assert out.cost == min(seen)
+    assert list(out.values) == ["mode2.K_scale"] and 0.5 <= out.values["mode2.K_scale"] <= 4.0
+    np.testing.assert_allclose(out.scenario.mode2.K, np.asarray(base.mode2.K) * out.values["mode2.K_scale"])
+    again = optimize.run_candidates([out.scenario], ("cen",), threads=1)[0]
+    assert cost(again, out.scenario)[0] == pytest.approx(out.cost, rel=1e-12)
+
+
+def test_a_candidate_that_fails_a_check_pays_more_than_any_admissible_one():
+    limit = [1424.0, 413.0, 39.0]
+    kept = Scenario(horizon_s=0.5)
+    lost = config.from_dict({"horizon_s": 0.5, "mode1": {"K": [1000.0, 500.0, 50.0]}})  # joint 3 loses sliding
+    good, bad = (optimize.run_candidates([s], ("dec",), threads=1)[0] for s in (kept, lost))
+    cost_good, detail_good = optimize.tuning_cost(good, kept, torque_limit=limit, strategy_label="Dec")
+    cost_bad, detail_bad = optimize.tuning_cost(bad, lost, torque_limit=limit, strategy_label="Dec")
+    assert detail_good["failed_checks"] == [] and cost_good < optimize.FAILED_CHECK_PENALTY
+    assert any("sliding lost" in f for f in detail_bad["failed_checks"]) and detail_bad["failed_count"] >= 1
+    assert cost_bad >= optimize.FAILED_CHECK_PENALTY > cost_good
+    # The cost is the stated sum of its terms, squashed.
+    t = detail_good["terms"]
+    J = t["tracking"] + t["torque"] + t["chattering"]
+    assert detail_good["J"] == pytest.approx(J) and cost_good == pytest.approx(J / (1 + J))
+
+
+def test_one_joints_k_scale_multiplies_that_joint_only():
+    base = Scenario()
+    s = optimize.candidate_scenario(base, {"mode1.K_scale[2]": 2.0, "mode2.K_scale": 3.0})
+    assert list(s.mode1.K) == [1000.0, 500.0, 1000.0] and list(s.mode2.K) == [6.0, 6.0, 6.0]
+    with pytest.raises(InputError, match="3 joints"):
+        optimize.candidate_scenario(base, {"mode1.K_scale[3]": 2.0})
+
+
+def test_a_horizon_within_the_reaching_phase_is_never_an_admissible_fit():
+    base = Scenario(horizon_s=0.2)
+    metrics = optimize.run_candidates([base], ("sw", "dec", "cen"), threads=1)[0]
+    cost, detail = optimize.table_ii_cost(metrics, base)
+    assert len(detail["failed_checks"]) == 3 and cost >= 3 * optimize.FAILED_CHECK_PENALTY
+    assert all("no sample after the reaching phase" in f for f in detail["failed_checks"])
+    assert detail["counts_fitted"]["entries"] == 20 and detail["counts_held_out"]["entries"] == 10
+
+
+def test_fit_prints_the_fitted_and_the_held_out_distances(tmp_path, capsys):
+    out = tmp_path / "fitted.toml"
+    code = main(["fit", "--horizon", "0.4", "--generations", "0", "--population", "2", "--threads", "1",
+                 "--no-progress", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert "optimizer: cost" in text and "after 14 evaluations" in text  # 2 x 7 settings, no generation after
+    assert "Table II fitted on: 20 entries" in text and "Table II scored on (held out): 10 entries" in text
+    assert code in (0, 1) and ("every run admissible" in text) == (code == 0)
+    fitted = config.load(out)
+    assert fitted.horizon_s == 0.4 and "# fitted by ism-robot fit" in out.read_text()
+
+
+def test_tune_writes_a_scenario_compare_takes(tmp_path, capsys):
+    base = tmp_path / "short.toml"
+    base.write_text("horizon_s = 0.5\n")
+    out = tmp_path / "tuned.toml"
+    code = main(["tune", "--config", str(base), "--generations", "1", "--population", "2", "--threads", "1",
+                 "--strategies", "sw", "--no-progress", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert "optimizer: cost" in text and "after 28 evaluations" in text  # 2 x 7 parameters, twice
+    assert "cost = J / (1 + J) + 1 x" in text and "1 x tracking" in text and code in (0, 1)
+    tuned = config.load(out)
+    assert tuned.horizon_s == 0.5
+    assert main(["compare", "--config", str(out), "--strategies", "sw", "--no-progress"]) == 0
+    assert "Sw:" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, culprit", [
+    (["tune", "--generations", "-1", "--out", "x.toml"], "--generations"),
+    (["tune", "--population", "1", "--out", "x.toml"], "--population"),
+    (["tune", "--torque-weight", "nan", "--out", "x.toml"], "--torque-weight"),
+    (["tune", "--strategies", "dec", "--out", "x.toml", "--horizon", "0.1", "--generations", "0",
+      "--population", "2"], "'sw'"),
+    (["fit", "--threads", "0"], "--threads"),
+])
+def test_bad_search_arguments_exit_2_naming_the_culprit(argv, culprit, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert culprit in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.toml").exists()
