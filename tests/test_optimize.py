@@ -46,6 +46,8 @@ def test_the_search_runs_its_budget_and_returns_a_candidate_whose_cost_reproduce
     np.testing.assert_allclose(out.scenario.mode2.K, np.asarray(base.mode2.K) * out.values["mode2.K_scale"])
     again = optimize.run_candidates([out.scenario], ("cen",), threads=1)[0]
     assert cost(again, out.scenario)[0] == pytest.approx(out.cost, rel=1e-12)
+    # The base scenario is among the candidates: the result is never worse than it.
+    assert out.cost <= cost(optimize.run_candidates([base], ("cen",), threads=1)[0], base)[0]
 
 
 def test_a_candidate_that_fails_a_check_pays_more_than_any_admissible_one():
@@ -56,7 +58,7 @@ def test_a_candidate_that_fails_a_check_pays_more_than_any_admissible_one():
     cost_good, detail_good = optimize.tuning_cost(good, kept, torque_limit=limit, strategy_label="Dec")
     cost_bad, detail_bad = optimize.tuning_cost(bad, lost, torque_limit=limit, strategy_label="Dec")
     assert detail_good["failed_checks"] == [] and cost_good < optimize.FAILED_CHECK_PENALTY
-    assert any("sliding lost" in f for f in detail_bad["failed_checks"]) and detail_bad["failed_count"] >= 1
+    assert any("sliding lost" in f for f in detail_bad["failed_checks"]) and detail_bad["penalty"] >= 1
     assert cost_bad >= optimize.FAILED_CHECK_PENALTY > cost_good
     # The cost is the stated sum of its terms, squashed.
     t = detail_good["terms"]
@@ -101,7 +103,7 @@ def test_tune_writes_a_scenario_compare_takes(tmp_path, capsys):
                  "--strategies", "sw", "--no-progress", "--out", str(out)])
     text = capsys.readouterr().out
     assert "optimizer: cost" in text and "after 28 evaluations" in text  # 2 x 7 parameters, twice
-    assert "cost = J / (1 + J) + 1 x" in text and "1 x tracking" in text and code in (0, 1)
+    assert "cost = J / (1 + J) + penalty" in text and "1 x tracking" in text and code in (0, 1)
     tuned = config.load(out)
     assert tuned.horizon_s == 0.5
     assert main(["compare", "--config", str(out), "--strategies", "sw", "--no-progress"]) == 0

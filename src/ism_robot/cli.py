@@ -588,7 +588,7 @@ def cmd_tune(args) -> int:
     terms = d["terms"]
     print(f"optimizer: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations in {outcome.generations} "
           f"generation(s) ({outcome.message})")
-    print(f"  cost = J / (1 + J) + {optimize.FAILED_CHECK_PENALTY:g} x {d['failed_count']} failed check(s); "
+    print(f"  cost = J / (1 + J) + penalty {d['penalty']:.4g} of the failed checks; "
           f"J = {d['J']:.4g} = {weights['tracking']:g} x tracking {terms['tracking']:.4g} + {weights['torque']:g} x "
           f"torque {terms['torque']:.4g} + {weights['chattering']:g} x chattering {terms['chattering']:.4g}")
     for key, value in outcome.values.items():

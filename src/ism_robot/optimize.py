@@ -4,11 +4,12 @@ Both minimize a stated cost of whole closed-loop runs with
 :func:`scipy.optimize.differential_evolution` (``vectorized=True``): each generation's
 candidates are scenarios, run together on the batched engine (one
 :func:`~ism_robot.engine.batched.run_batch` per strategy), and judged by the checks of
-``compare`` (:func:`ism_robot.checks.inadmissible`). A candidate pays :data:`FAILED_CHECK_PENALTY`
-per failed check (a joint and mode that loses sliding, a toggling rule, an estimator off, a run
-not judged), above the admissible candidates' costs, which are squashed into [0, 1)
-(:func:`squash`), so admissibility acts as a constraint and the count of failed checks still
-guides the search towards it; a candidate whose run diverges costs :data:`DIVERGED_COST`.
+``compare`` (:func:`ism_robot.checks.inadmissible`). A candidate pays at least
+:data:`FAILED_CHECK_PENALTY` per failed check (a joint and mode that loses sliding, a toggling
+rule, an estimator off, a run not judged; more the further it is beyond its bound,
+:func:`failed_checks`), above the admissible candidates' costs, which are squashed into [0, 1)
+(:func:`squash`), so admissibility acts as a constraint and the failures still guide the search
+towards it; a candidate whose run diverges costs :data:`DIVERGED_COST`.
 
 - :func:`fit_table_ii`: the paper's unpublished settings (noise, friction mismatch, mu, dwell,
   index window) on any reading of the paper (a base scenario), fitted to 20 of Table II's 30
@@ -34,6 +35,16 @@ from .errors import ComponentError, InputError, SimulationError
 FAILED_CHECK_PENALTY = 1.0  # per failed check: above any admissible candidate's (squashed) cost
 DIVERGED_COST = 1e3  # a candidate whose run left the finite numbers
 FAILING = ("no_data", "sliding", "toggling", "estimator")  # the checks that make a run inadmissible
+
+
+def excess(finding) -> float:
+    """How far a failed check is beyond its bound (>= 0): max |Sigma| / band - 1, the toggles,
+    the estimator's error over its limit - 1; 1 for a run not judged."""
+    if finding.check == "sliding":
+        return max(finding.value - 1.0, 0.0)
+    if finding.check == "estimator":
+        return max(finding.value / finding.bound - 1.0, 0.0)
+    return float(finding.value) if finding.check == "toggling" else 1.0
 
 
 def squash(cost: float) -> float:
@@ -76,6 +87,20 @@ class Parameter:
     def value(self, x: float) -> float:
         """The scenario value at the optimizer's coordinate ``x``."""
         return float(10.0 ** x) if self.log else float(x)
+
+    def coordinate(self, value: float) -> float:
+        """The optimizer's coordinate of a scenario value (clipped into the range)."""
+        value = min(max(float(value), self.low), self.high)
+        return math.log10(value) if self.log else value
+
+    def base_value(self, base: Scenario) -> float:
+        """The base scenario's own value of this key (1 for a scale)."""
+        if self.key.endswith("K_scale") or PER_JOINT_SCALE.fullmatch(self.key):
+            return 1.0
+        node = config_mod.to_dict(base)
+        for part in self.key.split("."):
+            node = node[part]
+        return float(node)
 
 
 @dataclass(frozen=True)
@@ -213,20 +238,22 @@ def run_candidates(scenarios: Sequence[Scenario], strategies: Sequence[str], *,
     return out
 
 
-def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str], int]:
+def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str], float]:
     """Why each run of a candidate cannot stand (:func:`ism_robot.checks.inadmissible`), one
-    string per failing run, prefixed by its label, and the number of failed checks (each joint
-    and mode that loses sliding counts, :data:`FAILING`)."""
+    string per failing run, prefixed by its label, and their penalty: per failed check of
+    :data:`FAILING` (each joint and mode that loses sliding counts) :data:`FAILED_CHECK_PENALTY`
+    times 1 + squash(its :func:`excess`), so that fewer and smaller failures cost less."""
     from .checks import assess, inadmissible, judge
 
     table = config_mod.to_dict(scenario)
-    out, count = [], 0
+    out, penalty = [], 0.0
     for label, m in metrics_by_label.items():
         reasons = inadmissible(m, assess(m, table))
         if reasons:
             out.append(f"{label}: " + "; ".join(reasons))
-        count += sum(f.check in FAILING for f in judge(m, table).findings)
-    return out, count
+        penalty += sum(FAILED_CHECK_PENALTY * (1.0 + squash(excess(f)))
+                       for f in judge(m, table).findings if f.check in FAILING)
+    return out, penalty
 
 
 def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tuple[float, dict]], *,
@@ -273,9 +300,11 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
         generation += 1
         return costs
 
+    # The base scenario is one of the first candidates: the search never returns worse than it.
+    start = [p.coordinate(p.base_value(base)) for p in params]
     result = differential_evolution(
         evaluate, [p.bounds for p in params], vectorized=True, updating="deferred", maxiter=search.generations,
-        popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube")
+        popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube", x0=start)
     if "values" not in best:
         raise SimulationError("every candidate of the search diverged")
     return Outcome(values=best["values"], scenario=best["scenario"], cost=best["cost"], evaluations=evaluations,
@@ -313,12 +342,12 @@ def table_ii_cost(metrics_by_label: dict, scenario: Scenario) -> tuple[float, di
     carries the distances over the fitted, held-out and all entries and the failed checks."""
     table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()})
     fitted, scored = held_out(table)
-    failed, count = failed_checks(metrics_by_label, scenario)
+    failed, penalty = failed_checks(metrics_by_label, scenario)
     d_fit, d_held, d_all = fit.distance(fitted), fit.distance(scored), fit.distance(table)
-    return squash(math.inf if d_fit is None else d_fit) + FAILED_CHECK_PENALTY * count, {
+    return squash(math.inf if d_fit is None else d_fit) + penalty, {
         "distance_fitted": d_fit, "distance_held_out": d_held, "distance_all": d_all,
         "counts_fitted": fit.counts(fitted), "counts_held_out": fit.counts(scored), "counts_all": fit.counts(table),
-        "failed_checks": failed, "failed_count": count}
+        "failed_checks": failed, "penalty": penalty}
 
 
 def fit_table_ii(base: Scenario, *, generations: int = 6, population: int = 5, seed: int = 0,
@@ -342,8 +371,8 @@ def tuning_cost(metrics_by_label: dict, scenario: Scenario, *, torque_limit: Seq
     J = tracking * mean_j e_RMS,j / move_j + torque * mean_j tau_RMS,j / tau_max,j
         + chattering * mean_j TV(tau_j) per s / (CHATTER_RATE_HZ tau_max,j)
 
-    and the cost J / (1 + J) (:func:`squash`) + :data:`FAILED_CHECK_PENALTY` per failed check
-    of every strategy's run (a joint and mode losing sliding after the reaching phase, the rule
+    and the cost J / (1 + J) (:func:`squash`) plus the penalty of every strategy's failed checks
+    (:func:`failed_checks`: a joint and mode losing sliding after the reaching phase, the rule
     toggling, an estimator off, a run not judged),
 
     with move_j the reference's travel of joint j (the largest travel where a joint does not
@@ -360,10 +389,10 @@ def tuning_cost(metrics_by_label: dict, scenario: Scenario, *, torque_limit: Seq
     tv = np.asarray(m["tau_total_variation_per_s"])
     terms = {"tracking": float(np.mean(e / travel)), "torque": float(np.mean(tau / limit)),
              "chattering": float(np.mean(tv / (CHATTER_RATE_HZ * limit)))}
-    failed, count = failed_checks(metrics_by_label, scenario)
+    failed, penalty = failed_checks(metrics_by_label, scenario)
     total = tracking * terms["tracking"] + torque * terms["torque"] + chattering * terms["chattering"]
-    return squash(total) + FAILED_CHECK_PENALTY * count, {
-        "J": total, "terms": terms, "failed_count": count, "weights": {"tracking": tracking, "torque": torque, "chattering": chattering},
+    return squash(total) + penalty, {
+        "J": total, "terms": terms, "penalty": penalty, "weights": {"tracking": tracking, "torque": torque, "chattering": chattering},
         "failed_checks": failed, "switches": m["n_switches"]}
 
 
