@@ -100,7 +100,7 @@ def test_tune_writes_a_scenario_compare_takes(tmp_path, capsys):
     base.write_text("horizon_s = 0.5\n")
     out = tmp_path / "tuned.toml"
     code = main(["tune", "--config", str(base), "--generations", "1", "--population", "2", "--threads", "1",
-                 "--strategies", "sw", "--no-progress", "--out", str(out)])
+                 "--strategies", "sw", "--start", "scenario", "--no-progress", "--out", str(out)])
     text = capsys.readouterr().out
     assert "optimizer: cost" in text and "after 28 evaluations" in text  # 2 x 7 parameters, twice
     assert "cost = J / (1 + J) + penalty" in text and "1 x tracking" in text and code in (0, 1)
@@ -117,6 +117,7 @@ def test_tune_writes_a_scenario_compare_takes(tmp_path, capsys):
     (["tune", "--strategies", "dec", "--out", "x.toml", "--horizon", "0.1", "--generations", "0",
       "--population", "2"], "'sw'"),
     (["fit", "--threads", "0"], "--threads"),
+    (["fit", "--robot", "ur5", "--generations", "0", "--population", "2"], "'ur5_move'"),
 ])
 def test_bad_search_arguments_exit_2_naming_the_culprit(argv, culprit, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -530,10 +530,14 @@ def _write_searched(out: Path, outcome, header: list[str]) -> None:
 def cmd_fit(args) -> int:
     """The paper's unpublished settings fitted to 20 Table II entries, scored on the other 10."""
     from . import optimize
+    from .comparison import PAPER_SCENARIOS
 
     budget = _search_budget(args)
     out = _check_output(args.out, ".toml")
     scenario = _search_scenario(args)
+    if scenario.name not in PAPER_SCENARIOS:
+        raise InputError(f"fit compares with the paper's Table II: use a paper scenario or a reading of it "
+                         f"(name {' or '.join(PAPER_SCENARIOS)}), not '{scenario.name}'")
     search = optimize.Search(optimize.FIT_PARAMETERS, ("sw", "dec", "cen"), budget["generations"],
                              budget["population"], budget["seed"], budget["threads"])
     print(f"ism-robot fit: differential evolution over {len(search.parameters)} settings, at most "
@@ -578,6 +582,18 @@ def cmd_tune(args) -> int:
     for name, value in weights.items():
         if not (value >= 0 and value < float("inf")):
             raise InputError(f"--{name}-weight must be a finite number >= 0, got {value}")
+    if args.start == "design":
+        from .design import apply_design, verified_design
+
+        print("ism-robot tune: starting from the verified design (ism-robot design) ...", file=sys.stderr, flush=True)
+        designed = verified_design(build(scenario))
+        if designed["verified"]:
+            scenario = apply_design(scenario, designed["design"])
+            print("start: the verified design (its closed-loop check passed)")
+        else:
+            print(f"start: the scenario's own gains (design found no verified design: {designed['stopped']})")
+    else:
+        print("start: the scenario's own gains")
     params = optimize.tune_parameters(scenario)
     evaluations = optimize.Search(params, tuple(strategies), budget["generations"], budget["population"]).evaluations
     print(f"ism-robot tune: differential evolution over {', '.join(p.key for p in params)}; at most {evaluations} "
@@ -748,6 +764,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-weight", type=float, default=1.0, help="weight of mean tau_RMS / limit (default 1)")
     p.add_argument("--chattering-weight", type=float, default=1.0,
                    help="weight of mean TV(tau) per s / (100 Hz x limit) (default 1)")
+    p.add_argument("--start", choices=["design", "scenario"], default="design",
+                   help="the first candidate: the verified design of the scenario (default; its own gains where "
+                        "design verifies none) or the scenario's own gains")
     p.add_argument("--out", required=True, metavar="FILE.toml", help="the tuned scenario, for compare --config")
     p.set_defaults(func=cmd_tune)
 

@@ -399,11 +399,11 @@ def tuning_cost(metrics_by_label: dict, scenario: Scenario, *, torque_limit: Seq
 def tune_parameters(base: Scenario) -> tuple[Parameter, ...]:
     """The tuner's searched keys around the base scenario: Mode 1's K joint by joint (its
     joints are decoupled loops, each with its own perturbation) and Mode 2's by a common scale,
-    0.5x to 8x, T_max (0.5x to 4x), A_min (0.25x to 2x) and the dwell (1x to 6x)."""
+    0.25x to 8x, T_max (0.5x to 4x), A_min (0.25x to 2x) and the dwell (1x to 6x)."""
     sw = base.switching
     return (
-        *(Parameter(f"mode1.K_scale[{j}]", 0.5, 8.0, log=True) for j in range(len(base.mode1.K))),
-        Parameter("mode2.K_scale", 0.5, 8.0, log=True),
+        *(Parameter(f"mode1.K_scale[{j}]", 0.25, 8.0, log=True) for j in range(len(base.mode1.K))),
+        Parameter("mode2.K_scale", 0.25, 8.0, log=True),
         Parameter("switching.t_max", 0.5 * sw.t_max, 4.0 * sw.t_max, log=True),
         Parameter("switching.a_min", 0.25 * sw.a_min, 2.0 * sw.a_min, log=True),
         Parameter("switching.dwell_s", sw.dwell_s, 6.0 * sw.dwell_s, log=True),
