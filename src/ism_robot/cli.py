@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 
 from . import config as config_mod
+from . import fit
 from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
 from .config import Scenario
@@ -170,9 +171,7 @@ def cmd_reproduce(args) -> int:
                             keep_results=True, engine=args.engine)
     results = report.pop("results")
     page = write_report(report, results, scenario, out)
-    counts = report["table_ii_counts"]
-    print(f"Table II: {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x; "
-          f"distance {report['table_ii_distance']:.3f}")
+    print(f"Table II: {fit.counts_line(report['table_ii_entries'])}")
     print(f"wrote {page} (self-contained), {out / 'report.md'} and {out / 'report.json'}")
     return 0
 
@@ -365,6 +364,27 @@ def _design_command(args) -> int:
     return cmd_design(args)
 
 
+def _gains_to_design(base: Scenario, config: str | None) -> tuple[Scenario, set[str]]:
+    """The scenario design starts from, and the modes whose K it designs from nothing.
+
+    A scenario file for another robot that leaves ``modeN.K`` out keeps the paper's three
+    gains; design replaces K anyway, so such a K is not the file's error: it becomes a
+    placeholder of the robot's size (the joints' count that ``reference.q_start`` has, which
+    :func:`~ism_robot.setup.build` checks first). A K the file sets is checked as given."""
+    if not config:
+        return base, set()
+    from ._io import read_toml
+
+    table = read_toml(config, "scenario file")
+    n = len(base.reference.q_start)
+    unset = {mode for mode in ("mode1", "mode2")
+             if "K" not in (table.get(mode) if isinstance(table.get(mode), dict) else {})
+             and len(getattr(base, mode).K) != n}
+    if unset:
+        base = config_mod.from_dict({mode: {"K": [1.0] * n} for mode in unset}, base=base)
+    return base, unset
+
+
 def cmd_design(args) -> int:
     """Propose gains from the model, check them in closed loop, print only a verified design.
 
@@ -384,6 +404,7 @@ def cmd_design(args) -> int:
         base = for_robot(args.robot, margin=args.margin)
     else:
         base = Scenario()
+    base, unset = _gains_to_design(base, args.config)
     out = _check_output(args.out, ".toml")
     setup = build(base)  # a scenario that does not fit its robot is refused before the message below
     print(f"ism-robot design: the model's proposal, then closed-loop runs of Sw, Dec and Cen over "
@@ -392,13 +413,17 @@ def cmd_design(args) -> int:
     proposed, designed, evidence = result["proposed"], result["design"], result["evidence"]
 
     def show(value):
+        if isinstance(value, str):
+            return value
         if isinstance(value, (list, tuple)):
             return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"
         return f"{value:.4g}"
 
     keys = [("Mode-1 KP", "mode1_kp"), ("Mode-1 KD", "mode1_kd"), ("Mode-1 K", "mode1_K"), ("Mode-2 K", "mode2_K"),
             ("mu [s]", "mu_s"), ("dwell [s]", "dwell_s"), ("T_max", "t_max"), ("A_min", "a_min")]
-    old = {"mode1_kp": base.mode1.kp, "mode1_kd": base.mode1.kd, "mode1_K": base.mode1.K, "mode2_K": base.mode2.K,
+    old = {"mode1_kp": base.mode1.kp, "mode1_kd": base.mode1.kd,
+           "mode1_K": "not set" if "mode1" in unset else base.mode1.K,
+           "mode2_K": "not set" if "mode2" in unset else base.mode2.K,
            "mu_s": (base.mode1.mu_s, base.mode2.mu_s), "dwell_s": base.switching.dwell_s,
            "t_max": base.switching.t_max, "a_min": base.switching.a_min}
     columns = [("scenario", old), ("model's proposal", proposed)]
@@ -442,10 +467,14 @@ def cmd_design(args) -> int:
         ratios = "; ".join(f"{m} [" + ", ".join(f"{x:.2g}" for x in r) + "]"
                            for m, r in run["sigma_band_ratio"].items() if r is not None)
         print(f"  {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
-              f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: {ratios}")
+              f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: "
+              f"{ratios or 'none judged (no sample after it)'}")
     if not result["verified"]:
         why = {"no_rule": "no repair rule covers what failed",
-               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)"}[result["stopped"]]
+               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)",
+               "no_data": f"not verified: no sample after the reaching phase ({evidence['reaching_s']:g} s) in a "
+                          f"{evidence['horizon_s']:g}-s check; give a longer horizon or a shorter checks.reaching_s"
+               }[result["stopped"]]
         print(f"\nno verified design found ({why}); the gains tried are not a design"
               + (", nothing written" if out is not None else ""))
         if not proposed["mode1_sliding_guaranteed"] and any(f.get("mode") == "mode1" for f in evidence["failures"]):
@@ -469,6 +498,127 @@ def cmd_design(args) -> int:
             handle.write("\n".join(header) + "\n" + config_mod.dumps(apply_design(base, designed)))
         print(f"wrote {out}")
     return 0
+
+
+def _search_budget(args) -> dict:
+    """The optimizer's budget from --generations, --population, --search-seed, --threads."""
+    for name in ("generations", "population", "threads"):
+        value = getattr(args, name)
+        least = {"generations": 0, "population": 2, "threads": 1}[name]
+        if value is not None and value < least:
+            raise InputError(f"--{name} must be an integer >= {least}, got {value}")
+    return {"generations": args.generations, "population": args.population, "seed": args.search_seed,
+            "threads": args.threads}
+
+
+def _search_scenario(args) -> Scenario:
+    scenario = _scenario_from_args(args)
+    if args.robot and args.config:  # the file's scenario on another robot, as design takes it
+        scenario = config_mod.from_dict({"robot": {"urdf": args.robot, "data": ""}}, base=scenario)
+    build(scenario)  # a scenario that does not fit its robot is refused before any run
+    return scenario
+
+
+def _write_searched(out: Path, outcome, header: list[str]) -> None:
+    """The best candidate's scenario as TOML, its search in the header (atomic)."""
+    lines = [f"# {line}" for line in header]
+    lines += [f"# {key} = {value:.6g}" for key, value in outcome.values.items()]
+    with atomic_open(out, "w") as handle:
+        handle.write("\n".join(lines) + "\n" + config_mod.dumps(outcome.scenario))
+
+
+def cmd_fit(args) -> int:
+    """The paper's unpublished settings fitted to 20 Table II entries, scored on the other 10."""
+    from . import optimize
+    from .comparison import PAPER_SCENARIOS
+
+    budget = _search_budget(args)
+    out = _check_output(args.out, ".toml")
+    scenario = _search_scenario(args)
+    if scenario.name not in PAPER_SCENARIOS:
+        raise InputError(f"fit compares with the paper's Table II: use a paper scenario or a reading of it "
+                         f"(name {' or '.join(PAPER_SCENARIOS)}), not '{scenario.name}'")
+    search = optimize.Search(optimize.FIT_PARAMETERS, ("sw", "dec", "cen"), budget["generations"],
+                             budget["population"], budget["seed"], budget["threads"])
+    print(f"ism-robot fit: differential evolution over {len(search.parameters)} settings, at most "
+          f"{search.evaluations} candidates x Sw, Dec, Cen over {scenario.horizon_s:g} s ...", file=sys.stderr,
+          flush=True)
+    outcome = optimize.minimize(scenario, search, optimize.table_ii_cost,
+                                echo=None if args.no_progress else lambda line: print(line, file=sys.stderr))
+    d = outcome.detail
+    print(f"optimizer: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations in {outcome.generations} "
+          f"generation(s) ({outcome.message})")
+    for key, value in outcome.values.items():
+        print(f"  {key} = {value:.4g}")
+
+    def shown(distance):
+        return "undetermined" if distance is None else f"{distance:.3f}"
+
+    for what, key in (("fitted on", "fitted"), ("scored on (held out)", "held_out"), ("all", "all")):
+        c = d[f"counts_{key}"]
+        print(f"Table II {what}: {c['entries']} entries, distance {shown(d[f'distance_{key}'])}, "
+              f"{c['within_2x']} within 2x, {c['within_3x']} within 3x")
+    failed = d["failed_checks"]
+    print("checks: " + ("every run admissible" if not failed else "NOT admissible: " + "; ".join(failed)))
+    if out is not None:
+        _write_searched(out, outcome, [
+            f"fitted by ism-robot fit: cost {outcome.cost:.4g}, {outcome.evaluations} evaluations; distance "
+            f"fitted {shown(d['distance_fitted'])} (20 entries), held out {shown(d['distance_held_out'])} (10)"])
+        print(f"wrote {out}")
+    return 0 if not failed else EXIT_DIVERGED
+
+
+def cmd_tune(args) -> int:
+    """Gains and thresholds for a robot and scenario against the stated cost (optimize.tuning_cost)."""
+    from . import optimize
+
+    budget = _search_budget(args)
+    out = _check_output(args.out, ".toml")
+    scenario = _search_scenario(args)
+    strategies = _strategy_names(args.strategies)
+    if "sw" not in strategies:
+        raise InputError("tune judges the switched strategy: its --strategies must include 'sw'")
+    weights = {"tracking": args.tracking_weight, "torque": args.torque_weight, "chattering": args.chattering_weight}
+    for name, value in weights.items():
+        if not (value >= 0 and value < float("inf")):
+            raise InputError(f"--{name}-weight must be a finite number >= 0, got {value}")
+    if args.start == "design":
+        from .design import apply_design, verified_design
+
+        print("ism-robot tune: starting from the verified design (ism-robot design) ...", file=sys.stderr, flush=True)
+        designed = verified_design(build(scenario))
+        if designed["verified"]:
+            scenario = apply_design(scenario, designed["design"])
+            print("start: the verified design (its closed-loop check passed)")
+        else:
+            print(f"start: the scenario's own gains (design found no verified design: {designed['stopped']})")
+    else:
+        print("start: the scenario's own gains")
+    params = optimize.tune_parameters(scenario)
+    evaluations = optimize.Search(params, tuple(strategies), budget["generations"], budget["population"]).evaluations
+    print(f"ism-robot tune: differential evolution over {', '.join(p.key for p in params)}; at most {evaluations} "
+          f"candidates x {', '.join(strategies)} over {scenario.horizon_s:g} s ...", file=sys.stderr, flush=True)
+    outcome = optimize.tune(scenario, strategies=strategies, weights=weights,
+                            echo=None if args.no_progress else lambda line: print(line, file=sys.stderr), **budget)
+    d = outcome.detail
+    terms = d["terms"]
+    print(f"optimizer: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations in {outcome.generations} "
+          f"generation(s) ({outcome.message})")
+    print(f"  cost = J / (1 + J) + penalty {d['penalty']:.4g} of the failed checks; "
+          f"J = {d['J']:.4g} = {weights['tracking']:g} x tracking {terms['tracking']:.4g} + {weights['torque']:g} x "
+          f"torque {terms['torque']:.4g} + {weights['chattering']:g} x chattering {terms['chattering']:.4g}")
+    for key, value in outcome.values.items():
+        print(f"  {key} = {value:.4g}")
+    failed = d["failed_checks"]
+    print(f"Sw: {d['switches']} switch(es); checks: "
+          + ("sliding kept, no toggling, estimators within their limit in every run" if not failed
+             else "NOT admissible: " + "; ".join(failed)))
+    _write_searched(out, outcome, [
+        f"tuned by ism-robot tune: cost {outcome.cost:.4g} after {outcome.evaluations} evaluations "
+        f"(tracking {terms['tracking']:.4g}, torque {terms['torque']:.4g}, chattering {terms['chattering']:.4g}); "
+        + ("every run admissible" if not failed else "NOT admissible: " + "; ".join(failed))])
+    print(f"wrote {out} (ism-robot compare --config {out})")
+    return 0 if not failed else EXIT_DIVERGED
 
 
 def cmd_strategies(args) -> int:
@@ -590,6 +740,35 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
     p.set_defaults(func=_design_command)
+
+    def add_budget(p, generations: int, population: int) -> None:
+        p.add_argument("--generations", type=int, default=generations,
+                       help=f"differential evolution's generations after the first (default {generations})")
+        p.add_argument("--population", type=int, default=population,
+                       help=f"candidates per searched parameter and generation (default {population})")
+        p.add_argument("--search-seed", type=int, default=0, help="the optimizer's seed (default 0)")
+        p.add_argument("--threads", type=int, help="threads of the batched engine (default: every core)")
+
+    p = sub.add_parser("fit", help="the paper's unpublished settings fitted to Table II (20 entries; scored on 10)")
+    _add_scenario_options(p)
+    add_budget(p, 6, 5)
+    p.add_argument("--out", metavar="FILE.toml", help="write the fitted scenario")
+    p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("tune", help="gains and thresholds for a robot and scenario against a stated cost; writes TOML")
+    _add_scenario_options(p)
+    add_budget(p, 8, 6)
+    p.add_argument("--strategies", default="sw,dec,cen", help="runs whose checks each candidate must pass (default "
+                                                              "sw,dec,cen; the cost is Sw's)")
+    p.add_argument("--tracking-weight", type=float, default=1.0, help="weight of mean e_RMS / travel (default 1)")
+    p.add_argument("--torque-weight", type=float, default=1.0, help="weight of mean tau_RMS / limit (default 1)")
+    p.add_argument("--chattering-weight", type=float, default=1.0,
+                   help="weight of mean TV(tau) per s / (100 Hz x limit) (default 1)")
+    p.add_argument("--start", choices=["design", "scenario"], default="design",
+                   help="the first candidate: the verified design of the scenario (default; its own gains where "
+                        "design verifies none) or the scenario's own gains")
+    p.add_argument("--out", required=True, metavar="FILE.toml", help="the tuned scenario, for compare --config")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("strategies", help="list the registered strategies (the installed plug-ins' included)")
     _add_import_option(p)
