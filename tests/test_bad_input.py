@@ -262,7 +262,7 @@ def test_campaign_factors_that_are_not_numbers_are_named(tmp_path):
         campaign.write_text(f'strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\n"{key}" = {value}\n')
         out = tmp_path / "out"
         assert_refused(cli("sweep", str(campaign), "--out", str(out), "--no-progress"), key)
-        assert not (out / "results.parquet").exists()
+        assert leftovers(tmp_path) == ["c.toml"]  # refused before the folder is made
 
 
 def test_threads_must_be_positive(tmp_path):

@@ -1,16 +1,18 @@
 """Campaigns: validation before work, local and Dask runs give one table, kill and resume."""
 
+import json
 import shutil
 import signal
 import subprocess
 import time
+import tomllib
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from ism_robot import InputError
-from ism_robot.campaign import load, parse, sweep
+from ism_robot.campaign import FINGERPRINT_COLUMN, LOCK_NAME, load, parse, sweep
 
 CAMPAIGN = """
 name = "test"
@@ -22,6 +24,10 @@ seed = [0, 1, 2]
 "mismatch.payload_kg" = [0.0, 1.5]
 "reference.speed_factor" = [1.0, 2.0]
 """
+
+
+def load_fingerprint(text=CAMPAIGN):
+    return parse(tomllib.loads(text), check=False).fingerprint
 
 
 @pytest.fixture
@@ -100,6 +106,7 @@ def test_local_table_has_a_row_per_run_with_parameters_and_metrics(reference_tab
                    "h_dec_rms_j1", "n_switches", "mode1_share", "estimator_rel_error_mode2", "max_abs_sigma_int_j2"):
         assert column in t.columns
     assert t["e_rms_j1"].notna().all()
+    assert set(t[FINGERPRINT_COLUMN]) == {load_fingerprint()}  # every row says which campaign it belongs to
 
 
 def test_dask_cluster_gives_the_same_table(campaign_file, reference_table, tmp_path):
@@ -123,7 +130,7 @@ def test_killed_campaign_resumes_to_the_same_table(campaign_file, reference_tabl
     proc.wait()
     finished = sorted(p.name for p in (out / "chunks").glob("chunk-*.parquet"))
     assert 2 <= len(finished) < 8, finished  # killed mid-campaign
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == [".sweep.lock", "campaign.json", "chunks"]  # no table yet
     lines = []
     table = sweep(campaign_file, out, progress=False, echo=lines.append)
     assert f"{len(finished)} finished chunk(s) skipped" in lines[0]
@@ -158,7 +165,7 @@ def _start(campaign_path, out, chunks=(0,)):
     campaign = load(campaign_path)
     prepare_output(campaign, out)
     for i in chunks:
-        compute_chunk(campaign.chunks()[i], str(out), i)
+        compute_chunk(campaign.chunks()[i], str(out), i, campaign.fingerprint)
     return campaign
 
 
@@ -174,7 +181,7 @@ def test_resume_with_another_chunking_is_refused_by_name(tmp_path, chunk_runs):
     with pytest.raises(InputError, match=f"different campaign.*chunk_runs was 2, is now {chunk_runs}"):
         sweep(path, out, progress=False, echo=lambda *_: None)
     assert sorted(p.name for p in (out / "chunks").iterdir()) == before
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]
 
 
 def test_resume_after_a_partial_campaign_gives_the_uninterrupted_table(tmp_path):
@@ -196,6 +203,115 @@ def test_a_chunk_file_of_other_runs_is_refused_by_name(tmp_path):
     shutil.copy(out / "chunks" / "chunk-00001.parquet", out / "chunks" / "chunk-00000.parquet")
     with pytest.raises(InputError, match="chunk-00000.parquet does not hold runs 0..1"):
         sweep(path, out, progress=False, echo=lambda *_: None)
+
+
+# --- A folder belongs to one campaign ----------------------------------------------------------
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def _fingerprints(path: Path) -> set:
+    return set(pd.read_parquet(path, columns=[FINGERPRINT_COLUMN])[FINGERPRINT_COLUMN])
+
+
+def test_a_sweep_into_a_folder_another_sweep_holds_is_refused_by_name(tmp_path):
+    import fcntl
+
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK_NAME, "w") as held:  # what a running sweep holds
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.write("4242")
+        held.flush()
+        proc = _cli("sweep", str(path), "--out", str(out), "--no-progress")
+        _one_error_line(proc, f"output folder {out} is being written by another sweep (process 4242)")
+        assert _listing(out) == [LOCK_NAME]  # nothing written, the other sweep's lock left alone
+
+
+def test_two_campaigns_swept_into_one_folder_at_once_never_mix(tmp_path):
+    texts = {"a": SMALL, "b": SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [10, 11, 12, 13, 14, 15]")}
+    out = tmp_path / "out"
+    procs = {}
+    for name, text in texts.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+    for name in texts:  # started together: either may take the folder first
+        procs[name] = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(tmp_path / f"{name}.toml"), "--out",
+                                        str(out), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+    results = {name: (proc.wait(timeout=300), proc.stderr.read()) for name, proc in procs.items()}
+    codes = sorted(code for code, _ in results.values())
+    assert codes == [0, 2], results
+    winner = next(name for name, (code, _) in results.items() if code == 0)
+    loser_err = next(err for code, err in results.values() if code == 2)
+    assert len(loser_err.strip().splitlines()) == 1 and "Traceback" not in loser_err, loser_err
+    assert "being written by another sweep" in loser_err or "different campaign" in loser_err, loser_err
+    fingerprint = load_fingerprint(texts[winner])
+    table = pd.read_parquet(out / "results.parquet")
+    assert set(table[FINGERPRINT_COLUMN]) == {fingerprint} and len(table) == 6
+    assert list(table["seed"]) == [int(line) for line in
+                                   texts[winner].split("seed = [")[1].split("]")[0].split(", ")]
+    for chunk in (out / "chunks").glob("*"):
+        assert _fingerprints(chunk) == {fingerprint}, chunk
+    assert json.loads((out / "campaign.json").read_text())["fingerprint"] == fingerprint
+
+
+def test_a_folder_with_chunks_but_no_manifest_is_refused(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    _start(path, out, chunks=(0, 1))
+    (out / "campaign.json").unlink()
+    before = _listing(out)
+    other = tmp_path / "other.toml"
+    other.write_text(SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]"))
+    _one_error_line(_cli("sweep", str(other), "--out", str(out), "--no-progress"),
+                    f"{out} holds 2 chunk file(s) but no campaign.json")
+    assert _listing(out) == before
+
+
+def test_a_chunk_of_another_campaign_is_refused_by_name(tmp_path):
+    # Same run ids and strategies, other seeds: only the fingerprint tells them apart.
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    other = tmp_path / "other.toml"
+    other.write_text(SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]"))
+    out = tmp_path / "out"
+    mine = _start(path, out, chunks=(0,))
+    theirs = _start(other, tmp_path / "other", chunks=(1,))
+    shutil.copy(tmp_path / "other" / "chunks" / "chunk-00001.parquet", out / "chunks" / "chunk-00001.parquet")
+    before = _listing(out)
+    _one_error_line(_cli("sweep", str(path), "--out", str(out), "--no-progress"),
+                    f"chunk-00001.parquet belongs to another campaign (fingerprint {theirs.fingerprint}, "
+                    f"this campaign's {mine.fingerprint})")
+    assert _listing(out) == before
+
+
+def test_a_chunk_is_not_written_into_a_folder_of_another_campaign(tmp_path):
+    from ism_robot.campaign import compute_chunk
+
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    campaign = _start(path, out, chunks=())
+    with pytest.raises(InputError, match=f"{out} now belongs to another campaign .*the chunk was not written"):
+        compute_chunk(campaign.chunks()[0], str(out), 0, "0123456789abcdef")
+    assert _listing(out) == ["campaign.json", "chunks"]
+
+
+@pytest.mark.parametrize("flaw", ['chunk_runs = 0', 'sampling = "latin"', '[parameters]\n"noise.qstd" = [1e-6]',
+                                  '[parameters]\nseed = []'])
+def test_a_refused_campaign_does_not_run_its_imports(tmp_path, flaw):
+    ran = tmp_path / "ran"
+    module = tmp_path / "mod.py"
+    module.write_text(f"open({str(ran)!r}, 'w').close()\n")
+    path = tmp_path / "c.toml"
+    path.write_text(f'imports = ["mod.py"]\nstrategies = ["sw"]\nhorizon_s = 0.02\n{flaw}\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "mod.py"]  # neither ran nor wrote
 
 
 def _cli(*args, timeout=120):
@@ -227,7 +343,8 @@ def test_damaged_campaign_folders_are_named(tmp_path, damage, culprit):
         chunk = out / "chunks" / "chunk-00000.parquet"
         chunk.write_bytes(chunk.read_bytes()[:100])
     _one_error_line(_cli("sweep", str(path), "--out", str(out), "--no-progress"), culprit)
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]
+    assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00000.parquet"]
 
 
 # --- A failed campaign does not poison its folder ---------------------------------------------
@@ -497,7 +614,8 @@ def test_two_workers_writing_the_same_chunk_leave_one_whole_file(tmp_path):
     out = tmp_path / "out"
     prepare_output(campaign, out)
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        written = list(pool.map(compute_chunk, [campaign.chunks()[1]] * 2, [str(out)] * 2, [1, 1], [1, 1]))
+        written = list(pool.map(compute_chunk, [campaign.chunks()[1]] * 2, [str(out)] * 2, [1, 1],
+                                 [campaign.fingerprint] * 2, [1, 1]))
     assert written[0] == written[1]
     assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00001.parquet"]  # no temporary file left
     table = pd.read_parquet(written[0])

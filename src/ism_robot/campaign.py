@@ -29,9 +29,14 @@ ism_robot and the campaign's ``imports``, know its strategies and see the output
 checked before any chunk is sent).
 
 The folder's ``campaign.json`` holds a fingerprint of everything that decides the table's rows
-(every run's strategy and scenario, and the chunking), so a resume either ends with exactly the
-table of an uninterrupted run or is refused, naming what differs. Nothing is written before the
-whole campaign is validated, and a campaign that fails before finishing a chunk leaves nothing.
+(every run's strategy and full resolved scenario, its seed among them, the chunking and the
+version of ism_robot), so a resume either ends with exactly the table of an uninterrupted run or
+is refused, naming what differs. Every chunk file carries the fingerprint too (a column), checked
+on resume and on assembly, so a chunk of another campaign is refused by name. A folder belongs
+to one sweep at a time: a sweep holds a lock on it (``fcntl.flock`` of :data:`LOCK_NAME`) while
+it writes, and a second sweep into the same folder is refused. A folder with chunks but no
+``campaign.json`` is refused, since nothing says whose chunks they are. Nothing is written before
+the whole campaign is validated, and a campaign that fails before finishing a chunk leaves nothing.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +60,9 @@ from .control.base import import_strategy_modules, strategy_class
 from .errors import ComponentError, InputError, SimulationError
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
-MANIFEST_FORMAT = 2  # 2: the fingerprint covers the chunking
+MANIFEST_FORMAT = 3  # 2: the fingerprint covers the chunking; 3: and the code version, and every chunk carries it
+FINGERPRINT_COLUMN = "campaign_fingerprint"  # every chunk's and the table's: the campaign its rows belong to
+LOCK_NAME = ".sweep.lock"  # in the output folder while a sweep writes it
 MAX_RUNS = 200_000  # the run list alone is ~1 KB a run, and every scenario is built once to validate it
 MAX_SAMPLES = 1e11  # simulated samples of all runs together: ~5 days on a 2-core machine
 SAMPLES_PER_S = 2.5e5  # batched engine, 2-core machine (examples/campaign_robustness.toml): estimates only
@@ -89,22 +97,28 @@ class Campaign:
     imports: list[str] = field(default_factory=list)
     """Modules that register the campaign's strategies (file paths absolute), imported by every worker."""
 
-    @property
+    @cached_property
     def fingerprint(self) -> str:
-        """Hash of everything that decides the table's rows: the runs, their scenarios, the chunking.
+        """Hash of everything that decides the table's rows: the runs (strategy, swept values and
+        full resolved scenario, whose seed is among them), the chunking and the code version.
 
         The chunking is in because a chunk is the unit that is skipped on resume: the same runs
-        cut differently would skip the wrong runs or repeat some.
+        cut differently would skip the wrong runs or repeat some. The version is in because
+        another version may compute other rows from the same runs.
         """
-        text = json.dumps({"format": MANIFEST_FORMAT, "chunk_runs": self.chunk_runs,
+        from . import __version__
+
+        text = json.dumps({"format": MANIFEST_FORMAT, "version": __version__, "chunk_runs": self.chunk_runs,
                            "runs": [[r.run_id, r.strategy, r.values, config_mod.to_dict(r.scenario)]
                                     for r in self.runs]}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def manifest(self) -> dict:
         """What ``campaign.json`` holds: the fingerprint and the facts a refusal names."""
+        from . import __version__
+
         return {"format": MANIFEST_FORMAT, "name": self.name, "fingerprint": self.fingerprint,
-                "runs": len(self.runs), "chunk_runs": self.chunk_runs, "chunks": len(self.chunks()),
+                "version": __version__, "runs": len(self.runs), "chunk_runs": self.chunk_runs, "chunks": len(self.chunks()),
                 "source": self.source}
 
     def check(self) -> None:
@@ -231,6 +245,61 @@ def _random_values(key: str, spec, rng: np.random.Generator, count: int) -> list
     return [float(x) for x in draws]
 
 
+def _check_shape(table: dict) -> None:
+    """Check what a campaign table says without running anything: its keys, their types and
+    values, the swept keys' names (not their values, which may name components that the
+    campaign's ``imports`` register).
+
+    Raises
+    ------
+    InputError
+        Naming the first key that is unknown or of the wrong type or value.
+    """
+    unknown = sorted(set(table) - TOP_KEYS)
+    if unknown:
+        raise InputError(f"unknown campaign key(s) {unknown}; known: {sorted(TOP_KEYS)}")
+    imports = table.get("imports", [])
+    if not isinstance(imports, list) or not all(isinstance(m, str) and m.strip() for m in imports):
+        raise InputError(f"campaign key 'imports' must be a list of module names or .py file paths, got {imports!r}")
+    strategies = table.get("strategies", ["sw", "dec", "cen"])
+    if not isinstance(strategies, list) or not strategies:
+        raise InputError("campaign key 'strategies' must be a non-empty list of strategy names")
+    if "base" in table and not isinstance(table["base"], str):
+        raise InputError(f"campaign key 'base' must be a scenario file path, got {table['base']!r}")
+    parameters = table.get("parameters", {})
+    if not isinstance(parameters, dict):
+        raise InputError("campaign key 'parameters' must be a table")
+    known = _scalar_keys()
+    for key in parameters:
+        if key not in known and key not in DERIVED:
+            raise InputError(f"unknown campaign parameter '{key}'; use a dotted scenario key "
+                             f"(ism-robot scenario --dump) or one of {sorted(DERIVED)}")
+    sampling = table.get("sampling", "grid")
+    if sampling == "grid":
+        for key, spec in parameters.items():
+            _grid_values(key, spec)
+    elif sampling == "random":
+        count = table.get("samples")
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise InputError("campaign key 'samples' must be a positive integer for random sampling")
+        seed = table.get("seed", 0)
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise InputError("campaign key 'seed' must be an integer")
+        if not 0 <= seed < 2**63:  # numpy's generator takes no negative seed; 2**63 and up overflow elsewhere
+            raise InputError(f"campaign key 'seed' must be in [0, 2**63), got {seed}")
+    else:
+        raise InputError(f"campaign key 'sampling' must be 'grid' or 'random', got {sampling!r}")
+    chunk_runs = table.get("chunk_runs", 32)
+    if not isinstance(chunk_runs, int) or isinstance(chunk_runs, bool) or chunk_runs < 1:
+        raise InputError("campaign key 'chunk_runs' must be a positive integer")
+    objective = table.get("objective")
+    if objective is not None:
+        if objective not in OBJECTIVES:
+            raise InputError(f"campaign key 'objective' must be one of {list(OBJECTIVES)}, got {objective!r}")
+        if not {"sw", "dec", "cen"} <= {str(s).lower() for s in strategies}:
+            raise InputError("campaign key 'objective' = 'table_ii' needs the strategies sw, dec and cen")
+
+
 def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Campaign:
     """Build and validate a campaign from its parsed TOML table.
 
@@ -251,18 +320,11 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
         import, a campaign too large (its size is computed before its runs are made), or any run
         whose scenario is invalid, naming the key.
     """
-    unknown = sorted(set(table) - TOP_KEYS)
-    if unknown:
-        raise InputError(f"unknown campaign key(s) {unknown}; known: {sorted(TOP_KEYS)}")
-    imports = table.get("imports", [])
-    if not isinstance(imports, list) or not all(isinstance(m, str) and m.strip() for m in imports):
-        raise InputError(f"campaign key 'imports' must be a list of module names or .py file paths, got {imports!r}")
-    # Before the strategies are checked: these modules register some of them.
-    imports = import_strategy_modules(imports, option="campaign key 'imports'", folder=folder)
-    strategies = table.get("strategies", ["sw", "dec", "cen"])
-    if not isinstance(strategies, list) or not strategies:
-        raise InputError("campaign key 'strategies' must be a non-empty list of strategy names")
-    strategies = [str(s).lower() for s in strategies]
+    _check_shape(table)
+    # Only now, the file's shape valid: these modules are code, and they register strategies and
+    # components that the rest of the checks look up.
+    imports = import_strategy_modules(table.get("imports", []), option="campaign key 'imports'", folder=folder)
+    strategies = [str(s).lower() for s in table.get("strategies", ["sw", "dec", "cen"])]
     for name in strategies:
         strategy_class(name)
     base = Scenario()
@@ -272,36 +334,19 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
     if "horizon_s" in table:
         base = config_mod.from_dict({"horizon_s": table["horizon_s"]}, base=base)
     parameters = table.get("parameters", {})
-    if not isinstance(parameters, dict):
-        raise InputError("campaign key 'parameters' must be a table")
-    known = _scalar_keys()
-    for key in parameters:
-        if key not in known and key not in DERIVED:
-            raise InputError(f"unknown campaign parameter '{key}'; use a dotted scenario key "
-                             f"(ism-robot scenario --dump) or one of {sorted(DERIVED)}")
-    sampling = table.get("sampling", "grid")
     names = list(parameters)
-    if sampling == "grid":
+    if table.get("sampling", "grid") == "grid":
         axes = [_grid_values(k, parameters[k]) for k in names]
         _check_size(math.prod(len(a) for a in axes) * len(strategies), base,
                     " x ".join(f"{len(a)} {k}" for k, a in zip(names, axes)) or "1 scenario", len(strategies))
         combos = [dict(zip(names, values)) for values in itertools.product(*axes)] if names else [{}]
-    elif sampling == "random":
-        count = table.get("samples")
-        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
-            raise InputError("campaign key 'samples' must be a positive integer for random sampling")
+    else:
+        count = table["samples"]
         _check_size(count * len(strategies), base, f"{count} samples", len(strategies))
-        seed = table.get("seed", 0)
-        if not isinstance(seed, int) or isinstance(seed, bool):
-            raise InputError("campaign key 'seed' must be an integer")
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(table.get("seed", 0))
         columns = {k: _random_values(k, parameters[k], rng, count) for k in names}
         combos = [{k: columns[k][i] for k in names} for i in range(count)]
-    else:
-        raise InputError(f"campaign key 'sampling' must be 'grid' or 'random', got {sampling!r}")
     chunk_runs = table.get("chunk_runs", 32)
-    if not isinstance(chunk_runs, int) or isinstance(chunk_runs, bool) or chunk_runs < 1:
-        raise InputError("campaign key 'chunk_runs' must be a positive integer")
     runs = []
     for values in combos:
         try:
@@ -310,12 +355,6 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
             raise InputError(f"campaign values {values}: {exc}") from exc
         for strategy in strategies:
             runs.append(Run(len(runs), strategy, values, scenario))
-    objective = table.get("objective")
-    if objective is not None:
-        if objective not in OBJECTIVES:
-            raise InputError(f"campaign key 'objective' must be one of {list(OBJECTIVES)}, got {objective!r}")
-        if not {"sw", "dec", "cen"} <= set(strategies):
-            raise InputError("campaign key 'objective' = 'table_ii' needs the strategies sw, dec and cen")
     samples = sum(_samples(run.scenario) for run in runs)
     if samples > MAX_SAMPLES:  # a swept horizon or sample time can make the runs long as well as many
         raise InputError(f"campaign asks for {samples:.3g} simulated samples ({_duration(samples)} at "
@@ -440,30 +479,53 @@ def _chunk_path(out_dir: Path, index: int) -> Path:
     return out_dir / "chunks" / f"chunk-{index:05d}.parquet"
 
 
-def _write_chunk(rows: list[dict], path: Path) -> Path:
+def _write_chunk(rows: list[dict], path: Path, fingerprint: str) -> Path:
+    """Write a chunk's rows, each stamped with the campaign's ``fingerprint``."""
     import pandas as pd
 
+    frame = pd.DataFrame(rows)
+    frame.insert(0, FINGERPRINT_COLUMN, fingerprint)
     # Atomic (temporary file, then rename) and idempotent: when Dask reruns the task of a lost
     # worker, or two workers finish the same chunk, each rename replaces whole files of equal rows.
     with atomic_open(path, "wb") as handle:
-        pd.DataFrame(rows).to_parquet(handle, index=False)
+        frame.to_parquet(handle, index=False)
     return path
 
 
-def compute_chunk(runs: list[Run], out_dir: str, index: int, threads: int | None = None,
+def _check_owner(out: Path, fingerprint: str) -> None:
+    """Refuse to write into ``out`` unless its ``campaign.json`` is the campaign's ``fingerprint``'s.
+
+    Raises
+    ------
+    InputError
+        If the folder has no manifest (not shared with this process, or removed) or the manifest
+        is another campaign's (the folder was taken over while the chunk ran).
+    """
+    manifest = out / "campaign.json"
+    if not manifest.is_file():
+        raise InputError(f"the worker does not see the campaign's output folder {out} (not a shared path?)")
+    owner = _read_manifest(manifest)["fingerprint"]
+    if owner != fingerprint:
+        raise InputError(f"{out} now belongs to another campaign (fingerprint {owner}, this chunk's {fingerprint}); "
+                         "the chunk was not written")
+
+
+def compute_chunk(runs: list[Run], out_dir: str, index: int, fingerprint: str, threads: int | None = None,
                   imports: Sequence[str] = ()) -> str:
     """Run one chunk and write it as chunk ``index`` of ``out_dir`` (the task a Dask worker runs).
 
     The runs travel with the task, so a worker needs neither the campaign file nor its base
     scenario, and computes exactly the runs the client fingerprinted. A worker is a process of
-    its own: it imports ``imports`` (the modules registering the strategies) itself.
+    its own: it imports ``imports`` (the modules registering the strategies) itself. The chunk
+    is written only if the folder still belongs to the campaign of ``fingerprint``.
     """
     out = Path(out_dir)
-    if not (out / "campaign.json").is_file():
-        raise InputError(f"the worker does not see the campaign's output folder {out} (not a shared path?)")
+    _check_owner(out, fingerprint)
     import_strategy_modules(imports, option="the campaign's imports")
+    rows = run_chunk(runs, threads=threads)
+    _check_owner(out, fingerprint)
     path = _chunk_path(out, index)
-    _write_chunk(run_chunk(runs, threads=threads), path)
+    _write_chunk(rows, path, fingerprint)
     return str(path)
 
 
@@ -497,6 +559,14 @@ def _read_manifest(manifest: Path) -> dict:
     return old
 
 
+def _orphans(out_dir: Path) -> str:
+    """What results a folder holds, described for a refusal ('' if none)."""
+    chunks = sorted((out_dir / "chunks").glob("chunk-*.parquet")) if (out_dir / "chunks").is_dir() else []
+    found = [f"{len(chunks)} chunk file(s)"] if chunks else []
+    found += [name for name in ("results.parquet",) if (out_dir / name).exists()]
+    return " and ".join(found)
+
+
 def _finished(campaign: Campaign, out_dir: Path) -> list[int]:
     return [i for i in range(len(campaign.chunks())) if _chunk_path(out_dir, i).exists()]
 
@@ -513,21 +583,29 @@ def _difference(old: dict, campaign: Campaign) -> str:
 
 
 def check_chunk(campaign: Campaign, out_dir: Path, index: int) -> None:
-    """Check that a finished chunk file is readable and holds exactly its chunk's runs.
+    """Check that a finished chunk file is readable, is this campaign's and holds exactly its
+    chunk's runs.
 
     Raises
     ------
     InputError
-        Naming the chunk file and what is wrong with it.
+        Naming the chunk file and what is wrong with it (damaged, of another campaign, other runs).
     """
     import pyarrow.parquet as pq
 
     path = _chunk_path(out_dir, index)
     try:
-        table = pq.read_table(path, columns=["run_id", "strategy"]).to_pydict()
+        schema = pq.read_schema(path)
+        columns = ["run_id", "strategy"] + ([FINGERPRINT_COLUMN] if FINGERPRINT_COLUMN in schema.names else [])
+        table = pq.read_table(path, columns=columns).to_pydict()
     except Exception as exc:  # pyarrow raises ArrowInvalid, OSError or KeyError for a bad file
         raise InputError(f"chunk file {path} is damaged ({type(exc).__name__}: {exc}); "
                          "delete it and rerun to compute it again") from exc
+    stamps = sorted(set(table.get(FINGERPRINT_COLUMN, [None])), key=str)
+    if stamps != [campaign.fingerprint]:
+        named = ", ".join(str(s) for s in stamps) if stamps != [None] else "none"
+        raise InputError(f"chunk file {path} belongs to another campaign (fingerprint {named}, this campaign's "
+                         f"{campaign.fingerprint}); delete it and rerun to compute it again")
     expected = campaign.chunks()[index]
     if (table["run_id"] != [r.run_id for r in expected] or table["strategy"] != [r.strategy for r in expected]):
         raise InputError(f"chunk file {path} does not hold runs {expected[0].run_id}..{expected[-1].run_id} "
@@ -549,7 +627,12 @@ def prepare_output(campaign: Campaign, out_dir: Path) -> list[int]:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output folder {out_dir} is a file, not a folder")
     manifest = out_dir / "campaign.json"
-    if manifest.exists():
+    if not manifest.exists():
+        orphans = _orphans(out_dir)
+        if orphans:
+            raise InputError(f"{out_dir} holds {orphans} but no campaign.json, so nothing says which campaign "
+                             "they belong to; use another output folder")
+    else:
         old = _read_manifest(manifest)
         done = _finished(campaign, out_dir)
         if old["fingerprint"] != campaign.fingerprint:
@@ -853,15 +936,16 @@ def _check_workers(client, address: str, out_dir: Path, imports: Sequence[str] =
                          "it must be on a path that every worker shares")
 
 
-def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list[int], out_dir: Path, threads,
-                    on_done, imports: Sequence[str] = ()) -> None:
+def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list[int], out_dir: Path,
+                    fingerprint: str, threads, on_done, imports: Sequence[str] = ()) -> None:
     """Submit the pending chunks and wait for them; a lost worker's chunk is rerun by Dask."""
     import contextlib
     import time
 
     from distributed import KilledWorker, wait
 
-    futures = {client.submit(compute_chunk, chunks[i], str(out_dir), i, threads, list(imports), pure=False): i
+    futures = {client.submit(compute_chunk, chunks[i], str(out_dir), i, fingerprint, threads, list(imports),
+                             pure=False): i
                for i in pending}
     left = set(futures)
     alone_since = None
@@ -884,6 +968,61 @@ def _run_on_cluster(client, address: str, chunks: list[list[Run]], pending: list
                                  f"{NO_WORKERS_GRACE_S:g} s; {len(left)} chunk(s) not done (rerun to resume)")
         else:
             alone_since = None
+
+
+class FolderLock:
+    """An exclusive lock on an output folder for one sweep (``fcntl.flock`` of its :data:`LOCK_NAME`).
+
+    Taking it creates the folder (and its parents) if needed. The lock file names the process
+    holding it, for the refusal, and is removed when the lock is released; a process that
+    locked a file someone removed meanwhile takes the new one instead.
+
+    Raises
+    ------
+    InputError
+        If another process holds the lock (another sweep is writing the folder), naming the
+        folder and that process; or if the folder cannot be created or locked.
+    """
+
+    def __init__(self, folder: Path):
+        import fcntl
+        import os
+
+        self.path = folder / LOCK_NAME
+        self._fd = None
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            for _ in range(10):  # a lock file removed between our open and our flock: open it again
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+                    os.close(fd)
+                    raise InputError(f"output folder {folder} is being written by another sweep (process {holder}); "
+                                     "wait for it to finish or use another output folder") from None
+                if os.path.exists(self.path) and os.fstat(fd).st_ino == os.stat(self.path).st_ino:
+                    break
+                os.close(fd)
+            else:
+                raise InputError(f"cannot lock output folder {folder}: its lock file keeps being replaced")
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
+            self._fd = fd
+        except OSError as exc:
+            raise InputError(f"cannot lock output folder {folder}: {exc.strerror or exc}") from exc
+
+    def release(self) -> None:
+        """Remove the lock file and release the lock (once; later calls do nothing)."""
+        import contextlib
+        import os
+
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(self.path)  # while still held: a waiting sweep then finds the file replaced
+        os.close(self._fd)
+        self._fd = None
 
 
 def _undo(out_dir: Path, made: list[Path]) -> None:
@@ -940,6 +1079,12 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     made = [p for p in (*reversed(out_dir.parents), out_dir, out_dir / "chunks", out_dir / "campaign.json")
             if not p.exists()]
     try:
+        lock = FolderLock(out_dir)  # refused: nothing of ours to undo, the folder is the other sweep's
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
+    try:
         pending = prepare_output(campaign, out_dir)
         if client is not None:
             _check_workers(client, scheduler, out_dir, imports, campaign.strategies)
@@ -950,16 +1095,18 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
         with tqdm(total=sum(len(chunks[i]) for i in pending), unit="run", desc=campaign.name,
                   disable=None if progress else True) as bar:
             if client is not None:
-                _run_on_cluster(client, scheduler, chunks, pending, out_dir, threads,
+                _run_on_cluster(client, scheduler, chunks, pending, out_dir, campaign.fingerprint, threads,
                                 lambda i: bar.update(len(chunks[i])), imports)
             else:
                 for i in pending:
-                    _write_chunk(run_chunk(chunks[i], threads=threads), _chunk_path(out_dir, i))
+                    compute_chunk(chunks[i], str(out_dir), i, campaign.fingerprint, threads)
                     bar.update(len(chunks[i]))
         return assemble(campaign, out_dir)
     except BaseException:
+        lock.release()
         _undo(out_dir, made)
         raise
     finally:
+        lock.release()
         if client is not None:
             client.close()
