@@ -32,3 +32,117 @@ def test_editing_any_module_of_the_layer_changes_the_stamp(tmp_path):
     pieces_file = copy / "pieces.py"
     pieces_file.write_text(pieces_file.read_text() + "\n# an edit\n")
     assert _cache.package_stamp(copy) != before
+
+
+# --- Nobody else's code through the cache -------------------------------------------------------
+
+import os  # noqa: E402
+import pickle  # noqa: E402
+import stat  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import textwrap  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from ism_robot import InputError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_a_folder_of_another_owner_is_refused_by_name(tmp_path):
+    info = os.stat(tmp_path)
+    with pytest.raises(InputError, match=f"cache folder {tmp_path} is owned by uid {info.st_uid}, not by you "
+                                         f"\\(uid {info.st_uid + 1}\\): refused"):
+        _cache.check_private(tmp_path, info, uid=info.st_uid + 1)  # the owner as another user sees it
+
+
+def test_an_open_folder_of_ours_is_made_private_and_a_link_is_refused(tmp_path):
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    folder.chmod(0o777)
+    assert _cache.private_folder(folder / "deep" / "er", root=folder) == folder / "deep" / "er"
+    for path in (folder, folder / "deep", folder / "deep" / "er"):
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o700, path
+    (tmp_path / "link").symlink_to(folder)
+    with pytest.raises(InputError, match="is a symbolic link: refused"):
+        _cache.private_folder(tmp_path / "link" / "x", root=tmp_path / "link", follow_root=False)
+    (tmp_path / "top").mkdir()
+    (tmp_path / "top" / "inner").symlink_to(folder)
+    with pytest.raises(InputError, match="inner is a symbolic link: refused"):  # a link below the root, too
+        _cache.private_folder(tmp_path / "top" / "inner" / "x", root=tmp_path / "top")
+
+
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items() if k not in ("ISM_ROBOT_CACHE_DIR", "XDG_CACHE_HOME", "TMPDIR")}
+    env.update(extra)
+    return env
+
+
+def test_the_temporary_fallback_planted_by_someone_else_is_refused_through_the_console_script(tmp_path):
+    # No writable home cache: the generated code would go to TMPDIR/ism_robot-UID, which another
+    # user could have made first. Here it is a link to a folder of the "attacker" (a link is what
+    # a test without a second user can plant; a folder of another owner is refused the same way).
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("")
+    shared = tmp_path / "tmp"
+    (tmp_path / "attacker").mkdir(mode=0o777)
+    shared.mkdir()
+    (shared / f"ism_robot-{os.getuid()}").symlink_to(tmp_path / "attacker")
+    proc = subprocess.run([sys.executable, "-m", "ism_robot.cli", "run", "--strategy", "dec", "--horizon", "0.01",
+                           "--out", str(tmp_path / "r.npz"), "--no-progress"], capture_output=True, text=True,
+                          env=_env(XDG_CACHE_HOME=str(blocked / "cache"), TMPDIR=str(shared)), timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"cache folder {shared / f'ism_robot-{os.getuid()}'} is a symbolic link: refused" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["attacker", "not-a-folder", "tmp"]  # no result
+
+
+PROBE = """
+import sys
+sys.path.insert(0, {folder!r})
+import ism_robot.kernels  # our locator and signed cache files, as in any run
+import ism_robot_generated_probe as probe
+print(probe.twice(21.0))
+"""
+
+
+def test_planted_or_damaged_machine_code_is_not_loaded_but_rebuilt_with_a_note(tmp_path):
+    # A cached function of ours (named as generated code is), compiled once; then its index and
+    # data files are replaced by pickles that would run code when loaded.
+    code = tmp_path / "code"
+    code.mkdir(mode=0o700)
+    (code / "ism_robot_generated_probe.py").write_text(textwrap.dedent("""
+        import numba
+
+        @numba.njit(cache=True)
+        def twice(x):
+            return 2 * x
+    """))
+    env = _env(NUMBA_CACHE_DIR=str(tmp_path / "numba"), ISM_ROBOT_CACHE_DIR=str(tmp_path / "gen"))
+    probe = [sys.executable, "-c", PROBE.format(folder=str(code))]
+    first = subprocess.run(probe, capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0 and first.stdout.strip() == "42.0" and first.stderr == "", first.stderr
+    cached = sorted(p for p in (tmp_path / "numba").rglob("*") if p.suffix in (".nbi", ".nbc"))
+    assert [p.suffix for p in cached] == [".nbc", ".nbi"] and all(".signed" in p.name for p in cached), cached
+    assert all(_cache.SIGNED_MAGIC in p.read_bytes() for p in cached)  # written signed
+
+    class Exploit:
+        def __reduce__(self):
+            return (open, (str(tmp_path / "pwned"), "w"))
+
+    for path in cached:
+        path.write_bytes(pickle.dumps(Exploit()))
+    second = subprocess.run(probe, capture_output=True, text=True, env=env, timeout=300)
+    assert second.returncode == 0 and second.stdout.strip() == "42.0", second.stderr
+    assert not (tmp_path / "pwned").exists()  # the planted pickles were never loaded
+    notes = second.stderr.strip().splitlines()
+    assert notes and all(line.startswith("ism-robot: note: cache entry ") and "failed its integrity check" in line
+                         for line in notes), second.stderr
+    assert "Traceback" not in second.stderr
+    third = subprocess.run(probe, capture_output=True, text=True, env=env, timeout=300)  # rebuilt and signed again
+    assert third.returncode == 0 and third.stdout.strip() == "42.0" and third.stderr == "", third.stderr
+    for folder in (tmp_path / "gen", *[p for p in (tmp_path / "numba").rglob("*") if p.is_dir()]):
+        assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700, folder

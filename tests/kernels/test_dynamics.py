@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from ism_robot import load_robot
-from ism_robot.kernels import dynamics
+from ism_robot.kernels import _cache, dynamics
 from ism_robot.kernels.chain import CONTINUOUS, REVOLUTE, compile_model
 from ism_robot.kernels.dynamics import (
     N_BODY,
@@ -314,7 +314,7 @@ def test_generated_modules_are_written_once_atomically_where_configured(tmp_path
     chain = compile_model(load_robot().model)
     source = generate_point(chain, 2, (0.125, float(np.random.default_rng().uniform()), 0.0))  # new to this process
     module = load_generated(source)
-    files = sorted(p.name for p in (tmp_path / "cache").iterdir() if p.is_file())
+    files = sorted(p.name for p in (tmp_path / "cache").iterdir() if p.is_file() and p.name != _cache.KEY_NAME)
     assert len(files) == 1 and files[0].startswith("ism_robot_generated_") and files[0].endswith(".py")
     assert (tmp_path / "cache" / files[0]).read_text() == source  # no temporary file left beside it
     assert load_generated(source) is module

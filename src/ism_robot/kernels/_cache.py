@@ -9,15 +9,187 @@ layer's pieces, as :mod:`ism_robot.metrics` does) is stamped by that hash and it
 (An installed release is unaffected either way: an upgrade replaces every file.) This uses
 numba's cache-locator classes, which are internal; if they are not there, numba's own stamps
 stay in force.
+
+Cached machine code is code: whoever can write a cache folder can make the next run execute
+what they wrote (numba unpickles its ``.nbi`` index and ``.nbc`` data files). So:
+
+- every cache folder of ours (numba's for the package's functions, and the generated code's,
+  :func:`generated_folder`) must be a real folder owned by the user, and is made private (mode
+  0700): one owned by anyone else is refused with one line (:func:`private_folder`);
+- every ``.nbi`` and ``.nbc`` file of our functions is written with an HMAC-SHA256 of its bytes,
+  keyed by a secret of the user's (:func:`signing_key`, mode 0600 in the generated-code folder),
+  and checked before a byte of it is unpickled: an entry that fails (tampered, planted, damaged,
+  truncated) is not loaded but compiled again and rewritten, with a one-line note on stderr.
 """
 
 from __future__ import annotations
 
 import hashlib
+import hmac
+import io
+import os
+import pickle
+import stat
+import sys
+import tempfile
+import threading
 from pathlib import Path
+
+from ..errors import InputError
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
+SIGNED_MAGIC = b"ism_robot signed cache v1\n"  # then the 32-byte HMAC, then numba's own bytes
+KEY_NAME = ".signing-key"
+_SIGNED_PATHS: set[str] = set()  # cache folders of our functions: their files are signed
+_LOCK = threading.Lock()
+
+
+def private_folder(path: Path, *, root: Path | None = None, follow_root: bool = True) -> Path:
+    """``path`` created if missing (mode 0700) and checked to be the user's alone.
+
+    Every folder from ``root`` (default: ``path`` itself) down to ``path`` must be a folder (not
+    a symbolic link, except ``root`` itself if ``follow_root``: a folder the user named) owned
+    by this user; one with permissions for group or others is made 0700 (it is ours to change).
+
+    Raises
+    ------
+    InputError
+        Naming the folder, if it is not a folder, is owned by another user (who may have planted
+        code there), or cannot be created or made private.
+    """
+    path = Path(path)
+    root = Path(root) if root is not None else path
+    if root != path and root not in path.parents:
+        raise ValueError(f"{root} is not above {path}")
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the cache folder {path}: {exc.strerror or exc}") from exc
+    chain = [path, *[p for p in path.parents if p == root or root in p.parents]]
+    for folder in reversed(chain):
+        info = os.stat(folder) if folder == root and follow_root else os.lstat(folder)
+        check_private(folder, info)
+    return path
+
+
+def check_private(folder: Path, info: os.stat_result, *, uid: int | None = None) -> None:
+    """Refuse ``folder`` (its ``os.lstat``: ``info``) unless it is a folder of user ``uid``
+    (default: this process's); make it 0700 if it allows group or others anything.
+
+    Raises
+    ------
+    InputError
+        Naming the folder and its owner or kind.
+    """
+    uid = os.getuid() if uid is None else uid
+    if not stat.S_ISDIR(info.st_mode):
+        kind = "a symbolic link" if stat.S_ISLNK(info.st_mode) else "not a folder"
+        raise InputError(f"cache folder {folder} is {kind}: refused (it may lead to code of someone else); "
+                         "remove it or set ISM_ROBOT_CACHE_DIR / NUMBA_CACHE_DIR to a folder of yours")
+    if info.st_uid != uid:
+        raise InputError(f"cache folder {folder} is owned by uid {info.st_uid}, not by you (uid {uid}): refused, "
+                         "its owner could plant code that a run would execute; remove it or set "
+                         "ISM_ROBOT_CACHE_DIR / NUMBA_CACHE_DIR to a folder of yours")
+    if stat.S_IMODE(info.st_mode) & 0o077:
+        try:
+            os.chmod(folder, 0o700)
+        except OSError as exc:
+            raise InputError(f"cache folder {folder} has mode {stat.S_IMODE(info.st_mode):o} and cannot be made "
+                             f"private ({exc.strerror or exc}): refused") from exc
+
+
+def generated_folder() -> Path:
+    """Where generated modules (and the signing key) live, checked private (:func:`private_folder`).
+
+    ``$ISM_ROBOT_CACHE_DIR``; else ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``ism_robot/generated``;
+    else, if that cannot be created, ``ism_robot-UID/generated`` in the temporary folder, which
+    must then be this user's too (another user may have created it first).
+
+    Raises
+    ------
+    InputError
+        If the folder chosen is not the user's alone, naming it.
+    """
+    configured = os.environ.get("ISM_ROBOT_CACHE_DIR")
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ism_robot"
+    shared = Path(tempfile.gettempdir()) / f"ism_robot-{os.getuid()}"
+    # (folder, the top of what must be ours, whether that top may be a link the user made)
+    candidates = [(Path(configured), Path(configured), True)] if configured else [(home / "generated", home, True)]
+    candidates.append((shared / "generated", shared, False))  # anyone may have made it first: no link followed
+    for folder, root, follow in candidates:
+        try:
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        except OSError:  # cannot be made here: the next candidate
+            continue
+        return private_folder(folder, root=root, follow_root=follow)
+    raise InputError(f"no folder for the generated code can be created (tried {', '.join(str(c[0]) for c in candidates)})")
+
+
+_KEY: bytes | None = None
+
+
+def signing_key() -> bytes:
+    """The user's secret for the cache's HMACs: 32 random bytes in :data:`KEY_NAME` of
+    :func:`generated_folder`, created on first use (mode 0600).
+
+    Raises
+    ------
+    InputError
+        If the key file is not a regular file of this user's with mode 0600, or is damaged.
+    """
+    global _KEY
+    with _LOCK:
+        if _KEY is None:
+            path = generated_folder() / KEY_NAME
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+            except FileExistsError:
+                pass
+            else:
+                with os.fdopen(fd, "wb") as handle:
+                    handle.write(os.urandom(32))
+            try:
+                fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+            except OSError as exc:
+                raise InputError(f"cannot read the cache's signing key {path}: {exc.strerror or exc}") from exc
+            with os.fdopen(fd, "rb") as handle:
+                info = os.fstat(handle.fileno())
+                key = handle.read()
+            if not stat.S_ISREG(info.st_mode) or info.st_uid != os.getuid() or stat.S_IMODE(info.st_mode) & 0o077:
+                raise InputError(f"the cache's signing key {path} is not a private file of yours (owner uid "
+                                 f"{info.st_uid}, mode {stat.S_IMODE(info.st_mode):o}): refused; remove it")
+            if len(key) != 32:  # a second process may be between our O_EXCL and its write: wait for it
+                raise InputError(f"the cache's signing key {path} is damaged ({len(key)} bytes); remove it")
+            _KEY = key
+        return _KEY
+
+
+def sign(payload: bytes) -> bytes:
+    """``payload`` as a signed cache file holds it: :data:`SIGNED_MAGIC`, its HMAC, itself."""
+    return SIGNED_MAGIC + hmac.new(signing_key(), payload, hashlib.sha256).digest() + payload
+
+
+def verified(raw: bytes) -> bytes | None:
+    """The payload of a signed cache file's bytes ``raw``, or ``None`` if they fail the check."""
+    head = len(SIGNED_MAGIC)
+    if not raw.startswith(SIGNED_MAGIC) or len(raw) < head + 32:
+        return None
+    mac, payload = raw[head : head + 32], raw[head + 32 :]
+    if not hmac.compare_digest(mac, hmac.new(signing_key(), payload, hashlib.sha256).digest()):
+        return None
+    return payload
+
+
+_NOTED: set[str] = set()
+
+
+def _note(path: str) -> None:
+    if path in _NOTED:  # numba reads an index twice when it rebuilds its entry
+        return
+    _NOTED.add(path)
+    print(f"ism-robot: note: cache entry {path} failed its integrity check (damaged or not written by "
+          "ism_robot); not loaded, compiling it again", file=sys.stderr)
 
 
 def package_stamp(folder: Path = HERE) -> str:
@@ -48,17 +220,24 @@ def install() -> bool:
             def get_source_stamp(self):
                 # A function of the layer: the layer's stamp. One elsewhere in the package (that
                 # inlines the layer's pieces, as metrics.py does): its own file's stamp beside it.
+                if self._ism_robot_generated:  # named by its source's hash: numba's stamp of it suffices
+                    return super().get_source_stamp()
                 own = () if self._ism_robot_in_layer else super().get_source_stamp()
                 return (stamp, own)
 
             @classmethod
             def from_function(cls, py_func, py_file):
                 path = Path(py_file).resolve()
-                if PACKAGE not in path.parents:
+                generated = path.name.startswith("ism_robot_generated_")
+                if PACKAGE not in path.parents and not generated:
                     return None
                 locator = super().from_function(py_func, py_file)
                 if locator is not None:
                     locator._ism_robot_in_layer = path.parent == HERE
+                    locator._ism_robot_generated = generated
+                    folder = Path(locator.get_cache_path())
+                    private_folder(folder, root=_locator_root(base, folder))
+                    _SIGNED_PATHS.add(str(folder))
                 return locator
 
         Locator.__name__ = f"IsmRobot{base.__name__}"
@@ -67,7 +246,84 @@ def install() -> bool:
     ours = [package_locator(c) for c in base_classes
             if c.__name__ in ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator")]
     base_classes[:0] = ours
+    caching.IndexDataCacheFile = _signed_cache_file(caching.IndexDataCacheFile)
     return True
+
+
+def _locator_root(base, folder: Path) -> Path:
+    """The top of the folders a numba locator chose that must be the user's: numba's configured
+    or user-wide cache folder, or the in-tree ``__pycache__`` itself."""
+    from numba.core import config
+
+    if base.__name__ == "UserProvidedCacheLocator" and config.CACHE_DIR:
+        root = Path(config.CACHE_DIR)
+    elif base.__name__ == "UserWideCacheLocator":
+        from numba.misc.appdirs import AppDirs
+
+        root = Path(AppDirs(appname="numba", appauthor=False).user_cache_dir)
+    else:
+        return folder
+    return root if root == folder or root in folder.parents else folder
+
+
+def _signed_cache_file(base):
+    """numba's index-and-data cache file, signed and checked (:func:`sign`, :func:`verified`) in
+    the cache folders of our functions; numba's own elsewhere. Our files have names of their
+    own (``*.signed.nbi``, ``*.signed.N.nbc``), so unsigned files of earlier versions are not
+    mistaken for damaged ones."""
+
+    class SignedIndexDataCacheFile(base):
+        def __init__(self, cache_path, filename_base, source_stamp):
+            self._signed = str(cache_path) in _SIGNED_PATHS
+            if self._signed:
+                filename_base = f"{filename_base}.signed"
+            super().__init__(cache_path, filename_base, source_stamp)
+
+        def _read_verified(self, path: str) -> bytes | None:
+            with open(path, "rb") as f:
+                raw = f.read()
+            payload = verified(raw)
+            if payload is None:
+                _note(path)
+            return payload
+
+        def _load_index(self):
+            if not self._signed:
+                return super()._load_index()
+            try:
+                payload = self._read_verified(self._index_path)
+            except FileNotFoundError:
+                return {}
+            if payload is None:
+                return {}
+            stream = io.BytesIO(payload)
+            version = pickle.load(stream)
+            if version != self._version:
+                return {}
+            stamp, overloads = pickle.loads(stream.read())
+            return overloads if stamp == self._source_stamp else {}
+
+        def _save_index(self, overloads):
+            if not self._signed:
+                return super()._save_index(overloads)
+            payload = pickle.dumps(self._version, protocol=-1) + self._dump((self._source_stamp, overloads))
+            with self._open_for_write(self._index_path) as f:
+                f.write(sign(payload))
+
+        def _load_data(self, name):
+            if not self._signed:
+                return super()._load_data(name)
+            payload = self._read_verified(self._data_path(name))
+            return None if payload is None else pickle.loads(payload)
+
+        def _save_data(self, name, data):
+            if not self._signed:
+                return super()._save_data(name, data)
+            with self._open_for_write(self._data_path(name)) as f:
+                f.write(sign(self._dump(data)))
+
+    SignedIndexDataCacheFile.__name__ = f"Signed{base.__name__}"
+    return SignedIndexDataCacheFile
 
 
 INSTALLED = install()

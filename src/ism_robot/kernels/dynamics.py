@@ -31,7 +31,6 @@ import importlib.util
 import math
 import os
 import sys
-import tempfile
 import threading
 from dataclasses import dataclass
 from functools import cached_property
@@ -44,6 +43,7 @@ from numba.extending import intrinsic
 
 from .calls import address_of, call_at
 from .chain import PRISMATIC, Chain, compile_model
+from ._cache import generated_folder
 from .compiling import compiling
 
 N_BODY = 10
@@ -495,21 +495,10 @@ def generate_point(chain: Chain, joint: int, point) -> str:
 
 
 def cache_folder() -> Path:
-    """Where generated modules are written: ``$ISM_ROBOT_CACHE_DIR``, else the user's cache folder
-    (``$XDG_CACHE_HOME`` or ``~/.cache``) under ``ism_robot/generated``, else the temporary
-    folder if that cannot be written."""
-    configured = os.environ.get("ISM_ROBOT_CACHE_DIR")
-    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ism_robot"
-    candidates = [Path(configured)] if configured else [home / "generated"]
-    candidates.append(Path(tempfile.gettempdir()) / f"ism_robot-{os.getuid()}" / "generated")
-    for folder in candidates:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(folder, os.W_OK):
-            return folder
-    raise OSError(f"no writable folder for the generated code (tried {', '.join(map(str, candidates))})")
+    """Where generated modules are written: :func:`._cache.generated_folder` (``$ISM_ROBOT_CACHE_DIR``,
+    else the user's cache folder, else a private one in the temporary folder), checked to be
+    the user's alone, since what is there is imported and run."""
+    return generated_folder()
 
 
 _MODULES: dict[str, object] = {}  # kept for the process's life: compiled drivers hold their addresses
