@@ -245,7 +245,31 @@ def test_a_negative_torque_limit_is_refused(tmp_path):
         "[provenance]", "torque_limit = [1000.0, -5.0, 39.0]\n\n[provenance]"))
     _refused_robot(tmp_path, scenario, "torque_limit", "positive")
     scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('effort="39"', 'effort="-39"'))
-    _refused_robot(tmp_path, scenario, "robot.urdf", "effort")  # Pinocchio's parser refuses it, named
+    _refused_robot(tmp_path, scenario, "robot.urdf", "<limit effort> of joint 'joint3' ('-39')")
+
+
+def test_a_urdf_effort_of_zero_with_saturation_is_refused_by_joint(tmp_path):
+    # effort="0" is what URDFs write for "not given": no limit, which saturation cannot apply (it ran with tau = 0).
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('effort="39"', 'effort="0"'))
+    scenario.write_text(scenario.read_text() + "[saturation]\nenabled = true\n")
+    _refused_robot(tmp_path, scenario, "[saturation] enabled", "'joint3'", "no torque limit")
+
+
+@pytest.mark.parametrize("value", ["-4.6565", "nan"])
+@pytest.mark.parametrize("attribute", ["damping", "friction"])
+def test_a_negative_or_nan_urdf_friction_is_refused_by_joint(tmp_path, attribute, value):
+    original = '<dynamics damping="4.6565" friction="8.2911"/>'
+    edited = original.replace('4.6565' if attribute == "damping" else '8.2911', value)
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace(original, edited))
+    _refused_robot(tmp_path, scenario, "robot.urdf", f"<dynamics {attribute}> of joint 'joint3' ('{value}')",
+                   "non-negative")
+
+
+def test_urdfdoms_own_error_lines_become_our_one_line(tmp_path):
+    # An axis urdfdom cannot read: it prints "Error: ..." lines in C++ before Pinocchio raises.
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<axis xyz="0 -1 0"/>', '<axis xyz="0 one 0"/>', 1))
+    assert "one 0" in (tmp_path / "robot.urdf").read_text()
+    _refused_robot(tmp_path, scenario, "robot.urdf", "does not parse", "(urdfdom)")
 
 
 def test_a_urdf_with_a_mimic_joint_is_refused_by_name(tmp_path):

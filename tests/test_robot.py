@@ -260,3 +260,38 @@ def test_nominal_inertia_of_a_mixed_arm_takes_each_prismatic_joint_at_home():
     means = np.mean([np.diag(pin.crba(model, data, np.array([0.0, 0.0, a, 0.0, b]))) for a in grid for b in grid],
                     axis=0)
     np.testing.assert_allclose(mean_inertia_diagonal(model), means, rtol=1e-13)
+
+
+def test_nominal_inertia_of_a_branched_tree_equals_the_full_grid():
+    """The recursion over mean composite inertias against the 4-point grid over every angle."""
+    import itertools
+
+    from tests.kernels.test_dynamics import _branched_tree
+
+    model = _branched_tree(3)
+    data = model.createData()
+    grid = np.arange(4) * (np.pi / 2)
+    roots = [model.joints[i].idx_v for i in range(1, model.njoints) if model.parents[i] == 0]
+    axes = [[0.0] if v in roots else grid for v in range(model.nv)]  # B does not depend on a root's angle
+    means = np.mean([np.diag(pin.crba(model, data, np.array(q))) for q in itertools.product(*axes)], axis=0)
+    np.testing.assert_allclose(mean_inertia_diagonal(model), means, rtol=1e-12)
+
+
+def test_nominal_inertia_of_a_long_chain_is_not_a_grid_over_every_joint():
+    """A 14-joint chain (a grid over its angles would be 4^13 = 67 million CRBA calls): the last
+    four joints' B_jj depend on the last three angles only, so a small grid checks them."""
+    import itertools
+
+    rng = np.random.default_rng(5)
+    model = pin.Model()
+    parent = 0
+    for k in range(14):
+        joint = (pin.JointModelRX(), pin.JointModelRY(), pin.JointModelRZ())[k % 3]
+        placement = pin.SE3(pin.exp3(rng.uniform(-1, 1, 3)), rng.uniform(-0.3, 0.3, 3))
+        parent = model.addJoint(parent, joint, placement, f"joint{k}")
+        model.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
+    data = model.createData()
+    grid = np.arange(4) * (np.pi / 2)
+    tail = np.mean([np.diag(pin.crba(model, data, np.concatenate([np.zeros(11), q])))[10:]
+                    for q in itertools.product(grid, grid, grid)], axis=0)
+    np.testing.assert_allclose(mean_inertia_diagonal(model)[10:], tail, rtol=1e-12)

@@ -17,8 +17,10 @@ spherical, helical, composite, mimic, ...) are refused by name when the URDF is 
 
 from __future__ import annotations
 
-import itertools
+import contextlib
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,15 +133,21 @@ def mean_inertia_diagonal(model: pin.Model) -> np.ndarray:
     """Constant part of diag B(q): its mean over a full turn of every revolute joint, with every
     prismatic joint at its :func:`home_configuration` coordinate.
 
-    Each B_jj is a trigonometric polynomial of degree at most 2 in each joint angle, so a 4-point
-    grid per revolute joint gives the mean exactly. A prismatic coordinate enters B as a
-    polynomial with no mean to take: B is taken where the arm starts from. For the SMART3-S2
-    this is (gamma3, gamma2, gamma1), the paper's nominal inertia B-bar of the decentralized loop.
+    B_jj = S_j^T Ic_j S_j + armature_j, with Ic_j the composite inertia of the subtree beyond
+    joint j in its frame, which depends on the angles of that subtree only. Ic_j = I_j + the sum
+    over its children c of X_c(q_c)^T Ic_c X_c(q_c), linear in Ic_c, with Ic_c independent of q_c:
+    so over independent uniform angles the mean of Ic_j follows the same recursion with each
+    child's transform averaged, E[X^T M X] over q_c, which is a trigonometric polynomial of
+    degree 2 in q_c and is averaged exactly by 4 equispaced angles. That is 4 kinematic passes
+    and O(n) small products, where a grid over every angle would take 4^(n-1) CRBA calls. A
+    prismatic coordinate enters B as a polynomial with no mean to take: B is taken where the arm
+    starts from. For the SMART3-S2 this is (gamma3, gamma2, gamma1), the paper's nominal inertia
+    B-bar of the decentralized loop.
 
     Parameters
     ----------
     model
-        A fixed-base chain of 1-dof joints (armature included in B).
+        A fixed-base tree of 1-dof joints (armature included in B).
 
     Returns
     -------
@@ -147,17 +155,29 @@ def mean_inertia_diagonal(model: pin.Model) -> np.ndarray:
         Shape (n,), kg m^2 (kg for a prismatic joint), joint side.
     """
     data = model.createData()
-    n = model.nv
-    grid = np.arange(4) * (np.pi / 2)
     home = home_configuration(model)
-    # B(q) does not depend on the first joint of a fixed-base chain.
-    axes = [[0.0] if i == 0 else [home[i]] if _is_prismatic(model, i) else grid for i in range(n)]
-    total = np.zeros(n)
-    count = 0
-    for q in itertools.product(*axes):
-        total += np.diag(pin.crba(model, data, np.array(q)))
-        count += 1
-    return total / count
+    angles = np.arange(4) * (np.pi / 2)
+    prismatic = [_is_prismatic(model, v) for v in range(model.nv)]
+    # Each joint's transform to its parent at each of the 4 angles (prismatic joints: at home).
+    to_child = [[None] * model.njoints for _ in angles]
+    for k, angle in enumerate(angles):
+        q = np.where(prismatic, home, angle)
+        pin.forwardKinematics(model, data, q)
+        for i in range(1, model.njoints):
+            to_child[k][i] = data.liMi[i].inverse().action  # parent-frame motion -> child frame
+    composite = [None] + [np.array(model.inertias[i].matrix()) for i in range(1, model.njoints)]
+    for i in range(model.njoints - 1, 0, -1):  # Pinocchio numbers every parent before its children
+        parent = model.parents[i]
+        if parent > 0:
+            poses = [to_child[0][i]] if prismatic[model.joints[i].idx_v] else [to_child[k][i] for k in range(4)]
+            composite[parent] = composite[parent] + sum(X.T @ composite[i] @ X for X in poses) / len(poses)
+    diagonal = np.empty(model.nv)
+    for i in range(1, model.njoints):
+        v = model.joints[i].idx_v
+        axis = joint_axis(model.joints[i])
+        S = np.concatenate([axis, np.zeros(3)] if prismatic[v] else [np.zeros(3), axis])
+        diagonal[v] = S @ composite[i] @ S + model.armature[v]
+    return diagonal
 
 
 def home_configuration(model: pin.Model) -> np.ndarray:
@@ -218,17 +238,46 @@ def _read_data_file(path: Path) -> dict:
 def _build_model(urdf: Path) -> pin.Model:
     if not urdf.is_file():
         raise InputError(f"URDF does not exist: {urdf}")
-    _check_no_mimic(urdf)
-    try:
-        model = pin.buildModelFromUrdf(str(urdf))
-    except (RuntimeError, ValueError) as exc:
-        raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
+    _check_urdf_xml(urdf)
+    with native_stderr() as said:  # urdfdom prints its reasons on the process's stderr, in C++
+        try:
+            model = pin.buildModelFromUrdf(str(urdf))
+            failure = None
+        except (RuntimeError, ValueError) as exc:
+            failure = exc
+    if failure is not None:
+        reasons = [line.split(":", 1)[1].strip() for line in said() if line.startswith("Error:")]
+        reason = f"{'; '.join(reasons)} (urdfdom)" if reasons else str(failure)
+        raise InputError(f"URDF {urdf} does not parse: {reason}") from failure
     check_joints(model, urdf)
     return continuous_as_revolute(model)
 
 
-def _check_no_mimic(urdf: Path) -> None:
-    """Refuse mimic joints: Pinocchio's model ignores ``<mimic>``, so the joint would move freely."""
+@contextlib.contextmanager
+def native_stderr():
+    """Collect what native code writes to file descriptor 2 in the block, instead of the
+    terminal; yields a function returning those lines (after the block)."""
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    lines: list[str] = []
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lambda: lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            lines.extend(sink.read(1 << 20).decode(errors="replace").splitlines())
+
+
+def _check_urdf_xml(urdf: Path) -> None:
+    """Refuse mimic joints (Pinocchio's model ignores ``<mimic>``, so the joint would move freely),
+    and a ``<dynamics>`` damping or friction or a ``<limit>`` effort that is not a finite,
+    non-negative number (a run would take it as given, or Pinocchio refuse it without the joint's
+    name), naming the joint."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -236,6 +285,18 @@ def _check_no_mimic(urdf: Path) -> None:
     except (ET.ParseError, OSError) as exc:
         raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
     for joint in root.iter("joint"):
+        for tag, attribute in (("dynamics", "damping"), ("dynamics", "friction"), ("limit", "effort")):
+            element = joint.find(tag)
+            text = None if element is None else element.get(attribute)
+            if text is None:
+                continue
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"URDF {urdf}: <{tag} {attribute}> of joint '{joint.get('name')}' ({text!r}) must be "
+                                 "a finite, non-negative number")
         mimic = joint.find("mimic")
         if mimic is not None:
             raise InputError(
@@ -413,6 +474,47 @@ def available_robots() -> list[str]:
     return [DEFAULT_ROBOT, *EXAMPLE_ROBOTS]
 
 
+def urdf_friction(model: pin.Model, attribute: str, urdf: Path | str) -> np.ndarray:
+    """A URDF's ``<dynamics damping>`` (``attribute = "damping"``) or ``friction`` per joint,
+    checked finite and non-negative (as the data file's friction is).
+
+    Raises
+    ------
+    InputError
+        Naming the URDF, the joint and the value.
+    """
+    values = np.array(getattr(model, attribute), dtype=float)
+    bad = [j for j in range(model.nv) if not (np.isfinite(values[j]) and values[j] >= 0)]
+    if bad:
+        joints = ", ".join(f"'{model.names[_joint_of_velocity(model, j)]}' ({values[j]:g})" for j in bad)
+        raise InputError(f"URDF {urdf}: <dynamics {attribute}> of joint {joints} must be a finite, non-negative "
+                         "number")
+    return values
+
+
+def urdf_torque_limit(model: pin.Model, urdf: Path | str) -> np.ndarray:
+    """A URDF's ``<limit effort>`` per joint; ``effort="0"`` (what URDFs write for "not given")
+    is no limit, ``inf`` (saturation then refuses the joint by name: see
+    :func:`ism_robot.control.factory.make`).
+
+    Raises
+    ------
+    InputError
+        For a negative or NaN effort, naming the URDF and the joint.
+    """
+    effort = np.array(model.effortLimit, dtype=float)
+    bad = [j for j in range(model.nv) if np.isnan(effort[j]) or effort[j] < 0]
+    if bad:
+        joints = ", ".join(f"'{model.names[_joint_of_velocity(model, j)]}' ({effort[j]:g})" for j in bad)
+        raise InputError(f"URDF {urdf}: <limit effort> of joint {joints} must be a non-negative number")
+    return np.where(effort > 0, effort, np.inf)
+
+
+def _joint_of_velocity(model: pin.Model, v: int) -> int:
+    """The joint whose velocity index is ``v`` (1-dof joints)."""
+    return next(i for i in range(1, model.njoints) if model.joints[i].idx_v == v)
+
+
 def _example_robot(name: str) -> Robot:
     relative, tool, locked = EXAMPLE_ROBOTS[name]
     urdf = example_robots_dir() / relative
@@ -425,15 +527,14 @@ def _example_robot(name: str) -> Robot:
     model = continuous_as_revolute(model)
     _check_inertia(model, urdf)
     n = model.nv
-    effort = np.array(model.effortLimit, dtype=float)
     return Robot(
         name=name,
         model=model,
         urdf_path=urdf,
         gear_ratio=np.ones(n),  # no transmission data: direct drive
-        viscous_friction=np.array(model.damping, dtype=float),
-        coulomb_friction=np.array(model.friction, dtype=float),
-        torque_limit=np.where(effort > 0, effort, np.inf),
+        viscous_friction=urdf_friction(model, "damping", urdf),
+        coulomb_friction=urdf_friction(model, "friction", urdf),
+        torque_limit=urdf_torque_limit(model, urdf),
         tool_frame=tool,
         provenance={"source": f"example-robot-data, {relative}", "gear_ratio": "none given: direct drive (Kr = 1)",
                     "locked_joints": list(locked)},
@@ -522,9 +623,9 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
         model=model,
         urdf_path=urdf_path,
         gear_ratio=gear,
-        viscous_friction=np.array(model.damping) if viscous is None else viscous,
-        coulomb_friction=np.array(model.friction) if coulomb is None else coulomb,
-        torque_limit=np.array(model.effortLimit) if limit is None else limit,
+        viscous_friction=urdf_friction(model, "damping", urdf_path) if viscous is None else viscous,
+        coulomb_friction=urdf_friction(model, "friction", urdf_path) if coulomb is None else coulomb,
+        torque_limit=urdf_torque_limit(model, urdf_path) if limit is None else limit,
         tool_frame=tool_frame,
         data_path=data_path,
         provenance=dict(values.get("provenance", {})),

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from ..errors import InputError
+
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
 from .ism import LAWS, filter_from_config
 from .switched import index_from_config, rule_from_config
@@ -31,5 +35,12 @@ def make(name: str, setup: Setup) -> Strategy:
         index_from_config(setup, mode)
     strategy = strategy_class(name).from_setup(setup)
     if setup.scenario.saturation.enabled:
-        strategy = TorqueSaturation(strategy, setup.robot.torque_limit)
+        robot = setup.robot
+        unlimited = [j for j, limit in enumerate(robot.torque_limit) if not np.isfinite(limit)]
+        if unlimited:
+            names = [robot.model.names[i] for i in range(1, robot.model.njoints)]
+            raise InputError(f"[saturation] enabled, but joint(s) {', '.join(repr(names[j]) for j in unlimited)} of "
+                             f"{robot.urdf_path} have no torque limit (URDF effort 0 or missing): give "
+                             "'torque_limit' in the robot data file, or disable saturation")
+        strategy = TorqueSaturation(strategy, robot.torque_limit)
     return strategy
