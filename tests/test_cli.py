@@ -447,3 +447,30 @@ def test_figures_of_two_runs_of_one_strategy_are_refused_by_name(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "first.npz" in proc.stderr and "second.npz" in proc.stderr and "'sw'" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "figs").exists()
+
+
+def _strict(text):
+    """Parse JSON as the standard has it: no Infinity, -Infinity or NaN."""
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_compare_json_is_standard_json_naming_what_was_not_finite(tmp_path):
+    # On 50 ms some Table II entry of ours is 0, so the distance to the paper is infinite.
+    out = tmp_path / "cmp.json"
+    proc = cli("compare", "--horizon", "0.05", "--no-progress", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    report = _strict(out.read_text())
+    assert report["table_ii_distance"] is None
+    assert report["non_finite"]["values"]["table_ii_distance"] == "inf"
+    assert "not finite" in report["non_finite"]["why"]
+
+
+def test_strict_json_replaces_every_non_finite_float_by_null_with_its_path():
+    from ism_robot._io import strict_json
+
+    report = _strict(strict_json({"a": 1.0, "b": [0.5, float("nan"), {"c": float("-inf")}], "d": "inf"}))
+    assert report["a"] == 1.0 and report["b"][1] is None and report["b"][2]["c"] is None and report["d"] == "inf"
+    assert report["non_finite"]["values"] == {"b[1]": "nan", "b[2].c": "-inf"}
+    assert "non_finite" not in _strict(strict_json({"a": 1.0}))

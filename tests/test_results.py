@@ -179,7 +179,78 @@ DAMAGES = {
     "tau_strings": (lambda src, dst: _rewrite(src, dst, _series("tau", lambda v: v.astype(str))), "'tau' has dtype"),
     "missing_series": (lambda src, dst: _rewrite(src, dst, lambda n, v: None if n == "dq" else v),
                        "missing series ['dq']"),
+    # Nested metadata: what the readers of a result would take as given.
+    "robot_a_number": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps(
+        {**_json.loads(m), "facts": {**_json.loads(m)["facts"], "robot": 3}}))), "fact 'robot' must be name, got 3"),
+    "scenario_robot_a_number": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps(
+        {**_json.loads(m), "scenario": {**_json.loads(m)["scenario"], "robot": 3}}))),
+        "metadata's scenario: scenario key 'robot' must be a table"),
+    "band_of_two_joints": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps(
+        {**_json.loads(m), "facts": {**_json.loads(m)["facts"], "sliding_band": [[1, 2], [3, 4]]}}))),
+        "fact 'sliding_band' must be 2 x 3 limits"),
+    "seed_float": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps({**_json.loads(m), "seed": 1.5}))),
+                   "metadata key 'seed' is missing or not a int (it is float)"),
+    "seed_2_to_64": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps({**_json.loads(m), "seed": 2**64}))),
+                     "outside [0, 2**64)"),
+    "strategy_5_mb": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps(
+        {**_json.loads(m), "strategy": "s" * 5_000_000}))), "the strategy name has 5,000,000 characters"),
+    "json_nested_deep": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: m[:-1] + ', "deep": ' + "[" * 100_000
+                                                                    + "]" * 100_000 + "}")), "nested too deeply"),
+    "mode_flag_0": (lambda src, dst: _rewrite(src, dst, _series("mode_flag", lambda v: np.where(v == v[5], 0, v))),
+                    "'mode_flag' has values [0]"),
+    "mode_flag_7": (lambda src, dst: _rewrite(src, dst, _series("mode_flag", lambda v: np.where(v == v[5], 7, v))),
+                    "'mode_flag' has values [7]"),
+    "q_float16": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: v.astype(np.float16))),
+                  "'q' has dtype float16, expected float64"),
+    "encrypted_member": (lambda src, dst: _set_flag_bits(src, dst, "q.npy", 0x1), "cannot open"),
+    "unknown_compression": (lambda src, dst: _set_method(src, dst, "q.npy", 99), "cannot open"),
 }
+
+
+def _zip_entries(data: bytes, member: str):
+    """Offsets of ``member``'s local header and central-directory entry in a zip's bytes."""
+    import struct
+
+    offsets = []
+    position = 0
+    while True:
+        local = data.find(b"PK\x03\x04", position)
+        if local < 0:
+            break
+        name_length = struct.unpack_from("<H", data, local + 26)[0]
+        if data[local + 30 : local + 30 + name_length] == member.encode():
+            offsets.append(local)
+        position = local + 4
+    central = data.find(b"PK\x01\x02")
+    while central >= 0:
+        name_length = struct.unpack_from("<H", data, central + 28)[0]
+        if data[central + 46 : central + 46 + name_length] == member.encode():
+            offsets.append(central)
+        central = data.find(b"PK\x01\x02", central + 4)
+    return offsets[0], offsets[-1]
+
+
+def _set_flag_bits(source, target, member, bits):
+    import struct
+
+    data = bytearray(source.read_bytes())
+    local, central = _zip_entries(bytes(data), member)
+    for offset, field in ((local, 6), (central, 8)):
+        flags = struct.unpack_from("<H", data, offset + field)[0]
+        struct.pack_into("<H", data, offset + field, flags | bits)
+    target.write_bytes(bytes(data))
+    return target
+
+
+def _set_method(source, target, member, method):
+    import struct
+
+    data = bytearray(source.read_bytes())
+    local, central = _zip_entries(bytes(data), member)
+    struct.pack_into("<H", data, local + 8, method)
+    struct.pack_into("<H", data, central + 10, method)
+    target.write_bytes(bytes(data))
+    return target
 
 
 @pytest.fixture(scope="module")
@@ -196,7 +267,9 @@ def test_damaged_result_files_are_named(saved, tmp_path, damage):
     assert problem in str(info.value)
 
 
-@pytest.mark.parametrize("damage", ["truncated", "bad_crc", "metadata_not_json", "tau_strings", "q_nan"])
+@pytest.mark.parametrize("damage", ["truncated", "bad_crc", "metadata_not_json", "tau_strings", "q_nan",
+                                    "robot_a_number", "mode_flag_7", "q_float16", "json_nested_deep",
+                                    "encrypted_member", "unknown_compression", "strategy_5_mb"])
 def test_replay_and_figures_of_a_damaged_file_exit_2_with_one_line(saved, tmp_path, damage):
     make, problem = DAMAGES[damage]
     path = make(saved, tmp_path / "r.npz")
@@ -210,37 +283,46 @@ def test_replay_and_figures_of_a_damaged_file_exit_2_with_one_line(saved, tmp_pa
         assert problem in lines[0] and not output.exists()
 
 
-def _bomb(path, n_samples, declared_rows=None, zeros=True):
-    """A result file whose q decompresses to n_samples x 3 float64 (GBs of zeros, MBs on disk)."""
+def _bomb(path, n_samples, declared_rows=None, data_rows=None):
+    """A result file whose q declares ``declared_rows`` x 3 float64 (default ``n_samples``) and
+    holds ``data_rows`` of zeros (default: all of them), deflated: GBs in MBs on disk. The
+    metadata agrees with the declared size, and so does the zip's record of the member's size:
+    only the memory bound stands between the file and the allocation."""
+    rows = declared_rows or n_samples
     meta = {"format_version": 1, "strategy": "sw", "seed": 0, "versions": {}, "facts": {},
-            "scenario": {"horizon_s": n_samples * 5e-5, "sample_time_s": 5e-5, "initial": {"q": [0.0] * 3}}}
+            "scenario": {"horizon_s": rows * 5e-5, "sample_time_s": 5e-5, "initial": {"q": [0.0] * 3}}}
     from numpy.lib import format as npy
 
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as archive:
         with archive.open("__metadata__.npy", "w") as handle:
             npy.write_array(handle, np.array(_json.dumps(meta)))
         with archive.open("q.npy", "w", force_zip64=True) as handle:
-            rows = declared_rows or n_samples
             npy.write_array_header_2_0(handle, {"descr": "<f8", "fortran_order": False, "shape": (rows, 3)})
-            if zeros:
-                block = bytes(2**24)
-                for _ in range(n_samples * 24 // len(block)):
-                    handle.write(block)
+            block = bytes(2**24)
+            for _ in range((data_rows or rows) * 24 // len(block)):
+                handle.write(block)
+        info = archive.filelist[-1]
+        header = info.file_size - (data_rows or rows) * 24  # the npy header's bytes
+        info.file_size = header + rows * 24  # the central directory, written at close, records the declared size
     return path
 
 
-# Peak RSS of the loading process. VmHWM, not ru_maxrss: after fork + exec, Linux's ru_maxrss
-# still counts the parent's pages at the fork (a large pytest process), VmHWM only this image's.
+# Peak RSS of the loading process beyond what its imports took. VmHWM, not ru_maxrss: after
+# fork + exec, Linux's ru_maxrss still counts the parent's pages at the fork (a large pytest
+# process), VmHWM only this image's.
 PEAK = """
 import sys
 from ism_robot import InputError, Result
+def peak():
+    return int(open("/proc/self/status").read().split("VmHWM:")[1].split()[0]) // 1024
+before = peak()
 try:
     Result.load(sys.argv[1])
 except InputError as exc:
     print(exc)
-status = open("/proc/self/status").read()
-print(int(status.split("VmHWM:")[1].split()[0]) // 1024)
+print(peak() - before)
 """
+LOAD_MEMORY_MB = 50  # what the README says a crafted file can make Result.load take
 
 
 @pytest.mark.parametrize("kind", ["gigabytes_of_zeros", "declares_1.46_TiB"])
@@ -249,12 +331,38 @@ def test_a_crafted_bomb_is_refused_from_its_headers_in_little_memory(tmp_path, k
         path = _bomb(tmp_path / "bomb.npz", 2**27)
         assert path.stat().st_size < 5 * 2**20
         problem = "would take 3 GiB"
-    else:  # a header declaring 6.7e10 x 3 float64 = 1.46 TiB over no data
-        path = _bomb(tmp_path / "bomb.npz", 2000, declared_rows=67_000_000_000, zeros=False)
-        problem = "declares (67000000000, 3)"
+    else:  # a header, metadata and zip record declaring 6.7e10 x 3 float64 = 1.46 TiB, over 384 MiB of zeros
+        path = _bomb(tmp_path / "bomb.npz", 2000, declared_rows=67_000_000_000, data_rows=2**24)
+        with zipfile.ZipFile(path) as archive:
+            info = archive.getinfo("q.npy")
+            assert info.file_size > 1.46 * 2**40 and info.compress_size > 300_000  # it holds data
+        problem = "would take 1.5e+03 GiB"
     proc = subprocess.run([sys.executable, "-c", PEAK, str(path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    message, peak_mb = proc.stdout.strip().splitlines()
-    assert "bomb.npz" in message and problem in message
-    print(f"{kind}: peak RSS {peak_mb} MB")
-    assert int(peak_mb) < 400
+    message, grown_mb = proc.stdout.strip().splitlines()
+    assert "bomb.npz" in message and problem in message, message
+    print(f"{kind}: the load took {grown_mb} MB beyond the imports")
+    assert int(grown_mb) < LOAD_MEMORY_MB
+
+
+def test_save_refuses_what_load_would_refuse(result, tmp_path):
+    target = tmp_path / "r.npz"
+    cases = [
+        (dict(series={**result.series, "q": np.where(result["q"] == result["q"][3, 1], np.nan, result["q"])}),
+         "series 'q' has non-finite values"),
+        (dict(seed=3.0), "metadata key 'seed' is missing or not a int (it is float)"),
+        (dict(seed=2**64), "outside [0, 2**64)"),
+        (dict(strategy="s" * 5_000_000), "the strategy name has 5,000,000 characters"),
+        (dict(series={**result.series, "mode_flag": np.zeros_like(result["mode_flag"])}), "'mode_flag' has values [0]"),
+        (dict(series={**result.series, "q": result["q"].astype(np.float16)}), "'q' has dtype float16"),
+        (dict(facts={**result.facts, "robot": 3}), "fact 'robot' must be name"),
+        (dict(scenario={**result.scenario, "name": "n" * 20_000_000}), "metadata takes"),
+    ]
+    for change, problem in cases:
+        fields = dict(strategy=result.strategy, series=result.series, scenario=result.scenario, seed=result.seed,
+                      versions=result.versions, facts=result.facts)
+        fields.update(change)
+        with pytest.raises(InputError, match="result not saved to .*r.npz") as info:
+            Result(**fields).save(target)
+        assert problem in str(info.value), (problem, str(info.value)[:300])
+        assert sorted(p.name for p in tmp_path.iterdir()) == [], change.keys()  # nothing written, no temporary file

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
+import math
 import os
 import shutil
 import tempfile
@@ -142,3 +144,35 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
         raise InputError(f"{what} {path} is not valid TOML: {exc}") from exc
     except OSError as exc:
         raise InputError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+
+
+NON_FINITE_KEY = "non_finite"  # the table of a JSON report that says which values were not numbers
+
+
+def strict_json(payload: dict) -> str:
+    """``payload`` as standard JSON: every float that is not finite (which ``json`` would write as
+    ``Infinity`` or ``NaN``, which are not JSON) becomes ``null``, and the table
+    :data:`NON_FINITE_KEY` names each by its path (``"a.b[2]"``) with what it was.
+
+    Returns
+    -------
+    str
+        The JSON text, indented by 2, with a final newline.
+    """
+    found: dict[str, str] = {}
+
+    def clean(value, path: str):
+        if isinstance(value, float) and not math.isfinite(value):
+            found[path] = "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+            return None
+        if isinstance(value, dict):
+            return {key: clean(item, f"{path}.{key}" if path else str(key)) for key, item in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(item, f"{path}[{i}]") for i, item in enumerate(value)]
+        return value
+
+    cleaned = clean(payload, "")
+    if found:
+        cleaned[NON_FINITE_KEY] = {"why": "these values are not finite numbers, which JSON cannot hold; null here",
+                                   "values": found}
+    return json.dumps(cleaned, indent=2, allow_nan=False) + "\n"

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import sys
 import warnings
@@ -17,7 +16,7 @@ from pathlib import Path
 
 from . import config as config_mod
 from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
-from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder
+from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder, strict_json
 from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
 from .errors import ComponentError, InputError, SimulationError
@@ -115,8 +114,7 @@ def _memory_limit(args) -> int | None:
 
 def _write_json(path: Path, payload: dict) -> None:
     with atomic_open(path, "w") as handle:
-        json.dump(payload, handle, indent=2)
-        handle.write("\n")
+        handle.write(strict_json(payload))
 
 
 def cmd_compare(args) -> int:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from . import config as config_mod
 from . import paper
+from ._io import strict_json
 from .errors import InputError
 
 PAPER, MODEL, FITTED, OURS = "paper", "identified model", "fitted to Table II", "our choice"
@@ -284,7 +285,7 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
         (tmp / "replay.html").write_text(page)
         (tmp / "report.md").write_text(render_markdown(report, scenario))
         (tmp / "report.html").write_text(render_html(report, scenario, images, page))
-        (tmp / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        (tmp / "report.json").write_text(strict_json(report))
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; a report is an ordinary folder
         if out.exists():
             out.rmdir()  # empty, checked above

@@ -56,7 +56,15 @@ INTEGER_SERIES = {"mode_flag", "controller_ns"}
 MAY_BE_NAN = {"p_sw", "threshold", "sigma", "Sigma", "h_hat", "h_true"}
 MAX_LOAD_BYTES = 2 * 2**30  # what one result file may make us allocate: ~100 s of a 12-joint run at 20 kHz
 MAX_METADATA_CHARS = 2**24
+MAX_NAME_CHARS = 200  # a strategy's name, or a fact's string: anything longer is not a name
 MAX_NPY_HEADER = 10_000  # numpy's own default bound
+MODE_FLAGS = (1, -1)  # mode_flag's values: Mode 1, Mode 2
+# The run facts simulate() writes, and what each must be when present (n: the joints).
+FACTS: dict[str, str] = {
+    "wall_s": "number", "engine": "name", "engine_note": "text", "robot": "name", "urdf": "text",
+    "switch_times_s": "numbers", "joint_names": "n names", "nominal_inertia": "n numbers",
+    "gear_ratio": "n numbers", "torque_limit": "n limits", "sliding_band": "2 x n limits",
+}
 
 
 def library_versions() -> dict[str, str]:
@@ -182,7 +190,17 @@ class Result:
         path = Path(path)
         if path.suffix != ".npz":
             raise InputError(f"result file must end in .npz: {path}")
-        members = {"__metadata__": np.array(json.dumps(self.metadata())), **self.series}
+        where = f"result not saved to {path}"
+        text = json.dumps(self.metadata())
+        if len(text) > MAX_METADATA_CHARS:
+            raise InputError(f"{where}: its metadata takes {len(text):,} characters; at most {MAX_METADATA_CHARS:,}")
+        meta = json.loads(text)  # what load will read: JSON's types, not Python's
+        layout = {name: (value.shape, value.dtype) for name, value in self.series.items()}
+        check_size(layout, where)
+        n_samples, n_joints = check_metadata(meta, where)
+        check_layout(layout, n_samples, n_joints, where)
+        check_values(self.series, where)
+        members = {"__metadata__": np.array(text), **self.series}
         with atomic_open(path, "wb") as handle:
             _write_npz(handle, members, compress=compress)
         return path
@@ -218,6 +236,9 @@ class Result:
             raise InputError(f"result file {path} is not a readable .npz archive ({exc})") from exc
         except (OSError, EOFError, zlib.error) as exc:
             raise InputError(f"result file {path} is damaged ({type(exc).__name__}: {exc})") from exc
+        except (RuntimeError, NotImplementedError) as exc:  # zipfile's for an encrypted member, an unknown method
+            raise InputError(f"result file {path} has a member this reader cannot open ({exc}); save() writes "
+                             "plain stored or deflated members") from exc
 
     @classmethod
     def _from_archive(cls, path: Path, archive: zipfile.ZipFile) -> "Result":
@@ -230,34 +251,14 @@ class Result:
         if "__metadata__" not in members:
             raise InputError(f"{path} is not a result file (no metadata)")
         headers = {name: _npy_header(path, archive, info) for name, info in members.items()}
+        where = f"result file {path}"
         meta = _metadata(path, archive, members["__metadata__"], headers["__metadata__"])
         del members["__metadata__"]
-        total = sum(math.prod(headers[name][0]) * headers[name][1].itemsize for name in members)
-        if total > MAX_LOAD_BYTES:  # first: whatever else is wrong, a bomb is named as one
-            raise InputError(f"result file {path} would take {total / 2**30:.3g} GiB of memory; "
-                             f"at most {MAX_LOAD_BYTES / 2**30:.3g} GiB")
-        unknown = sorted(set(members) - set(SERIES))
-        missing = sorted(set(SERIES) - set(members))
-        if unknown or missing:
-            raise InputError(f"result file {path}: " + "; ".join(
-                part for part in (f"missing series {missing}" if missing else "",
-                                  f"unknown series {unknown}" if unknown else "") if part))
-        n_samples, n_joints = _expected_size(path, meta)
-        for name in SERIES:
-            shape, dtype = headers[name][:2]
-            second = {"t": (), "n": (n_joints,)}.get(SHAPES[name], (SHAPES[name],))
-            if shape != (n_samples, *second):
-                raise InputError(f"result file {path}: series '{name}' has shape {shape}, expected "
-                                 f"{(n_samples, *second)} ({n_samples} samples of the scenario)")
-            if dtype.kind != ("i" if name in INTEGER_SERIES else "f") or dtype.itemsize > 8:
-                raise InputError(f"result file {path}: series '{name}' has dtype {dtype}, expected "
-                                 + ("an integer" if name in INTEGER_SERIES else "a float"))
+        check_size({name: headers[name][:2] for name in members}, where)  # first: a bomb is named as one
+        n_samples, n_joints = check_metadata(meta, where)
+        check_layout({name: headers[name][:2] for name in members}, n_samples, n_joints, where)
         series = {name: _read_member(path, archive, members[name]) for name in SERIES}
-        for name, value in series.items():
-            if name not in MAY_BE_NAN and value.dtype.kind == "f" and not np.isfinite(value).all():
-                raise InputError(f"result file {path}: series '{name}' has non-finite values")
-        if not (np.diff(series["t"]) > 0).all():
-            raise InputError(f"result file {path}: time 't' is not increasing")
+        check_values(series, where)
         return cls(strategy=meta["strategy"], series=series, scenario=meta["scenario"], seed=meta["seed"],
                    versions=meta["versions"], facts=meta["facts"])
 
@@ -343,17 +344,140 @@ def _metadata(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, heade
         meta = json.loads(str(_read_member(path, archive, info)))
     except json.JSONDecodeError as exc:
         raise InputError(f"result file {path}: metadata is not JSON ({exc})") from exc
+    except RecursionError as exc:
+        raise InputError(f"result file {path}: metadata is JSON nested too deeply to be a result's") from exc
     if not isinstance(meta, dict):
         raise InputError(f"result file {path}: metadata is not a JSON table")
     if meta.get("format_version") != FORMAT_VERSION:
         raise InputError(f"{path}: unsupported result format {meta.get('format_version')}")
-    for key, kind in (("strategy", str), ("scenario", dict), ("seed", int), ("versions", dict), ("facts", dict)):
-        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
-            raise InputError(f"result file {path}: metadata key '{key}' is missing or not a {kind.__name__}")
     return meta
 
 
-def _expected_size(path: Path, meta: dict) -> tuple[int, int]:
+def check_metadata(meta: dict, where: str) -> tuple[int, int]:
+    """Check a result's metadata (as JSON reads it back) and return the samples N and joints n
+    its scenario implies: what :meth:`Result.save` refuses to write and :meth:`Result.load` to read.
+
+    Raises
+    ------
+    InputError
+        Starting with ``where``, naming the key: a missing key or one of the wrong type, a
+        strategy name too long to be a name, a seed outside [0, 2^64), a scenario that is not a
+        valid scenario, a fact of :data:`FACTS` of the wrong kind or size.
+    """
+    from .config import from_dict
+
+    for key, kind in (("strategy", str), ("scenario", dict), ("seed", int), ("versions", dict), ("facts", dict)):
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            got = type(meta.get(key)).__name__ if key in meta else "missing"
+            raise InputError(f"{where}: metadata key '{key}' is missing or not a {kind.__name__} (it is {got})")
+    if not 0 < len(meta["strategy"]) <= MAX_NAME_CHARS:
+        raise InputError(f"{where}: the strategy name has {len(meta['strategy']):,} characters; 1 to {MAX_NAME_CHARS}")
+    if not 0 <= meta["seed"] < 2**64:
+        raise InputError(f"{where}: the seed {_short(meta['seed'])} is outside [0, 2**64)")
+    try:
+        from_dict(meta["scenario"])
+    except InputError as exc:
+        raise InputError(f"{where}: metadata's scenario: {exc}") from exc
+    except RecursionError as exc:
+        raise InputError(f"{where}: metadata's scenario is nested too deeply") from exc
+    n_samples, n_joints = _expected_size(where, meta)
+    for name, kind in FACTS.items():
+        if name in meta["facts"] and not _is_fact(meta["facts"][name], kind, n_joints):
+            raise InputError(f"{where}: fact '{name}' must be {kind.replace('n ', f'{n_joints} ')}, got "
+                             f"{_short(meta['facts'][name])}")
+    return n_samples, n_joints
+
+
+def _is_fact(value, kind: str, n: int) -> bool:
+    """Whether ``value`` is of the :data:`FACTS` ``kind`` for ``n`` joints."""
+    def number(x, finite=True):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and (math.isfinite(x) or not finite)
+
+    def numbers(x, count=None, finite=True):
+        return isinstance(x, list) and (count is None or len(x) == count) and all(number(v, finite) for v in x)
+
+    return {
+        "number": lambda: number(value),
+        "name": lambda: isinstance(value, str) and len(value) <= MAX_NAME_CHARS,
+        "text": lambda: isinstance(value, str) and len(value) <= 100 * MAX_NAME_CHARS,
+        "numbers": lambda: numbers(value),
+        "n names": lambda: isinstance(value, list) and len(value) == n
+        and all(isinstance(v, str) and len(v) <= MAX_NAME_CHARS for v in value),
+        "n numbers": lambda: numbers(value, n),
+        "n limits": lambda: numbers(value, n, finite=False) and all(not math.isnan(v) for v in value),
+        "2 x n limits": lambda: isinstance(value, list) and len(value) == 2
+        and all(numbers(row, n, finite=False) and all(not math.isnan(v) for v in row) for row in value),
+    }[kind]()
+
+
+def _short(value) -> str:
+    """``repr(value)``, cut to a line: a message names a value, it does not echo a file."""
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:60]}... ({len(text):,} characters)"
+
+
+def check_size(layout: dict[str, tuple], where: str) -> None:
+    """Refuse series (name -> (shape, dtype)) that together take more than :data:`MAX_LOAD_BYTES`.
+
+    Raises
+    ------
+    InputError
+        Starting with ``where``, with the size.
+    """
+    total = sum(math.prod(shape) * dtype.itemsize for shape, dtype in layout.values())
+    if total > MAX_LOAD_BYTES:
+        raise InputError(f"{where} would take {total / 2**30:.3g} GiB of memory; at most "
+                         f"{MAX_LOAD_BYTES / 2**30:.3g} GiB")
+
+
+def check_layout(layout: dict[str, tuple], n_samples: int, n_joints: int, where: str) -> None:
+    """Check a result's series by name -> (shape, dtype) against N samples of n joints.
+
+    Raises
+    ------
+    InputError
+        Starting with ``where``: a missing or unknown series, one of the wrong shape or dtype
+        (float64 for float series, an integer of at most 64 bits for the others).
+    """
+    unknown = sorted(set(layout) - set(SERIES))
+    missing = sorted(set(SERIES) - set(layout))
+    if unknown or missing:
+        raise InputError(f"{where}: " + "; ".join(
+            part for part in (f"missing series {missing}" if missing else "",
+                              f"unknown series {unknown}" if unknown else "") if part))
+    for name in SERIES:
+        shape, dtype = layout[name]
+        second = {"t": (), "n": (n_joints,)}.get(SHAPES[name], (SHAPES[name],))
+        if tuple(shape) != (n_samples, *second):
+            raise InputError(f"{where}: series '{name}' has shape {tuple(shape)}, expected "
+                             f"{(n_samples, *second)} ({n_samples} samples of the scenario)")
+        integer = name in INTEGER_SERIES
+        if dtype.kind != ("i" if integer else "f") or dtype.itemsize > 8 or (not integer and dtype.itemsize != 8):
+            raise InputError(f"{where}: series '{name}' has dtype {dtype}, expected "
+                             + ("an integer" if integer else "float64"))
+
+
+def check_values(series: dict[str, np.ndarray], where: str) -> None:
+    """Check a result's series' values: finite (but where :data:`MAY_BE_NAN`), time increasing,
+    the mode flag +1 or -1.
+
+    Raises
+    ------
+    InputError
+        Starting with ``where``, naming the series.
+    """
+    for name, value in series.items():
+        if name not in MAY_BE_NAN and value.dtype.kind == "f" and not np.isfinite(value).all():
+            raise InputError(f"{where}: series '{name}' has non-finite values")
+    if not (np.diff(series["t"]) > 0).all():
+        raise InputError(f"{where}: time 't' is not increasing")
+    flags = series["mode_flag"]
+    if not np.isin(flags, MODE_FLAGS).all():
+        raise InputError(f"{where}: series 'mode_flag' has values {sorted(set(np.unique(flags).tolist()) - set(MODE_FLAGS))[:5]}; "
+                         "only +1 (Mode 1) and -1 (Mode 2)")
+
+
+def _expected_size(where: str, meta: dict) -> tuple[int, int]:
     """Samples N and joints n the metadata's scenario implies (what the arrays must match)."""
     scenario = meta["scenario"]
     try:
@@ -361,9 +485,9 @@ def _expected_size(path: Path, meta: dict) -> tuple[int, int]:
         n_joints = len(scenario["initial"]["q"])
         n_samples = int(round(horizon / dt))
     except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError) as exc:
-        raise InputError(f"result file {path}: metadata's scenario lacks horizon_s, sample_time_s or "
+        raise InputError(f"{where}: metadata's scenario lacks horizon_s, sample_time_s or "
                          f"initial.q ({type(exc).__name__}: {exc})") from exc
     if not (horizon > 0 and dt > 0 and n_samples >= 1 and n_joints >= 1):
-        raise InputError(f"result file {path}: metadata's scenario has horizon_s {horizon}, sample_time_s {dt}, "
+        raise InputError(f"{where}: metadata's scenario has horizon_s {horizon}, sample_time_s {dt}, "
                          f"{n_joints} joints")
     return n_samples, n_joints
