@@ -1,6 +1,7 @@
 """Campaigns: validation before work, local and Dask runs give one table, kill and resume."""
 
 import json
+import re
 import shutil
 import signal
 import subprocess
@@ -14,6 +15,7 @@ import pytest
 from ism_robot import InputError
 from ism_robot.campaign import FINGERPRINT_COLUMN, LOCK_NAME, load, parse, sweep
 
+re_chunk = re.compile(r"chunk-\d{5}\.parquet")
 CAMPAIGN = """
 name = "test"
 strategies = ["sw", "dec"]
@@ -135,6 +137,27 @@ def test_killed_campaign_resumes_to_the_same_table(campaign_file, reference_tabl
     table = sweep(campaign_file, out, progress=False, echo=lines.append)
     assert f"{len(finished)} finished chunk(s) skipped" in lines[0]
     pd.testing.assert_frame_equal(_comparable(pd.read_parquet(table)), _comparable(reference_table))
+
+
+def test_sigterm_is_handled_as_ctrl_c_exit_143_and_leaves_whole_chunks_only(campaign_file, tmp_path):
+    from ism_robot.campaign import check_chunk
+
+    out = tmp_path / "terminated"
+    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(campaign_file), "--out", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "chunks").glob("chunk-*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines() == ["ism-robot: terminated"], err
+    finished = sorted(p.name for p in (out / "chunks").iterdir())
+    assert 2 <= len(finished) < 8 and all(re_chunk.fullmatch(name) for name in finished), finished  # no .tmp
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]  # lock released, no table
+    campaign = load(campaign_file)
+    for name in finished:
+        check_chunk(campaign, out, int(name[6:11]))  # each whole, of this campaign, of its runs
 
 
 def test_another_campaign_cannot_reuse_the_folder(campaign_file, tmp_path):
@@ -404,6 +427,28 @@ def _silent_listener():
     return sock
 
 
+def _half_handshake_listener():
+    """A port that answers like a scheduler's first 8 bytes (a length of 100), then says nothing more."""
+    import socket
+    import struct
+    import threading
+
+    sock = _silent_listener()
+    accepted = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = sock.accept()
+            except OSError:  # closed by the test
+                return
+            accepted.append(conn)
+            conn.sendall(struct.pack("<Q", 100))
+
+    threading.Thread(target=serve, daemon=True).start()
+    return sock
+
+
 def _free_port():
     import socket
 
@@ -412,12 +457,13 @@ def _free_port():
         return sock.getsockname()[1]
 
 
-@pytest.mark.parametrize("case", ["threads-1", "threads0", "out-is-file", "not-a-url", "refused", "silent"])
+@pytest.mark.parametrize("case", ["threads-1", "threads0", "out-is-file", "not-a-url", "refused", "silent",
+                                  "half-handshake", "tls", "out-under-a-file"])
 def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path, case):
     path = tmp_path / "c.toml"
     path.write_text(SMALL)
     out = tmp_path / "out"
-    listener = _silent_listener()
+    listener = _half_handshake_listener() if case == "half-handshake" else _silent_listener()
     args, culprit = {
         "threads-1": (["--threads", "-1"], "--threads"),
         "threads0": (["--threads", "0"], "--threads"),
@@ -425,15 +471,25 @@ def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path
         "not-a-url": (["--scheduler", "not a url"], "'not a url' is not a Dask scheduler address"),
         "refused": (["--scheduler", f"tcp://127.0.0.1:{_free_port()}"], "no Dask scheduler answers"),
         "silent": (["--scheduler", f"tcp://127.0.0.1:{listener.getsockname()[1]}"], "no Dask scheduler answers"),
+        "half-handshake": (["--scheduler", f"tcp://127.0.0.1:{listener.getsockname()[1]}"],
+                           "no whole handshake within 5 s"),
+        "tls": (["--scheduler", f"tls://127.0.0.1:{listener.getsockname()[1]}"], "only tcp:// scheduler addresses"),
+        "out-under-a-file": ([], "is a file, not a folder"),
     }[case]
     if case == "out-is-file":
         out.write_text("a file")
+    if case == "out-under-a-file":
+        out.write_text("a file")
+        out = out / "sub"
     start = time.monotonic()
     with listener:
         proc = _cli("sweep", str(path), "--out", str(out), "--no-progress", *args)
     assert time.monotonic() - start < 15  # the scheduler probe waits 5 s, not Dask's 30
     _one_error_line(proc, culprit)
-    assert (out.read_text() == "a file") if case == "out-is-file" else not out.exists()
+    if case == "out-under-a-file":
+        out = out.parent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"] + (["out"] if case.startswith("out") else [])
+    assert (out.read_text() == "a file") if case.startswith("out") else not out.exists()
 
 
 @pytest.mark.parametrize("table, culprit", [

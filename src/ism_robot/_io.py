@@ -133,11 +133,17 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
         What the file is, for the message (``"scenario file"``, ``"robot data file"``).
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"{what} does not exist: {path}")
+    if path.is_dir():
+        raise InputError(f"{what} {path} is a folder, not a file")
+    if not path.is_file():  # a FIFO would block the read, a device never end
+        raise InputError(f"{what} {path} is not a regular file")
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)
+    except RecursionError as exc:
+        raise InputError(f"{what} {path} nests its arrays or tables too deeply to be read") from exc
     except UnicodeDecodeError as exc:
         raise InputError(f"{what} {path} is not UTF-8 text (byte {exc.start}): a TOML file must be UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:

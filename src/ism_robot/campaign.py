@@ -46,6 +46,7 @@ import itertools
 import json
 import math
 import re
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -232,6 +233,8 @@ def _random_values(key: str, spec, rng: np.random.Generator, count: int) -> list
         raise InputError(f"campaign parameter '{key}': a range needs low and high") from exc
     except (TypeError, ValueError) as exc:
         raise InputError(f"campaign parameter '{key}': low and high must be numbers") from exc
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise InputError(f"campaign parameter '{key}': low and high must be finite, got [{low}, {high}]")
     if not low < high:
         raise InputError(f"campaign parameter '{key}': empty range [{low}, {high}]")
     if spec.get("log"):
@@ -861,28 +864,52 @@ def summary_figure(table, campaign: Campaign, path: Path) -> Path:
 def _probe_tcp(address: str, host: str, port: int, timeout: float) -> None:
     """Refuse quickly what is not a Dask scheduler at ``host:port``.
 
-    A Dask scheduler speaks first: on accept it sends its handshake, framed by an 8-byte
-    little-endian length. Checking those bytes ourselves avoids a Client that waits out its
-    timeout, or tries to allocate a buffer of whatever length a foreign server's bytes spell.
+    A Dask scheduler speaks first: on accept it sends its handshake, an 8-byte little-endian
+    length, that many bytes of frame lengths and small frames, then the buffers those declare.
+    Reading the whole handshake ourselves, within ``timeout`` in all, avoids a Client that waits
+    forever on a server that stops mid-handshake, or allocates whatever a foreign server's bytes
+    spell (a Client reads the declared buffers into memory it allocates first).
     """
     import socket
     import struct
+    import time
 
+    from distributed.protocol.utils import unpack_frames
+
+    deadline = time.monotonic() + timeout
+
+    def read(sock, count: int) -> bytes:
+        data = b""
+        while len(data) < count:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise socket.timeout
+            sock.settimeout(left)
+            part = sock.recv(min(count - len(data), 1 << 16))
+            if not part:
+                break
+            data += part
+        return data
+
+    limit = 2**20  # a handshake is a few hundred bytes
     try:
         with socket.create_connection((host, port), timeout=timeout) as sock:
-            sock.settimeout(timeout)
-            head = b""
-            while len(head) < 8:
-                part = sock.recv(8 - len(head))
-                if not part:
-                    break
-                head += part
+            head = read(sock, 8)
+            if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < limit:
+                raise InputError(f"what answers at {address} is not a Dask scheduler")
+            body = read(sock, struct.unpack("<Q", head)[0])
+            try:
+                _, buffers = unpack_frames(body, partial=True)
+            except Exception as exc:  # whatever a foreign server's bytes make of the frame lengths
+                raise InputError(f"what answers at {address} is not a Dask scheduler") from exc
+            if len(body) < struct.unpack("<Q", head)[0] or not 0 <= sum(buffers) < limit:
+                raise InputError(f"what answers at {address} is not a Dask scheduler")
+            if len(read(sock, sum(buffers))) < sum(buffers):
+                raise InputError(f"what answers at {address} is not a Dask scheduler (its handshake ended early)")
     except socket.timeout as exc:
-        raise InputError(f"no Dask scheduler answers at {address} (nothing within {timeout:g} s)") from exc
+        raise InputError(f"no Dask scheduler answers at {address} (no whole handshake within {timeout:g} s)") from exc
     except OSError as exc:
         raise InputError(f"no Dask scheduler answers at {address} ({exc})") from exc
-    if len(head) < 8 or not 0 < struct.unpack("<Q", head)[0] < 2**20:
-        raise InputError(f"what answers at {address} is not a Dask scheduler")
 
 
 def connect(address: str, *, timeout: float = SCHEDULER_TIMEOUT_S):
@@ -905,12 +932,27 @@ def connect(address: str, *, timeout: float = SCHEDULER_TIMEOUT_S):
     except (ValueError, TypeError) as exc:
         raise InputError(f"--scheduler {address!r} is not a Dask scheduler address like tcp://HOST:8786 "
                          f"({exc})") from exc
-    if scheme == "tcp":
-        _probe_tcp(address, host, port, timeout)
-    try:
-        client = Client(address, timeout=f"{timeout}s", set_as_default=False)
-    except Exception as exc:  # whatever the handshake hits (OSError, TimeoutError, a bad frame)
+    if scheme != "tcp":  # tls:// needs certificates we take no options for; ws:// and others are not probed
+        raise InputError(f"--scheduler {address!r}: only tcp:// scheduler addresses are supported, not {scheme}://")
+    _probe_tcp(address, host, port, timeout)
+    made: dict = {}
+
+    def make_client():
+        try:
+            made["client"] = Client(address, timeout=f"{timeout}s", set_as_default=False)
+        except Exception as exc:  # whatever the handshake hits (OSError, TimeoutError, a bad frame)
+            made["error"] = exc
+
+    # The probe read one handshake; a server may still stop in the Client's: bound that too.
+    maker = threading.Thread(target=make_client, daemon=True, name="ism-robot-connect")
+    maker.start()
+    maker.join(2 * timeout)
+    if maker.is_alive():
+        raise InputError(f"the Dask scheduler at {address} did not finish connecting within {2 * timeout:g} s")
+    if "error" in made:
+        exc = made["error"]
         raise InputError(f"cannot connect to the Dask scheduler at {address} ({type(exc).__name__}: {exc})") from exc
+    client = made["client"]
     try:
         client.wait_for_workers(1, timeout=WORKER_WAIT_S)
     except TimeoutError as exc:
@@ -1075,6 +1117,9 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     out_dir = Path(out_dir).resolve()
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output folder {out_dir} is a file, not a folder")
+    above = next(p for p in out_dir.parents if p.exists())  # the folders below it are made
+    if not above.is_dir():
+        raise InputError(f"output folder {out_dir} cannot be made: {above} is a file, not a folder")
     client = connect(scheduler) if scheduler else None
     made = [p for p in (*reversed(out_dir.parents), out_dir, out_dir / "chunks", out_dir / "campaign.json")
             if not p.exists()]

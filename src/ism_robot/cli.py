@@ -2,7 +2,8 @@
 
 Exit codes: 0 success, 1 a simulation that diverged or a design that no closed-loop check
 passed, 2 bad input (the message names the culprit; nothing is written), 130 interrupted
-(Ctrl-C), 141 standard output closed early (a pipe into ``head``).
+(Ctrl-C), 141 standard output closed early (a pipe into ``head``), 143 terminated (SIGTERM,
+handled as Ctrl-C is: what was being written is removed, finished campaign chunks are kept).
 """
 
 from __future__ import annotations
@@ -10,7 +11,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -19,7 +22,7 @@ from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
 from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder, strict_json
 from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
-from .errors import ComponentError, InputError, SimulationError
+from .errors import ComponentError, InputError, SimulationError, shown
 from .kernels import compiling
 from .checks import assess
 from .comparison import format_comparison, label, labels, run_comparison
@@ -31,6 +34,12 @@ EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for a program stopped by Ctrl-C
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a writer whose reader left
+EXIT_TERMINATED = 143  # 128 + SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Python sees the signal: a KeyboardInterrupt, so that every cleanup a
+    Ctrl-C runs (temporary files removed, a campaign's unfinished work undone) runs for it too."""
 
 
 class TqdmProgress:
@@ -605,18 +614,78 @@ def main(argv: list[str] | None = None) -> int:
             # source path, which would point into the package; other warnings as Python shows them.
             if issubclass(category, (PluginWarning, EngineFallbackWarning)):
                 print(f"ism-robot: warning: {message}", file=sys.stderr)
+            elif issubclass(category, RuntimeWarning):  # numpy's overflow and invalid-value warnings
+                print(f"ism-robot: warning: {shown(str(message), 300)} (numbers overflowed or were not "
+                      "defined in the computation; results may hold inf or NaN)", file=sys.stderr)
             else:
                 default(message, category, *rest, **kwargs)
 
         warnings.showwarning = show
-        return _main(sys.argv[1:] if argv is None else list(argv))
+        _reopen_closed_standard_streams()
+        previous = signal.getsignal(signal.SIGTERM)
+        if threading.current_thread() is threading.main_thread():  # (signals reach only the main thread)
+            signal.signal(signal.SIGTERM, _terminate)
+        try:
+            return _main(sys.argv[1:] if argv is None else list(argv))
+        finally:
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, previous)
 
 
-def _say_interrupted() -> None:
-    """The one line of a Ctrl-C; on a terminal it first clears the line, where a progress bar
-    may be drawn (an interrupted bar is not closed)."""
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def _reopen_closed_standard_streams() -> None:
+    """Point a closed stdin, stdout or stderr (``>&-``) at the null device.
+
+    Otherwise the next file opened would get its descriptor, and what is printed, by us or by a
+    library's native code, would land in it (a result file, say). What is printed is discarded,
+    as with a closed pipe.
+    """
+    for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDONLY if fd == 0 else os.O_WRONLY)
+            if null != fd:  # the lowest free descriptor is taken: fd, if the lower ones are open
+                os.dup2(null, fd)
+                os.close(null)
+            setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))
+
+
+class _WatchedStream:
+    """A text stream that remembers whether a write or flush of it failed (to tell, after an
+    ``OSError`` without a file name, that it was stdout's)."""
+
+    def __init__(self, stream):
+        self._stream, self.failed = stream, False
+
+    def _watched(self, method, *args):
+        try:
+            return method(*args)
+        except OSError:
+            self.failed = True
+            raise
+
+    def write(self, text):
+        return self._watched(self._stream.write, text)
+
+    def flush(self):
+        return self._watched(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _say_interrupted(exc: BaseException | None = None) -> int:
+    """Print the one line of a Ctrl-C or a SIGTERM (``exc`` a :class:`Terminated`) and return
+    its exit code; on a terminal it first clears the line, where a progress bar may be drawn
+    (an interrupted bar is not closed)."""
     clear = "\r\x1b[K" if sys.stderr.isatty() else ""
-    print(f"{clear}ism-robot: interrupted", file=sys.stderr)
+    terminated = isinstance(exc, Terminated)
+    print(f"{clear}ism-robot: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 def _say_compiling_once():
@@ -635,6 +704,8 @@ def _say_compiling_once():
 
 def _main(argv: list[str]) -> int:
     parser = make_parser()
+    given_stdout = sys.stdout
+    sys.stdout = _WatchedStream(given_stdout)
     say_compiling = _say_compiling_once()
     compiling.add_listener(say_compiling)
     try:
@@ -655,17 +726,15 @@ def _main(argv: list[str]) -> int:
     except ComponentError as exc:
         print(f"ism-robot: run stopped: {exc}", file=sys.stderr)
         return EXIT_DIVERGED
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # Output files are written atomically, so an interrupted command leaves none half-written.
-        _say_interrupted()
-        return EXIT_INTERRUPTED
+        return _say_interrupted(exc)
     except SystemError as exc:
         # Ctrl-C while a compiled kernel runs from Python: the interpreter reports the pending
         # KeyboardInterrupt as the cause of "returned a result with an exception set".
         if not isinstance(exc.__cause__, KeyboardInterrupt):
             raise
-        _say_interrupted()
-        return EXIT_INTERRUPTED
+        return _say_interrupted(exc.__cause__)
     except BrokenPipeError:
         # https://docs.python.org/3/library/signal.html#note-on-sigpipe: point stdout at devnull so
         # that the interpreter's final flush does not raise (and print) the same error again.
@@ -675,12 +744,21 @@ def _main(argv: list[str]) -> int:
     except OSError as exc:  # after BrokenPipeError, itself an OSError
         if exc.errno not in WRITE_ERRNOS:
             raise
+        if exc.filename is None and getattr(sys.stdout, "failed", False):
+            # What we print failed (stdout is a full disk, say); files written before are whole.
+            with contextlib.suppress(OSError):  # drop the rest: the interpreter's final flush would fail again
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            print(f"ism-robot: error: could not write to standard output: {exc.strerror or exc} (files it "
+                  "names as written were written whole)", file=sys.stderr)
+            return EXIT_BAD_INPUT
         # A full or read-only disk met outside the result writers (a library's cache, say).
         where = f" {exc.filename}" if exc.filename else ""
         print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
         compiling.remove_listener(say_compiling)
+        sys.stdout = given_stdout
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -288,6 +288,9 @@ MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this
 MAX_MU_HORIZONS = 100  # mu_s at most this many horizons (short test runs keep the paper's mu)
 MAX_REFERENCE_MOVES = 10_000  # reference.repeat x waypoints
 MAX_REFERENCE_HORIZONS = 10  # a sequence at most this many horizons long (plus one cycle)
+MAX_SUBSTEPS = 1000  # plant.substeps: integration steps per sample
+MAX_STEPS = 2**31  # samples x substeps of one run: ~2.4 h at the compiled engine's ~0.25 M a second
+MAX_SEED = 2**64 - 1  # numpy's seed sequences take any integer, our results' files this range
 
 
 def _validate(scenario: Scenario) -> None:
@@ -322,6 +325,17 @@ def _validate(scenario: Scenario) -> None:
     # against their registries when a strategy is built (ism_robot.control.factory.make).
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
+    if scenario.seed > MAX_SEED:
+        raise InputError(f"scenario key 'seed' must be at most 2**64 - 1, got {scenario.seed}")
+    substeps = scenario.plant.substeps
+    if substeps > MAX_SUBSTEPS:
+        raise InputError(f"scenario key 'plant.substeps' must be at most {MAX_SUBSTEPS}, got {substeps}")
+    steps = scenario.horizon_s / scenario.sample_time_s * substeps
+    if steps > MAX_STEPS:
+        raise InputError(f"the run would take {steps:.3g} integration steps (horizon_s {scenario.horizon_s:g} / "
+                         f"sample_time_s {scenario.sample_time_s:g} x plant.substeps {substeps}), about "
+                         f"{steps / 2.5e5 / 3600:.3g} h; at most {MAX_STEPS:.3g}: shorten the horizon or lengthen "
+                         "the sample time")
     ref = scenario.reference
     if ref.waypoints and len(ref.durations) != len(ref.waypoints):
         raise InputError(f"scenario key 'reference.durations' needs one entry per waypoint ({len(ref.waypoints)})")

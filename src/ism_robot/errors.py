@@ -26,3 +26,9 @@ class SimulationError(RuntimeError):
     """
 
     scenario: int | None = None
+
+
+def shown(value, limit: int = 80) -> str:
+    """``repr(value)`` cut to fit a one-line message: a message names a value, it does not echo a file."""
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text):,} characters)"

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import atomic_open
-from .errors import InputError
+from .errors import InputError, shown
 
 FORMAT_VERSION = 1
 
@@ -373,7 +373,7 @@ def check_metadata(meta: dict, where: str) -> tuple[int, int]:
     if not 0 < len(meta["strategy"]) <= MAX_NAME_CHARS:
         raise InputError(f"{where}: the strategy name has {len(meta['strategy']):,} characters; 1 to {MAX_NAME_CHARS}")
     if not 0 <= meta["seed"] < 2**64:
-        raise InputError(f"{where}: the seed {_short(meta['seed'])} is outside [0, 2**64)")
+        raise InputError(f"{where}: the seed {shown(meta['seed'])} is outside [0, 2**64)")
     try:
         from_dict(meta["scenario"])
     except InputError as exc:
@@ -384,7 +384,7 @@ def check_metadata(meta: dict, where: str) -> tuple[int, int]:
     for name, kind in FACTS.items():
         if name in meta["facts"] and not _is_fact(meta["facts"][name], kind, n_joints):
             raise InputError(f"{where}: fact '{name}' must be {kind.replace('n ', f'{n_joints} ')}, got "
-                             f"{_short(meta['facts'][name])}")
+                             f"{shown(meta['facts'][name])}")
     return n_samples, n_joints
 
 
@@ -408,12 +408,6 @@ def _is_fact(value, kind: str, n: int) -> bool:
         "2 x n limits": lambda: isinstance(value, list) and len(value) == 2
         and all(numbers(row, n, finite=False) and all(not math.isnan(v) for v in row) for row in value),
     }[kind]()
-
-
-def _short(value) -> str:
-    """``repr(value)``, cut to a line: a message names a value, it does not echo a file."""
-    text = repr(value)
-    return text if len(text) <= 80 else f"{text[:60]}... ({len(text):,} characters)"
 
 
 def check_size(layout: dict[str, tuple], where: str) -> None:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, shown
 
 if TYPE_CHECKING:
     from ..setup import Setup
@@ -268,7 +268,7 @@ def strategy_class(name: str) -> type[Strategy]:
         if key in errors and key not in _REGISTRY:
             raise InputError(errors[key])
         if key not in _REGISTRY:
-            raise InputError(f"unknown strategy '{name}'; available: {', '.join(available())}")
+            raise InputError(f"unknown strategy '{shown(str(name))}'; available: {', '.join(available())}")
     return _REGISTRY[key]
 
 
@@ -354,6 +354,9 @@ def import_strategy_modules(specs, *, option: str = "--import", folder: Path | N
                     importlib.import_module(name)
                 else:
                     _exec_file(name, path)
+            except SystemExit as exc:  # sys.exit() in a module's top level: not ours to exit with
+                raise InputError(f"{option}: module '{what}' called sys.exit({exc.code!r}) while being imported") \
+                    from exc
             except Exception as exc:  # whatever the module's own code raises (ImportError, SyntaxError, ...)
                 hint = ""
                 if isinstance(exc, ModuleNotFoundError) and exc.name and (text + ".").startswith(exc.name + "."):
