@@ -392,3 +392,92 @@ def test_the_live_server_stops_when_its_parent_is_killed(tmp_path):
                 pass
             else:  # the test failed: do not leave it behind
                 os.kill(server_pid, signal.SIGKILL)
+
+
+# ---------------------------------------------------------------- tracebacks that became one line
+
+
+def _deep_toml(folder):
+    path = folder / "deep.toml"
+    path.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    return ["run", "--strategy", "sw", "--config", str(path), "--out", str(folder / "r.npz")]
+
+
+def _fifo(folder):
+    os.mkfifo(folder / "fifo.toml")
+    return ["run", "--strategy", "sw", "--config", str(folder / "fifo.toml"), "--out", str(folder / "r.npz")]
+
+
+def _folder(folder):
+    (folder / "dir.toml").mkdir()
+    return ["run", "--strategy", "sw", "--config", str(folder / "dir.toml"), "--out", str(folder / "r.npz")]
+
+
+def _scenario_file(text):
+    def make(folder):
+        (folder / "s.toml").write_text(text)
+        return ["run", "--strategy", "sw", "--config", str(folder / "s.toml"), "--out", str(folder / "r.npz")]
+    return make
+
+
+def _campaign_file(text):
+    def make(folder):
+        (folder / "c.toml").write_text(text)
+        return ["sweep", str(folder / "c.toml"), "--out", str(folder / "out"), "--no-progress"]
+    return make
+
+
+def _exiting_module(folder):
+    (folder / "exits.py").write_text("import sys\nsys.exit(3)\n")
+    return ["run", "--import", str(folder / "exits.py"), "--strategy", "sw", "--horizon", "0.01",
+            "--out", str(folder / "r.npz")]
+
+
+TRACEBACKS = {
+    "horizon_over_sample_time": (lambda f: ["run", "--strategy", "sw", "--horizon", "1e300", "--sample-time", "1e-10",
+                                            "--out", str(f / "r.npz")], "integration steps"),
+    "seed_2_to_64": (lambda f: ["run", "--strategy", "sw", "--horizon", "0.01", "--seed", str(2**64),
+                                "--out", str(f / "r.npz")], "'seed' must be at most 2**64 - 1"),
+    "substeps_1e9": (_scenario_file("horizon_s = 0.01\n[plant]\nsubsteps = 1000000000\n"), "'plant.substeps'"),
+    "toml_3000_deep": (_deep_toml, "nests its arrays or tables too deeply"),
+    "config_a_fifo": (_fifo, "is not a regular file"),
+    "config_a_folder": (_folder, "is a folder, not a file"),
+    "import_calls_sys_exit": (_exiting_module, "called sys.exit(3) while being imported"),
+    "campaign_high_inf": (_campaign_file('strategies = ["sw"]\nhorizon_s = 0.02\nsampling = "random"\nsamples = 2\n'
+                                         '[parameters]\n"mode1.kp" = { low = 1.0, high = inf }\n'),
+                          "low and high must be finite"),
+    "campaign_seed_2_to_63": (_campaign_file(f'sampling = "random"\nsamples = 2\nseed = {2**63}\n'
+                                             '[parameters]\n"mode1.kp" = { low = 1.0, high = 2.0 }\n'),
+                              "campaign key 'seed' must be in [0, 2**63)"),
+    "strategy_name_5_mb": (_campaign_file('strategies = ["' + "y" * 5_000_000 + '"]\n'), "(5,000,000 characters)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(TRACEBACKS))
+def test_inputs_that_raised_tracebacks_are_one_named_line_before_any_work(tmp_path, case):
+    make, needle = TRACEBACKS[case]
+    args = make(tmp_path)
+    before = leftovers(tmp_path)
+    line = assert_refused(cli(*args), needle)
+    assert len(line) < 400, line[:500]  # a value is named, not echoed
+    assert leftovers(tmp_path) == before  # nothing written
+
+
+def test_a_closed_stdout_neither_fails_nor_lands_in_a_file(tmp_path):
+    out = tmp_path / "r.npz"
+    proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.01", "--out", str(out)],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=300,
+                          preexec_fn=lambda: os.close(1))
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    from ism_robot import Result
+
+    assert Result.load(out).n_samples == 200  # whole: nothing printed went into it
+
+
+def test_a_full_stdout_is_named_as_such(tmp_path):
+    out = tmp_path / "r.npz"
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.01", "--out", str(out)],
+                              stdout=full, stderr=subprocess.PIPE, text=True, timeout=300)
+    assert_refused(proc, "could not write to standard output: No space left on device")
+    assert leftovers(tmp_path) == ["r.npz"]  # saved whole before the summary could not be printed
