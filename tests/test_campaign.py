@@ -509,6 +509,16 @@ def test_absurd_campaigns_are_refused_with_the_estimate_before_any_run_is_made(t
     assert "days" in proc.stderr and not (tmp_path / "out").exists()
 
 
+def test_a_chunk_too_large_for_memory_is_refused_with_the_estimate_before_any_run_is_made(tmp_path):
+    # 150,000 runs of 50 ms in one chunk passed 4 GB in the batched engine; refused from the estimate.
+    path = tmp_path / "wide.toml"
+    path.write_text('strategies = ["sw"]\nhorizon_s = 0.05\nchunk_runs = 150000\nsampling = "random"\n'
+                    'samples = 150000\n[parameters]\n"mode1.kp" = { low = 1.0, high = 2.0 }\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress", "--threads", "1")
+    _one_error_line(proc, "campaign key 'chunk_runs' = 150000: a chunk of 150,000 runs would take about 9.16 GB")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wide.toml"]
+
+
 # --- A real Dask cluster: subprocess scheduler and workers, one of them killed ----------------
 
 CLUSTER = """

@@ -350,6 +350,10 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
         columns = {k: _random_values(k, parameters[k], rng, count) for k in names}
         combos = [{k: columns[k][i] for k in names} for i in range(count)]
     chunk_runs = table.get("chunk_runs", 32)
+    from .engine.batched import check_batch_memory
+
+    check_batch_memory(min(chunk_runs, len(combos) * len(strategies)), len(base.initial.q),
+                       what=f"campaign key 'chunk_runs' = {chunk_runs}: a chunk of")
     runs = []
     for values in combos:
         try:

@@ -43,6 +43,29 @@ def chunk_for(batch: int, distinct_references: int, n: int) -> int:
     return int(np.clip(CHUNK_BYTES // per_sample, 250, 4096))
 
 
+BYTES_PER_SCENARIO = 64 * 2**10  # memory of a batch per scenario of 3 joints: 56 KB measured at B = 10,000
+
+
+def check_batch_memory(scenarios: int, joints: int, *, what: str = "a batch of") -> None:
+    """Refuse a batch the engine could not hold in memory, from its estimate (:data:`BYTES_PER_SCENARIO`
+    a scenario, in proportion to the joints beyond 3), before any work.
+
+    Raises
+    ------
+    InputError
+        With the estimate and the limit (:func:`ism_robot.simulate.memory_limit`); ``what``
+        leads the message.
+    """
+    from ..simulate import memory_limit
+
+    each = BYTES_PER_SCENARIO * max(1.0, joints / 3)
+    limit = memory_limit()
+    if scenarios * each > limit:
+        raise InputError(f"{what} {scenarios:,} runs would take about {scenarios * each / 2**30:.3g} GB in the batched "
+                         f"engine (~{each / 2**10:.0f} KB a run), over the limit of {limit / 2**30:.3g} GB; at most "
+                         f"{int(limit // each):,} runs at a time")
+
+
 def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int | None = None, full: bool = False,
               observers=()):
     """Run one strategy on B scenarios.
@@ -75,6 +98,7 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
         raise InputError("run_batch needs at least one scenario")
     if len({_model_key(s) for s in setups}) != 1:
         raise InputError("a batch must share robot, payload, mass scale, sample time, horizon and substeps")
+    check_batch_memory(len(setups), setups[0].robot.nv)
     batch = plan.batch(setups, [make(strategy, s) for s in setups])
     first = setups[0]
     B, n = len(setups), first.robot.nv
