@@ -781,3 +781,17 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
         FILTERS.update(filters)
         if module is None:
             sys.modules.pop("failing_law", None)
+
+
+def test_a_diverged_run_of_a_campaign_is_named_by_its_run_id_and_sample_time(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('strategies = ["dec"]\nhorizon_s = 0.2\nchunk_runs = 4\n[parameters]\n'
+                    '"mode1.kd" = [5000.0, 1e9, 6000.0]\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith("ism-robot: simulation failed: campaign run 1 (values {'mode1.kd': 1000000000.0}): "
+                               "strategy 'dec': the state is not finite at t = 0.00045 s"), lines[0]
+    assert "of the batch" not in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # no chunk finished: nothing left

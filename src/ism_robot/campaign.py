@@ -478,8 +478,13 @@ def _component_names(scenario: Scenario) -> tuple:
 
 
 def _in_run(exc: Exception, run: Run) -> Exception:
-    """``exc`` (a run's failure) with the campaign run it happened in, id and values, in front."""
-    return type(exc)(f"campaign run {run.run_id} (values {run.values}): {exc}")
+    """``exc`` (a run's failure) with the campaign run it happened in, id and values, in front
+    (in place of its index in the batch, which means nothing to the campaign's user)."""
+    text = str(exc)
+    b = getattr(exc, "scenario", None)
+    if b is not None:
+        text = text.replace(f"scenario {b} of the batch, ", "", 1)
+    return type(exc)(f"campaign run {run.run_id} (values {run.values}): {text}")
 
 
 def _chunk_path(out_dir: Path, index: int) -> Path:
