@@ -181,6 +181,9 @@ seed = [0, 1, 2, 3, 4, 5]
 """
 
 
+SMALL_OTHER_SEEDS = SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]")  # same run ids
+
+
 def _start(campaign_path, out, chunks=(0,)):
     """A campaign killed after writing ``chunks``: the folder as the killed process left it."""
     from ism_robot.campaign import compute_chunk, prepare_output
@@ -255,7 +258,7 @@ def test_a_sweep_into_a_folder_another_sweep_holds_is_refused_by_name(tmp_path):
 
 
 def test_two_campaigns_swept_into_one_folder_at_once_never_mix(tmp_path):
-    texts = {"a": SMALL, "b": SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [10, 11, 12, 13, 14, 15]")}
+    texts = {"a": SMALL, "b": SMALL_OTHER_SEEDS}
     out = tmp_path / "out"
     procs = {}
     for name, text in texts.items():
@@ -289,7 +292,7 @@ def test_a_folder_with_chunks_but_no_manifest_is_refused(tmp_path):
     (out / "campaign.json").unlink()
     before = _listing(out)
     other = tmp_path / "other.toml"
-    other.write_text(SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]"))
+    other.write_text(SMALL_OTHER_SEEDS)
     _one_error_line(_cli("sweep", str(other), "--out", str(out), "--no-progress"),
                     f"{out} holds 2 chunk file(s) but no campaign.json")
     assert _listing(out) == before
@@ -300,7 +303,7 @@ def test_a_chunk_of_another_campaign_is_refused_by_name(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(SMALL)
     other = tmp_path / "other.toml"
-    other.write_text(SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]"))
+    other.write_text(SMALL_OTHER_SEEDS)
     out = tmp_path / "out"
     mine = _start(path, out, chunks=(0,))
     theirs = _start(other, tmp_path / "other", chunks=(1,))
