@@ -318,12 +318,13 @@ def test_the_design_margin_must_be_finite_and_non_negative(tmp_path):
 
 def test_a_run_too_long_for_memory_is_refused_before_it_starts(tmp_path):
     out = tmp_path / "r.npz"
-    for horizon in ("1e7", "1e4"):
+    # 1e7 s is 2e11 samples, beyond any run's step bound; 1e4 s fits the bound, not memory.
+    for horizon, needles, estimate in (("1e7", ("2e+11 integration steps",), r"about [0-9.e+]+ h"),
+                                       ("1e4", ("GB", "--max-memory"), r"about [0-9.e+]+ GB")):
         start = time.monotonic()
-        line = assert_refused(cli("run", "--strategy", "sw", "--horizon", horizon, "--out", str(out)),
-                              "GB", "--max-memory")
+        line = assert_refused(cli("run", "--strategy", "sw", "--horizon", horizon, "--out", str(out)), *needles)
         assert time.monotonic() - start < 60
-        assert re.search(r"about [0-9.e+]+ GB", line)
+        assert re.search(estimate, line)
     assert_refused(cli("compare", "--horizon", "1e4"), "GB")
     assert_refused(cli("figures", "--horizon", "1e4", "--out", str(tmp_path / "figs")), "GB")
     assert_refused(cli("reproduce", "--horizon", "1e4", "--out", str(tmp_path / "rep")), "GB")

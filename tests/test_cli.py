@@ -8,6 +8,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ism_robot import Result, Scenario, config
@@ -474,3 +475,21 @@ def test_strict_json_replaces_every_non_finite_float_by_null_with_its_path():
     assert report["a"] == 1.0 and report["b"][1] is None and report["b"][2]["c"] is None and report["d"] == "inf"
     assert report["non_finite"]["values"] == {"b[1]": "nan", "b[2].c": "-inf"}
     assert "non_finite" not in _strict(strict_json({"a": 1.0}))
+
+
+def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tmp_path):
+    config_file = tmp_path / "div.toml"
+    config_file.write_text("horizon_s = 1.0\n[mode1]\nkd = 1e9\n")  # diverges within 10 samples
+    out = tmp_path / "r.npz"
+    proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    partial = tmp_path / "r.partial.npz"
+    assert "the state is not finite at t = 0.00045 s" in lines[0]
+    assert lines[0].endswith(f"the 8 samples before it were saved to {partial}"), lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["div.toml", "r.partial.npz"]  # no r.npz
+    kept = Result.load(partial)
+    assert kept.n_samples == 8 and kept.scenario["horizon_s"] == pytest.approx(8 * 5e-5)
+    assert kept.facts["stopped_at_s"] == pytest.approx(8 * 5e-5) and "not finite" in kept.facts["stopped_because"]
+    assert np.isfinite(kept["q"]).all() and kept["q"][0] == pytest.approx(Scenario().initial.q)

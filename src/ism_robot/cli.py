@@ -146,8 +146,15 @@ def cmd_run(args) -> int:
     scenario = _scenario_from_args(args)
     strategy_class(args.strategy)
     out = _check_output(args.out, ".npz")
-    result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
-                      engine=args.engine, max_memory=_memory_limit(args))
+    try:
+        result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
+                          engine=args.engine, max_memory=_memory_limit(args))
+    except SimulationError as exc:
+        partial = getattr(exc, "partial", None)
+        if partial is None:
+            raise
+        kept = partial.save(out.with_name(f"{out.stem}.partial.npz"), compress=args.compress)
+        raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
     result.save(out, compress=args.compress)
     summary = summarize(result)
     times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])

@@ -22,7 +22,7 @@ from .analysis.laws import strategy_band
 from .config import Scenario
 from .control.factory import make
 from .engine import reference as reference_engine
-from .errors import InputError
+from .errors import InputError, SimulationError
 from .results import Result, library_versions
 from .setup import Setup, build
 
@@ -57,6 +57,26 @@ def result_bytes(setup: "Setup") -> int:
     """
     n = setup.robot.nv
     return setup.n_steps * ((13 * n + 6) * 8 + 1)
+
+
+def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str) -> Result | None:
+    """The samples a failed run logged before the failure (``out``: its series, cut there), as the
+    result of a run whose horizon ends there; ``None`` if not one sample was logged."""
+    k = out["q"].shape[0]
+    if k < 1:
+        return None
+    scenario = config_mod.to_dict(setup.scenario)
+    scenario["horizon_s"] = k * setup.dt  # the run's own horizon, so that the file is a valid result
+    t = np.arange(k) * setup.dt
+    series = {name: value for name, value in out.items() if name not in ("tool", "wall_s")}
+    series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"],
+                  tool_xz=setup.robot.tool_position(out["q"])[:, [0, 2]],
+                  controller_ns=np.full(k, -1, dtype=np.int64))
+    facts = {"engine": "fast", "robot": setup.robot.name, "urdf": str(setup.robot.urdf_path),
+             "joint_names": list(setup.robot.model.names[1:]), "stopped_at_s": k * setup.dt,
+             "stopped_because": note[:2000]}
+    return Result(strategy=ctrl.name, series=series, scenario=scenario, seed=setup.scenario.seed,
+                  versions=library_versions(), facts=facts)
 
 
 def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) -> None:
@@ -152,6 +172,10 @@ def simulate(
 
         try:
             out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000))
+        except SimulationError as exc:  # diverged: what it logged before is kept (a component's failure keeps nothing)
+            if getattr(exc, "partial_series", None) is not None:
+                exc.partial = _partial_result(setup, ctrl, exc.partial_series, note=str(exc))
+            raise
         except FastPathUnavailable as exc:
             note = f"fast engine unavailable ({exc}); ran the reference engine"
             warnings.warn(f"strategy '{ctrl.name}': {note}", EngineFallbackWarning, stacklevel=2)

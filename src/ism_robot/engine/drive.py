@@ -14,6 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
+from ..errors import ComponentError, SimulationError
 from ..kernels import accumulate, failures
 from ..kernels import layout as L
 from ..kernels.driver import run_chunk, run_chunk_single
@@ -142,8 +143,13 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
                    LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller, batch.addresses,
                    FAIL)
             # A component's failure, or the state's leaving the finite numbers, stopped its scenario.
-            failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "",
-                           n=n, PJ=batch.PJ)
+            try:
+                failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "",
+                               n=n, PJ=batch.PJ)
+            except (ComponentError, SimulationError) as exc:
+                if full and B == 1:  # the log holds every sample before the failed one: the caller may keep it
+                    exc.partial_log, exc.partial_samples = (LOG, LOGS), int(FAIL[0, L.F_SAMPLE])
+                raise
             stop = start + count
             if upcoming is not None:
                 ready = upcoming.result()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.factory import make
+from ..errors import ComponentError, SimulationError
 from . import plan
 from ..kernels import layout as L
 from ..kernels.dynamics import tool_tracker
@@ -75,8 +76,16 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
         q = log[0][0, L.O_Q]
         track(q[start:start + count], tool[start:start + count])
 
-    done = advance(batch, [setup], [sensor], references, chunk=chunk, full=True, fold_metrics=False, threads=1,
-                   observers=observers, label=strategy.name, on_chunk=tool_rows if track is not None else None)
+    try:
+        done = advance(batch, [setup], [sensor], references, chunk=chunk, full=True, fold_metrics=False, threads=1,
+                       observers=observers, label=strategy.name, on_chunk=tool_rows if track is not None else None)
+    except (ComponentError, SimulationError) as exc:
+        k = getattr(exc, "partial_samples", 0)
+        if k > 0:  # the samples before the failed one, as a run of that horizon returns them
+            partial = {name: value[:k] for name, value in series(*exc.partial_log, 0).items()}
+            partial.update(zip(("q_ref", "dq_ref", "ddq_ref"), (x[:k] for x in references.kept)))
+            exc.partial_series = {**partial, "tool": None, "wall_s": float("nan")}
+        raise
     out = series(*done["log"], 0)
     out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references.kept))
     out["tool"] = tool
