@@ -1,17 +1,21 @@
 """Campaigns: validation before work, local and Dask runs give one table, kill and resume."""
 
+import json
+import re
 import shutil
 import signal
 import subprocess
 import time
+import tomllib
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from ism_robot import InputError
-from ism_robot.campaign import load, parse, sweep
+from ism_robot.campaign import FINGERPRINT_COLUMN, LOCK_NAME, load, parse, sweep
 
+re_chunk = re.compile(r"chunk-\d{5}\.parquet")
 CAMPAIGN = """
 name = "test"
 strategies = ["sw", "dec"]
@@ -22,6 +26,10 @@ seed = [0, 1, 2]
 "mismatch.payload_kg" = [0.0, 1.5]
 "reference.speed_factor" = [1.0, 2.0]
 """
+
+
+def load_fingerprint(text=CAMPAIGN):
+    return parse(tomllib.loads(text), check=False).fingerprint
 
 
 @pytest.fixture
@@ -100,6 +108,7 @@ def test_local_table_has_a_row_per_run_with_parameters_and_metrics(reference_tab
                    "h_dec_rms_j1", "n_switches", "mode1_share", "estimator_rel_error_mode2", "max_abs_sigma_int_j2"):
         assert column in t.columns
     assert t["e_rms_j1"].notna().all()
+    assert set(t[FINGERPRINT_COLUMN]) == {load_fingerprint()}  # every row says which campaign it belongs to
 
 
 def test_dask_cluster_gives_the_same_table(campaign_file, reference_table, tmp_path):
@@ -123,11 +132,32 @@ def test_killed_campaign_resumes_to_the_same_table(campaign_file, reference_tabl
     proc.wait()
     finished = sorted(p.name for p in (out / "chunks").glob("chunk-*.parquet"))
     assert 2 <= len(finished) < 8, finished  # killed mid-campaign
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == [".sweep.lock", "campaign.json", "chunks"]  # no table yet
     lines = []
     table = sweep(campaign_file, out, progress=False, echo=lines.append)
     assert f"{len(finished)} finished chunk(s) skipped" in lines[0]
     pd.testing.assert_frame_equal(_comparable(pd.read_parquet(table)), _comparable(reference_table))
+
+
+def test_sigterm_is_handled_as_ctrl_c_exit_143_and_leaves_whole_chunks_only(campaign_file, tmp_path):
+    from ism_robot.campaign import check_chunk
+
+    out = tmp_path / "terminated"
+    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(campaign_file), "--out", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "chunks").glob("chunk-*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines() == ["ism-robot: terminated"], err
+    finished = sorted(p.name for p in (out / "chunks").iterdir())
+    assert 2 <= len(finished) < 8 and all(re_chunk.fullmatch(name) for name in finished), finished  # no .tmp
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]  # lock released, no table
+    campaign = load(campaign_file)
+    for name in finished:
+        check_chunk(campaign, out, int(name[6:11]))  # each whole, of this campaign, of its runs
 
 
 def test_another_campaign_cannot_reuse_the_folder(campaign_file, tmp_path):
@@ -151,6 +181,9 @@ seed = [0, 1, 2, 3, 4, 5]
 """
 
 
+SMALL_OTHER_SEEDS = SMALL.replace("seed = [0, 1, 2, 3, 4, 5]", "seed = [7, 8, 9, 10, 11, 12]")  # same run ids
+
+
 def _start(campaign_path, out, chunks=(0,)):
     """A campaign killed after writing ``chunks``: the folder as the killed process left it."""
     from ism_robot.campaign import compute_chunk, prepare_output
@@ -158,7 +191,7 @@ def _start(campaign_path, out, chunks=(0,)):
     campaign = load(campaign_path)
     prepare_output(campaign, out)
     for i in chunks:
-        compute_chunk(campaign.chunks()[i], str(out), i)
+        compute_chunk(campaign.chunks()[i], str(out), i, campaign.fingerprint)
     return campaign
 
 
@@ -174,7 +207,7 @@ def test_resume_with_another_chunking_is_refused_by_name(tmp_path, chunk_runs):
     with pytest.raises(InputError, match=f"different campaign.*chunk_runs was 2, is now {chunk_runs}"):
         sweep(path, out, progress=False, echo=lambda *_: None)
     assert sorted(p.name for p in (out / "chunks").iterdir()) == before
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]
 
 
 def test_resume_after_a_partial_campaign_gives_the_uninterrupted_table(tmp_path):
@@ -196,6 +229,115 @@ def test_a_chunk_file_of_other_runs_is_refused_by_name(tmp_path):
     shutil.copy(out / "chunks" / "chunk-00001.parquet", out / "chunks" / "chunk-00000.parquet")
     with pytest.raises(InputError, match="chunk-00000.parquet does not hold runs 0..1"):
         sweep(path, out, progress=False, echo=lambda *_: None)
+
+
+# --- A folder belongs to one campaign ----------------------------------------------------------
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def _fingerprints(path: Path) -> set:
+    return set(pd.read_parquet(path, columns=[FINGERPRINT_COLUMN])[FINGERPRINT_COLUMN])
+
+
+def test_a_sweep_into_a_folder_another_sweep_holds_is_refused_by_name(tmp_path):
+    import fcntl
+
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK_NAME, "w") as held:  # what a running sweep holds
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.write("4242")
+        held.flush()
+        proc = _cli("sweep", str(path), "--out", str(out), "--no-progress")
+        _one_error_line(proc, f"output folder {out} is being written by another sweep (process 4242)")
+        assert _listing(out) == [LOCK_NAME]  # nothing written, the other sweep's lock left alone
+
+
+def test_two_campaigns_swept_into_one_folder_at_once_never_mix(tmp_path):
+    texts = {"a": SMALL, "b": SMALL_OTHER_SEEDS}
+    out = tmp_path / "out"
+    procs = {}
+    for name, text in texts.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+    for name in texts:  # started together: either may take the folder first
+        procs[name] = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(tmp_path / f"{name}.toml"), "--out",
+                                        str(out), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+    results = {name: (proc.wait(timeout=300), proc.stderr.read()) for name, proc in procs.items()}
+    codes = sorted(code for code, _ in results.values())
+    assert codes == [0, 2], results
+    winner = next(name for name, (code, _) in results.items() if code == 0)
+    loser_err = next(err for code, err in results.values() if code == 2)
+    assert len(loser_err.strip().splitlines()) == 1 and "Traceback" not in loser_err, loser_err
+    assert "being written by another sweep" in loser_err or "different campaign" in loser_err, loser_err
+    fingerprint = load_fingerprint(texts[winner])
+    table = pd.read_parquet(out / "results.parquet")
+    assert set(table[FINGERPRINT_COLUMN]) == {fingerprint} and len(table) == 6
+    assert list(table["seed"]) == [int(line) for line in
+                                   texts[winner].split("seed = [")[1].split("]")[0].split(", ")]
+    for chunk in (out / "chunks").glob("*"):
+        assert _fingerprints(chunk) == {fingerprint}, chunk
+    assert json.loads((out / "campaign.json").read_text())["fingerprint"] == fingerprint
+
+
+def test_a_folder_with_chunks_but_no_manifest_is_refused(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    _start(path, out, chunks=(0, 1))
+    (out / "campaign.json").unlink()
+    before = _listing(out)
+    other = tmp_path / "other.toml"
+    other.write_text(SMALL_OTHER_SEEDS)
+    _one_error_line(_cli("sweep", str(other), "--out", str(out), "--no-progress"),
+                    f"{out} holds 2 chunk file(s) but no campaign.json")
+    assert _listing(out) == before
+
+
+def test_a_chunk_of_another_campaign_is_refused_by_name(tmp_path):
+    # Same run ids and strategies, other seeds: only the fingerprint tells them apart.
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    other = tmp_path / "other.toml"
+    other.write_text(SMALL_OTHER_SEEDS)
+    out = tmp_path / "out"
+    mine = _start(path, out, chunks=(0,))
+    theirs = _start(other, tmp_path / "other", chunks=(1,))
+    shutil.copy(tmp_path / "other" / "chunks" / "chunk-00001.parquet", out / "chunks" / "chunk-00001.parquet")
+    before = _listing(out)
+    _one_error_line(_cli("sweep", str(path), "--out", str(out), "--no-progress"),
+                    f"chunk-00001.parquet belongs to another campaign (fingerprint {theirs.fingerprint}, "
+                    f"this campaign's {mine.fingerprint})")
+    assert _listing(out) == before
+
+
+def test_a_chunk_is_not_written_into_a_folder_of_another_campaign(tmp_path):
+    from ism_robot.campaign import compute_chunk
+
+    path = tmp_path / "c.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "out"
+    campaign = _start(path, out, chunks=())
+    with pytest.raises(InputError, match=f"{out} now belongs to another campaign .*the chunk was not written"):
+        compute_chunk(campaign.chunks()[0], str(out), 0, "0123456789abcdef")
+    assert _listing(out) == ["campaign.json", "chunks"]
+
+
+@pytest.mark.parametrize("flaw", ['chunk_runs = 0', 'sampling = "latin"', '[parameters]\n"noise.qstd" = [1e-6]',
+                                  '[parameters]\nseed = []'])
+def test_a_refused_campaign_does_not_run_its_imports(tmp_path, flaw):
+    ran = tmp_path / "ran"
+    module = tmp_path / "mod.py"
+    module.write_text(f"open({str(ran)!r}, 'w').close()\n")
+    path = tmp_path / "c.toml"
+    path.write_text(f'imports = ["mod.py"]\nstrategies = ["sw"]\nhorizon_s = 0.02\n{flaw}\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "mod.py"]  # neither ran nor wrote
 
 
 def _cli(*args, timeout=120):
@@ -227,7 +369,8 @@ def test_damaged_campaign_folders_are_named(tmp_path, damage, culprit):
         chunk = out / "chunks" / "chunk-00000.parquet"
         chunk.write_bytes(chunk.read_bytes()[:100])
     _one_error_line(_cli("sweep", str(path), "--out", str(out), "--no-progress"), culprit)
-    assert not (out / "results.parquet").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["campaign.json", "chunks"]
+    assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00000.parquet"]
 
 
 # --- A failed campaign does not poison its folder ---------------------------------------------
@@ -287,6 +430,28 @@ def _silent_listener():
     return sock
 
 
+def _half_handshake_listener():
+    """A port that answers like a scheduler's first 8 bytes (a length of 100), then says nothing more."""
+    import socket
+    import struct
+    import threading
+
+    sock = _silent_listener()
+    accepted = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = sock.accept()
+            except OSError:  # closed by the test
+                return
+            accepted.append(conn)
+            conn.sendall(struct.pack("<Q", 100))
+
+    threading.Thread(target=serve, daemon=True).start()
+    return sock
+
+
 def _free_port():
     import socket
 
@@ -295,12 +460,13 @@ def _free_port():
         return sock.getsockname()[1]
 
 
-@pytest.mark.parametrize("case", ["threads-1", "threads0", "out-is-file", "not-a-url", "refused", "silent"])
+@pytest.mark.parametrize("case", ["threads-1", "threads0", "out-is-file", "not-a-url", "refused", "silent",
+                                  "half-handshake", "tls", "out-under-a-file"])
 def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path, case):
     path = tmp_path / "c.toml"
     path.write_text(SMALL)
     out = tmp_path / "out"
-    listener = _silent_listener()
+    listener = _half_handshake_listener() if case == "half-handshake" else _silent_listener()
     args, culprit = {
         "threads-1": (["--threads", "-1"], "--threads"),
         "threads0": (["--threads", "0"], "--threads"),
@@ -308,15 +474,25 @@ def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path
         "not-a-url": (["--scheduler", "not a url"], "'not a url' is not a Dask scheduler address"),
         "refused": (["--scheduler", f"tcp://127.0.0.1:{_free_port()}"], "no Dask scheduler answers"),
         "silent": (["--scheduler", f"tcp://127.0.0.1:{listener.getsockname()[1]}"], "no Dask scheduler answers"),
+        "half-handshake": (["--scheduler", f"tcp://127.0.0.1:{listener.getsockname()[1]}"],
+                           "no whole handshake within 5 s"),
+        "tls": (["--scheduler", f"tls://127.0.0.1:{listener.getsockname()[1]}"], "only tcp:// scheduler addresses"),
+        "out-under-a-file": ([], "is a file, not a folder"),
     }[case]
     if case == "out-is-file":
         out.write_text("a file")
+    if case == "out-under-a-file":
+        out.write_text("a file")
+        out = out / "sub"
     start = time.monotonic()
     with listener:
         proc = _cli("sweep", str(path), "--out", str(out), "--no-progress", *args)
     assert time.monotonic() - start < 15  # the scheduler probe waits 5 s, not Dask's 30
     _one_error_line(proc, culprit)
-    assert (out.read_text() == "a file") if case == "out-is-file" else not out.exists()
+    if case == "out-under-a-file":
+        out = out.parent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"] + (["out"] if case.startswith("out") else [])
+    assert (out.read_text() == "a file") if case.startswith("out") else not out.exists()
 
 
 @pytest.mark.parametrize("table, culprit", [
@@ -334,6 +510,16 @@ def test_absurd_campaigns_are_refused_with_the_estimate_before_any_run_is_made(t
     assert time.monotonic() - start < 20  # materializing 3e9 runs would take hours, or all memory
     _one_error_line(proc, culprit)
     assert "days" in proc.stderr and not (tmp_path / "out").exists()
+
+
+def test_a_chunk_too_large_for_memory_is_refused_with_the_estimate_before_any_run_is_made(tmp_path):
+    # 150,000 runs of 50 ms in one chunk passed 4 GB in the batched engine; refused from the estimate.
+    path = tmp_path / "wide.toml"
+    path.write_text('strategies = ["sw"]\nhorizon_s = 0.05\nchunk_runs = 150000\nsampling = "random"\n'
+                    'samples = 150000\n[parameters]\n"mode1.kp" = { low = 1.0, high = 2.0 }\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress", "--threads", "1")
+    _one_error_line(proc, "campaign key 'chunk_runs' = 150000: a chunk of 150,000 runs would take about 9.16 GB")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wide.toml"]
 
 
 # --- A real Dask cluster: subprocess scheduler and workers, one of them killed ----------------
@@ -497,7 +683,8 @@ def test_two_workers_writing_the_same_chunk_leave_one_whole_file(tmp_path):
     out = tmp_path / "out"
     prepare_output(campaign, out)
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        written = list(pool.map(compute_chunk, [campaign.chunks()[1]] * 2, [str(out)] * 2, [1, 1], [1, 1]))
+        written = list(pool.map(compute_chunk, [campaign.chunks()[1]] * 2, [str(out)] * 2, [1, 1],
+                                 [campaign.fingerprint] * 2, [1, 1]))
     assert written[0] == written[1]
     assert [p.name for p in (out / "chunks").iterdir()] == ["chunk-00001.parquet"]  # no temporary file left
     table = pd.read_parquet(written[0])
@@ -597,3 +784,17 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
         FILTERS.update(filters)
         if module is None:
             sys.modules.pop("failing_law", None)
+
+
+def test_a_diverged_run_of_a_campaign_is_named_by_its_run_id_and_sample_time(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('strategies = ["dec"]\nhorizon_s = 0.2\nchunk_runs = 4\n[parameters]\n'
+                    '"mode1.kd" = [5000.0, 1e9, 6000.0]\n')
+    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith("ism-robot: simulation failed: campaign run 1 (values {'mode1.kd': 1000000000.0}): "
+                               "strategy 'dec': the state is not finite at t = 0.00045 s"), lines[0]
+    assert "of the batch" not in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # no chunk finished: nothing left

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from ..errors import InputError
 from .actuators import actuator_from_config
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
 from .compiled import CompiledStrategy, runs_compiled
@@ -35,6 +38,15 @@ def make(name: str, setup: Setup) -> Strategy:
         index_from_config(setup, mode)
     actuator = actuator_from_config(scenario.actuator, setup.robot.torque_limit, setup.dt)
     strategy = strategy_class(name).from_setup(setup)
+    if scenario.actuator.name == "saturation":
+        robot = setup.robot
+        unlimited = [j for j, limit in enumerate(robot.torque_limit) if not np.isfinite(limit)]
+        if unlimited:
+            names = [robot.model.names[i] for i in range(1, robot.model.njoints)]
+            raise InputError(f"[actuator] name = \"saturation\", but joint(s) "
+                             f"{', '.join(repr(names[j]) for j in unlimited)} of {robot.urdf_path} have no torque limit "
+                             "(URDF effort 0 or missing): give 'torque_limit' in the robot data file, or another "
+                             "actuator")
     if isinstance(strategy, CompiledStrategy) and runs_compiled(strategy) is None:
         strategy.actuator = actuator
         return strategy
