@@ -30,20 +30,33 @@ def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
     If the body raises, the temporary file is removed and ``path`` is left as it was, so a failed
     run never leaves a half-written result behind.
     """
+    with atomic_path(path) as tmp:
+        with open(tmp, mode) as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterator[Path]:
+    """A temporary file beside ``path`` (``.NAME.XXXX.tmp``), named for a writer that takes a
+    name; on success it replaces ``path``, on failure it is removed.
+
+    ``keep_suffix`` appends ``path``'s suffix (``.tmp.mp4``), for writers that pick the format
+    from the name (imageio).
+    """
     target = Path(path)
     if not target.parent.is_dir():
         raise InputError(f"output folder does not exist: {target.parent}")
     if target.is_dir():
         raise InputError(f"output path is a folder, not a file: {target}")
     try:
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp" + (target.suffix if keep_suffix else ""))
     except OSError as exc:
         raise InputError(f"cannot write {target}: {exc.strerror or exc}") from exc
+    os.close(fd)
     try:
-        with os.fdopen(fd, mode) as handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
+        yield Path(tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a result is an ordinary file

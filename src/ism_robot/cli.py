@@ -199,22 +199,54 @@ def cmd_scenario(args) -> int:
 
 def cmd_replay(args) -> int:
     from .results import Result
-    from .viz.replay import ReplayOptions, serve_live, write_replay_html
+    from .viz.browser import BrowserError
+    from .viz.replay import VIDEO_FORMATS, ReplayOptions, serve_live, write_replay_html, write_replay_video
 
-    if not args.html and not args.live:
-        raise InputError("replay needs --html OUT.html or --live")
+    if not (args.html or args.live or args.video or args.screenshot):
+        raise InputError("replay needs --html OUT.html, --screenshot OUT.png, --video OUT.mp4|OUT.gif or --live")
     options = ReplayOptions(speed=args.speed, max_fps=args.fps, loop=args.repetitions)
     out = _check_output(args.html, ".html")
     shot = _check_output(args.screenshot, ".png")
+    video = None
+    if args.video is not None:
+        video = Path(args.video)
+        if video.suffix.lower() not in VIDEO_FORMATS:
+            raise InputError(f"--video must end in {' or '.join(VIDEO_FORMATS)}: {video}")
+        check_writable_file(video)
     result = Result.load(args.run)
-    if out is not None:
-        write_replay_html(result, out, options)
-        print(f"wrote {out}")
-        if shot is not None:
+    t_end = float(result["t"][-1])
+    at = min(1.0, t_end) if args.at is None else args.at
+    if not 0.0 <= at <= t_end:
+        raise InputError(f"--at {at:g} s is outside the run (0 to {t_end:g} s of simulated time)")
+    dirs = tuple(args.package_dir or ())
+    try:
+        if out is not None or shot is not None:
+            import tempfile
+
             from .viz.browser import screenshots
 
-            screenshots(out, [args.at], [shot])
-            print(f"wrote {shot}")
+            with tempfile.TemporaryDirectory(prefix="ism-replay-") as work:
+                page = write_replay_html(result, out if out is not None else Path(work, "replay.html"), options,
+                                         package_dirs=dirs)
+                if out is not None:
+                    print(f"wrote {out}", flush=True)
+                if shot is not None:
+                    screenshots(page, [at], [shot])
+                    print(f"wrote {shot} (t = {at:g} s)")
+        if video is not None:
+            def progress(done, total):
+                if sys.stderr.isatty():
+                    sys.stderr.write(f"\r  video frame {done}/{total}")
+                    sys.stderr.flush()
+
+            write_replay_video(result, video, options, video_fps=args.video_fps, package_dirs=dirs,
+                               on_frame=progress)
+            if sys.stderr.isatty():
+                sys.stderr.write("\n")
+            print(f"wrote {video}")
+    except BrowserError as exc:
+        print(f"ism-robot: error: {exc}", file=sys.stderr)
+        return 1
     if args.live:
         readout = None
         if sys.stdout.isatty():  # the time and mode, rewritten in place on the terminal
@@ -224,7 +256,7 @@ def cmd_replay(args) -> int:
                 sys.stdout.write(f"\r  t = {t:6.2f} s   links: {MODE_NAMES[mode]}   ")
                 sys.stdout.flush()
 
-        serve_live(result, options, on_url=lambda line: print(line, flush=True), readout=readout)
+        serve_live(result, options, on_url=lambda line: print(line, flush=True), readout=readout, package_dirs=dirs)
         if readout is not None:
             print()
     return 0
@@ -543,16 +575,26 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=0.3, help="margin of the suggested K (default 0.3)")
     p.set_defaults(func=cmd_scenario)
 
-    p = sub.add_parser("replay", help="watch a saved run in the browser (meshcat)")
+    p = sub.add_parser("replay", help="watch a saved run in the browser (meshcat), or write a screenshot or video of it")
     p.add_argument("run", metavar="RUN.npz", help="a result file from 'ism-robot run'")
-    p.add_argument("--html", metavar="OUT.html", help="write one self-contained HTML file (no server, no network)")
+    p.add_argument("--html", metavar="OUT.html",
+                   help="write one self-contained HTML file (no server, no network), with a time slider and play/pause")
     p.add_argument("--live", action="store_true",
-                   help="serve on a meshcat server at 127.0.0.1 and play it, links coloured by mode, until Ctrl-C")
+                   help="serve on a private meshcat server at 127.0.0.1 (the printed address carries its access "
+                        "token) and play it, links coloured by mode, until Ctrl-C")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     p.add_argument("--fps", type=float, default=60.0, help="keyframes per second of simulated time (at most 60)")
     p.add_argument("--repetitions", type=int, default=1, help="times the --html animation plays (--live repeats)")
-    p.add_argument("--screenshot", metavar="PNG", help="with --html: also take a screenshot in headless Chromium")
-    p.add_argument("--at", type=float, default=1.0, metavar="S", help="when to take the screenshot, s after load")
+    p.add_argument("--screenshot", metavar="PNG", help="take a screenshot in headless Chromium at --at")
+    p.add_argument("--at", type=float, metavar="S",
+                   help="simulated time of the screenshot, s (default 1, or the run's end if sooner)")
+    p.add_argument("--video", metavar="OUT.mp4",
+                   help="render the replay in headless Chromium into a video: .mp4 (H.264) or .gif")
+    p.add_argument("--video-fps", type=float, default=25.0, metavar="FPS",
+                   help="video frames per second of video (default 25); the run plays at --speed")
+    p.add_argument("--package-dir", action="append", metavar="DIR",
+                   help="a folder holding the URDF's package://NAME/ meshes (NAME/ inside it); repeatable, "
+                        "looked in before the robot data file's package_dirs and the folders above the URDF")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("figures", help="the paper's figures (PNG and SVG), from saved runs or a new comparison")

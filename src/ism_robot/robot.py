@@ -39,6 +39,7 @@ _DATA_KEYS = {
     "coulomb_friction",
     "torque_limit",
     "provenance",
+    "package_dirs",
 }
 
 
@@ -210,6 +211,10 @@ def _read_data_file(path: Path) -> dict:
         if key in data and not (isinstance(data[key], str) and data[key]):
             raise InputError(f"robot data file {path}: '{key}' must be a non-empty string "
                              f"({'a path to the URDF' if key == 'urdf' else 'a frame name'}), got {data[key]!r}")
+    dirs = data.get("package_dirs", [])
+    if not isinstance(dirs, list) or not all(isinstance(d, str) and d for d in dirs):
+        raise InputError(f"robot data file {path}: 'package_dirs' must be an array of folder paths (relative to the "
+                         f"file; each holds package://NAME/ meshes as NAME/), got {dirs!r}")
     if "provenance" in data and not isinstance(data["provenance"], dict):
         raise InputError(f"robot data file {path}: 'provenance' must be a table, got {data['provenance']!r}")
     return data
@@ -528,4 +533,5 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
         tool_frame=tool_frame,
         data_path=data_path,
         provenance=dict(values.get("provenance", {})),
+        package_dirs=tuple(str((data_path.parent / d).resolve()) for d in values.get("package_dirs", [])),
     )

@@ -1,10 +1,12 @@
 """The browser replay: a self-contained page, a live server on 127.0.0.1, a real browser."""
 
+import contextlib
 import os
 import re
 import shutil
 import signal
 import subprocess
+import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -75,10 +77,10 @@ class _Commands:
         self.sent.append(command.lower())
 
 
-def test_live_playback_poses_the_arm_and_colours_the_links_by_mode(run_file):
+def test_live_playback_poses_the_arm_and_tells_the_page_each_frame(run_file):
     import meshcat
 
-    from ism_robot.viz.replay import build_scene, play, robot_of
+    from ism_robot.viz.replay import CLOCK_NODE, build_scene, play, robot_of
 
     result = Result.load(run_file)
     window = _Commands()
@@ -95,21 +97,21 @@ def test_live_playback_poses_the_arm_and_colours_the_links_by_mode(run_file):
     keyframe_modes = result["mode_flag"][scene.keyframes]
     assert modes == [int(m) for m in np.concatenate([keyframe_modes, keyframe_modes[:3]])]
     assert set(modes) == {1, -1}  # the run switches: both modes are shown
-    colours = [(c["path"], tuple(c["value"])) for c in window.sent
-               if c["type"] == "set_property" and c["property"] == "color"]
-    expected = []
-    for mode in [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]:
-        rgba = tuple([((MODE_COLOURS[mode] >> k) & 0xFF) / 255 for k in (16, 8, 0)] + [1.0])
-        expected += [(f"/meshcat/{path}", rgba) for path in scene.links]
-    assert colours == expected  # every link, at each change of mode, and only then
+    # The page learns the frame shown from the clock node's x translation (its colours follow).
+    clock = [c["matrix"][12] for c in window.sent if c["type"] == "set_transform" and c["path"] == f"/meshcat/{CLOCK_NODE}"]
+    assert clock == [float(k) for k in list(range(len(scene.keyframes))) + [0, 1, 2]]
+    # No meshcat colour property: it assumes one material per mesh and breaks on multi-material meshes.
+    assert not any(c["type"] == "set_property" and c["property"] == "color" for c in window.sent)
     posed = [c for c in window.sent if c["type"] == "set_transform" and c["path"].endswith("/paths/tool")]
     assert len(posed) == total  # the tool point moved every frame
     assert all(d > 0 for d in slept)  # paced at the scene's frame rate (a frozen clock: every frame waits)
 
 
-def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
-    exe = shutil.which("ism-robot")
-    proc = subprocess.Popen([exe, "replay", str(run_file), "--live"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+@contextlib.contextmanager
+def _live(run_file):
+    """``ism-robot replay --live`` running: yields its URL (token included) and the server's pid."""
+    proc = subprocess.Popen([shutil.which("ism-robot"), "replay", str(run_file), "--live"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         url, pid = None, None
         deadline = time.monotonic() + 60
@@ -123,8 +125,51 @@ def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
             if match:
                 pid = int(match.group(1))
         assert url and url.startswith("http://127.0.0.1:"), (url, proc.stderr.read() if proc.poll() is not None else "")
-        with urllib.request.urlopen(url, timeout=10) as response:
-            assert response.status == 200
+        yield proc, url, pid
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _get(url, host=None):
+    """Status and body of a GET (an HTTP error's status too), with an optional Host header."""
+    import urllib.error
+
+    request = urllib.request.Request(url, headers={"Host": host} if host else {})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return response.status, response.read().decode("utf-8", "replace")
+    except urllib.error.HTTPError as exc:
+        return exc.code, ""
+
+
+def _websocket_opens(url, count, host=None, origin=None):
+    """Open and close ``count`` websockets one after the other; returns how many opened."""
+    import asyncio
+
+    from tornado.httpclient import HTTPClientError, HTTPRequest
+    from tornado.websocket import websocket_connect
+
+    async def go():
+        opened = 0
+        for _ in range(count):
+            headers = {k: v for k, v in (("Host", host), ("Origin", origin)) if v}
+            try:
+                conn = await websocket_connect(HTTPRequest(url, headers=headers, connect_timeout=10, request_timeout=10))
+            except HTTPClientError:
+                continue
+            opened += 1
+            conn.close()
+        return opened
+
+    return asyncio.run(go())
+
+
+def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
+    with _live(run_file) as (proc, url, pid):
+        status, body = _get(url)
+        assert status == 200 and 'id="ism-overlay"' in body and "viewer.connect(" in body
         port = int(re.search(r":(\d+)/", url).group(1))
         assert _listening_addresses(port) == {"127.0.0.1"}  # loopback only, no 0.0.0.0 or [::]
         assert Path(f"/proc/{pid}").exists()
@@ -132,9 +177,141 @@ def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
         assert proc.wait(timeout=30) == 0
         time.sleep(0.2)
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+
+
+def test_live_server_serves_only_with_its_token_and_its_own_host_names(run_file):
+    with _live(run_file) as (proc, url, pid):
+        base, token = re.match(r"(http://127\.0\.0\.1:\d+)/([^/]+)/$", url).groups()
+        assert len(token) >= 40  # 32 random bytes, URL-safe base64
+        port = int(base.rsplit(":", 1)[1])
+        assert _get(url)[0] == 200
+        assert _get(url.replace("127.0.0.1", "localhost"))[0] == 200
+        for path in ("/", "/static/", "/static/main.min.js", f"/{token[:-1]}x/", "//", f"/{token}/../"):
+            assert _get(base + path)[0] in (403, 404), path  # no token, no page (nor meshcat's files)
+        # DNS rebinding: a foreign name that resolves here sends its own Host, and is refused.
+        assert _get(url, host=f"evil.example:{port}")[0] == 403
+        ws = f"ws://127.0.0.1:{port}/{token}/ws"
+        assert _websocket_opens(ws, 1) == 1
+        assert _websocket_opens(ws, 1, host=f"evil.example:{port}", origin=f"http://evil.example:{port}") == 0
+        assert _websocket_opens(ws, 1, origin="http://evil.example") == 0
+        assert _websocket_opens(f"ws://127.0.0.1:{port}/{token[:-1]}x/ws", 1) == 0
+
+
+def test_live_server_keeps_serving_after_hundreds_of_websocket_opens(run_file):
+    """meshcat's server printed a line per websocket to a pipe no one read: ~400 opens blocked it."""
+    with _live(run_file) as (proc, url, pid):
+        port = int(re.search(r":(\d+)/", url).group(1))
+        token = url.rstrip("/").rsplit("/", 1)[1]
+        assert _websocket_opens(f"ws://127.0.0.1:{port}/{token}/ws", 450) == 450
+        for _ in range(200):  # refused probes (each a log line on meshcat's server) too
+            assert _get(f"http://127.0.0.1:{port}/nope/")[0] == 403
+        start = time.monotonic()
+        assert _get(url)[0] == 200
+        assert time.monotonic() - start < 5
+        assert proc.poll() is None
+        # Killed outright, the client runs no cleanup: the server ends with it and removes its folder.
+        folder = _server_folder(pid)
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while folder.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not folder.exists()
+
+
+def _server_folder(pid: int) -> Path:
+    environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    return Path(next(v for v in environ if v.startswith(b"ISM_ROBOT_LIVE_DIR=")).split(b"=", 1)[1].decode())
+
+
+def _tcp_listening_ports(pid: int) -> set[int]:
+    """TCP ports the process listens on (its socket inodes matched against /proc/net/tcp*)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    ports = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A" and fields[9] in inodes:
+                ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+def _connect_as(uid: int | None, path: Path) -> str:
+    """Connect to the Unix socket ``path`` from a forked child, as ``uid`` (None: as we are)."""
+    import socket
+
+    read_end, write_end = os.pipe()
+    child = os.fork()
+    if child == 0:  # pragma: no cover - the child
+        outcome = b"connected"
+        try:
+            if uid is not None:
+                os.setgroups([])
+                os.setgid(uid)
+                os.setuid(uid)
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+                sock.connect(str(path))
+        except PermissionError:
+            outcome = b"permission denied"
+        except OSError as exc:
+            outcome = f"error {exc}".encode()
+        os.write(write_end, outcome)
+        os._exit(0)
+    os.close(write_end)
+    os.waitpid(child, 0)
+    with os.fdopen(read_end, "rb") as reader:
+        return reader.read().decode()
+
+
+def test_live_server_zmq_socket_is_private_to_this_user(run_file):
+    with _live(run_file) as (proc, url, pid):
+        folder = _server_folder(pid)
+        info = folder.stat()
+        assert info.st_uid == os.geteuid() and (info.st_mode & 0o777) == 0o700
+        sock = folder / "zmq.sock"
+        assert sock.is_socket()
+        port = int(re.search(r":(\d+)/", url).group(1))
+        assert _tcp_listening_ports(pid) == {port}  # ZMQ has no TCP port: only the web server listens
+        assert _connect_as(None, sock) == "connected"  # the probe can get in, as this user
+        if os.geteuid() == 0:
+            assert _connect_as(65534, sock) == "permission denied"  # another user (nobody) cannot
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        assert not folder.exists()  # removed with the server
+    if os.geteuid() != 0:
+        pytest.skip("no second user to try as (not root); the folder's owner and mode were checked")
+
+
+def test_live_server_refuses_a_folder_others_can_enter(tmp_path):
+    from ism_robot import InputError
+    from ism_robot.viz._meshcat_server import check_private_folder
+
+    folder = tmp_path / "live"
+    folder.mkdir(mode=0o700)
+    os.chmod(folder, 0o700)
+    assert check_private_folder(folder) == folder
+    os.chmod(folder, 0o755)
+    with pytest.raises(InputError, match="mode 0755"):
+        check_private_folder(folder)
+    link = tmp_path / "link"
+    os.chmod(folder, 0o700)
+    link.symlink_to(folder)
+    with pytest.raises(InputError, match="not a folder"):
+        check_private_folder(link)
+    if os.geteuid() == 0:
+        os.chown(folder, 65534, 65534)
+        with pytest.raises(InputError, match="belongs to uid 65534"):
+            check_private_folder(folder)
+    env = {**os.environ, "ISM_ROBOT_LIVE_DIR": str(tmp_path), "ISM_ROBOT_LIVE_TOKEN": "x" * 43}
+    os.chmod(tmp_path, 0o755)
+    proc = subprocess.run([sys.executable, "-m", "ism_robot.viz._meshcat_server"], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "mode 0755" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def _listening_addresses(port: int) -> set[str]:
