@@ -51,7 +51,8 @@ def atomic_path(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterat
     if target.is_dir():
         raise InputError(f"output path is a folder, not a file: {target}")
     try:
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp" + (target.suffix if keep_suffix else ""))
+        suffix = ".tmp" + (target.suffix if keep_suffix else "")
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
     except OSError as exc:
         raise InputError(f"cannot write {target}: {exc.strerror or exc}") from exc
     os.close(fd)

@@ -200,7 +200,7 @@ def cmd_scenario(args) -> int:
 def cmd_replay(args) -> int:
     from .results import Result
     from .viz.browser import BrowserError
-    from .viz.replay import VIDEO_FORMATS, ReplayOptions, serve_live, write_replay_html, write_replay_video
+    from .viz.replay import VIDEO_FORMATS, ReplayOptions, serve_live, video_times, write_replay_html, write_replay_video
 
     if not (args.html or args.live or args.video or args.screenshot):
         raise InputError("replay needs --html OUT.html, --screenshot OUT.png, --video OUT.mp4|OUT.gif or --live")
@@ -218,6 +218,8 @@ def cmd_replay(args) -> int:
     at = min(1.0, t_end) if args.at is None else args.at
     if not 0.0 <= at <= t_end:
         raise InputError(f"--at {at:g} s is outside the run (0 to {t_end:g} s of simulated time)")
+    if video is not None:
+        video_times(result, options, args.video_fps)  # its fps and frame count, before anything is written
     dirs = tuple(args.package_dir or ())
     try:
         if out is not None or shot is not None:

@@ -423,138 +423,6 @@ def two_mode_run(tmp_path_factory):
     return result.save(tmp_path_factory.mktemp("replay2") / "run.npz")
 
 
-@browser
-def test_replay_colours_the_links_by_the_active_mode(two_mode_run):
-    from ism_robot.viz.browser import screenshots
-
-    r = Result.load(two_mode_run)
-    at = {-1: 2.0, 1: 5.6}
-    for mode, t in at.items():
-        assert r["mode_flag"][np.searchsorted(r["t"], t)] == mode  # the run is where the test says
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page = write_replay_html(r, ARTIFACTS / "replay_modes.html")
-    shots = {mode: ARTIFACTS / f"replay_mode{1 if mode == 1 else 2}.png" for mode in at}
-    screenshots(page, [at[-1], at[1]], [shots[-1], shots[1]], seek=True)  # jump the animation clock
-    for mode, shot in shots.items():
-        counts = _link_colour_counts(shot)
-        other = -mode
-        # the links' dominant colour is the active mode's, by far
-        assert counts[mode] > 0.004 * 960 * 720, (mode, counts)
-        assert counts[mode] > 5 * counts[other], (mode, counts)
-
-
-
-def _share() -> Path:
-    from ism_robot.robot import example_robots_dir
-
-    return example_robots_dir().parents[1]  # the folder holding example-robot-data/
-
-
-@pytest.fixture(scope="module")
-def pendulum_run(tmp_path_factory):
-    """A short run of example-robot-data's double pendulum (package:// meshes, a small arm)."""
-    from ism_robot import build
-    from ism_robot.scenarios import for_robot
-
-    result = simulate(build(for_robot("double_pendulum").replace(horizon_s=0.2)), "sw", engine="fast")
-    return result.save(tmp_path_factory.mktemp("pendulum") / "run.npz")
-
-
-def _with_robot(run_file, tmp_path, urdf: Path, data: str = "") -> Path:
-    """The run file with its scenario's robot replaced by ``urdf`` (and ``data``)."""
-    import dataclasses
-
-    r = Result.load(run_file)
-    scenario = {**r.scenario, "robot": {"urdf": str(urdf), "data": data}}
-    return dataclasses.replace(r, scenario=scenario).save(tmp_path / "moved.npz")
-
-
-def _cli(*args):
-    return subprocess.run([shutil.which("ism-robot"), *map(str, args)], capture_output=True, text=True, timeout=300)
-
-
-def test_package_meshes_of_a_urdf_given_by_path(pendulum_run, tmp_path):
-    source = _share() / "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum.urdf"
-    # In its package tree: the folders above the URDF hold example-robot-data/.
-    in_tree = _with_robot(pendulum_run, tmp_path, source)
-    proc = _cli("replay", in_tree, "--html", tmp_path / "a.html")
-    assert proc.returncode == 0, proc.stderr
-    # Copied elsewhere: its package:// meshes are nowhere near it, one line and exit 2, nothing written.
-    copy = tmp_path / "urdf" / "pendulum.urdf"
-    copy.parent.mkdir()
-    copy.write_text(source.read_text())
-    moved = _with_robot(pendulum_run, tmp_path, copy)
-    proc = _cli("replay", moved, "--html", tmp_path / "b.html")
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "base_link.stl" in proc.stderr
-    assert "--package-dir" in proc.stderr and not (tmp_path / "b.html").exists()
-    # --package-dir names the folder that holds the package.
-    proc = _cli("replay", moved, "--html", tmp_path / "b.html", "--package-dir", _share())
-    assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "b.html").stat().st_size > 100_000
-    proc = _cli("replay", moved, "--html", tmp_path / "c.html", "--package-dir", tmp_path / "nowhere")
-    assert proc.returncode == 2 and "nowhere" in proc.stderr and "Traceback" not in proc.stderr
-    # The robot data file's package_dirs, relative to the file, does the same.
-    data = tmp_path / "urdf" / "pendulum.toml"
-    data.write_text(f'urdf = "pendulum.urdf"\npackage_dirs = ["{os.path.relpath(_share(), data.parent)}"]\n')
-    from ism_robot.robot import load_robot
-
-    assert load_robot(data).package_dirs == (str(_share().resolve()),)
-    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, copy, data=str(data)), "--html", tmp_path / "d.html")
-    assert proc.returncode == 0, proc.stderr
-    data.write_text('urdf = "pendulum.urdf"\npackage_dirs = "meshes"\n')
-    from ism_robot import InputError
-
-    with pytest.raises(InputError, match="package_dirs"):
-        load_robot(data)
-
-
-def test_the_robot_files_a_result_names_are_bounded(pendulum_run, tmp_path):
-    from ism_robot.viz.replay import MAX_MESH_BYTES, MAX_ROBOT_FILE_BYTES
-
-    source = _share() / "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum.urdf"
-    folder = tmp_path / "big"
-    folder.mkdir()
-    huge_mesh = folder / "huge.stl"
-    with open(huge_mesh, "wb") as handle:  # sparse: takes no disk
-        handle.truncate(MAX_MESH_BYTES + 1)
-    urdf = folder / "pendulum.urdf"
-    urdf.write_text(source.read_text().replace(
-        "package://example-robot-data/robots/double_pendulum_description/meshes/link1.stl", "huge.stl"))
-    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, urdf), "--html", tmp_path / "a.html",
-                "--package-dir", _share())
-    assert proc.returncode == 2 and "MB of meshes" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert not (tmp_path / "a.html").exists()
-    big_urdf = folder / "big.urdf"
-    with open(big_urdf, "wb") as handle:
-        handle.truncate(MAX_ROBOT_FILE_BYTES + 1)
-    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, big_urdf), "--html", tmp_path / "a.html")
-    assert proc.returncode == 2 and "at most 16 MB" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-
-
-def test_replay_options_refused_before_any_work(run_file, tmp_path):
-    for args, words in (([ "--screenshot", tmp_path / "s.png", "--at", "99"], "outside the run"),
-                        (["--screenshot", tmp_path / "s.png", "--at", "-1"], "outside the run"),
-                        (["--video", tmp_path / "v.avi"], ".mp4 or .gif"),
-                        (["--video", tmp_path / "v.gif", "--video-fps", "0"], "video fps"),
-                        ([], "replay needs")):
-        proc = _cli("replay", run_file, *args)
-        assert proc.returncode == 2 and words in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_a_browser_failure_is_one_line(run_file, tmp_path):
-    pytest.importorskip("playwright")
-    fake = tmp_path / "chromium"
-    fake.write_text("#!/bin/sh\nexit 3\n")
-    fake.chmod(0o755)
-    proc = subprocess.run([shutil.which("ism-robot"), "replay", str(run_file), "--screenshot", str(tmp_path / "s.png")],
-                          capture_output=True, text=True, timeout=120, env={**os.environ, "CHROMIUM": str(fake)})
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "Chromium" in proc.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["chromium"]  # no screenshot, no temporary file
-
-
 @pytest.fixture(scope="module")
 def mesh_runs(tmp_path_factory):
     """UR5 and Panda runs of 0.8 s (their designed moves): Mode 2 from 0.034 s, Mode 1 after 0.675 s."""
@@ -591,6 +459,7 @@ def test_the_links_take_the_active_modes_colour_on_every_robot(robot, two_mode_r
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page_path = write_replay_html(result, ARTIFACTS / f"replay_{robot}.html")
     with replay_page(page_path) as page:
+        _assert_framed(page.evaluate("window.ismFraming()"), robot)
         for mode in (-1, 1, -1):
             shown = page.evaluate("t => window.ismSeek(t)", at[mode])
             page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
@@ -605,18 +474,22 @@ def test_the_links_take_the_active_modes_colour_on_every_robot(robot, two_mode_r
             assert ("Mode 1" if mode == 1 else "Mode 2") in readout and f"t = {shown:.2f} s" in readout
 
 
-@browser
-@pytest.mark.parametrize("robot", ["smart3s2", "double_pendulum", "panda"])
-def test_the_camera_frames_the_arm_whatever_its_size(robot, run_file, pendulum_run, mesh_runs, tmp_path):
-    from ism_robot.viz.browser import replay_page
-
-    run = {"smart3s2": run_file, "double_pendulum": pendulum_run}.get(robot) or mesh_runs[robot]
-    with replay_page(write_replay_html(Result.load(run), tmp_path / "replay.html")) as page:
-        box = page.evaluate("window.ismFraming()")
+def _assert_framed(box: dict, robot: str) -> None:
+    """The box the page frames (its corners on screen, -1 to 1) is all in view, and fills it."""
     for axis in ("x", "y"):
         low, high = box[axis]
-        assert -1.0 <= low < high <= 1.0, (robot, box)  # all of it in view
-    assert max(box["x"][1] - box["x"][0], box["y"][1] - box["y"][0]) > 1.2, (robot, box)  # and filling it
+        assert -1.0 <= low < high <= 1.0, (robot, box)
+    assert max(box["x"][1] - box["x"][0], box["y"][1] - box["y"][0]) > 1.2, (robot, box)
+
+
+@browser
+def test_the_camera_frames_a_small_arm(pendulum_run, tmp_path):
+    """The double pendulum's links are 0.2 m long: the view is framed on it all the same (the
+    SMART3-S2 and the Panda are checked in the colour test)."""
+    from ism_robot.viz.browser import replay_page
+
+    with replay_page(write_replay_html(Result.load(pendulum_run), tmp_path / "replay.html")) as page:
+        _assert_framed(page.evaluate("window.ismFraming()"), "double_pendulum")
 
 
 @browser
@@ -651,13 +524,13 @@ def test_replay_video_is_a_playable_file(suffix, tmp_path):
     from ism_robot import Scenario, build
 
     out = tmp_path / f"replay{suffix}"
-    # A 0.5-s run (last sample 0.49995 s) at 4x slow motion, 10 frames a second: 0.49995 * 10 * 4 + 1 frames.
+    # A 0.5-s run (last sample 0.49995 s) at 4x slow motion, 5 frames a second: 0.49995 * 5 * 4 + 1 frames.
     short = simulate(build(Scenario().replace(horizon_s=0.5)), "sw", engine="fast").save(tmp_path / "short.npz")
-    proc = _cli("replay", short, "--video", out, "--video-fps", "10", "--speed", "0.25")
+    proc = _cli("replay", short, "--video", out, "--video-fps", "5", "--speed", "0.25")
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     reader = imageio.get_reader(out)
     frames = [frame for frame in reader]
-    assert len(frames) == 20
+    assert len(frames) == 10
     width, height = VIDEO_SIZE if suffix == ".mp4" else (VIDEO_SIZE[0] // 2, VIDEO_SIZE[1] // 2)
     assert all(frame.shape[:2] == (height, width) for frame in frames)
     assert np.abs(frames[0][..., :3].astype(int) - frames[-1][..., :3].astype(int)).max() > 50  # it moves

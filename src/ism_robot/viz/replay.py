@@ -365,8 +365,8 @@ class ReplayOptions:
     loop: int = 1
 
     def __post_init__(self) -> None:
-        if not self.speed > 0:
-            raise InputError(f"replay speed must be positive, got {self.speed}")
+        if not 0 < self.speed < float("inf"):
+            raise InputError(f"replay speed must be a positive number, got {self.speed}")
         if not 0 < self.max_fps <= MAX_FPS:
             raise InputError(f"replay fps must be in (0, {MAX_FPS:g}], got {self.max_fps}")
         if self.loop < 1:
