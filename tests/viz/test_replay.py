@@ -561,3 +561,20 @@ def test_the_live_page_colours_the_links_by_the_mode_played(two_mode_run):
             assert seen == {1, -1} and not errors, (seen, errors)
         finally:
             chromium.close()
+
+
+@browser
+def test_a_page_script_error_ends_the_wait_at_once_in_one_line(tmp_path):
+    """The UR5 page used to throw, never become ready, and hold --screenshot for 60 s."""
+    from ism_robot.viz.browser import BrowserError, screenshots
+
+    page = tmp_path / "broken.html"
+    page.write_text("<html><body><script>throw new Error('setHex of undefined');</script></body></html>")
+    start = time.monotonic()
+    with pytest.raises(BrowserError, match="failed: .*setHex of undefined") as caught:
+        screenshots(page, [0.0], [tmp_path / "shot.png"], timeout_s=60)
+    assert time.monotonic() - start < 30 and "\n" not in str(caught.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.html"]
+    page.write_text("<html><body><script>window.ismStatus = 'waiting for the meshes of arm/link1';</script></body></html>")
+    with pytest.raises(BrowserError, match="not ready after 1 s .waiting for the meshes of arm/link1"):
+        screenshots(page, [0.0], [tmp_path / "shot.png"], timeout_s=1)

@@ -54,7 +54,7 @@ from ..results import Result
 from ..robot import Robot
 
 MAX_FPS = 60.0
-MAX_MESH_BYTES = 64 * 2**20  # a robot's visual meshes, summed (example-robot-data's UR5: 8 MB, Z1: 20 MB)
+MAX_MESH_BYTES = 64 * 2**20  # a robot's visual meshes, summed (example-robot-data's UR5: 6 MB, Panda: 10 MB, Z1: 20 MB)
 MAX_ROBOT_FILE_BYTES = 16 * 2**20  # a run's URDF or data file, read by the replay
 MAX_PAGE_BYTES = 160 * 2**20  # a replay page: the meshes in base64 and the keyframes
 CAMERA_MARGIN = 1.2  # the framed box fills 1 / CAMERA_MARGIN of the view's height or width
