@@ -423,6 +423,118 @@ def two_mode_run(tmp_path_factory):
     return result.save(tmp_path_factory.mktemp("replay2") / "run.npz")
 
 
+def _share() -> Path:
+    from ism_robot.robot import example_robots_dir
+
+    return example_robots_dir().parents[1]  # the folder holding example-robot-data/
+
+
+@pytest.fixture(scope="module")
+def pendulum_run(tmp_path_factory):
+    """A short run of example-robot-data's double pendulum (package:// meshes, a small arm)."""
+    from ism_robot import build
+    from ism_robot.scenarios import for_robot
+
+    result = simulate(build(for_robot("double_pendulum").replace(horizon_s=0.2)), "sw", engine="fast")
+    return result.save(tmp_path_factory.mktemp("pendulum") / "run.npz")
+
+
+def _with_robot(run_file, tmp_path, urdf: Path, data: str = "") -> Path:
+    """The run file with its scenario's robot replaced by ``urdf`` (and ``data``)."""
+    import dataclasses
+
+    r = Result.load(run_file)
+    scenario = {**r.scenario, "robot": {"urdf": str(urdf), "data": data}}
+    return dataclasses.replace(r, scenario=scenario).save(tmp_path / "moved.npz")
+
+
+def _cli(*args):
+    return subprocess.run([shutil.which("ism-robot"), *map(str, args)], capture_output=True, text=True, timeout=300)
+
+
+def test_package_meshes_of_a_urdf_given_by_path(pendulum_run, tmp_path):
+    source = _share() / "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum.urdf"
+    # In its package tree: the folders above the URDF hold example-robot-data/.
+    in_tree = _with_robot(pendulum_run, tmp_path, source)
+    proc = _cli("replay", in_tree, "--html", tmp_path / "a.html")
+    assert proc.returncode == 0, proc.stderr
+    # Copied elsewhere: its package:// meshes are nowhere near it, one line and exit 2, nothing written.
+    copy = tmp_path / "urdf" / "pendulum.urdf"
+    copy.parent.mkdir()
+    copy.write_text(source.read_text())
+    moved = _with_robot(pendulum_run, tmp_path, copy)
+    proc = _cli("replay", moved, "--html", tmp_path / "b.html")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "base_link.stl" in proc.stderr
+    assert "--package-dir" in proc.stderr and not (tmp_path / "b.html").exists()
+    # --package-dir names the folder that holds the package.
+    proc = _cli("replay", moved, "--html", tmp_path / "b.html", "--package-dir", _share())
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "b.html").stat().st_size > 100_000
+    proc = _cli("replay", moved, "--html", tmp_path / "c.html", "--package-dir", tmp_path / "nowhere")
+    assert proc.returncode == 2 and "nowhere" in proc.stderr and "Traceback" not in proc.stderr
+    # The robot data file's package_dirs, relative to the file, does the same.
+    data = tmp_path / "urdf" / "pendulum.toml"
+    data.write_text(f'urdf = "pendulum.urdf"\npackage_dirs = ["{os.path.relpath(_share(), data.parent)}"]\n')
+    from ism_robot.robot import load_robot
+
+    assert load_robot(data).package_dirs == (str(_share().resolve()),)
+    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, copy, data=str(data)), "--html", tmp_path / "d.html")
+    assert proc.returncode == 0, proc.stderr
+    data.write_text('urdf = "pendulum.urdf"\npackage_dirs = "meshes"\n')
+    from ism_robot import InputError
+
+    with pytest.raises(InputError, match="package_dirs"):
+        load_robot(data)
+
+
+def test_the_robot_files_a_result_names_are_bounded(pendulum_run, tmp_path):
+    from ism_robot.viz.replay import MAX_MESH_BYTES, MAX_ROBOT_FILE_BYTES
+
+    source = _share() / "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum.urdf"
+    folder = tmp_path / "big"
+    folder.mkdir()
+    huge_mesh = folder / "huge.stl"
+    with open(huge_mesh, "wb") as handle:  # sparse: takes no disk
+        handle.truncate(MAX_MESH_BYTES + 1)
+    urdf = folder / "pendulum.urdf"
+    urdf.write_text(source.read_text().replace(
+        "package://example-robot-data/robots/double_pendulum_description/meshes/link1.stl", "huge.stl"))
+    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, urdf), "--html", tmp_path / "a.html",
+                "--package-dir", _share())
+    assert proc.returncode == 2 and "MB of meshes" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "a.html").exists()
+    big_urdf = folder / "big.urdf"
+    with open(big_urdf, "wb") as handle:
+        handle.truncate(MAX_ROBOT_FILE_BYTES + 1)
+    proc = _cli("replay", _with_robot(pendulum_run, tmp_path, big_urdf), "--html", tmp_path / "a.html")
+    assert proc.returncode == 2 and "at most 16 MB" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_replay_options_refused_before_any_work(run_file, tmp_path):
+    for args, words in (([ "--screenshot", tmp_path / "s.png", "--at", "99"], "outside the run"),
+                        (["--screenshot", tmp_path / "s.png", "--at", "-1"], "outside the run"),
+                        (["--video", tmp_path / "v.avi"], ".mp4 or .gif"),
+                        (["--html", tmp_path / "a.html", "--video", tmp_path / "v.gif", "--video-fps", "0"], "video fps"),
+                        (["--html", tmp_path / "a.html", "--speed", "inf"], "speed"),
+                        ([], "replay needs")):
+        proc = _cli("replay", run_file, *args)
+        assert proc.returncode == 2 and words in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_browser_failure_is_one_line(run_file, tmp_path):
+    pytest.importorskip("playwright")
+    fake = tmp_path / "chromium"
+    fake.write_text("#!/bin/sh\nexit 3\n")
+    fake.chmod(0o755)
+    proc = subprocess.run([shutil.which("ism-robot"), "replay", str(run_file), "--screenshot", str(tmp_path / "s.png")],
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "CHROMIUM": str(fake)})
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Chromium" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["chromium"]  # no screenshot, no temporary file
+
+
 @pytest.fixture(scope="module")
 def mesh_runs(tmp_path_factory):
     """UR5 and Panda runs of 0.8 s (their designed moves): Mode 2 from 0.034 s, Mode 1 after 0.675 s."""
