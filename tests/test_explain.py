@@ -129,3 +129,13 @@ def test_compare_names_a_reason_for_every_entry_beyond_3x():
         if "reason" in e:
             assert math.isfinite(e["reason"]["bound"]) and e["reason"]["text"]
     assert report["table_ii_counts"]["within_2x"] >= 10
+
+
+def test_with_mode1s_gravity_feedforward_gravity_is_no_reason_for_h_dec():
+    """With tau = -B-bar Kr^-1 v + g_hat(q) the static load is not in h_dec: gravity is no part of it."""
+    scenario = Scenario(horizon_s=0.5).replace(**{"mode1.gravity_feedforward": True, "switching.mode1_index": "rms",
+                                                   "actuator.name": "saturation"})
+    report = run_comparison(scenario, ("sw", "dec"), engine="fast")
+    check_reasons(report["table_ii_entries"])
+    assert not any(e.get("reason", {}).get("kind") == "gravity_share" for e in report["table_ii_entries"])
+    assert "gravity alone" not in format_comparison(report)

@@ -159,7 +159,7 @@ class _Bounds:
             return out
         if column == "h_dec_rms":
             mode1 = result["mode_flag"] == 1
-            if not mode1.any():
+            if not mode1.any() or s.mode1.gravity_feedforward:  # (with it, Mode 1's torque holds g_hat: no part of h)
                 return []
             return [Reason("gravity_share", float(gravity_share(self.setup, result["q"][mode1])[j]), PART,
                            "gravity alone over the Mode-1 samples: RMS of Kr B^-1 g(q)")]
