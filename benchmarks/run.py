@@ -365,8 +365,12 @@ def first_run(horizon: float, warm_repetitions: int) -> dict:
     scenario) in a fresh process with empty caches (``NUMBA_CACHE_DIR`` and
     ``ISM_ROBOT_CACHE_DIR``, the generated dynamics' folder, new temporary folders: what the
     first run after an installation compiles), then again with the caches that run left; beside
-    them one run of the straightforward peer's loop on the same scenario, in this process."""
+    them one run of the straightforward peer's loop on the same scenario, in this process. The
+    driver compiled with the package (``ism_robot.kernels.aot``) is what a first run after
+    ``pip install .`` takes; the same first run with it refused (``ISM_ROBOT_AOT=0``: the driver
+    compiled by numba on first use, as an editable checkout whose kernels changed) is measured too."""
     from benchmarks.peers import straightforward
+    from ism_robot.kernels import aot, driver
 
     args = ["compare", "--no-progress"]
     if horizon != Scenario().horizon_s:
@@ -380,10 +384,17 @@ def first_run(horizon: float, warm_repetitions: int) -> dict:
         cold = _wall(cmd, env, Path(tmp))
         cache_mb = sum(f.stat().st_size for cache in caches for f in cache.rglob("*") if f.is_file()) / 2**20
         warm = _stats([_wall(cmd, env, Path(tmp)) for _ in range(warm_repetitions)])
+    with tempfile.TemporaryDirectory(prefix="ism-bench-cache-") as tmp:
+        env = _env(NUMBA_CACHE_DIR=str(Path(tmp) / "numba"), ISM_ROBOT_CACHE_DIR=str(Path(tmp) / "generated"),
+                   ISM_ROBOT_AOT="0")
+        cold_on_first_use = _wall(cmd, env, Path(tmp))
     peer_s = straightforward.run(build(Scenario().replace(horizon_s=horizon)))["wall_s"]
     return {"command": "NUMBA_CACHE_DIR=<empty> ISM_ROBOT_CACHE_DIR=<empty> ism-robot " + " ".join(args),
-            "horizon_s": horizon, "cold_s": cold, "warm": warm, "cache_mb": cache_mb, "straightforward_run_s": peer_s,
-            "cold_over_straightforward": cold / peer_s}
+            "horizon_s": horizon, "driver": "compiled with the package" if driver.AHEAD_OF_TIME else
+            f"compiled on first use ({aot.why_not()})", "cold_s": cold, "warm": warm, "cache_mb": cache_mb,
+            "cold_driver_compiled_on_first_use_s": cold_on_first_use, "straightforward_run_s": peer_s,
+            "cold_over_straightforward": cold / peer_s,
+            "cold_on_first_use_over_straightforward": cold_on_first_use / peer_s}
 
 
 def machine() -> dict:
@@ -522,11 +533,14 @@ def format_report(r: dict) -> str:
     f = r.get("first_run")
     lines.append("")
     if f:
-        lines += [f"First run after a fresh install: {f['command']}",
+        lines += [f"First run after a fresh install: {f['command']}   (driver {f['driver']})",
                   (f"  cold (empty caches): {f['cold_s']:.1f} s   warm (their caches): {f['warm']['median']:.1f} s "
                   f"[{f['warm']['min']:.1f}, {f['warm']['max']:.1f}]   cache {f['cache_mb']:.1f} MB"),
+                  (f"  cold with the driver compiled on first use instead (ISM_ROBOT_AOT=0): "
+                   f"{f['cold_driver_compiled_on_first_use_s']:.1f} s"),
                   (f"  one straightforward-loop run of the same scenario: {f['straightforward_run_s']:.1f} s; "
-                   f"cold / that = {f['cold_over_straightforward']:.2f} (goal <= {GOALS['first_run_ratio']:g})")]
+                   f"cold / that = {f['cold_over_straightforward']:.2f} (goal <= {GOALS['first_run_ratio']:g}); "
+                   f"compiled on first use / that = {f['cold_on_first_use_over_straightforward']:.2f}")]
     else:
         lines.append(_skipped("First run after a fresh install"))
     if r.get("goals"):

@@ -129,11 +129,12 @@ def summarize(result: Result) -> dict:
     reaching_s = result.scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s)  # older files
     starts[0, accumulate.S_SLIDING] = reaching_samples(reaching_s, dt)
     fail = np.zeros((1, L.NFAIL))
-    accumulate.update(
+    (accumulate.update_run or accumulate.update)(
         0, dt, starts, filters.addresses, filters.parameters[None],
         np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]]),
         bounds,
-        *(result[k][:, None] for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
+        *(np.ascontiguousarray(result[k][:, None], dtype=np.int8 if k == "mode_flag" else float)
+          for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
         sums, counts, switches, fail,
     )
     failures.check(fail, dt=dt, functions=filters.components, where="F[h] of the run")

@@ -12,7 +12,9 @@ import math
 
 import numba
 import numpy as np
+from numba import types
 
+from . import aot
 from .declare import Blocks
 from .layout import C_FILTER, F_COMPONENT, F_SAMPLE, FILTER_SLOTS, FILTER_STATES
 from .pieces import call_filter, record_filter_failure
@@ -193,6 +195,16 @@ def update(k0, dt, starts, filters, filter_parameters, settle, bounds, e, tau, h
                 fold(k0 + c, dt, starts[b], filters, filter_parameters[b], settle[b], bounds[b],
                      1 if flag[c, b] == 1 else 2, e[c, b], tau[c, b], h_true[c, b], h_hat[c, b], Sigma[c, b], sums[b],
                      counts[b], switches[b], fail[b])
+
+
+_F2, _F3 = types.Array(types.float64, 2, "C"), types.Array(types.float64, 3, "C")
+_I2 = types.Array(types.int64, 2, "C")
+UPDATE_SIGNATURE = types.void(types.int64, types.float64, _I2, types.Array(types.intp, 1, "C"), _F2, _I2, _F3, _F3, _F3,
+                              _F3, _F3, _F3, types.Array(types.int8, 2, "C"), _F3, _I2, _F2, _F2)
+"""The types :func:`ism_robot.metrics.summarize` calls :func:`update` with (one saved run), for
+which it is compiled with the package (:mod:`.aot`)."""
+update_run = aot.load("update")
+""":func:`update` compiled with the package for :data:`UPDATE_SIGNATURE`, or ``None``."""
 
 
 def _ratio(num, den):

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numba import types
 
-from . import accumulate
+from . import accumulate, aot
 from .dynamics import MODEL, call_dynamics
 from .layout import (
     ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, P_ACTUATOR, P_ANTI_WINDUP, P_GRAVITY_FEEDFORWARD, W_APPLIED_V,
@@ -265,11 +265,14 @@ run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nog
 the components as addresses of their compiled code, so one compiled driver serves every one. It
 releases the GIL, so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
 
-run_chunk_single = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
-"""The same driver compiled without numba's parallel loop, for one scenario: numba's parallel
-passes over the whole inlined loop were half of a first run's compile (the first in-process
-paper run, empty caches, 26 -> 13 s here), and one scenario has one worker anyway. A batch compiles
+run_chunk_single = aot.load("run_chunk_single") or CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
+"""The same driver without numba's parallel loop, for one scenario: compiled with the package
+(:mod:`.aot`) where that build fits this installation, else on its first call. Without the
+parallel passes: they were half of a first run's compile (the first in-process paper run, empty
+caches, 26 -> 13 s here), and one scenario has one worker anyway. A batch compiles
 :data:`run_chunk` on its first use."""
+AHEAD_OF_TIME = not isinstance(run_chunk_single, CompiledOnFirstCall)
+"""Whether :data:`run_chunk_single` was compiled with the package (else :func:`.aot.why_not`)."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(
