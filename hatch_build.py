@@ -29,7 +29,8 @@ class AheadOfTimeDriver(BuildHookInterface):
         out = root / "src" / "ism_robot" / "kernels" if editable else Path(tempfile.mkdtemp(prefix="ism-aot-"))
         env = dict(os.environ, PYTHONPATH=str(root / "src"), NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ism-aot-nb-"))
         build = "import sys; from ism_robot.kernels.aot import build; print(*build(sys.argv[1]))"
-        proc = subprocess.run([sys.executable, "-c", build, str(out)], cwd=root, env=env, capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, "-c", build, str(out)], cwd=root, env=env, capture_output=True,
+                              text=True)
         if proc.returncode != 0:
             tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
             self.app.display_warning(f"ism_robot: the driver was not compiled ahead of time ({tail}); it will be "

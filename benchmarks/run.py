@@ -370,7 +370,7 @@ def first_run(horizon: float, warm_repetitions: int) -> dict:
     ``pip install .`` takes; the same first run with it refused (``ISM_ROBOT_AOT=0``: the driver
     compiled by numba on first use, as an editable checkout whose kernels changed) is measured too."""
     from benchmarks.peers import straightforward
-    from ism_robot.kernels import aot, driver
+    from ism_robot.kernels import driver
 
     args = ["compare", "--no-progress"]
     if horizon != Scenario().horizon_s:
@@ -391,7 +391,7 @@ def first_run(horizon: float, warm_repetitions: int) -> dict:
     peer_s = straightforward.run(build(Scenario().replace(horizon_s=horizon)))["wall_s"]
     return {"command": "NUMBA_CACHE_DIR=<empty> ISM_ROBOT_CACHE_DIR=<empty> ism-robot " + " ".join(args),
             "horizon_s": horizon, "driver": "compiled with the package" if driver.AHEAD_OF_TIME else
-            f"compiled on first use ({aot.why_not()})", "cold_s": cold, "warm": warm, "cache_mb": cache_mb,
+            f"compiled on first use ({driver.NOT_AHEAD_OF_TIME_BECAUSE})", "cold_s": cold, "warm": warm, "cache_mb": cache_mb,
             "cold_driver_compiled_on_first_use_s": cold_on_first_use, "straightforward_run_s": peer_s,
             "cold_over_straightforward": cold / peer_s,
             "cold_on_first_use_over_straightforward": cold_on_first_use / peer_s}

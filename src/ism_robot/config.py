@@ -302,7 +302,8 @@ _POSITIVE = {
     "repeat",
 }
 _MAY_BE_EMPTY = {"parameters", "durations"}
-_NON_NEGATIVE = {"seed", "ki", "rate_limit_nm_per_s", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s", "window_s", "t_max", "a_min"}
+_NON_NEGATIVE = {"seed", "reaching_s", "pause_s", "q_std", "dq_std", "payload_kg", "payload_from_s", "dwell_s",
+                 "window_s", "t_max", "a_min", "ki", "rate_limit_nm_per_s"}
 
 
 MAX_MODEL_SCALE = 1e3  # friction_scale, mass_scale: at most this

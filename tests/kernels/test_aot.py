@@ -52,8 +52,8 @@ def _run(tmp_path, name, **env):
 def test_the_ahead_of_time_driver_gives_the_numbers_of_the_one_compiled_on_first_use(tmp_path):
     if not driver.AHEAD_OF_TIME:
         if os.environ.get("ISM_ROBOT_REQUIRE_AOT") == "1":
-            pytest.fail(f"the driver should be compiled with the package here: {aot.why_not()}")
-        pytest.skip(f"no driver compiled ahead of time in this installation: {aot.why_not()}")
+            pytest.fail(f"the driver should be compiled with the package here: {driver.NOT_AHEAD_OF_TIME_BECAUSE}")
+        pytest.skip(f"no driver compiled ahead of time in this installation: {driver.NOT_AHEAD_OF_TIME_BECAUSE}")
     ahead, on_first_use = _run(tmp_path, "aot"), _run(tmp_path, "jit", ISM_ROBOT_AOT="0")
     series = [key for key in ahead.files if key not in ("__metadata__", "controller_ns")]
     assert {"q", "tau", "Sigma", "h_hat", "h_true", "mode_flag"} <= set(series)

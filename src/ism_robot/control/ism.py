@@ -422,6 +422,7 @@ class IntegralSlidingMode:
         failures.check(fail, dt=float(self.estimator.dt),
                        functions={layout.C_NOMINAL: self.nominal.function, layout.C_LAW: self.law.function,
                                   layout.C_FILTER: self.estimator.function},
-                       names={layout.C_NOMINAL: "the ISM loop's nominal law", layout.C_LAW: "the ISM loop's reaching law",
+                       names={layout.C_NOMINAL: "the ISM loop's nominal law",
+                              layout.C_LAW: "the ISM loop's reaching law",
                               layout.C_FILTER: "the ISM loop's equivalent-control filter"})
         return state.outputs[0]

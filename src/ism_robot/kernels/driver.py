@@ -2,11 +2,12 @@
 
 At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run the switching
 block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
-torque, the switching index and rule, the actuator (its anti-windup); then the plant over the hold interval with the
-torque held, the check that the state is finite, the true perturbation, and, for a metrics-only
-run, the sample folded into the scenario's streaming metrics. Every formula is a call into
-:mod:`.pieces` (or :mod:`.dynamics`, :mod:`.accumulate`); the law, filter, index and rule are
-components called through the ``components`` address table, and a failed call (or a state that
+torque, the switching index and rule, the actuator and its anti-windup; then the plant over the
+hold interval with the torque held, the check that the state is finite, the true perturbation,
+and, for a metrics-only run, the sample folded into the scenario's streaming metrics. Every
+formula is a call into :mod:`.pieces` (or :mod:`.dynamics`, :mod:`.accumulate`); the nominal
+law, reaching law, filter and index of each mode, the rule and the actuator are components
+called through the ``components`` address table, and a failed call (or a state that
 is not finite) stops its scenario at that sample, recorded in its ``FAIL`` row. This module
 only sequences them.
 
@@ -26,18 +27,19 @@ from numba import types
 from . import accumulate, aot
 from .dynamics import MODEL, call_dynamics
 from .layout import (
-    ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, P_ACTUATOR, P_ANTI_WINDUP, P_GRAVITY_FEEDFORWARD, W_APPLIED_V,
-    W_COMMANDED, X_ACTUATOR, C_FILTER, C_INDEX, C_LAW, C_RULE, FILTER_SLOTS, FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT,
-    ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX,
-    J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE,
-    O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_INDEX_GRAVITY, P_INITIAL_MODE,
-    C_NOMINAL, NOMINAL_SLOTS, NOMINAL_STATES, P_NOMINAL, X_NOMINAL, P_M, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
-    S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_DDQ, W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV,
-    W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_DQ, X_FILTER, X_PHI, X_Q, X_W,
+    ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, C_FILTER, C_INDEX, C_LAW, C_NOMINAL, C_RULE, FILTER_SLOTS,
+    FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE,
+    I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX, J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V,
+    L_MODE, L_P_SW, L_THRESHOLD, NOMINAL_SLOTS, NOMINAL_STATES, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA,
+    O_SIGMA_INTEGRAL, O_TAU, P_ACTUATOR, P_ANTI_WINDUP, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_GRAVITY_FEEDFORWARD,
+    P_INDEX_GRAVITY, P_INITIAL_MODE, P_M, P_NOMINAL, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS,
+    S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_APPLIED_V, W_COMMANDED, W_DDQ,
+    W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_ACTUATOR,
+    X_DQ, X_FILTER, X_NOMINAL, X_PHI, X_Q, X_W,
 )
 from .pieces import (
-    ADDRESSES, CompiledOnFirstCall, actuate, add_gravity, anti_windup, borrow, centralized_applied_v, centralized_torque,
-    controller_gravity, decentralized_applied_v, decentralized_torque, finite_state, friction, ism_start, ism_step,
+    ADDRESSES, CompiledOnFirstCall, actuate, add_gravity, anti_windup, borrow, centralized_applied_v,
+    centralized_torque, controller_gravity, decentralized_applied_v, decentralized_torque, finite_state, friction, ism_start, ism_step,
     mode_errors, semi_implicit_euler, smoothed_index, switching_index, switching_rule, true_perturbation,
 )
 
@@ -272,7 +274,9 @@ parallel passes: they were half of a first run's compile (the first in-process p
 caches, 26 -> 13 s here), and one scenario has one worker anyway. A batch compiles
 :data:`run_chunk` on its first use."""
 AHEAD_OF_TIME = not isinstance(run_chunk_single, CompiledOnFirstCall)
-"""Whether :data:`run_chunk_single` was compiled with the package (else :func:`.aot.why_not`)."""
+"""Whether :data:`run_chunk_single` was compiled with the package."""
+NOT_AHEAD_OF_TIME_BECAUSE = aot.why_not("run_chunk_single")
+"""Why not, if it was not (:func:`.aot.why_not` when this module was imported)."""
 
 
 CONTROL_SIGNATURE = types.Tuple((types.int64, types.float64, types.float64))(

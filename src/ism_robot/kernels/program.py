@@ -20,7 +20,8 @@ from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_
                      RULE_SIGNATURE, compiled_address, first_order_filter, hysteresis_rule, ideal_actuator, pd_nominal,
                      rms_index, sign_law)
 
-SIGNATURES = {L.C_NOMINAL: NOMINAL_SIGNATURE, L.C_NOMINAL + 1: NOMINAL_SIGNATURE, L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
+SIGNATURES = {L.C_NOMINAL: NOMINAL_SIGNATURE, L.C_NOMINAL + 1: NOMINAL_SIGNATURE,
+              L.C_LAW: LAW_SIGNATURE, L.C_LAW + 1: LAW_SIGNATURE, L.C_RULE: RULE_SIGNATURE,
               L.C_FILTER: FILTER_SIGNATURE, L.C_FILTER + 1: FILTER_SIGNATURE,
               L.C_INDEX: INDEX_SIGNATURE, L.C_INDEX + 1: INDEX_SIGNATURE, L.C_ACTUATOR: ACTUATOR_SIGNATURE}
 """Each compiled component's numba signature, by its code (:data:`~.layout.COMPONENTS`)."""
