@@ -482,3 +482,12 @@ def test_a_full_stdout_is_named_as_such(tmp_path):
                               stdout=full, stderr=subprocess.PIPE, text=True, timeout=300)
     assert_refused(proc, "could not write to standard output: No space left on device")
     assert leftovers(tmp_path) == ["r.npz"]  # saved whole before the summary could not be printed
+
+
+def test_a_reaching_phase_beyond_any_run_does_not_overflow(tmp_path):
+    # 1e300 s judges no sample, as any reaching_s past the horizon does (what is said of that is checks')
+    (tmp_path / "s.toml").write_text("horizon_s = 0.01\n[checks]\nreaching_s = 1e300\n")
+    proc = cli("run", "--strategy", "sw", "--config", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r.npz"),
+               "--no-progress")
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert leftovers(tmp_path) == ["r.npz", "s.toml"]

@@ -104,5 +104,7 @@ def index_period_samples(index_period_s: float, dt: float) -> int:
 
 
 def reaching_samples(reaching_s: float, dt: float) -> int:
-    """First sample after the reaching phase (``checks.reaching_s``, s)."""
-    return int(np.ceil(reaching_s / dt - 1e-9))
+    """First sample after the reaching phase (``checks.reaching_s``, s); at most 2^62, a sample
+    beyond any run (``reaching_s = 1e300`` judges no sample, as any value past the horizon does,
+    instead of overflowing the compiled layer's integers)."""
+    return int(min(np.ceil(reaching_s / dt - 1e-9), 2**62))
