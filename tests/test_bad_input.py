@@ -27,7 +27,8 @@ DATA = ROOT / "urdf" / "smart3s2.toml"
 def assert_refused(proc, *needles):
     """Exit 2, one line 'ism-robot: error: ...' naming every needle, no traceback."""
     assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
+    # (A first run on a cold cache says once that it compiles: that line is no part of the error.)
+    lines = [line for line in proc.stderr.strip().splitlines() if not line.startswith("ism-robot: compiling")]
     assert len(lines) == 1 and lines[0].startswith("ism-robot: error: "), proc.stderr
     assert "Traceback" not in proc.stderr
     for needle in needles:
@@ -126,7 +127,8 @@ def test_figures_on_a_full_disk_leave_none_of_the_figures(tmp_path):
     figs.mkdir()
     (figs / "notes.txt").write_text("mine\n")  # a file of the user's, which must stay
     # 200 kB: the small figures fit, the large ones do not, so a file-by-file writer would leave some.
-    proc = subprocess.run([EXE, "figures", "--runs", str(run), "--out", str(figs)], capture_output=True, text=True,
+    proc = subprocess.run([EXE, "figures", "--runs", str(run), "--out", str(figs), "--no-progress"],
+                          capture_output=True, text=True,
                           timeout=600, preexec_fn=_file_size_limit(200 * 1024))
     assert_refused(proc, "nothing was written")
     assert leftovers(figs) == ["notes.txt"]

@@ -421,7 +421,8 @@ def test_a_closed_stdout_is_not_a_traceback(args):
     proc.stdout.close()
     stderr = proc.stderr.read().decode()
     assert proc.wait(timeout=300) == 141, stderr
-    assert stderr == ""
+    # (A first run on a cold cache says, once, that it compiles: no part of the pipe's story.)
+    assert [line for line in stderr.splitlines() if not line.startswith("ism-robot: compiling")] == []
 
 
 def test_compare_into_a_closed_pipe_still_writes_its_json(tmp_path):
@@ -447,3 +448,99 @@ def test_figures_of_two_runs_of_one_strategy_are_refused_by_name(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "first.npz" in proc.stderr and "second.npz" in proc.stderr and "'sw'" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "figs").exists()
+
+
+# --- The quick start as installed: a command whose extra is missing says so, before any work ---
+
+BLOCKED_RUN = """
+import sys
+for name in {blocked!r}:
+    sys.modules[name] = None  # what an interpreter without the package sees: the import fails
+import ism_robot.cli as cli
+def no_work(*args, **kwargs):
+    raise SystemExit("work started")  # the refusal must come first
+cli.simulate = cli.run_comparison = no_work
+sys.exit(cli.main({argv!r}))
+"""
+
+
+@pytest.mark.parametrize("blocked, argv, extra", [
+    (["matplotlib"], ["figures", "--out", "{tmp}/figs"], "viz"),
+    (["meshcat"], ["reproduce", "--out", "{tmp}/report"], "viz"),
+    (["matplotlib"], ["reproduce", "--out", "{tmp}/report"], "viz"),
+    (["meshcat"], ["replay", "{tmp}/sw.npz", "--html", "{tmp}/r.html"], "viz"),
+    (["playwright"], ["replay", "{tmp}/sw.npz", "--html", "{tmp}/r.html", "--screenshot", "{tmp}/r.png"], "browser"),
+    (["pandas"], ["sweep", str(ROOT / "examples" / "campaign_robustness.toml"), "--out", "{tmp}/sweep"], "campaigns"),
+    (["pyarrow"], ["sweep", str(ROOT / "examples" / "campaign_robustness.toml"), "--out", "{tmp}/sweep"], "campaigns"),
+], ids=lambda v: v if isinstance(v, str) else "-".join(v[:1]))
+def test_a_command_without_its_extra_names_it_in_one_line_before_any_work(tmp_path, blocked, argv, extra):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    proc = subprocess.run([sys.executable, "-c", BLOCKED_RUN.format(blocked=blocked, argv=argv)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert proc.stderr.splitlines() == [
+        f"ism-robot: error: ism-robot {argv[0]} needs {blocked[0]}: pip install 'ism_robot[{extra}]'"]
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_the_commands_of_the_quick_start_check_for_their_extras_and_the_core_ones_need_none():
+    from ism_robot.cli import EXTRAS, make_parser
+
+    commands = set(make_parser()._subparsers._group_actions[0].choices)
+    assert {"figures", "reproduce", "replay", "sweep"} <= set(EXTRAS) <= commands
+    # What the core install runs needs nothing beyond the core dependencies.
+    assert not {"compare", "run", "design", "scenario", "strategies"} & set(EXTRAS)
+
+
+def test_version_and_the_help_on_robots():
+    from ism_robot import __version__
+    from ism_robot.robot import available_robots
+
+    proc = cli("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"ism-robot {__version__}"
+    for command in ("run", "compare", "design"):
+        text = " ".join(cli(command, "--help").stdout.split())  # argparse wraps the lines
+        assert "URDF" in text and all(name in text for name in available_robots()), command
+    assert "URDF" in " ".join(cli("--help").stdout.split())
+
+
+def test_a_run_whose_checks_fail_on_another_robot_points_to_design(tmp_path):
+    proc = cli("run", "--robot", "ur5", "--strategy", "sw", "--horizon", "1", "--no-progress",
+               "--out", str(tmp_path / "ur5.npz"))
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    warnings = [line for line in lines if line.startswith("warning: ")]
+    assert warnings  # the paper's structure with generic gains loses sliding on the direct-drive UR5
+    hints = [line for line in lines if line.startswith("hint: ")]
+    assert hints == ["hint: the checks failed on this robot; 'ism-robot design --robot ur5 --out designed.toml' "
+                     "designs gains for it and checks them in closed loop, then run with --config designed.toml"]
+    # On the paper's robot, with the paper's gains, no such hint (nothing failed, and design is no fix there).
+    proc = cli("run", "--strategy", "sw", "--horizon", "0.5", "--no-progress", "--out", str(tmp_path / "sw.npz"))
+    assert proc.returncode == 0 and "hint:" not in proc.stdout
+
+
+def test_progress_off_a_terminal_is_a_plain_line_now_and_then(monkeypatch, capsys):
+    from ism_robot import cli as cli_mod
+    from ism_robot import simulate
+
+    monkeypatch.setattr(cli_mod, "PROGRESS_LOG_EVERY_S", 0.0)  # every chunk, for the test
+    simulate(Scenario().replace(horizon_s=0.2), "sw", observers=[cli_mod.TqdmProgress()], engine="fast")
+    lines = capsys.readouterr().err.splitlines()
+    assert lines and all(line.startswith("ism-robot: Sw: ") and " % of 4000 steps after " in line for line in lines)
+    assert lines[-1].startswith("ism-robot: Sw: 100 % ")
+    monkeypatch.setattr(cli_mod, "PROGRESS_LOG_EVERY_S", 3600.0)  # a short run in a log: no line at all
+    simulate(Scenario().replace(horizon_s=0.2), "sw", observers=[cli_mod.TqdmProgress()], engine="fast")
+    assert capsys.readouterr().err == ""
+
+
+def test_figures_say_each_step_as_it_starts(tmp_path):
+    run = tmp_path / "sw.npz"
+    assert cli("run", "--strategy", "sw", "--horizon", "0.2", "--no-progress", "--out", str(run)).returncode == 0
+    proc = subprocess.Popen([EXE, "figures", "--runs", str(run), "--out", str(tmp_path / "figs"), "--formats", "png"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stderr.readline()  # arrives while the figures are drawn, not with the rest at the end
+    assert first == "ism-robot: drawing fig2_overview (1 of 5)\n" and proc.poll() is None
+    rest = proc.stderr.read().splitlines()
+    assert proc.wait(timeout=300) == 0
+    assert rest == [f"ism-robot: drawing {name} ({i} of 5)" for i, name in
+                    enumerate(("fig3_sliding", "fig4_joints", "comparison", "estimator"), 2)]

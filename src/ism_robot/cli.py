@@ -34,27 +34,58 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for a program stopp
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a writer whose reader left
 
 
+PROGRESS_LOG_EVERY_S = 15.0
+"""Off a terminal (a log, CI), a run's progress is one plain line this often, and none for a shorter run."""
+
+
 class TqdmProgress:
-    """Observer: one tqdm bar per run (silent when stderr is not a terminal, or when disabled)."""
+    """Observer: a run's progress, a tqdm bar on a terminal, else a plain line every
+    :data:`PROGRESS_LOG_EVERY_S` (so a log shows that a long run is alive; a short one adds nothing)."""
 
     def __init__(self, *, enabled: bool = True) -> None:
         self.enabled = enabled
         self._bar = None
         self._done = 0
+        self._strategy, self._total, self._started, self._said = "", 0, 0.0, 0.0
 
     def on_start(self, strategy: str, n_steps: int) -> None:
+        import time
+
         from tqdm import tqdm
 
-        self._bar = tqdm(total=n_steps, desc=strategy, unit="step", unit_scale=True, leave=False,
-                         disable=None if self.enabled else True, file=sys.stderr)
+        self._strategy, self._total = strategy, n_steps
+        self._started = self._said = time.monotonic()
+        self._bar = None
+        if self.enabled and sys.stderr.isatty():
+            self._bar = tqdm(total=n_steps, desc=strategy, unit="step", unit_scale=True, leave=False, file=sys.stderr)
         self._done = 0
 
     def on_progress(self, steps_done: int) -> None:
-        self._bar.update(steps_done - self._done)
+        if self._bar is not None:
+            self._bar.update(steps_done - self._done)
+        elif self.enabled:
+            import time
+
+            now = time.monotonic()
+            if now - self._said >= PROGRESS_LOG_EVERY_S:
+                self._said = now
+                print(f"ism-robot: {label(self._strategy)}: {100 * steps_done / max(self._total, 1):.0f} % of "
+                      f"{self._total} steps after {now - self._started:.0f} s", file=sys.stderr, flush=True)
         self._done = steps_done
 
     def on_end(self) -> None:
-        self._bar.close()
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _stage(args):
+    """A function that says one step of a long command on stderr (``ism-robot: drawing ...``),
+    on a terminal and in a log alike; silent with --no-progress."""
+    def say(text: str) -> None:
+        if not getattr(args, "no_progress", False):
+            print(f"ism-robot: {text}", file=sys.stderr, flush=True)
+
+    return say
 
 
 def _base_scenario(args) -> Scenario:
@@ -113,6 +144,19 @@ def _memory_limit(args) -> int | None:
     return int(value * 2**30)
 
 
+def design_hint(args, scenario: Scenario) -> str | None:
+    """The one line that points a run on another robot whose checks failed to ``ism-robot design``
+    (``None`` on the bundled SMART3-S2, whose gains are the paper's)."""
+    from .robot import DEFAULT_ROBOT
+
+    if scenario.robot.urdf in ("", DEFAULT_ROBOT):
+        return None
+    given = next((f"--{option} {getattr(args, option)}" for option in ("config", "scenario", "robot")
+                  if getattr(args, option, None)), f"--robot {scenario.robot.urdf}")
+    return (f"hint: the checks failed on this robot; 'ism-robot design {given} --out designed.toml' designs gains "
+            "for it and checks them in closed loop, then run with --config designed.toml")
+
+
 def _write_json(path: Path, payload: dict) -> None:
     with atomic_open(path, "w") as handle:
         json.dump(payload, handle, indent=2)
@@ -130,6 +174,9 @@ def cmd_compare(args) -> int:
     if out is not None:  # before printing: a reader that leaves early (| head) must not cost the file
         _write_json(out, report)
     print(format_comparison(report))
+    hint = design_hint(args, scenario)
+    if hint and any(entry["checks"]["warnings"] for entry in report["strategies"].values()):
+        print(hint)
     if out is not None:
         print(f"\nwrote {out}")
     return 0
@@ -148,8 +195,12 @@ def cmd_run(args) -> int:
     shown = label(result.strategy)  # as compare and the figures call it
     print(f"{shown}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
           f"{summary['n_switches']} switch(es) at [{times or 'none'}{more}] s")
-    for warning in assess(summary, result.scenario, label=shown)["warnings"]:
+    warned = assess(summary, result.scenario, label=shown)["warnings"]
+    for warning in warned:
         print(f"warning: {warning}")
+    hint = design_hint(args, scenario)
+    if warned and hint:
+        print(hint)
     print(f"wrote {out}")
     return 0
 
@@ -166,10 +217,12 @@ def cmd_reproduce(args) -> int:
     check_writable_folder(out.parent)
     check_memory(build(scenario), 3, _memory_limit(args))  # the report keeps the three runs
     set_memory_limit(_memory_limit(args))
+    say = _stage(args)
+    say(f"running Sw, Dec and Cen over {scenario.horizon_s:g} s (then the figures and the replay)")
     report = run_comparison(scenario, ("sw", "dec", "cen"), observers=[TqdmProgress(enabled=not args.no_progress)],
                             keep_results=True, engine=args.engine)
     results = report.pop("results")
-    page = write_report(report, results, scenario, out)
+    page = write_report(report, results, scenario, out, echo=say)
     counts = report["table_ii_counts"]
     print(f"Table II: {counts['within_2x']} of {counts['entries']} entries within 2x, {counts['within_3x']} within 3x; "
           f"distance {report['table_ii_distance']:.3f}")
@@ -256,6 +309,7 @@ def cmd_figures(args) -> int:
         names = _strategy_names(args.strategies)
         setup = build(scenario)
         check_memory(setup, len(names), _memory_limit(args))  # the figures need every run at once
+        _stage(args)(f"running {', '.join(labels(names).values())} over {scenario.horizon_s:g} s (then the figures)")
         results = {
             shown: simulate(setup, name, observers=[TqdmProgress(enabled=not args.no_progress)], engine=args.engine,
                             max_memory=_memory_limit(args))
@@ -266,7 +320,7 @@ def cmd_figures(args) -> int:
     try:
         # All the figures or none: written into a temporary folder inside out, moved in at the end.
         with atomic_files(out) as staging:
-            written = [out / p.name for p in write_all(results, staging, formats=formats)]
+            written = [out / p.name for p in write_all(results, staging, formats=formats, echo=_stage(args))]
     except BaseException:
         if created:
             with contextlib.suppress(OSError):
@@ -277,18 +331,48 @@ def cmd_figures(args) -> int:
     return 0
 
 
-SWEEP_NEEDS = ("pandas", "pyarrow", "matplotlib")
-"""What ``sweep`` imports for its table and its summary figure (the ``campaigns`` extra)."""
+EXTRAS = {
+    # command: (modules it imports, the extra that installs them), for every command the README shows
+    "figures": (("matplotlib",), "viz"),
+    "reproduce": (("matplotlib", "meshcat"), "viz"),
+    "replay": (("meshcat",), "viz"),
+    "sweep": (("pandas", "pyarrow", "matplotlib"), "campaigns"),
+}
+"""What each command needs beyond the core install, checked before any work
+(:func:`check_extras`): a missing one would otherwise be a traceback after the simulations."""
+
+OPTION_EXTRAS = {"screenshot": (("playwright",), "browser")}
+"""The same for options: ``replay --screenshot`` drives Chromium through playwright."""
+
+
+def missing_modules(modules) -> list[str]:
+    """The modules of ``modules`` that cannot be imported here (without importing them)."""
+    import importlib.util
+
+    missing = []
+    for name in modules:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):  # a module set to None in sys.modules, a broken package
+            found = False
+        if not found:
+            missing.append(name)
+    return missing
+
+
+def check_extras(args) -> None:
+    """Raise ``InputError`` naming the extra to install if the command (or an option it was
+    given) needs a module that is not installed."""
+    needs = [EXTRAS[args.command]] if args.command in EXTRAS else []
+    needs += [need for option, need in OPTION_EXTRAS.items() if getattr(args, option, None)]
+    for modules, extra in needs:
+        missing = missing_modules(modules)
+        if missing:
+            raise InputError(f"ism-robot {args.command} needs {', '.join(missing)}: pip install 'ism_robot[{extra}]'")
 
 
 def cmd_sweep(args) -> int:
-    import importlib.util
-
     from .campaign import sweep
-
-    missing = [name for name in SWEEP_NEEDS if importlib.util.find_spec(name) is None]
-    if missing:  # before any work: a campaign would otherwise fail after its first chunk
-        raise InputError(f"ism-robot sweep needs {', '.join(missing)}: pip install 'ism_robot[campaigns]'")
 
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be a positive integer, got {args.threads}")
@@ -482,6 +566,16 @@ def cmd_strategies(args) -> int:
     return 0
 
 
+def _robots_help() -> str:
+    from .robot import available_robots
+
+    return (f"a bundled robot ({', '.join(available_robots())}) or the path of any fixed-base URDF (PATH.urdf), "
+            "or of a robot data file that names one (PATH.toml)")
+
+
+ROBOTS_HELP = _robots_help()
+
+
 def _add_import_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
                    help="import this module first (a dotted name on the Python path, or the path of a .py file), so "
@@ -494,8 +588,7 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--scenario", metavar="NAME", help=f"a named scenario: {', '.join(LIBRARY)} (fast:K for K times "
                                                       "faster)")
-    p.add_argument("--robot", metavar="NAME", help="a move of another robot (ur5, panda, double_pendulum) with "
-                                                   "designed gains")
+    p.add_argument("--robot", metavar="NAME|PATH", help=f"a move of another robot with designed gains: {ROBOTS_HELP}")
     p.add_argument("--horizon", type=float, metavar="S", help="override horizon_s")
     p.add_argument("--sample-time", type=float, metavar="S", help="override sample_time_s")
     p.add_argument("--seed", type=int, help="override seed")
@@ -511,7 +604,12 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ism-robot``."""
-    parser = argparse.ArgumentParser(prog="ism-robot", description=__doc__.splitlines()[0])
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="ism-robot", description=__doc__.splitlines()[0],
+                                     epilog=f"Robots: --robot takes {ROBOTS_HELP}. 'ism-robot COMMAND --help' for a "
+                                            "command's options.")
+    parser.add_argument("--version", action="version", version=f"ism-robot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("compare", help="the paper's comparison: Sw, Dec, Cen and Table II side by side")
@@ -586,7 +684,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", metavar="NAME", help=f"a named scenario to design for: {', '.join(LIBRARY)} (fast:K "
                                                       "for K times faster); a FILE.toml here is the deprecated "
                                                       "spelling of --config FILE.toml")
-    p.add_argument("--robot", metavar="NAME", help="design a move of this robot (ur5, panda, double_pendulum, ...)")
+    p.add_argument("--robot", metavar="NAME|PATH", help=f"design a move of this robot: {ROBOTS_HELP}")
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
     p.set_defaults(func=_design_command)
@@ -621,16 +719,22 @@ def _say_interrupted() -> None:
     print(f"{clear}ism-robot: interrupted", file=sys.stderr)
 
 
+COMPILE_TAKES = "about 20 s on 2 cores, plus a few seconds for each new robot"
+"""How long a first run compiles: the README's "first run after a fresh install" reading of
+``python -m benchmarks`` (17.4 s cold), and the generated dynamics (2-12 s a robot)."""
+
+
 def _say_compiling_once():
     """A listener of :mod:`ism_robot.kernels.compiling` that prints one line, the first time."""
     said = []
 
     def say(what: str) -> None:
-        # On a terminal only, like the progress bar: a log or a pipe gets the results alone.
-        if not said and sys.stderr.isatty():
+        # On a terminal and in a log alike (but not with --no-progress): a first run is otherwise
+        # silent for tens of seconds.
+        if not said:
             said.append(what)
-            print("ism-robot: compiling the simulation code for this machine (first run only; later runs load "
-                  "it from the cache)", file=sys.stderr, flush=True)
+            print(f"ism-robot: compiling the simulation code for this machine, {COMPILE_TAKES} (first run only; "
+                  "later runs load it from the cache)", file=sys.stderr, flush=True)
 
     return say
 
@@ -638,11 +742,15 @@ def _say_compiling_once():
 def _main(argv: list[str]) -> int:
     parser = make_parser()
     say_compiling = _say_compiling_once()
-    compiling.add_listener(say_compiling)
+    listening = False
     try:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
         args = parser.parse_args(argv)
+        if not getattr(args, "no_progress", False):  # --no-progress: the results alone, even on a first run
+            compiling.add_listener(say_compiling)
+            listening = True
+        check_extras(args)  # before any work: a missing library is one line, not a traceback after the runs
         if getattr(args, "imports", None):  # before any name is resolved; absolute paths, for Dask workers
             args.imports = import_strategy_modules(args.imports)
         code = args.func(args)
@@ -682,7 +790,8 @@ def _main(argv: list[str]) -> int:
         print(f"ism-robot: error: could not write{where}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     finally:
-        compiling.remove_listener(say_compiling)
+        if listening:
+            compiling.remove_listener(say_compiling)
 
 
 if __name__ == "__main__":  # pragma: no cover
