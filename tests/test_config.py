@@ -125,3 +125,29 @@ def test_replace_checks_every_change_as_a_file_would(changes, message):
     if all(key.isidentifier() for key in changes):
         with pytest.raises(InputError, match=message):
             Scenario().replace(**changes)
+
+
+def test_every_invalid_key_of_a_file_is_reported_at_once(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('horizon_s = "long"\nbogus = 1\n[mode1]\nKp = 3\nK = [1.0, "a", 1.0]\n[noise]\nq_std = -1.0\n')
+    with pytest.raises(InputError) as info:
+        config.load(path)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{path}: 4 problems: ")
+    for culprit in ("'horizon_s' must be a number", "['bogus']", "['mode1.Kp']", "'mode1.K[1]' must be a number"):
+        assert culprit in message, culprit
+    # The range checks of single keys, once the types are right, are collected the same way.
+    with pytest.raises(InputError, match=r"2 problems: \(1\) scenario key 'horizon_s' must be positive.*"
+                                         r"\(2\) scenario key 'noise.q_std' must be non-negative"):
+        config.from_dict({"horizon_s": -1.0, "noise": {"q_std": -1.0}})
+
+
+def test_the_dump_says_what_every_key_is_and_reads_back_the_same():
+    text = config.dumps(Scenario())
+    assert config.from_dict(tomllib.loads(text)) == Scenario()
+    keys = [line.split(" = ")[0] for line in text.splitlines() if " = " in line]
+    commented = [line for line in text.splitlines() if " = " in line and "  # " in line]
+    assert len(commented) == len(keys) == len(config.KEY_HELP)  # every key, and no note without a key
+    assert "horizon_s = 10.0  # simulated time [s]" in text
+    assert "K = [1000.0, 500.0, 500.0]  # Mode 1 sliding gain per joint, motor side [rad/s^2]" in text
+    assert " # " not in config.dumps(Scenario(), comments=False)

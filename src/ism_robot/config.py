@@ -290,7 +290,31 @@ MAX_REFERENCE_MOVES = 10_000  # reference.repeat x waypoints
 MAX_REFERENCE_HORIZONS = 10  # a sequence at most this many horizons long (plus one cycle)
 
 
+def _check_value(name: str, key: str, value) -> None:
+    """Raise ``InputError`` if the value of one scenario key is out of its range."""
+    numbers = value if isinstance(value, tuple) else (value,)
+    if numbers and isinstance(numbers[0], tuple):
+        numbers = tuple(x for row in numbers for x in row)
+    if any(isinstance(x, float) and not math.isfinite(x) for x in numbers):
+        raise InputError(f"scenario key '{key}' must be finite, got {value!r}")
+    if name in _POSITIVE and not value > 0:
+        raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+    if name in _NON_NEGATIVE and not value >= 0:
+        raise InputError(f"scenario key '{key}' must be non-negative, got {value!r}")
+    if name == "K" and not all(x > 0 for x in value):
+        raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+    if name in ("friction_scale", "mass_scale") and not value > 0:
+        raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
+    if name in ("friction_scale", "mass_scale") and value > MAX_MODEL_SCALE:
+        raise InputError(f"scenario key '{key}' must be at most {MAX_MODEL_SCALE:g} (a controller model "
+                         f"that far from the plant is no model of it), got {value!r}")
+
+
 def _validate(scenario: Scenario) -> None:
+    # The checks of one key are collected over every key and raised at once; the checks across
+    # keys below need the single keys valid, so they come after.
+    problems: list[str] = []
+
     def walk(node, prefix: str) -> None:
         for f in dataclasses.fields(node):
             value = getattr(node, f.name)
@@ -298,24 +322,13 @@ def _validate(scenario: Scenario) -> None:
             if dataclasses.is_dataclass(value):
                 walk(value, key + ".")
                 continue
-            numbers = value if isinstance(value, tuple) else (value,)
-            if numbers and isinstance(numbers[0], tuple):
-                numbers = tuple(x for row in numbers for x in row)
-            if any(isinstance(x, float) and not math.isfinite(x) for x in numbers):
-                raise InputError(f"scenario key '{key}' must be finite, got {value!r}")
-            if f.name in _POSITIVE and not value > 0:
-                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
-            if f.name in _NON_NEGATIVE and not value >= 0:
-                raise InputError(f"scenario key '{key}' must be non-negative, got {value!r}")
-            if f.name == "K" and not all(x > 0 for x in value):
-                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
-            if f.name in ("friction_scale", "mass_scale") and not value > 0:
-                raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
-            if f.name in ("friction_scale", "mass_scale") and value > MAX_MODEL_SCALE:
-                raise InputError(f"scenario key '{key}' must be at most {MAX_MODEL_SCALE:g} (a controller model "
-                                 f"that far from the plant is no model of it), got {value!r}")
+            try:
+                _check_value(f.name, key, value)
+            except InputError as exc:
+                problems.append(str(exc))
 
     walk(scenario, "")
+    raise_all(problems)
     if scenario.switching.initial_mode not in (1, 2):
         raise InputError(f"scenario key 'switching.initial_mode' must be 1 or 2, got {scenario.switching.initial_mode}")
     # switching.mode1_index / mode2_index, .rule and modeN.filter name registered components: checked
@@ -351,21 +364,21 @@ def _validate(scenario: Scenario) -> None:
             )
 
 
-def _coerce(value, hint, key: str):
+def _coerce(value, hint, key: str, problems: list[str]):
     origin = typing.get_origin(hint)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise InputError(f"scenario key '{key}' must be a table, got {type(value).__name__}")
-        return _build(hint, value, key + ".")
+        return _build(hint, value, key + ".", problems)
     if origin is tuple:
         inner = typing.get_args(hint)[0]
         if typing.get_origin(inner) is tuple:  # an array of vectors (may be empty)
             if not isinstance(value, list):
                 raise InputError(f"scenario key '{key}' must be an array of arrays of numbers, got {value!r}")
-            return tuple(_coerce(x, inner, f"{key}[{i}]") for i, x in enumerate(value))
+            return tuple(_coerce(x, inner, f"{key}[{i}]", problems) for i, x in enumerate(value))
         if not isinstance(value, list) or (not value and key.split(".")[-1] not in _MAY_BE_EMPTY):
             raise InputError(f"scenario key '{key}' must be a non-empty array of numbers, got {value!r}")
-        return tuple(_coerce(x, float, f"{key}[{i}]") for i, x in enumerate(value))
+        return tuple(_coerce(x, float, f"{key}[{i}]", problems) for i, x in enumerate(value))
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"scenario key '{key}' must be a number, got {value!r}")
@@ -385,19 +398,40 @@ def _coerce(value, hint, key: str):
     raise TypeError(f"unsupported config type {hint} for {key}")  # a bug here, not user input
 
 
-def _build(cls, table: dict, prefix: str):
+def _build(cls, table: dict, prefix: str, problems: list[str] | None = None):
+    """``cls`` from ``table``; every unknown key, wrong type and missing key is collected, and the
+    top-level call raises them all in one ``InputError`` (a user fixes a file in one pass)."""
+    top = problems is None
+    problems = [] if top else problems
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - names)
     if unknown:
-        raise InputError(f"unknown scenario key(s) {[prefix + k for k in unknown]}; known in this table: {sorted(names)}")
+        problems.append(f"unknown scenario key(s) {[prefix + k for k in unknown]}; known in this table: {sorted(names)}")
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name in table:
-            kwargs[f.name] = _coerce(table[f.name], hints[f.name], prefix + f.name)
+            try:
+                kwargs[f.name] = _coerce(table[f.name], hints[f.name], prefix + f.name, problems)
+            except InputError as exc:  # reported with the others; the field keeps its default meanwhile
+                problems.append(str(exc))
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise InputError(f"scenario key '{prefix}{f.name}' is required")
+            problems.append(f"scenario key '{prefix}{f.name}' is required")
+    if top:
+        raise_all(problems)
+        return cls(**kwargs)
+    if any(f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+           for f in dataclasses.fields(cls)):
+        return None  # a required key is missing: reported above, nothing to build
     return cls(**kwargs)
+
+
+def raise_all(problems: list[str]) -> None:
+    """Raise one ``InputError`` for every problem found, on one line (none: nothing)."""
+    if len(problems) == 1:
+        raise InputError(problems[0])
+    if problems:
+        raise InputError(f"{len(problems)} problems: " + "; ".join(f"({i}) {p}" for i, p in enumerate(problems, 1)))
 
 
 def _plain(value, key: str):
@@ -522,11 +556,80 @@ def _toml_value(value) -> str:
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
-def dumps(scenario: Scenario) -> str:
-    """The scenario as TOML text (one table per section, arrays on one line)."""
+KEY_HELP = {
+    "name": "the scenario's name (the paper's Table II is set beside the 'paper' scenarios only)",
+    "horizon_s": "simulated time [s]",
+    "sample_time_s": "sample time T of the controller and the plant [s]",
+    "seed": "seed of the measurement noise",
+    "robot.urdf": "a bundled robot (ur5, panda, double_pendulum) or a URDF path; empty: the SMART3-S2",
+    "robot.data": "robot data file (gear ratios, armature, tool frame, friction, limits) [TOML path]",
+    "initial.q": "initial joint positions [rad, or m for a prismatic joint]",
+    "initial.dq": "initial joint velocities [rad/s]",
+    "reference.q_start": "start of each joint's trapezoidal move [rad]",
+    "reference.q_end": "end of each joint's move [rad]",
+    "reference.t_end": "arrival time of each joint [s]",
+    "reference.cruise_speed": "cruise speed of each joint [rad/s]",
+    "reference.t_start": "start time of the moves [s]",
+    "reference.waypoints": "a sequence of moves instead: joint positions of each waypoint [rad]",
+    "reference.durations": "duration of each move of the sequence [s]",
+    "reference.pause_s": "pause at each waypoint [s]",
+    "reference.repeat": "times the sequence is run",
+    "noise.q_std": "standard deviation of the position noise [rad]",
+    "noise.dq_std": "standard deviation of the velocity noise [rad/s]",
+    "sensor.velocity": "the controllers' velocity: 'measured' or 'levant' (differentiated position)",
+    "sensor.levant_lipschitz": "Levant differentiator's bound on |ddq| [rad/s^2]",
+    "plant.coulomb_friction": "the plant carries the robot data's Coulomb friction (off in the paper's model)",
+    "plant.coulomb_velocity": "smoothing velocity of the Coulomb friction's sign [rad/s]",
+    "plant.substeps": "integration substeps per sample",
+    "mismatch.friction_scale": "controller model's friction / the plant's [-]",
+    "mismatch.mass_scale": "controller model's masses and inertias / the plant's [-]",
+    "mismatch.payload_kg": "point mass at the tool, unknown to the controller model [kg]",
+    "mismatch.payload_from_s": "time the payload is picked up [s]",
+    "mode1.kp": "Mode 1 (decentralized, motor side) PD proportional gain [1/s^2]",
+    "mode1.kd": "Mode 1 PD derivative gain [1/s]",
+    "mode1.K": "Mode 1 sliding gain per joint, motor side [rad/s^2]",
+    "mode1.m": "Mode 1 sliding-surface slope m of sigma = m e1 + e2 [1/s]",
+    "mode1.mu_s": "Mode 1 estimator filter time constant mu [s]",
+    "mode1.law": "Mode 1 reaching law: sign, boundary_layer, super_twisting or a plug-in",
+    "mode1.boundary_width": "Mode 1 boundary layer width (law = boundary_layer) [rad/s, motor side]",
+    "mode1.filter": "Mode 1 equivalent-control filter: first_order or a plug-in",
+    "mode2.kp": "Mode 2 (centralized, joint side) PD proportional gain [1/s^2]",
+    "mode2.kd": "Mode 2 PD derivative gain [1/s]",
+    "mode2.K": "Mode 2 sliding gain per joint, joint side [rad/s^2]",
+    "mode2.m": "Mode 2 sliding-surface slope m [1/s]",
+    "mode2.mu_s": "Mode 2 estimator filter time constant mu [s]",
+    "mode2.law": "Mode 2 reaching law: sign, boundary_layer, super_twisting or a plug-in",
+    "mode2.boundary_width": "Mode 2 boundary layer width (law = boundary_layer) [rad/s]",
+    "mode2.filter": "Mode 2 equivalent-control filter: first_order or a plug-in",
+    "switching.t_max": "switch to Mode 2 when Mode 1's index exceeds it [rad/s^2]",
+    "switching.a_min": "switch to Mode 1 when Mode 2's index falls below it [rad/s^2]",
+    "switching.dwell_s": "least time in a mode before the next switch [s]",
+    "switching.index_period_s": "the index is evaluated this often [s]",
+    "switching.window_s": "exponential window smoothing the index; 0: none [s]",
+    "switching.initial_mode": "the mode the switched scheme starts in (1 or 2)",
+    "switching.mode1_index": "Mode 1's switching index: rms, rms_minus_gravity or a plug-in",
+    "switching.mode2_index": "Mode 2's switching index: rms or a plug-in",
+    "switching.rule": "the switching rule: hysteresis (the paper's) or a plug-in",
+    "saturation.enabled": "clip the torque at the robot's limits",
+    "checks.reaching_s": "sliding is judged after this time (the reaching phase) [s]",
+}
+"""What each scenario key is, with its unit in brackets: the comments of :func:`dumps`."""
+
+
+def dumps(scenario: Scenario, *, comments: bool = True) -> str:
+    """The scenario as TOML text (one table per section, arrays on one line), each key with a
+    comment saying what it is and its unit (:data:`KEY_HELP`) unless ``comments=False``."""
     table = to_dict(scenario)
-    lines = [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, dict)]
+
+    def line(key: str, value, dotted: str) -> str:
+        text = f"{key} = {_toml_value(value)}"
+        note = KEY_HELP.get(dotted) if comments else None
+        return f"{text}  # {note}" if note else text
+
+    lines = ["# An ism_robot scenario (ism-robot scenario --dump); keys left out keep the paper's values."] if comments \
+        else []
+    lines += [line(k, v, k) for k, v in table.items() if not isinstance(v, dict)]
     for section, body in table.items():
         if isinstance(body, dict):
-            lines += ["", f"[{section}]"] + [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+            lines += ["", f"[{section}]"] + [line(k, v, f"{section}.{k}") for k, v in body.items()]
     return "\n".join(lines) + "\n"
