@@ -179,7 +179,7 @@ def warning_lines(judged: Judgement, scenario: dict, *, label: str = "") -> list
                          f"K = {f.bound:.4g}, sup|F[h]| = {f.value:.4g}")
         else:
             lines.append(f"{prefix}the switching rule toggled: {f.value} switch(es) at the first "
-                         f"decision the dwell ({f.bound:g} s) allowed after the previous one")
+                         f"decision the dwell ({f.bound * 1e3:.3g} ms) allowed after the previous one")
     return lines
 
 

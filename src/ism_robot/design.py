@@ -219,8 +219,21 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
     }
 
 
+DESIGN_DIGITS = 6
+"""Significant digits of a designed value: a designed TOML reads 0.3, not 0.30000000000000004,
+and the closed-loop check runs the rounded values, which are what the file holds."""
+
+
+def _rounded(value):
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_rounded(x) for x in value]
+    return float(f"{float(value):.{DESIGN_DIGITS}g}")
+
+
 def apply_design(scenario, designed: dict):
-    """The scenario with the designed gains, mu, dwell and thresholds."""
+    """The scenario with the designed gains, mu, dwell and thresholds, each rounded to
+    :data:`DESIGN_DIGITS` significant digits."""
+    designed = {key: _rounded(value) if key in DESIGNED_KEYS else value for key, value in designed.items()}
     return config.from_dict(
         {
             "mode1": {"K": designed["mode1_K"], "mu_s": designed["mu_s"], "kp": designed["mode1_kp"],
@@ -231,6 +244,9 @@ def apply_design(scenario, designed: dict):
         base=scenario,
     )
 
+
+DESIGNED_KEYS = ("mode1_K", "mode2_K", "mu_s", "mode1_kp", "mode1_kd", "t_max", "a_min", "dwell_s")
+"""The keys of a design that :func:`apply_design` writes into a scenario."""
 
 CHECKED_STRATEGIES = ("sw", "dec", "cen")
 MAX_REPAIRS = 6  # closed-loop checks after the first: each repair is one more run of the three
