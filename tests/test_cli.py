@@ -544,3 +544,19 @@ def test_figures_say_each_step_as_it_starts(tmp_path):
     assert proc.wait(timeout=300) == 0
     assert rest == [f"ism-robot: drawing {name} ({i} of 5)" for i, name in
                     enumerate(("fig3_sliding", "fig4_joints", "comparison", "estimator"), 2)]
+
+
+def test_figures_take_a_window_joints_and_the_paper_style_and_refuse_bad_ones_before_the_runs(tmp_path):
+    from matplotlib.image import imread
+
+    out = tmp_path / "figs"
+    proc = cli("figures", "--horizon", "0.2", "--window", "0.05,0.15", "--joints", "1,3", "--style", "paper",
+               "--formats", "png", "--no-progress", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    width = imread(out / "fig4_joints.png").shape[1]
+    assert 1900 <= width <= 2300  # 7 in at 300 dpi: a paper's text width
+    for args, needle in ((["--joints", "4"], "among 1..3"), (["--window", "3,4"], "holds no stretch"),
+                         (["--window", "1"], "--window takes 2")):
+        proc = cli("figures", "--horizon", "0.2", "--no-progress", "--out", str(tmp_path / "bad"), *args)
+        assert proc.returncode == 2 and needle in proc.stderr and len(proc.stderr.splitlines()) == 1, proc.stderr
+        assert not (tmp_path / "bad").exists()

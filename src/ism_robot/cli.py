@@ -132,6 +132,18 @@ def _strategy_names(text: str, option: str = "--strategies") -> list[str]:
     return names
 
 
+def _numbers(text: str, option: str, kind, count: int | None = None) -> list:
+    """Comma-separated numbers of an option (``--window 0,1``), ``count`` of them if given."""
+    try:
+        values = [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{option} takes comma-separated {'integers' if kind is int else 'numbers'}, "
+                         f"got {text!r}") from None
+    if not values or (count is not None and len(values) != count):
+        raise InputError(f"{option} takes {count or 'some'} comma-separated numbers, got {text!r}")
+    return values
+
+
 def _memory_limit(args) -> int | None:
     """--max-memory GB as bytes (None: the default limit of :func:`ism_robot.simulate.memory_limit`)."""
     value = getattr(args, "max_memory", None)
@@ -285,10 +297,12 @@ def cmd_replay(args) -> int:
 
 def cmd_figures(args) -> int:
     from .results import Result
-    from .viz.figures import check_formats, write_all
+    from .viz.figures import check_formats, check_window, joint_indices, windowed, write_all
 
     formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
     check_formats(formats)
+    window = _numbers(args.window, "--window", float, 2) if args.window else None
+    joints = _numbers(args.joints, "--joints", int) if args.joints else None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out must be a folder, but it is an existing file: {out}")
@@ -308,6 +322,8 @@ def cmd_figures(args) -> int:
         scenario = _scenario_from_args(args)
         names = _strategy_names(args.strategies)
         setup = build(scenario)
+        joint_indices(setup.robot.nv, joints)  # before the runs
+        check_window(window, 0.0, scenario.horizon_s)
         check_memory(setup, len(names), _memory_limit(args))  # the figures need every run at once
         _stage(args)(f"running {', '.join(labels(names).values())} over {scenario.horizon_s:g} s (then the figures)")
         results = {
@@ -315,12 +331,16 @@ def cmd_figures(args) -> int:
                             max_memory=_memory_limit(args))
             for name, shown in labels(names).items()
         }
+    for result in results.values():  # a window or joint the runs do not have: refused before drawing
+        joint_indices(result["q"].shape[1], joints)
+        windowed(result, window)
     created = not out.exists()
     out.mkdir(exist_ok=True)
     try:
         # All the figures or none: written into a temporary folder inside out, moved in at the end.
         with atomic_files(out) as staging:
-            written = [out / p.name for p in write_all(results, staging, formats=formats, echo=_stage(args))]
+            written = [out / p.name for p in write_all(results, staging, formats=formats, window=window,
+                                                       joints=joints, style=args.style, echo=_stage(args))]
     except BaseException:
         if created:
             with contextlib.suppress(OSError):
@@ -659,6 +679,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", nargs="+", metavar="RUN.npz", help="saved runs to plot instead of running the comparison")
     p.add_argument("--formats", default="png,svg", help="comma-separated file formats (png, svg, pdf; default png,svg)")
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
+    p.add_argument("--window", metavar="T0,T1", help="only this stretch of simulated time, in s (e.g. 0,0.5)")
+    p.add_argument("--joints", metavar="J,...", help="only these joints, numbered from 1 (e.g. 1,3)")
+    p.add_argument("--style", choices=["screen", "paper"], default="screen",
+                   help="screen (default) or paper: a two-column paper's text width, print-sized fonts, 300 dpi")
     _add_import_option(p)
     p.set_defaults(func=cmd_figures)
 

@@ -129,3 +129,111 @@ def test_running_mean_removes_chattering_and_restarts_at_switches(runs):
     assert np.allclose(mean[inner], 3.0, atol=0.02)
     step = np.where(r["mode_flag"] == 1, 0.0, 5.0)  # constant per mode: a mean that mixes modes would blur it
     assert np.array_equal(figures.running_mean(r, step, 0.01), step)
+
+
+# --- Figures to reuse: into your figure, a window, a joint subset, a style ---------------------
+
+def test_a_figure_draws_into_a_subfigure_of_yours_with_a_window_and_joints(runs):
+    from matplotlib.figure import Figure
+
+    mine = Figure(figsize=(16, 8), layout="constrained")
+    left, right = mine.subfigures(1, 2)
+    assert figures.fig3_sliding(runs["Sw"], fig=left, window=(0.05, 0.2), joints=[1, 3]) is left
+    assert figures.estimator(runs["Sw"], fig=right, joints=[2]) is right
+    sliding = [ax for ax in left.axes if ax.get_ylabel()]
+    assert [ax.get_ylabel() for ax in sliding] == [r"$|\Sigma_1|$ / band [-]", r"$|\Sigma_3|$ / band [-]"]
+    assert sliding[0].get_xlim() == pytest.approx((0.05, 0.2), abs=runs["Sw"].sample_time)
+    assert all(ax.get_ylabel().endswith(",2}$ [rad/s$^2$]") for ax in right.axes)
+    assert not mine.legends and left.legends  # the legend goes with the subfigure it belongs to
+
+
+def test_the_tool_path_draws_on_an_axis_of_yours(runs):
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    ax = fig.add_subplot(2, 2, 3)
+    assert figures.tool_path(runs["Sw"], ax=ax) is fig
+    assert ax.get_xlabel() == "x [m]" and len(ax.get_lines()) == 5 and len(fig.axes) == 1
+
+
+def test_a_window_cuts_the_run_and_the_estimator_keeps_the_filter_s_past(runs):
+    r = runs["Sw"]
+    part = figures.windowed(r, (0.1, 0.2))
+    assert part["t"][0] >= 0.1 and part["t"][-1] <= 0.2 and part.n_samples == pytest.approx(0.1 / r.sample_time, abs=2)
+    assert all(0.1 <= s <= 0.2 for s in part.facts["switch_times_s"])
+    fig = figures.estimator(r, window=(0.1, 0.2))
+    whole = figures.filtered_true_h(r)
+    start = int(np.searchsorted(r["t"], part["t"][0]))
+    drawn = [line for line in fig.axes[0].get_lines() if line.get_label().startswith("true h through")][0]
+    inside = r["mode_flag"][start:start + part.n_samples] == int(r["mode_flag"][start])
+    assert np.nanmax(np.abs(drawn.get_ydata())) <= np.nanmax(np.abs(whole[start:start + part.n_samples, 0])) + 1e-12
+    assert inside.any()
+    for bad, needle in (((0.2, 0.1), "holds no stretch"), ((5.0, 6.0), "holds no stretch"), ("soon", "two times")):
+        with pytest.raises(InputError, match=needle):
+            figures.fig2_overview(r, window=bad)
+    with pytest.raises(InputError, match=r"among 1\.\.3"):
+        figures.fig4_joints(r, joints=[0, 4])
+
+
+def test_the_paper_style_is_a_paper_s_text_width_with_print_sized_fonts(runs):
+    fig = figures.fig4_joints(runs["Sw"], style="paper", joints=[1, 2, 3])
+    width, _ = fig.get_size_inches()
+    assert 6.5 <= width <= 7.5  # a two-column paper's text width
+    sizes = {t.get_fontsize() for ax in fig.axes for t in ax.get_yticklabels() + [ax.yaxis.label]}
+    assert min(sizes) >= 6.5 and max(sizes) <= 9  # 7-8 pt: readable printed at that width
+    screen = figures.fig4_joints(runs["Sw"])
+    assert min(t.get_fontsize() for ax in screen.axes for t in ax.get_yticklabels()) >= 9
+    with pytest.raises(InputError, match="style"):
+        figures.fig3_sliding(runs["Sw"], style="poster")
+    own = figures.fig3_sliding(runs["Sw"], style={"font.size": 13, "axes.labelsize": 13})
+    assert own.axes[0].yaxis.label.get_fontsize() == 13
+
+
+def test_every_strategy_gets_its_own_colour_however_many():
+    colours = figures.strategy_colours(["Sw", "Dec", "Cen", "sw_pr", "Sw-BL"] + [f"plugin{i}" for i in range(20)])
+    assert colours["Sw"] == "black" and colours["Dec"] == "tab:orange" and colours["Cen"] == "tab:blue"
+    assert len(set(colours.values())) == len(colours) == 25  # a plug-in never takes Cen's (or anyone's) colour
+    assert figures.strategy_colours(["sw_pr"])["sw_pr"] not in figures.PAPER_COLOURS.values()
+
+
+def test_a_plug_in_strategy_is_drawn_in_a_colour_of_its_own(runs):
+    fig = figures.comparison({"Sw": runs["Sw"], "Cen": runs["Cen"], "sw_pr": runs["Dec"]})
+    colour = {line.get_label(): line.get_color() for line in fig.axes[0].get_lines()}
+    assert len(set(colour.values())) == 3 and colour["Cen"] == "tab:blue"
+
+
+def test_many_joints_wrap_into_rows_of_three(tmp_path):
+    from ism_robot import build
+    from ism_robot.scenarios import for_robot
+
+    r = simulate(build(for_robot("ur5").replace(horizon_s=0.05)), "sw", engine="fast")
+    fig = figures.fig4_joints(r)
+    titled = [ax for ax in fig.axes if ax.get_title().startswith("joint ")]
+    columns = {round(ax.get_position().x0, 3) for ax in titled}
+    rows = {round(ax.get_position().y0, 3) for ax in titled}
+    assert len(titled) == 6 and len(columns) == 3 and len(rows) == 2  # a grid, not a row of six
+    width, height = fig.get_size_inches()
+    assert width < 15 and height > width  # the UR5's Fig. 4 was 3036 px wide in one row
+
+
+def test_fig4_draws_the_chattering_accelerations_as_lines_not_fills(runs):
+    fig = figures.fig4_joints(runs["Sw"])
+    accel = [ax for ax in fig.axes if "ddot q" in ax.get_ylabel()]
+    assert len(accel) == 6
+    for ax in accel:
+        assert not ax.collections  # no min-max fill over the axis
+        widths = sorted(line.get_linewidth() for line in ax.get_lines())
+        assert widths[0] < 0.5 and widths[-1] >= 1.0  # a thin envelope under the running mean
+
+
+def test_write_all_takes_the_same_options_and_refuses_bad_ones_before_drawing(runs, tmp_path):
+    said = []
+    written = figures.write_all(runs, tmp_path, formats=("png",), window=(0.0, 0.2), joints=[2], style="paper",
+                                echo=said.append)
+    assert said == [f"drawing {name} ({i} of 5)" for i, name in enumerate(figures.FIGURES, 1)]
+    assert len(written) == 5
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputError, match=r"among 1\.\.3"):
+        figures.write_all(runs, empty, joints=[7])
+    assert list(empty.iterdir()) == []
