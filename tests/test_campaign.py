@@ -530,7 +530,7 @@ def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path
     reaching phase; the summary marks that run in every column, and only that run."""
     import numpy as np
 
-    from ism_robot.campaign import _parameter_label, build_summary_figure, summary_metrics
+    from ism_robot.campaign import SUMMARY_METRICS, _parameter_label, build_summary_figure, summary_metrics
 
     path = tmp_path / "c.toml"
     path.write_text(FAILING)
@@ -543,7 +543,7 @@ def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path
     assert not table.loc[heavy, "admissible"].any() and "sliding lost" in table.loc[heavy, "inadmissible_because"].iloc[0]
 
     fig = build_summary_figure(table, campaign)
-    axes = np.array(fig.axes).reshape(4, -1)
+    axes = np.array(fig.axes).reshape(len(SUMMARY_METRICS), -1)
     assert axes.shape[1] == len(campaign.parameter_names) == 2
     assert [ax.get_xlabel() for ax in axes[-1]] == [_parameter_label(k) for k in campaign.parameter_names]
     assert _parameter_label("mismatch.mass_scale") == "mismatch.mass_scale [–]"
@@ -558,6 +558,18 @@ def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path
         row_band = next(a for a in axes[2, c].collections if a.get_gid() == "failed")
         assert row_band.get_offsets()[0][1] == pytest.approx(band) and band > 1.0  # its worst joint and mode
     assert fig.legends and any("sliding lost" in t.get_text() for t in fig.legends[0].get_texts())
+    # Passes and fails apart: the means are of the runs that passed only, so Cen's mean line has
+    # the light model's point alone; the switch count and the Mode-1 share have rows of their own.
+    labels = [ax.get_ylabel() for ax in axes[:, 0]]
+    assert labels[-2:] == ["switches [–]", "Mode 1 share [%]"]
+    mass = campaign.parameter_names.index("mismatch.mass_scale")
+    cen = next(line for line in axes[0, mass].get_lines() if line.get_gid() == "mean:Cen")
+    assert list(cen.get_xdata()) == [1.0]
+    share = next(line for line in axes[-1, mass].get_lines() if line.get_gid() == "mean:Cen")
+    assert list(share.get_ydata()) == [0.0]  # Cen is in Mode 2 throughout
+    chosen = build_summary_figure(table, campaign, metrics=("switches", "e_rms"))
+    assert [ax.get_ylabel() for ax in np.array(chosen.axes).reshape(2, -1)[:, 0]] == [
+        "switches [–]", "e_RMS, worst joint [rad]"]
 
 
 def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
@@ -597,3 +609,25 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
         FILTERS.update(filters)
         if module is None:
             sys.modules.pop("failing_law", None)
+
+
+def test_the_summary_s_ticks_are_readable_and_its_title_clear_of_the_legend():
+    """Parameter values like 2e-5 read as 2e-05, not 0.00002000…; the legend is below the panels."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from ism_robot.viz.figures import campaign_summary
+
+    y = np.array([1e-3, 2e-3, 1.5e-3, 4e-3])
+    measured = {"rows": [("e_rms", "e_RMS [rad]", y, "linear", None)], "failed": np.array([False, False, True, False])}
+    fig = campaign_summary(measured, {"noise.q_std [rad]": [1e-5, 2e-5, 1e-5, 2e-5]}, ["Sw", "Sw", "Dec", "Dec"],
+                           title="a title")
+    FigureCanvasAgg(fig).draw()
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+    assert labels and all(len(text) <= 8 for text in labels), labels
+    legend, title = fig.legends[0].get_window_extent(), fig._suptitle.get_window_extent()
+    assert not legend.overlaps(title) and legend.y1 < ax.get_window_extent().y0
+    # Dec's only passing run is at 2e-5: its mean line has that point alone.
+    dec = next(line for line in ax.get_lines() if line.get_gid() == "mean:Dec")
+    assert list(dec.get_xdata()) == [2e-5]

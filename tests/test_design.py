@@ -144,3 +144,14 @@ def test_the_dwell_waits_for_the_index_to_settle_from_a_restart():
     assert design_mod.restart_residual(d["dwell_s"], d["mu_s"], 0.05) <= np.exp(-5) * (1 + 1e-9)
     assert d["dwell_s"] > 5 * 0.05
     assert design_mod.restart_residual(5 * d["mu_s"], d["mu_s"], 0.0) == pytest.approx(np.exp(-5))
+
+
+def test_a_design_is_written_rounded_to_what_people_read():
+    from ism_robot.design import DESIGN_DIGITS, apply_design
+
+    designed = {"mode1_K": [0.1 + 0.2, 762.123456789, 1366.0], "mode2_K": [0.42, 0.75, 2.38], "mu_s": 0.1 + 0.2,
+                "mode1_kp": 2.5e4, "mode1_kd": 5e3, "t_max": 34.1234567, "a_min": 0.248, "dwell_s": 0.0338488123}
+    scenario = apply_design(config.Scenario(), designed)
+    assert scenario.mode1.K == (0.3, 762.123, 1366.0) and scenario.mode1.mu_s == 0.3
+    assert scenario.switching.t_max == 34.1235 and scenario.switching.dwell_s == 0.0338488 and DESIGN_DIGITS == 6
+    assert "0.30000000000000004" not in config.dumps(scenario)

@@ -40,6 +40,11 @@ def test_report_folder_holds_the_page_its_markdown_twin_and_the_numbers(report_d
     assert "Table II entry by entry" in md and "fitted to Table II" in md and "images/fig2_overview.png" in md
     for stem in ("fig2_overview", "fig3_sliding", "fig4_joints", "estimator", "comparison"):
         assert (report_dir / "images" / f"{stem}.png").stat().st_size > 10_000
+    # The compact Table II, as the paper prints it: a row per strategy and joint, "ours | paper".
+    compact = md.split("## Table II, ours | paper")[1].split("\n## ")[0]
+    rows = [line for line in compact.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert len(rows) == 9 and rows[0].startswith("| Sw | 1 | ") and " \\| 0.0462 | " in rows[0]
+    assert "(see above)" not in md  # every note stands on its own
     numbers = json.loads((report_dir / "report.json").read_text())
     assert len(numbers["table_ii_entries"]) == 30 and numbers["horizon_s"] == 1.0
     page = (report_dir / "report.html").read_text()

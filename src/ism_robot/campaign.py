@@ -663,22 +663,42 @@ def _joint_columns(table, prefix: str) -> list[str]:
     return [c for c in table.columns if pattern.match(c)]
 
 
-def summary_metrics(table) -> dict:
+SUMMARY_METRICS = ("e_rms", "tau_rms", "sigma_band", "estimator", "switches", "mode1_share")
+"""The rows :func:`summary_metrics` can give, in their order; every one by default."""
+
+
+def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
     """The rows of the summary figure, one value per run each, and which runs failed.
+
+    Parameters
+    ----------
+    table
+        The campaign's table (``results.parquet``).
+    metrics
+        The rows wanted, among :data:`SUMMARY_METRICS`, in the order given.
 
     Returns
     -------
     dict
         ``rows``: list of ``(name, axis label, values, scale, reference line or None)``, with
         e_RMS and tau_RMS (after 10 ms, or over the run when no run has a sample after 10 ms) of
-        the worst joint, max |Sigma| over the sliding band of the worst joint and mode, and the
-        estimator error of the worst mode in %; ``failed``: per run, sliding lost (a band ratio
-        above 1) or the rule toggled, as :func:`ism_robot.checks.inadmissible` judges them.
+        the worst joint, max |Sigma| over the sliding band of the worst joint and mode, the
+        estimator error of the worst mode in %, the number of switches and the Mode-1 share in %;
+        ``failed``: per run, sliding lost (a band ratio above 1) or the rule toggled, as
+        :func:`ism_robot.checks.inadmissible` judges them.
+
+    Raises
+    ------
+    InputError
+        For a metric not in :data:`SUMMARY_METRICS`, or none.
     """
     import pandas as pd
 
     from .checks import ESTIMATOR_LIMIT
 
+    unknown = [m for m in metrics if m not in SUMMARY_METRICS]
+    if unknown or not metrics:
+        raise InputError(f"summary metrics must be among {', '.join(SUMMARY_METRICS)}; got {list(metrics)}")
     tau = _worst(table, _joint_columns(table, "tau_rms_after_10ms"))
     tau_label = "τ_RMS after 10 ms,\nworst joint [N m]"
     if tau.isna().all():  # runs of 10 ms or less have no sample after 10 ms
@@ -688,83 +708,38 @@ def summary_metrics(table) -> dict:
     estimator = 100 * _worst(table, [c for c in ("estimator_rel_error_mode1", "estimator_rel_error_mode2")
                                      if c in table.columns])
     toggles = pd.to_numeric(table["toggles"], errors="coerce").fillna(0) if "toggles" in table.columns else 0
-    rows = [
-        ("e_rms", "e_RMS, worst joint [rad]", _worst(table, _joint_columns(table, "e_rms")), "log", None),
-        ("tau_rms", tau_label, tau, "linear", None),
-        ("sigma_band", "max |Σ| / sliding band\nafter reaching, worst [–]", band, "log", (1.0, "sliding band")),
-        ("estimator", "estimator error vs F[h],\nworst mode [%]", estimator, "linear",
-         (100 * ESTIMATOR_LIMIT, f"estimator limit {100 * ESTIMATOR_LIMIT:.0f} %")),
-    ]
-    return {"rows": rows, "failed": ((band > 1.0) | (toggles > 0)).to_numpy()}
+    rows = {
+        "e_rms": ("e_rms", "e_RMS, worst joint [rad]", _worst(table, _joint_columns(table, "e_rms")), "log", None),
+        "tau_rms": ("tau_rms", tau_label, tau, "linear", None),
+        "sigma_band": ("sigma_band", "max |Σ| / sliding band\nafter reaching, worst [–]", band, "log",
+                       (1.0, "sliding band")),
+        "estimator": ("estimator", "estimator error vs F[h],\nworst mode [%]", estimator, "linear",
+                      (100 * ESTIMATOR_LIMIT, f"estimator limit {100 * ESTIMATOR_LIMIT:.0f} %")),
+        "switches": ("switches", "switches [–]", _worst(table, ["n_switches"] if "n_switches" in table else []),
+                     "linear", None),
+        "mode1_share": ("mode1_share", "Mode 1 share [%]",
+                        100 * _worst(table, ["mode1_share"] if "mode1_share" in table else []), "linear", None),
+    }
+    return {"rows": [rows[m] for m in metrics], "failed": ((band > 1.0) | (toggles > 0)).to_numpy()}
 
 
-def build_summary_figure(table, campaign: Campaign):
-    """The campaign at a glance: a column per swept parameter, a row per key metric.
+def build_summary_figure(table, campaign: Campaign, metrics=SUMMARY_METRICS, *, style=None):
+    """The campaign at a glance (:func:`ism_robot.viz.figures.campaign_summary`): a column per
+    swept parameter, a row per metric of ``metrics`` (:func:`summary_metrics`).
 
-    Each dot is a run (colour: strategy), each line the strategy's mean over the runs at that
-    value (the other parameters vary among them); a red x marks a run that lost sliding after
-    the reaching phase or whose rule toggled, in every facet, so a failure that one parameter
-    causes shows in its column. Non-numeric parameter values are placed in order as categories.
-    Returns the :class:`matplotlib.figure.Figure` (not drawn to a file).
+    Passes and fails apart: a strategy's line is the mean of its runs that passed; a failed run
+    (sliding lost, rule toggled) is a red x, in every column. Non-numeric parameter values are
+    placed in order as categories. Returns the :class:`matplotlib.figure.Figure` (not drawn to a file).
     """
-    import pandas as pd
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.ticker import MaxNLocator
+    from .comparison import label
+    from .viz.figures import campaign_summary
 
-    parameters = list(campaign.parameter_names) or ["run_id"]
-    measured = summary_metrics(table)
-    rows, failed = measured["rows"], measured["failed"]
-    strategies = list(dict.fromkeys(table["strategy"]))
-    colours = {name: f"C{i % 10}" for i, name in enumerate(strategies)}
-    fig = Figure(figsize=(3.2 * len(parameters) + 2.2, 2.3 * len(rows) + 0.8), layout="constrained")
-    axes = fig.subplots(len(rows), len(parameters), sharex="col", sharey="row", squeeze=False)
-    for c, key in enumerate(parameters):
-        values = table[key]
-        x = pd.to_numeric(values, errors="coerce")
-        ticks = None
-        if x.isna().any() or values.dtype == bool:  # JSON lists, names, booleans: categories in order
-            ticks = sorted(values.astype(str).unique())
-            x = values.astype(str).map({v: i for i, v in enumerate(ticks)}).astype(float)
-        for r, (name, label, y, scale, line) in enumerate(rows):
-            ax = axes[r, c]
-            usable = y.notna() & (y > 0 if scale == "log" else True)
-            for strategy in strategies:
-                mine = (table["strategy"] == strategy) & usable
-                if not mine.any():
-                    continue
-                ax.scatter(x[mine], y[mine], s=14, color=colours[strategy], alpha=0.5, linewidths=0)
-                mean = y[mine].groupby(x[mine]).mean()
-                ax.plot(mean.index, mean.values, "-", color=colours[strategy], lw=1.5, gid=f"mean:{strategy}")
-            bad = failed & usable.to_numpy()
-            if bad.any():
-                ax.scatter(x[bad], y[bad], s=46, marker="x", color="red", linewidths=1.5, zorder=3, gid="failed")
-            if not usable.any():  # e.g. no sample after the reaching phase in a short run
-                ax.text(0.5, 0.5, "no run has this metric", transform=ax.transAxes, ha="center", va="center",
-                        color="0.5")
-            else:
-                if line is not None:
-                    ax.axhline(line[0], color="0.35", ls="--", lw=1)
-                spread = y[usable].max() / y[usable].min() if scale == "log" else 1.0
-                if spread > 10 or (line is not None and scale == "log"):  # log where it spans decades
-                    ax.set_yscale("log")
-            if c == 0:
-                ax.set_ylabel(label)
-            if r == len(rows) - 1:
-                ax.set_xlabel(_parameter_label(key))
-                if ticks is not None:
-                    ax.set_xticks(range(len(ticks)), ticks, rotation=30, ha="right", fontsize=7)
-                elif pd.api.types.is_integer_dtype(values):  # seeds, counts: no 0.2 ticks
-                    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-            ax.grid(alpha=0.3)
-    handles = [Line2D([], [], color=colours[s], marker="o", lw=1.5, label=s) for s in strategies]
-    handles.append(Line2D([], [], color="red", marker="x", lw=0, markersize=7,
-                          label=f"sliding lost or\nrule toggled ({int(failed.sum())} run(s))"))
-    handles.append(Line2D([], [], color="0.35", ls="--", lw=1, label="band (1) / estimator\nlimit"))
-    fig.legend(handles=handles, loc="outside right upper", fontsize=8)
-    fig.suptitle(f"campaign '{campaign.name}': {len(table)} runs; a dot per run, a line per strategy (mean over the "
-                 "other parameters)", fontsize=10)
-    return fig
+    keys = list(campaign.parameter_names) or ["run_id"]
+    parameters = {_parameter_label(key): table[key].tolist() for key in keys}
+    strategies = [label(name) for name in table["strategy"]]
+    return campaign_summary(summary_metrics(table, metrics), parameters, strategies, style=style,
+                            title=f"campaign '{campaign.name}': {len(table)} runs; a dot per run, a line per strategy "
+                                  "(mean over the other parameters of the runs that passed)")
 
 
 def summary_figure(table, campaign: Campaign, path: Path) -> Path:

@@ -155,6 +155,20 @@ def _strategy_rows(report: dict) -> list[list[str]]:
     return rows
 
 
+def _compact_rows(report: dict) -> list[list[str]]:
+    """Table II as the paper prints it, one row per strategy and joint, each cell "ours | paper"."""
+    specs = {"e_rms": ".3g", "tau_rms": ".4g", "h_dec_rms": ".4g", "h_cen_rms": ".3g"}
+    rows = []
+    for label, entry in report["strategies"].items():
+        theirs = paper.TABLE_II.get(label) or []
+        for j, row in enumerate(entry["joints"]):
+            ref = theirs[j] if j < len(theirs) else {}
+            cells = [" | ".join("-" if v is None else format(v, spec) for v in (row[key], ref.get(key)))
+                     for key, spec in specs.items()]
+            rows.append([label if j == 0 else "", str(j + 1), *cells])
+    return rows
+
+
 FIGURES = [("fig2_overview", "Fig. 2: tool path, switching index and thresholds, torques, mode flag (Sw)"),
            ("fig3_sliding", "Fig. 3: the integral sliding variables (Sw)"),
            ("fig4_joints", "Fig. 4: joints, velocities, accelerations and their errors (Sw)"),
@@ -184,6 +198,9 @@ def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[li
     setting_rows = [[s["key"], json.dumps(s["value"]), s["source"], s["note"]] for s in rows]
     return [
         ("settings", "Every setting and its source", ["key", "value", "source", "note"], setting_rows),
+        ("table-ii-compact", "Table II, ours | paper (RMS per joint over the run)",
+         ["strategy", "joint", "e_RMS [rad]", "tau_RMS [N m]", "h_dec,RMS [rad/s^2]", "h_cen,RMS [rad/s^2]"],
+         _compact_rows(report)),
         ("table-ii", f"Table II entry by entry: {counts['within_2x']} of {counts['entries']} within 2x, "
                      f"{counts['within_3x']} within 3x, {counts['within_10x']} within 10x; distance mean "
                      f"|log10(ours / paper)| = {report['table_ii_distance']:.3f}",
@@ -254,7 +271,7 @@ def check_folder(out_dir: str | os.PathLike) -> Path:
     return out
 
 
-def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLike) -> Path:
+def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLike, *, echo=None) -> Path:
     """Write ``report.html``, ``report.md`` (+ ``images/``, ``replay.html``) and ``report.json``.
 
     Parameters
@@ -267,6 +284,8 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
         The scenario it ran.
     out_dir
         The folder to create; it must not exist yet (or be empty). Built beside it and renamed.
+    echo
+        Called with a line of text as each step starts (progress), or ``None``.
     """
     from .viz.figures import write_all
     from .viz.replay import replay_html
@@ -278,8 +297,10 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
     try:
         (tmp / "images").mkdir()
-        write_all(results, tmp / "images", formats=("png",))
+        write_all(results, tmp / "images", formats=("png",), echo=echo)
         images = {stem: (tmp / "images" / f"{stem}.png").read_bytes() for stem, _ in FIGURES}
+        if echo is not None:
+            echo("writing the replay of the switched run")
         page = replay_html(main)
         (tmp / "replay.html").write_text(page)
         (tmp / "report.md").write_text(render_markdown(report, scenario))
