@@ -58,3 +58,49 @@ def plugin_site(tmp_path, monkeypatch):
     yield write
     for name in written:
         sys.modules.pop(name, None)
+
+
+NOTEBOOK_HORIZON_S = "0.3"
+"""The horizon the tests run the notebooks on (``ISM_NOTEBOOK_HORIZON``; they default to the paper's 10 s)."""
+
+
+@pytest.fixture(scope="session")
+def executed_notebooks(tmp_path_factory):
+    """Each notebook of ``notebooks/`` executed once on a short horizon, for the notebook tests
+    and the documentation's build: ``{name: (notebook, reruns)}``, where ``reruns`` are the
+    cells that register a strategy, executed a second time in the same kernel (a user re-running
+    a cell), with their outputs."""
+    import copy
+    import os
+    from pathlib import Path
+
+    import nbformat
+    from nbclient import NotebookClient
+
+    executed = {}
+    folder = Path(__file__).resolve().parents[1] / "notebooks"
+    saved = os.environ.get("ISM_NOTEBOOK_HORIZON")
+    os.environ["ISM_NOTEBOOK_HORIZON"] = NOTEBOOK_HORIZON_S  # the kernel inherits it
+    try:
+        for path in sorted(folder.glob("*.ipynb")):
+            nb = nbformat.read(path, as_version=4)
+            work = tmp_path_factory.mktemp(path.stem)
+            client = NotebookClient(nb, timeout=600, kernel_name="python3", allow_errors=True,
+                                    resources={"metadata": {"path": str(work)}})
+            reruns = []
+            with client.setup_kernel():
+                for index, cell in enumerate(nb.cells):
+                    client.execute_cell(cell, index)
+                for cell in list(nb.cells):
+                    if cell.cell_type == "code" and "@register" in cell.source:
+                        again = copy.deepcopy(cell)
+                        nb.cells.append(again)  # (the client writes the cell back at its index)
+                        client.execute_cell(again, len(nb.cells) - 1)
+                        reruns.append(nb.cells.pop())
+            executed[path.name] = (nb, reruns)
+    finally:
+        if saved is None:
+            os.environ.pop("ISM_NOTEBOOK_HORIZON", None)
+        else:
+            os.environ["ISM_NOTEBOOK_HORIZON"] = saved
+    return executed
