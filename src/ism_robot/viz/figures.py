@@ -184,6 +184,12 @@ def _n(result: Result) -> int:
     return result["q"].shape[1]
 
 
+def _view(result: Result, window, joints) -> tuple[Result, list[int]]:
+    """The run cut to ``window`` and the 0-based indices of ``joints``: what a figure draws."""
+    result = windowed(result, window)
+    return result, joint_indices(_n(result), joints)
+
+
 def _figure(fig, style, width: float, height: float):
     """``fig`` (a Figure or SubFigure to draw into) or a new Figure of about width x height
     panels of the style, outside pyplot: no global state, never shown, any backend."""
@@ -429,8 +435,7 @@ def fig2_overview(result: Result, *, fig=None, window=None, joints=None, style=N
     from matplotlib.ticker import MaxNLocator
 
     with styled(style):
-        result = windowed(result, window)
-        chosen = joint_indices(_n(result), joints)
+        result, chosen = _view(result, window, joints)
         n = len(chosen)
         t, flag = result["t"], result["mode_flag"]
         switched = bool(np.isfinite(result["p_sw"]).any())
@@ -549,8 +554,7 @@ def fig3_sliding(result: Result, *, fig=None, window=None, joints=None, style=No
     matplotlib.figure.Figure
     """
     with styled(style):
-        result = windowed(result, window)
-        chosen = joint_indices(_n(result), joints)
+        result, chosen = _view(result, window, joints)
         fig = _figure(fig, style, 2.4, 1.1 * len(chosen) + 0.9)
         stacked = np.atleast_1d(fig.subplots(len(chosen), 1, sharex=True, squeeze=False)[:, 0])
         grid = {j: [ax] for j, ax in zip(chosen, stacked)}  # one above the other: long time axes
@@ -581,7 +585,7 @@ def fig3_sliding(result: Result, *, fig=None, window=None, joints=None, style=No
             for f, row in ((1, 0), (-1, 1)):
                 sel = after & (flag == f)
                 if sel.any():
-                    parts.append(f"Mode {row + 1}: band {band[row, j]:.3g} ({'motor' if f == 1 else 'joint'} side), "
+                    parts.append(f"Mode {row + 1}: band {band[row, j]:.3g} rad/s ({'motor' if f == 1 else 'joint'} side), "
                                  f"max after reaching {np.max(ratio[sel, j]):.2f}")
             ax.set_title(f"{_joint(j)} — " + "; ".join(parts), fontsize="small", loc="left")
             _time_axis(ax, result)
@@ -614,8 +618,7 @@ def fig4_joints(result: Result, *, fig=None, window=None, joints=None, style=Non
     matplotlib.figure.Figure
     """
     with styled(style):
-        result = windowed(result, window)
-        chosen = joint_indices(_n(result), joints)
+        result, chosen = _view(result, window, joints)
         blocks = len(_blocks(chosen))
         fig = _figure(fig, style, min(len(chosen), JOINTS_PER_ROW) + 0.2, 6 * blocks * 0.95 + 0.8)
         grid = _joint_grid(fig, 2 * len(FIG4_ROWS), chosen)
