@@ -631,3 +631,17 @@ def test_the_summary_s_ticks_are_readable_and_its_title_clear_of_the_legend():
     # Dec's only passing run is at 2e-5: its mean line has that point alone.
     dec = next(line for line in ax.get_lines() if line.get_gid() == "mean:Dec")
     assert list(dec.get_xdata()) == [2e-5]
+
+
+def test_the_summary_averages_a_random_sample_in_bins_not_run_by_run():
+    import numpy as np
+
+    from ism_robot.viz.figures import MEAN_BINS, campaign_summary
+
+    x = np.linspace(0.005, 0.03, 40)  # a random campaign's values: all distinct
+    y = 2.0 * x
+    measured = {"rows": [("e_rms", "e_RMS [rad]", y, "linear", None)], "failed": np.zeros(40, dtype=bool)}
+    fig = campaign_summary(measured, {"mode1.mu_s [s]": x.tolist()}, ["Sw"] * 40)
+    line = next(line for line in fig.axes[0].get_lines() if line.get_gid() == "mean:Sw")
+    assert len(line.get_xdata()) == MEAN_BINS
+    assert np.allclose(line.get_ydata(), 2.0 * np.asarray(line.get_xdata()))  # each bin's mean at its mean x

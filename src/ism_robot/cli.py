@@ -743,7 +743,7 @@ def _say_interrupted() -> None:
     print(f"{clear}ism-robot: interrupted", file=sys.stderr)
 
 
-COMPILE_TAKES = "about 20 s on 2 cores, plus a few seconds for each new robot"
+COMPILE_TAKES = "about 20 s on an idle 2-core machine, plus a few seconds for each new robot"
 """How long a first run compiles: the README's "first run after a fresh install" reading of
 ``python -m benchmarks`` (17.4 s cold), and the generated dynamics (2-12 s a robot)."""
 

@@ -847,9 +847,8 @@ def campaign_summary(measured: Mapping, parameters: Mapping[str, Sequence], stra
                     ax.scatter(x[mine], y[mine], s=12, color=colours[strategy], alpha=0.55, linewidths=0)
                     passed = mine & ~failed
                     if passed.any():
-                        xs = np.unique(x[passed])
-                        ax.plot(xs, [y[passed & (x == v)].mean() for v in xs], "-", color=colours[strategy],
-                                lw=1.4, gid=f"mean:{strategy}")
+                        xs, means = _binned_means(x[passed], y[passed])
+                        ax.plot(xs, means, "-", color=colours[strategy], lw=1.4, gid=f"mean:{strategy}")
                 bad = failed & usable
                 if bad.any():
                     ax.scatter(x[bad], y[bad], s=40, marker="x", color="red", linewidths=1.4, zorder=3, gid="failed")
@@ -875,15 +874,33 @@ def campaign_summary(measured: Mapping, parameters: Mapping[str, Sequence], stra
                             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
                         ax.xaxis.set_major_formatter(readable)
                         ax.xaxis.set_major_locator(MaxNLocator(4, integer=bool(integer)))
-        handles = [Line2D([], [], color=colours[s], marker="o", lw=1.4, label=f"{s} (line: mean of the runs that "
-                          "passed)") for s in names]
+        handles = [Line2D([], [], color=colours[s], marker="o", lw=1.4, label=s) for s in names]
+        handles.append(Line2D([], [], color="0.4", lw=1.4, label="line: mean of the runs that passed"))
         handles.append(Line2D([], [], color="red", marker="x", lw=0, markersize=7,
                               label=f"failed: sliding lost or rule toggled ({int(failed.sum())} run(s))"))
         handles.append(Line2D([], [], color="0.35", ls="--", lw=1, label="sliding band (1) / estimator limit"))
-        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 3))
+        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), max(2, len(parameters) + 1)))
         if title:
-            fig.suptitle(title)
+            import textwrap
+
+            fig.suptitle(textwrap.fill(title, max(40, int(45 * fig.get_size_inches()[0] / 4.6))))
         return fig
+
+
+MEAN_BINS = 8
+"""A parameter with more distinct values than this (a random sample) is averaged in this many bins."""
+
+
+def _binned_means(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of ``y`` at each distinct ``x``, or over :data:`MEAN_BINS` quantile bins of ``x``
+    (at the mean ``x`` of each) when there are more distinct values than that."""
+    values = np.unique(x)
+    if values.size <= MEAN_BINS:
+        return values, np.array([y[x == v].mean() for v in values])
+    edges = np.quantile(x, np.linspace(0, 1, MEAN_BINS + 1))
+    which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, MEAN_BINS - 1)
+    used = [b for b in range(MEAN_BINS) if np.any(which == b)]
+    return (np.array([x[which == b].mean() for b in used]), np.array([y[which == b].mean() for b in used]))
 
 
 FORMATS = ("png", "svg")
