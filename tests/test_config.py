@@ -133,7 +133,8 @@ def test_every_invalid_key_of_a_file_is_reported_at_once(tmp_path):
     with pytest.raises(InputError) as info:
         config.load(path)
     message = str(info.value)
-    assert "\n" not in message and message.startswith(f"{path}: 4 problems: ")
+    assert "\n" not in message and message.startswith(f"{path}: 5 problems: ")
+    assert "'noise.q_std' must be non-negative" in message  # a range check, beside the type errors
     for culprit in ("'horizon_s' must be a number", "['bogus']", "['mode1.Kp']", "'mode1.K[1]' must be a number"):
         assert culprit in message, culprit
     # The range checks of single keys, once the types are right, are collected the same way.

@@ -418,6 +418,13 @@ def _build(cls, table: dict, prefix: str, problems: list[str] | None = None):
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             problems.append(f"scenario key '{prefix}{f.name}' is required")
     if top:
+        # The range checks of each key that did parse, reported with the rest (a section that
+        # could not be built stands in as its default; the checks across keys wait for a clean file).
+        if problems:
+            try:
+                cls(**{name: value for name, value in kwargs.items() if value is not None})
+            except InputError as exc:
+                problems.extend(getattr(exc, "problems", []))
         raise_all(problems)
         return cls(**kwargs)
     if any(f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
@@ -428,10 +435,12 @@ def _build(cls, table: dict, prefix: str, problems: list[str] | None = None):
 
 def raise_all(problems: list[str]) -> None:
     """Raise one ``InputError`` for every problem found, on one line (none: nothing)."""
-    if len(problems) == 1:
-        raise InputError(problems[0])
-    if problems:
-        raise InputError(f"{len(problems)} problems: " + "; ".join(f"({i}) {p}" for i, p in enumerate(problems, 1)))
+    if not problems:
+        return
+    error = InputError(problems[0] if len(problems) == 1 else
+                       f"{len(problems)} problems: " + "; ".join(f"({i}) {p}" for i, p in enumerate(problems, 1)))
+    error.problems = list(problems)  # each, for a caller that gathers more
+    raise error
 
 
 def _plain(value, key: str):
