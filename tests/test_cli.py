@@ -458,15 +458,16 @@ def _strict(text):
     return json.loads(text, parse_constant=refuse)
 
 
-def test_compare_json_is_standard_json_naming_what_was_not_finite(tmp_path):
-    # On 50 ms some Table II entry of ours is 0, so the distance to the paper is infinite.
+def test_compare_json_is_standard_json_where_an_entry_of_ours_is_zero(tmp_path):
+    # On 50 ms some entries are not computed (a mode the run never used), so the distance to the
+    # paper is undetermined (null, said as such), never Infinity; strict_json's table of what was
+    # not finite is tested below.
     out = tmp_path / "cmp.json"
     proc = cli("compare", "--horizon", "0.05", "--no-progress", "--json", str(out))
     assert proc.returncode == 0, proc.stderr
     report = _strict(out.read_text())
-    assert report["table_ii_distance"] is None
-    assert report["non_finite"]["values"]["table_ii_distance"] == "inf"
-    assert "not finite" in report["non_finite"]["why"]
+    assert report["table_ii_distance"] is None and report["table_ii_counts"]["missing"] > 0
+    assert "distance undetermined" in proc.stdout
 
 
 def test_strict_json_replaces_every_non_finite_float_by_null_with_its_path():

@@ -1040,9 +1040,17 @@ def _say_interrupted(exc: BaseException | None = None) -> int:
     return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
-COMPILE_TAKES = "about 20 s on an idle 2-core machine, plus a few seconds for each new robot"
-"""How long a first run compiles: the README's "first run after a fresh install" reading of
-``python -m benchmarks`` (17.4 s cold), and the generated dynamics (2-12 s a robot)."""
+def compile_takes() -> str:
+    """How long a first run compiles, by ``python -m benchmarks``' "first run after a fresh
+    install" on an idle 2-core machine: with the driver compiled with the package
+    (:mod:`ism_robot.kernels.aot`) the robot's dynamics and the components are left (2-12 s a
+    robot), without it the driver too (about 17 s more)."""
+    from .kernels import driver
+
+    if driver.AHEAD_OF_TIME:
+        return "a few seconds on an idle 2-core machine for each new robot"
+    return ("about 20 s on an idle 2-core machine (the driver was not compiled with the package: "
+            f"{driver.NOT_AHEAD_OF_TIME_BECAUSE}), plus a few seconds for each new robot")
 
 
 def _say_compiling_once():
@@ -1054,7 +1062,7 @@ def _say_compiling_once():
         # silent for tens of seconds.
         if not said:
             said.append(what)
-            print(f"ism-robot: compiling the simulation code for this machine, {COMPILE_TAKES} (first run only; "
+            print(f"ism-robot: compiling the simulation code for this machine, {compile_takes()} (first run only; "
                   "later runs load it from the cache)", file=sys.stderr, flush=True)
 
     return say
