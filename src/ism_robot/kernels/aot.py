@@ -12,7 +12,8 @@ The metrics of a saved run (:func:`.accumulate.update`, which ``compare`` folds 
 series through) go with it.
 
 :func:`load` takes it only if that fingerprint is this installation's: the same kernel sources
-(a hash of this folder's ``.py`` files), numba, llvmlite, NumPy and Python. The compiled driver
+(a hash of this folder's ``.py`` files), numba, llvmlite, NumPy, Python and the CPU model (a
+wheel built on another CPU may use instructions this one lacks). The compiled driver
 calls the components' machine code with numba's calling convention, so a driver built by
 another numba is never called. Otherwise (an editable checkout whose kernels changed, a numba
 upgraded after the install, a build without a compiler), the driver is compiled on first use as
@@ -40,6 +41,7 @@ EXPORTS = {"run_chunk_single": ("driver", "_run_chunk", "DRIVER_SIGNATURE"),
 def fingerprint() -> dict:
     """What a compiled driver must have been built from to be called here."""
     import llvmlite
+    import llvmlite.binding
     import numba
     import numpy
 
@@ -47,7 +49,8 @@ def fingerprint() -> dict:
     for path in sorted(FOLDER.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return {"kernels_sha256": digest.hexdigest(), "numba": numba.__version__, "llvmlite": llvmlite.__version__,
-            "numpy": numpy.__version__, "python": sys.version.split()[0], "machine": platform.machine()}
+            "numpy": numpy.__version__, "python": sys.version.split()[0], "machine": platform.machine(),
+            "cpu": llvmlite.binding.get_host_cpu_name()}  # built for this CPU's instructions (pycc's "host")
 
 
 _WHY: dict[str, str] = {}  # name -> why its compiled build was not taken (for messages and tests)
