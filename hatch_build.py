@@ -27,7 +27,9 @@ class AheadOfTimeDriver(BuildHookInterface):
         editable = version == "editable"
         # An editable install imports the source tree: the module goes beside the kernels there.
         out = root / "src" / "ism_robot" / "kernels" if editable else Path(tempfile.mkdtemp(prefix="ism-aot-"))
-        env = dict(os.environ, PYTHONPATH=str(root / "src"), NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ism-aot-nb-"))
+        # pip's isolated build environment reaches the child through PYTHONPATH: prepend, not replace.
+        path = os.pathsep.join(p for p in (str(root / "src"), os.environ.get("PYTHONPATH", "")) if p)
+        env = dict(os.environ, PYTHONPATH=path, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ism-aot-nb-"))
         build = "import sys; from ism_robot.kernels.aot import build; print(*build(sys.argv[1]))"
         proc = subprocess.run([sys.executable, "-c", build, str(out)], cwd=root, env=env, capture_output=True,
                               text=True)
