@@ -49,13 +49,33 @@ def _run(tmp_path, name, **env):
     return np.load(out)
 
 
-def test_the_ahead_of_time_driver_gives_the_numbers_of_the_one_compiled_on_first_use(tmp_path):
+def _require_the_ahead_of_time_driver():
     if not driver.AHEAD_OF_TIME:
         if os.environ.get("ISM_ROBOT_REQUIRE_AOT") == "1":
             pytest.fail(f"the driver should be compiled with the package here: {driver.NOT_AHEAD_OF_TIME_BECAUSE}")
         pytest.skip(f"no driver compiled ahead of time in this installation: {driver.NOT_AHEAD_OF_TIME_BECAUSE}")
+
+
+def test_the_ahead_of_time_driver_gives_the_numbers_of_the_one_compiled_on_first_use(tmp_path):
+    _require_the_ahead_of_time_driver()
     ahead, on_first_use = _run(tmp_path, "aot"), _run(tmp_path, "jit", ISM_ROBOT_AOT="0")
     series = [key for key in ahead.files if key not in ("__metadata__", "controller_ns")]
     assert {"q", "tau", "Sigma", "h_hat", "h_true", "mode_flag"} <= set(series)
     for key in series:
         np.testing.assert_array_equal(ahead[key], on_first_use[key], err_msg=key)
+
+
+def test_the_ahead_of_time_driver_releases_the_gil():
+    # The run's helper thread draws the next chunk's inputs while the driver runs: a driver that
+    # held the GIL made them wait for each other (the in-process run 1.8x slower).
+    _require_the_ahead_of_time_driver()
+    import importlib
+
+    module = importlib.import_module(f"ism_robot.kernels.{aot.MODULE}")
+    assert aot.releases_the_gil(module.__file__)
+
+
+def test_the_release_check_sees_a_library_without_it(tmp_path):
+    library = tmp_path / f"{aot.MODULE}.so"
+    library.write_bytes(b"\x7fELF no thread release here")
+    assert not aot.releases_the_gil(library)
