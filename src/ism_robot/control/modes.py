@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from ..analysis.model import mode1_torque_gain
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
@@ -93,7 +94,7 @@ class DecentralizedISM(IsmModeStrategy):
         self.nominal_inertia = np.asarray(nominal_inertia, dtype=float)
         self.gravity_model = gravity_model
         # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal.
-        self.torque_per_v = -self.nominal_inertia / self.gear_ratio
+        self.torque_per_v = -1.0 / mode1_torque_gain(self.gear_ratio, self.nominal_inertia)
 
     @classmethod
     def from_setup(cls, setup: "Setup") -> "DecentralizedISM":
