@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .kernels.profiles import trapezoid
 
 
 @dataclass(frozen=True)
@@ -109,29 +110,11 @@ class TrapezoidalProfile:
             Each shape (n,) for scalar ``t``, else (N, n).
         """
         t_arr = np.asarray(t, dtype=float)
-        rel = np.atleast_1d(t_arr)[:, None] - self.t_start  # (N, 1)
-        q, dq, ddq = _tvp(rel, self.t_end - self.t_start, self.blend_time, self.acceleration, self.q_start, self.q_end)
+        sampled = trapezoid(np.atleast_1d(t_arr), self.t_start, self.t_end - self.t_start, self.blend_time,
+                            self.acceleration, self.q_start, self.q_end)[:, :, 0]  # (3, N, n)
         if t_arr.ndim == 0:
-            return q[0], dq[0], ddq[0]
-        return q, dq, ddq
-
-
-def _tvp(rel, duration, tb, a, q0, q1):
-    """The TVP at times ``rel`` after the start; every argument broadcasts against the others."""
-    tau = np.clip(rel, 0.0, duration)
-    in_first = tau < tb
-    in_last = tau > duration - tb
-    t_left = duration - tau
-    q = np.where(
-        in_first,
-        q0 + 0.5 * a * tau**2,
-        np.where(in_last, q1 - 0.5 * a * t_left**2, q0 + a * tb * (tau - 0.5 * tb)),
-    )
-    dq = np.where(in_first, a * tau, np.where(in_last, a * t_left, a * tb))
-    ddq = np.where(in_first, a, np.where(in_last, -a, 0.0))
-    # Hold still outside [t_start, t_end): the clipped time already zeroes dq there.
-    ddq = np.where((rel < 0.0) | (rel >= duration), 0.0, ddq)
-    return q, dq, ddq
+            return sampled[0, 0], sampled[1, 0], sampled[2, 0]
+        return sampled[0], sampled[1], sampled[2]
 
 
 class ProfileBatch:
@@ -162,28 +145,28 @@ class ProfileBatch:
         self.q0 = np.stack([p.q_start for p in unique])
         self.q1 = np.stack([p.q_end for p in unique])
 
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, dq, ddq at times ``t`` (N,), each (N, B, n): the same numbers as each profile's own
-        :meth:`TrapezoidalProfile.sample`."""
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """q, dq, ddq at times ``t`` (N,), stacked (3, N, B, n): the same numbers as each
+        profile's own :meth:`TrapezoidalProfile.sample`."""
         sampled, index = self.sample_distinct(t)
         if np.array_equal(index, np.arange(len(index))):
             return sampled
-        return tuple(np.take(x, index, axis=1) for x in sampled)
+        return np.take(sampled, index, axis=2)
 
     @property
     def distinct(self) -> int:
         """Number of distinct profiles (columns of :meth:`sample_distinct`)."""
         return len(self.generic) if self.generic is not None else self.t_start.shape[0]
 
-    def sample_distinct(self, t: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """The distinct profiles sampled at ``t``: ((q, dq, ddq) each (N, U, n), index (B,)),
-        profile ``b`` being column ``index[b]`` (campaigns sample a shared reference once)."""
+    def sample_distinct(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The distinct profiles sampled at ``t``: q, dq, ddq stacked (3, N, U, n), and the
+        index (B,), profile ``b`` being column ``index[b]`` (campaigns sample a shared reference
+        once)."""
         if self.generic is not None:
             samples = [p.sample(t) for p in self.generic]
-            stacked = tuple(np.ascontiguousarray(np.stack([s[i] for s in samples], axis=1)) for i in range(3))
-            return stacked, np.arange(len(self.generic))
-        rel = np.asarray(t, dtype=float)[:, None, None] - self.t_start[None]  # (N, U, 1)
-        return _tvp(rel, self.duration, self.tb, self.a, self.q0, self.q1), self.index
+            return np.stack([np.stack(s) for s in samples], axis=2), np.arange(len(self.generic))
+        return trapezoid(np.asarray(t, dtype=float), self.t_start, self.duration, self.tb, self.a, self.q0,
+                         self.q1), self.index
 
 
 class SegmentedProfile:

@@ -77,8 +77,9 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     setups, sensors
         The B setups (initial state, sample time, horizon) and their sensors (noise streams).
     references
-        ``sample_distinct(t) -> ((q, dq, ddq), index)``: the distinct references at the times
-        ``t`` and each scenario's column (:class:`~ism_robot.reference.ProfileBatch`).
+        ``sample_distinct(t) -> (reference, index)``: the distinct references' q, dq, ddq at the
+        times ``t``, stacked (3, N, U, n), and each scenario's column
+        (:class:`~ism_robot.reference.ProfileBatch`).
     chunk
         Samples per driver call.
     full
@@ -135,7 +136,7 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
         sampled, ridx = references.sample_distinct(np.arange(start, start + count) * dt)
         noise = noise_buffers[i % len(noise_buffers)]
         _fill_noise(noise_pool, threads if noise_pool is not None else 1, sensors, count, noise)
-        return np.ascontiguousarray(np.stack(sampled)), np.ascontiguousarray(ridx, dtype=np.int64), noise
+        return np.ascontiguousarray(sampled), np.ascontiguousarray(ridx, dtype=np.int64), noise
 
     pending = []
     try:

@@ -32,12 +32,12 @@ class _Single:
         self.kept = None if keep is None else tuple(np.empty(keep) for _ in range(3))
 
     def sample_distinct(self, t: np.ndarray):
-        sampled = self.reference.sample(t)
+        sampled = np.stack(self.reference.sample(t))[:, :, None]  # (3, N, 1, n)
         if self.kept is not None:
             start = int(round(t[0] / self.dt))
             for whole, part in zip(self.kept, sampled):
-                whole[start:start + t.size] = part
-        return tuple(x[:, None] for x in sampled), np.zeros(1, dtype=np.int64)
+                whole[start:start + t.size] = part[:, 0]
+        return sampled, np.zeros(1, dtype=np.int64)
 
 
 def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
