@@ -55,7 +55,7 @@ ROBOTS = {"smart3s2": "SMART3-S2", "ur5": "UR5", "panda": "Panda"}
 
 GOALS = {
     "whole_process_ratio": 5.0,  # straightforward peer's process / ours, at least
-    "single_ours_s": 0.3,  # in-process full-log paper run, at most
+    "single_ours_s": 0.15,  # in-process full-log paper run, at most (issue 18: warm speeds do not regress)
     "quiet_rate": 2.5e6,  # scenario-steps/s at B = 256, at least
     "fair_share": 0.5,  # the batch's share of the machine with one competing process
     "of_fair_share": 0.8,  # busy rate / (fair share x quiet rate), at least
@@ -180,11 +180,43 @@ def single_run(horizon: float, repetitions: int, peer_repetitions: int) -> dict:
         "mujoco": _stats(_times(lambda: mujoco_loop.run(setup)["wall_s"], peer_repetitions)),
         "ours_reference_engine": _stats(_times(reference, peer_repetitions)),
     }
+    hog = subprocess.Popen([sys.executable, "-c", BUSY])  # what a user gets beside another busy process
+    try:
+        time.sleep(0.2)
+        rows["ours_beside_one_busy_process"] = _stats(_times(ours, repetitions))
+    finally:
+        hog.kill()
+        hog.wait()
+    rows |= _driver_side_by_side(ours, repetitions)
     steps = setup.n_steps
     for row in rows.values():
         row["us_per_step"] = row["median"] / steps * 1e6
         row["real_time_factor"] = horizon / row["median"]
     return {"horizon_s": horizon, "steps": steps, "rows": rows, "goal_ours_s": GOALS["single_ours_s"]}
+
+
+def _driver_side_by_side(ours, repetitions: int) -> dict:
+    """``ours`` with the driver compiled with the package and with numba's own (compiled on first
+    use, outside the clock), alternating: the row ``ours_driver_compiled_on_first_use``, if
+    this installation has the first (:data:`ism_robot.kernels.driver.AHEAD_OF_TIME`)."""
+    from ism_robot.engine import drive
+    from ism_robot.kernels import driver
+
+    if not driver.AHEAD_OF_TIME:
+        return {}
+    numba_own = driver.CompiledOnFirstCall(driver._run_chunk, driver.DRIVER_SIGNATURE, nogil=True)
+    ahead = drive.run_chunk_single
+    times = {"ours_driver_compiled_with_the_package": [], "ours_driver_compiled_on_first_use": []}
+    try:
+        drive.run_chunk_single = numba_own
+        ours()  # compiled (or loaded from numba's cache) outside the clock
+        for _ in range(repetitions):
+            for key, function in zip(times, (ahead, numba_own)):
+                drive.run_chunk_single = function
+                times[key].append(ours())
+    finally:
+        drive.run_chunk_single = ahead
+    return {key: _stats(values) for key, values in times.items()}
 
 
 _MEMORY_PROBE = """
@@ -421,20 +453,24 @@ def goals(r: dict) -> list[dict]:
     out = []
     w, s, u, f = r.get("whole_process"), r.get("single"), r.get("under_load"), r.get("first_run")
     if w:
-        out.append({"goal": "whole process: straightforward peer / ours >= 5", "measured": w["ratio"],
+        out.append({"goal": f"whole process: straightforward peer / ours >= {GOALS['whole_process_ratio']:g}", "measured": w["ratio"],
                     "met": w["ratio"] >= GOALS["whole_process_ratio"]})
     if s:
         ours = s["rows"]["ours"]["median"]
-        out.append({"goal": f"in-process full-log run ({s['horizon_s']:g} s) <= 0.3 s", "measured": ours,
+        out.append({"goal": f"in-process full-log run ({s['horizon_s']:g} s) <= {GOALS['single_ours_s']:g} s",
+                    "measured": ours,
                     "met": ours <= GOALS["single_ours_s"]})
     if u:
         quiet = u["quiet"]["scenario_steps_per_s"]
-        out.append({"goal": f"batched B = {u['B']}, quiet >= 2.5 M scenario-steps/s", "measured": quiet,
+        out.append({"goal": f"batched B = {u['B']}, quiet >= {GOALS['quiet_rate'] / 1e6:g} M scenario-steps/s",
+                    "measured": quiet,
                     "met": quiet >= GOALS["quiet_rate"]})
-        out.append({"goal": "batched under one busy process >= 0.8 x fair share (0.5) of quiet",
+        out.append({"goal": (f"batched under one busy process >= {GOALS['of_fair_share']:g} x fair share "
+                             f"({GOALS['fair_share']:g}) of quiet"),
                     "measured": u["of_fair_share"], "met": u["of_fair_share"] >= GOALS["of_fair_share"]})
     if f:
-        out.append({"goal": "first compare after a fresh install <= 0.5 x one straightforward-loop run",
+        out.append({"goal": (f"first compare after a fresh install <= {GOALS['first_run_ratio']:g} x one "
+                             "straightforward-loop run"),
                     "measured": f["cold_over_straightforward"],
                     "met": f["cold_over_straightforward"] <= GOALS["first_run_ratio"]})
     return out
@@ -466,10 +502,10 @@ def format_report(r: dict) -> str:
         ours = rows["ours"]["median"]
         lines += [(f"In process: one switched paper run, full log, {s['horizon_s']:g} s = {s['steps']} steps "
                   f"(median over repetitions; ratios = peer / ours; goal: ours <= {s['goal_ours_s']:g} s)"),
-                  (f"{'engine':24}{'median s':>10}{'min s':>9}{'max s':>9}{'us/step':>9}{'x real time':>12}"
+                  (f"{'engine':40}{'median s':>10}{'min s':>9}{'max s':>9}{'us/step':>9}{'x real time':>12}"
                   f"{'ratio':>8}")]
         for name, row in rows.items():
-            lines.append(f"{name:24}{row['median']:10.3f}{row['min']:9.3f}{row['max']:9.3f}{row['us_per_step']:9.2f}"
+            lines.append(f"{name:40}{row['median']:10.3f}{row['min']:9.3f}{row['max']:9.3f}{row['us_per_step']:9.2f}"
                          f"{row['real_time_factor']:12.1f}{row['median'] / ours:8.1f}")
     else:
         lines.append(_skipped("In-process single run"))
