@@ -30,7 +30,7 @@ def replay(repetitions, p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, ctrl, component
     """``repetitions`` passes of :func:`control` over the recorded samples (``qm``, ``dqm``,
     ``q_ref``, ``dq_ref``: (N, n)); the last pass's torques go to ``tau_out``. Returns the sum of
     the last pass's torques (kept, so that nothing is optimized away)."""
-    # Borrowed, as the driver's arguments are (kernels.driver.run_chunk): the same views.
+    # Borrowed, as the driver's arguments are (kernels.driver.run_chunk_single): the same views.
     p, pj, s, x, qm, dqm, q_ref, dq_ref, wk, tau_out = (borrow(p), borrow(pj), borrow(s), borrow(x), borrow(qm),
                                                         borrow(dqm), borrow(q_ref), borrow(dq_ref), borrow(wk),
                                                         borrow(tau_out))

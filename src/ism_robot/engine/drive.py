@@ -1,9 +1,10 @@
 """Chunk by chunk over the horizon: noise and references in, outputs and metrics out.
 
 :func:`advance` is what both engines run: :mod:`.fast` for one scenario (full log or metrics
-only), :mod:`.batched` for B. Each chunk is one call of the compiled
-:func:`~ism_robot.kernels.driver.run_chunk`, in which every worker advances its scenarios from
-the chunk's first sample to its last without waiting for the others.
+only), :mod:`.batched` for B. Each chunk is one call of the compiled driver
+:func:`~ism_robot.kernels.driver.run_chunk_single` per block of scenarios, the blocks taken in
+turn by the run's worker threads (the driver releases the GIL): every scenario goes from the
+chunk's first sample to its last without waiting for the others.
 """
 
 from __future__ import annotations
@@ -11,19 +12,25 @@ from __future__ import annotations
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 
 from ..analysis.band import noise_allowance
 from ..errors import ComponentError, SimulationError
 from ..kernels import accumulate, failures
 from ..kernels import layout as L
-from ..kernels.driver import run_chunk, run_chunk_single
+from ..kernels.driver import run_chunk_single
 from ..kernels.program import new_state
 
-PARALLEL_CHUNKSIZE = 4
-"""Scenarios a worker takes at a time (dynamic schedule): a worker slowed by a competing
-process takes fewer, so the batch is not held back by it."""
+BLOCKS_PER_WORKER = 8
+"""A batch's chunk is cut into about this many blocks of scenarios per worker, taken in turn (a
+dynamic schedule): a worker slowed by a competing process takes fewer, so the batch is not
+held back by it, and each call still runs milliseconds (its Python overhead is microseconds)."""
+
+
+def blocks(B: int, workers: int) -> list[slice]:
+    """The blocks of a batch of ``B`` scenarios for ``workers`` threads (:data:`BLOCKS_PER_WORKER`)."""
+    size = max(1, -(-B // (workers * BLOCKS_PER_WORKER)))
+    return [slice(lo, min(lo + size, B)) for lo in range(0, B, size)]
 
 
 def _fill_noise(executor, workers, sensors, count, out):
@@ -87,11 +94,12 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     fold_metrics
         Fold every sample into the streaming metrics.
     threads
-        Workers of the driver (numba's threads). Over several chunks, while the driver runs a
-        chunk, a helper thread draws the next chunk's reference and noise (in order, so the
-        numbers do not change) and runs ``on_chunk``: with one worker on the other core, with
-        more beside them (the draws are a sixth of the work or less, and numba's dynamic schedule
-        gives the helper's share back). A single chunk draws its noise on ``threads`` threads.
+        Worker threads of the driver (a batch's blocks, :func:`blocks`). Over several chunks,
+        while the driver runs a chunk, a helper thread draws the next chunk's reference and noise
+        (in order, so the numbers do not change) and runs ``on_chunk``: with one worker on the
+        other core, with more beside them (the draws are a sixth of the work or less, and the
+        dynamic schedule gives the helper's share back). A single chunk draws its noise on
+        ``threads`` threads.
     on_chunk
         ``on_chunk(log, start, count)``, after each chunk's samples are in ``log``, the
         driver's ``(LOG, LOGS)``.
@@ -118,11 +126,9 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
     pipelined = len(starts) > 1
     noise_buffers = [np.empty((B, size, 2, n)) for _ in range(2 if pipelined else 1)]
     FAIL = np.zeros((B, L.NFAIL))
-    driver = run_chunk if B > 1 else run_chunk_single
-    previous_threads = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    previous_chunksize = numba.get_parallel_chunksize()
-    numba.set_parallel_chunksize(PARALLEL_CHUNKSIZE)
+    workers = max(1, min(threads, B))
+    parts = blocks(B, workers)
+    pool = ThreadPoolExecutor(max_workers=workers) if len(parts) > 1 else None
     for obs in observers:
         obs.on_start(label, N * progress_scale)
     wall0 = time.perf_counter()
@@ -138,6 +144,15 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
         _fill_noise(noise_pool, threads if noise_pool is not None else 1, sensors, count, noise)
         return np.ascontiguousarray(sampled), np.ascontiguousarray(ridx, dtype=np.int64), noise
 
+    sums, counts, switches = accumulators
+
+    def run_block(part, start, count, NOISE, REF, RIDX):
+        """The chunk from ``start`` for the scenarios ``part`` (a slice of the batch)."""
+        run_chunk_single(start, count, full, fold_metrics, batch.P[part], batch.PJ[part], batch.IP[part], S[part],
+                         X[part], NOISE[part], REF, RIDX[part], WK[part], LOG[part], LOGS[part],
+                         (sums[part], counts[part], switches[part]), batch.plant, batch.plant_before,
+                         batch.controller, batch.addresses, FAIL[part])
+
     pending = []
     try:
         ready = inputs(0)
@@ -145,9 +160,11 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
             REF, RIDX, NOISE = ready
             count = REF.shape[1]
             upcoming = helper.submit(inputs, i + 1) if pipelined and i + 1 < len(starts) else None
-            driver(start, count, full, fold_metrics, batch.P, batch.PJ, batch.IP, S, X, NOISE, REF, RIDX, WK,
-                   LOG, LOGS, accumulators, batch.plant, batch.plant_before, batch.controller, batch.addresses,
-                   FAIL)
+            if pool is None:
+                run_block(slice(None), start, count, NOISE, REF, RIDX)
+            else:  # the blocks in turn on the workers; the driver releases the GIL
+                for future in [pool.submit(run_block, part, start, count, NOISE, REF, RIDX) for part in parts]:
+                    future.result()
             # A component's failure, or the state's leaving the finite numbers, stopped its scenario.
             try:
                 failures.check(FAIL, dt=dt, functions=batch.components, where=f"strategy '{label}'" if label else "",
@@ -170,11 +187,9 @@ def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_
         for future in pending:
             future.result()
     finally:
-        for pool in (noise_pool, helper):
-            if pool is not None:
-                pool.shutdown(cancel_futures=True)
-        numba.set_num_threads(previous_threads)
-        numba.set_parallel_chunksize(previous_chunksize)
+        for executor in (noise_pool, helper, pool):
+            if executor is not None:
+                executor.shutdown(cancel_futures=True)
     wall = time.perf_counter() - wall0
     for obs in observers:
         obs.on_end()

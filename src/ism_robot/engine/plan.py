@@ -25,7 +25,7 @@ FastPathUnavailable = NotCompiled  # the name the engines' callers catch
 
 @dataclass
 class Batch:
-    """B scenarios' parameters for :func:`ism_robot.kernels.driver.run_chunk` (batch first)."""
+    """B scenarios' parameters for :func:`ism_robot.kernels.driver.run_chunk_single` (batch first)."""
 
     P: np.ndarray
     PJ: np.ndarray

@@ -11,11 +11,11 @@ called through the ``components`` address table, and a failed call (or a state t
 is not finite) stops its scenario at that sample, recorded in its ``FAIL`` row. This module
 only sequences them.
 
-:func:`run_chunk` advances every scenario of a batch over a chunk of samples, each scenario
-start to end of the chunk on one worker (``prange`` over scenarios): there is no barrier per
-sample, so a loaded machine costs the batch its fair share of the cores, not a collapse;
-:func:`run_chunk_single` is the same loop compiled without the parallel machinery, for one
-scenario. The array layouts are those of :mod:`.layout`.
+:func:`run_chunk_single` advances every scenario of a batch (or a block of one) over a chunk of
+samples, each scenario from the start of the chunk to its end; it releases the GIL, so a batch
+runs on several threads, each taking blocks of scenarios in turn (:mod:`ism_robot.engine.drive`):
+there is no barrier per sample, so a loaded machine costs the batch its fair share of the cores,
+not a collapse. The array layouts are those of :mod:`.layout`.
 """
 
 from __future__ import annotations
@@ -252,7 +252,7 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
     LOG, LOGS, FAIL = borrow(LOG), borrow(LOGS), borrow(FAIL)
     plant, plant_before, ctrl = borrow_model(plant), borrow_model(plant_before), borrow_model(ctrl)
     sums, counts, switches = borrow(accumulators[0]), borrow(accumulators[1]), borrow(accumulators[2])
-    for b in numba.prange(P.shape[0]):
+    for b in range(P.shape[0]):
         rb = RIDX[b]
         for c in range(count):
             if FAIL[b, F_COMPONENT] != 0.0:
@@ -262,17 +262,14 @@ def _run_chunk(k0, count, full, fold_metrics, P, PJ, IP, S, X, NOISE, REF, RIDX,
                    plant_before, ctrl, components, FAIL[b])
 
 
-run_chunk = CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, parallel=True, nogil=True)
-"""The driver of B scenarios (see ``_run_chunk``): compiled with its signature on the first call,
-the components as addresses of their compiled code, so one compiled driver serves every one. It
-releases the GIL, so the next chunk's inputs are drawn meanwhile (:mod:`ism_robot.engine.drive`)."""
-
 run_chunk_single = aot.load("run_chunk_single") or CompiledOnFirstCall(_run_chunk, DRIVER_SIGNATURE, nogil=True)
-"""The same driver without numba's parallel loop, for one scenario: compiled with the package
-(:mod:`.aot`) where that build fits this installation, else on its first call. Without the
-parallel passes: they were half of a first run's compile (the first in-process paper run, empty
-caches, 26 -> 13 s here), and one scenario has one worker anyway. A batch compiles
-:data:`run_chunk` on its first use."""
+"""The driver (see ``_run_chunk``): compiled with the package (:mod:`.aot`) where that build fits
+this installation, else on its first call, the components as addresses of their compiled code,
+so one compiled driver serves every one. It releases the GIL: a run draws its next chunk's
+inputs meanwhile, and a batch runs its blocks of scenarios on several threads
+(:mod:`ism_robot.engine.drive`). Not numba's parallel loop: its passes were half of a first
+compile (26 -> 13 s here), and they could not be compiled with the package, so a first
+campaign compiled for minutes."""
 AHEAD_OF_TIME = not isinstance(run_chunk_single, CompiledOnFirstCall)
 """Whether :data:`run_chunk_single` was compiled with the package."""
 NOT_AHEAD_OF_TIME_BECAUSE = aot.why_not("run_chunk_single")
