@@ -5,7 +5,7 @@ import pytest
 
 from ism_robot import Result, Scenario, config
 from ism_robot.metrics import filtered_true_h, segments, summarize
-from ism_robot.results import SERIES
+from ism_robot.results import BOTH_LOOPS_SERIES, SERIES
 
 
 def make_result(mode_flag, h_true, h_hat=None, tau=None, dt=1e-3, mu=0.01, reaching_s=0.0):
@@ -15,7 +15,7 @@ def make_result(mode_flag, h_true, h_hat=None, tau=None, dt=1e-3, mu=0.01, reach
     )
     scenario["checks"]["reaching_s"] = reaching_s
     scenario["mode1"]["mu_s"] = scenario["mode2"]["mu_s"] = mu
-    series = {name: np.zeros((n, 3)) for name in SERIES}
+    series = {name: np.zeros((n, 3)) for name in SERIES if name not in BOTH_LOOPS_SERIES}
     series.update(
         t=np.arange(n) * dt,
         p_sw=np.zeros(n),

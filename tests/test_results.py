@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ism_robot import InputError, Result, simulate
-from ism_robot.results import SERIES
+from ism_robot.results import BOTH_LOOPS_SERIES, SERIES
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_printing_a_result_says_what_it_is_without_the_arrays(result):
         f"  series ({n}, 2): tool_xz",
     ]
     assert len(text) < 600 and "array" not in text and "e-" not in text
-    assert repr(result) == f"<{headline}, {len(SERIES)} series>"
+    assert repr(result) == f"<{headline}, {len(SERIES) - len(BOTH_LOOPS_SERIES)} series>"  # one loop running
 
 
 def test_time_is_the_first_axis_and_series_are_labelled(result):
@@ -83,7 +83,8 @@ def test_default_save_stores_the_members_uncompressed_and_round_trips_exactly(re
     path = result.save(tmp_path / "r.npz")
     with zipfile.ZipFile(path) as archive:
         infos = archive.infolist()
-    assert {info.filename for info in infos} == {f"{name}.npy" for name in ["__metadata__", *SERIES]}
+    assert {info.filename for info in infos} == {f"{name}.npy" for name in ["__metadata__", *SERIES]
+                                                        if name not in BOTH_LOOPS_SERIES}
     assert all(info.compress_type == zipfile.ZIP_STORED for info in infos)
     assert all(info.compress_size == info.file_size for info in infos)
     _assert_same(Result.load(path), result)

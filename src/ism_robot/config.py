@@ -158,6 +158,14 @@ class SwitchingConfig:
     ``window_s`` > 0 smooths it with an exponential window. ``rule`` names the rule the index goes
     through (:data:`ism_robot.control.switched.RULES`): ``"hysteresis"``, the paper's (13)-(15)
     with ``t_max``, ``a_min`` and the dwell, or a registered plug-in.
+
+    ``estimators``: which ISM loops run (:data:`ESTIMATORS`). ``"active"`` (ours, the default):
+    only the active mode's loop runs, and the incoming loop restarts at Sigma = 0 at a switch.
+    ``"both"`` (the paper's Fig. 1, both ISM blocks feeding the switching block; Fig. 2 draws
+    h_dec-hat and h_cen-hat over the whole run): both loops run at every sample from t0 and are
+    never restarted, the inactive one fed the control the applied torque realises in its own
+    coordinates; the rule sees, as eq. (14) says, p_sw(h_dec-hat) in Mode 1 and
+    p_sw(h_cen-hat) in Mode 2 (:class:`ism_robot.control.switched.SwitchedISM`).
     """
 
     t_max: float = 150.0
@@ -169,6 +177,11 @@ class SwitchingConfig:
     mode1_index: str = "rms_minus_gravity"
     mode2_index: str = "rms"
     rule: str = "hysteresis"
+    estimators: str = "active"
+
+
+ESTIMATORS = ("active", "both")
+"""The values of ``switching.estimators`` (:class:`SwitchingConfig`)."""
 
 
 @dataclass(frozen=True)
@@ -356,6 +369,9 @@ def _validate(scenario: Scenario) -> None:
     raise_all(problems)
     if scenario.switching.initial_mode not in (1, 2):
         raise InputError(f"scenario key 'switching.initial_mode' must be 1 or 2, got {scenario.switching.initial_mode}")
+    if scenario.switching.estimators not in ESTIMATORS:
+        raise InputError(f"scenario key 'switching.estimators' must be one of {', '.join(ESTIMATORS)}, got "
+                         f"{scenario.switching.estimators!r}")
     # switching.mode1_index / mode2_index, .rule and modeN.filter name registered components: checked
     # against their registries when a strategy is built (ism_robot.control.factory.make).
     if scenario.sample_time_s > scenario.horizon_s:
@@ -670,6 +686,7 @@ KEY_HELP = {
     "switching.mode1_index": "Mode 1's switching index: rms, rms_minus_gravity or a plug-in",
     "switching.mode2_index": "Mode 2's switching index: rms or a plug-in",
     "switching.rule": "the switching rule: hysteresis (the paper's) or a plug-in",
+    "switching.estimators": "ISM loops running: active (only the active mode's) or both (every sample, Fig. 1)",
     "actuator.name": "the actuator: none (the paper's), saturation at the robot's limits or a plug-in",
     "actuator.anti_windup": "the ISM integral is fed the control the applied torque realises",
     "actuator.rate_limit_nm_per_s": "saturation's rate limit; 0: none [N m/s]",

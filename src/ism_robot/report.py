@@ -73,6 +73,9 @@ SOURCES = {
                                     "and the rule toggles; the static gravity load is discounted"),
     "switching.mode2_index": (PAPER, "eq. (13): the RMS of h_cen-hat"),
     "switching.rule": (PAPER, "eq. (13)-(15): hysteresis by mode (with the dwell)"),
+    "switching.estimators": (OURS, "Fig. 1 feeds both ISM blocks to the switching block and Fig. 2 draws "
+                                   "h_dec-hat and h_cen-hat over the run; 'active' runs the active loop only "
+                                   "(the other restarts at Sigma = 0 when switched to); 'both' is the figure's"),
     "checks.reaching_s": (OURS, "how the run is judged: sliding after the initial transient"),
     "mode1.nominal": (PAPER, "Section IV: the nominal PD u = -KP e1 - KD e2"),
     "mode2.nominal": (PAPER, "Section IV: the nominal PD u = -KP e1 - KD e2"),

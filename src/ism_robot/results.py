@@ -45,7 +45,12 @@ SERIES: dict[str, str] = {
     "mode_flag": "+1 in Mode 1 (decentralized), -1 in Mode 2 (centralized), as in Fig. 2",
     "tool_xz": "tool-point position in the plane of motion (x, z), m",
     "controller_ns": "controller compute time of the sample, ns (-1: not measured, fast engine)",
+    "h_hat_dec": "Mode 1's perturbation estimate at every sample, both ISM loops running (switching.estimators)",
+    "h_hat_cen": "Mode 2's perturbation estimate at every sample, both ISM loops running (switching.estimators)",
 }
+BOTH_LOOPS_SERIES = ("h_hat_dec", "h_hat_cen")
+"""The series only a run with both ISM loops running has (``switching.estimators = "both"``):
+both or neither."""
 
 
 # Shape of each series: "t" for (N,), "n" for (N, joints), an int for a fixed second axis.
@@ -53,7 +58,7 @@ SHAPES: dict[str, object] = {name: "n" for name in SERIES}
 SHAPES.update({"t": "t", "p_sw": "t", "threshold": "t", "mode_flag": "t", "controller_ns": "t", "tool_xz": 2})
 INTEGER_SERIES = {"mode_flag", "controller_ns"}
 # NaN is how p_sw and threshold say "no switching block"; the estimator series may carry it too.
-MAY_BE_NAN = {"p_sw", "threshold", "sigma", "Sigma", "h_hat", "h_true"}
+MAY_BE_NAN = {"p_sw", "threshold", "sigma", "Sigma", "h_hat", "h_true", *BOTH_LOOPS_SERIES}
 MAX_LOAD_BYTES = 2 * 2**30  # what one result file may make us allocate: ~100 s of a 12-joint run at 20 kHz
 MAX_METADATA_CHARS = 2**24
 MAX_NAME_CHARS = 200  # a strategy's name, or a fact's string: anything longer is not a name
@@ -112,7 +117,7 @@ class Result:
         unknown = sorted(set(self.series) - set(SERIES))
         if unknown:
             raise InputError(f"result: unknown series {unknown}")
-        missing = sorted(set(SERIES) - set(self.series))
+        missing = sorted(set(expected_series(self.series)) - set(self.series))
         if missing:
             raise InputError(f"result: missing series {missing}")
         n_samples = self.series["t"].shape[0]
@@ -139,7 +144,7 @@ class Result:
     def __str__(self) -> str:
         """The headline, then the series' names grouped by shape."""
         by_shape: dict[tuple, list[str]] = {}
-        for name in SERIES:  # in the documented order, however the dict was built
+        for name in expected_series(self.series):  # in the documented order, however the dict was built
             by_shape.setdefault(self.series[name].shape, []).append(name)
         lines = [self._headline()]
         lines += [f"  series {shape}: {', '.join(names)}" for shape, names in by_shape.items()]
@@ -257,7 +262,7 @@ class Result:
         check_size({name: headers[name][:2] for name in members}, where)  # first: a bomb is named as one
         n_samples, n_joints = check_metadata(meta, where)
         check_layout({name: headers[name][:2] for name in members}, n_samples, n_joints, where)
-        series = {name: _read_member(path, archive, members[name]) for name in SERIES}
+        series = {name: _read_member(path, archive, members[name]) for name in expected_series(members)}
         check_values(series, where)
         return cls(strategy=meta["strategy"], series=series, scenario=meta["scenario"], seed=meta["seed"],
                    versions=meta["versions"], facts=meta["facts"])
@@ -424,6 +429,13 @@ def check_size(layout: dict[str, tuple], where: str) -> None:
                          f"{MAX_LOAD_BYTES / 2**30:.3g} GiB")
 
 
+def expected_series(names) -> list[str]:
+    """The series a result holding ``names`` must have: every one of :data:`SERIES`, but
+    :data:`BOTH_LOOPS_SERIES` only if it has one of them."""
+    both = any(name in names for name in BOTH_LOOPS_SERIES)
+    return [name for name in SERIES if both or name not in BOTH_LOOPS_SERIES]
+
+
 def check_layout(layout: dict[str, tuple], n_samples: int, n_joints: int, where: str) -> None:
     """Check a result's series by name -> (shape, dtype) against N samples of n joints.
 
@@ -434,12 +446,12 @@ def check_layout(layout: dict[str, tuple], n_samples: int, n_joints: int, where:
         (float64 for float series, an integer of at most 64 bits for the others).
     """
     unknown = sorted(set(layout) - set(SERIES))
-    missing = sorted(set(SERIES) - set(layout))
+    missing = sorted(set(expected_series(layout)) - set(layout))
     if unknown or missing:
         raise InputError(f"{where}: " + "; ".join(
             part for part in (f"missing series {missing}" if missing else "",
                               f"unknown series {unknown}" if unknown else "") if part))
-    for name in SERIES:
+    for name in expected_series(layout):
         shape, dtype = layout[name]
         second = {"t": (), "n": (n_joints,)}.get(SHAPES[name], (SHAPES[name],))
         if tuple(shape) != (n_samples, *second):

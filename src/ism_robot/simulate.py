@@ -54,10 +54,11 @@ def result_bytes(setup: "Setup") -> int:
 
     Per sample: 8 loop series of n (q, dq, ddq, tau, sigma, Sigma, h_hat, h_true), the reference
     (3 n), the errors (2 n), the tool point (2), t, p_sw, threshold, the controller time (float64
-    each) and the mode flag (1 byte).
+    each) and the mode flag (1 byte); with both ISM loops running, each loop's estimate (2 n).
     """
     n = setup.robot.nv
-    return setup.n_steps * ((13 * n + 6) * 8 + 1)
+    both = 2 * n if setup.scenario.switching.estimators == "both" else 0
+    return setup.n_steps * ((13 * n + 6 + both) * 8 + 1)
 
 
 def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str) -> Result | None:

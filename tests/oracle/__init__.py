@@ -18,16 +18,34 @@ STRUCTURES = {"sw": SwitchedISM, "dec": DecentralizedISM, "cen": CentralizedISM}
 LAWS = {"": None, "_bl": "boundary_layer", "_st": "super_twisting"}
 
 
+def applied_control(loop, sub, q, dq, applied, commanded):
+    """The control the ``applied`` torque realises in ``loop``'s coordinates, where the loop's own
+    torque is ``commanded`` (numpy): Mode 1 v + (applied - commanded) / (-B-bar / Kr); Mode 2
+    -B^-1 (tau - n_hat - friction) with Pinocchio's CRBA and a dense solve."""
+    v = np.asarray(sub.info.v, dtype=float)
+    if isinstance(loop, DecentralizedISM):
+        return v + (applied - commanded) / loop.torque_per_v
+    import pinocchio as pin
+
+    B = pin.crba(loop.model, sub.data, q)
+    B = np.triu(B) + np.triu(B, 1).T
+    n_hat = pin.rnea(loop.model, sub.data, q, dq, np.zeros_like(q))
+    friction = loop.viscous_friction * dq + loop.coulomb_friction * np.tanh(dq / loop.coulomb_velocity)
+    return -np.linalg.solve(B, applied - n_hat - friction)
+
+
 class Actuated:
     """The inner strategy's torque through an actuator ``step(memory, commanded) -> applied``
     (numpy, ``memory`` a dict kept per run); with ``anti_windup``, the active loop's integral phi
     fed the control the applied torque realises (Mode 1: v + dtau / (-B-bar / Kr); Mode 2:
     -B^-1 (tau - n_hat - friction) with Pinocchio's CRBA and a dense solve), and its v replaced
-    by it (the true h's reference)."""
+    by it (the true h's reference). With both loops running, the inactive loop is then fed the
+    applied torque (:meth:`SwitchedISM.feed_inactive`)."""
 
     def __init__(self, inner, step, *, dt, anti_windup=True):
         self.inner, self.step, self.name, self.modes = inner, step, inner.name, inner.modes
         self.dt, self.anti_windup = dt, anti_windup
+        self.both_loops = getattr(inner, "both_loops", False)
 
     def new_state(self):
         state = self.inner.new_state()
@@ -49,20 +67,12 @@ class Actuated:
         applied = self.step(state.actuator, commanded)
         if self.anti_windup and np.any(applied != commanded):
             loop, sub = self._active(state)
-            v = np.asarray(sub.info.v, dtype=float)
-            if isinstance(loop, DecentralizedISM):
-                v_applied = v + (applied - commanded) / loop.torque_per_v
-            else:
-                import pinocchio as pin
-
-                B = pin.crba(loop.model, sub.data, q)
-                B = np.triu(B) + np.triu(B, 1).T
-                n_hat = pin.rnea(loop.model, sub.data, q, dq, np.zeros_like(q))
-                friction = loop.viscous_friction * dq + loop.coulomb_friction * np.tanh(dq / loop.coulomb_velocity)
-                v_applied = -np.linalg.solve(B, applied - n_hat - friction)
-            sub.ism.phi -= self.dt * (v_applied - v)
+            v_applied = applied_control(loop, sub, q, dq, applied, commanded)
+            sub.ism.phi -= self.dt * (v_applied - sub.info.v)
             sub.info.v = v_applied
             state.info.v = v_applied
+        if getattr(self.inner, "both_loops", False):
+            self.inner.feed_inactive(state, q, dq, applied)
         return applied
 
 
@@ -91,7 +101,9 @@ def make(name: str, setup: Setup):
         setup = dataclasses.replace(setup, scenario=scenario)
     strategy = STRUCTURES[structure].from_setup(setup)
     actuator = setup.scenario.actuator
-    if actuator.name == "saturation":
+    if actuator.name == "none" and getattr(strategy, "both_loops", False):  # the inactive loop is fed the torque
+        strategy = Actuated(strategy, lambda memory, commanded: commanded, dt=setup.dt)
+    elif actuator.name == "saturation":
         strategy = Actuated(strategy, saturation(setup.robot.torque_limit, actuator.rate_limit_nm_per_s, setup.dt),
                             dt=setup.dt, anti_windup=actuator.anti_windup)
     elif actuator.name != "none":  # a plug-in's: the caller wraps the oracle in its own

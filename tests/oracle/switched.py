@@ -129,6 +129,7 @@ class SwitchedState:
     pending_switch: bool = False
     switch_times: list | None = None
     threshold: float = float("nan")
+    inactive_torque: np.ndarray | None = None  # both loops running: the inactive loop's own torque
 
 
 class SwitchedISM(Strategy):
@@ -147,9 +148,11 @@ class SwitchedISM(Strategy):
     name = "sw"
     modes = (MODE_DEC, MODE_CEN)
 
-    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC):
+    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC,
+                 both_loops: bool = False):
         self.dec, self.cen, self.block = dec, cen, block
         self.initial_mode = initial_mode
+        self.both_loops = both_loops  # both loops at every sample, the inactive fed the applied torque (Fig. 1)
         self._loops = {MODE_DEC: dec, MODE_CEN: cen}
 
     @classmethod
@@ -171,7 +174,7 @@ class SwitchedISM(Strategy):
             mode2_index=RmsIndex(),
             every=max(1, int(round(cfg.index_period_s / setup.dt))),
         )
-        return cls(dec, cen, block, initial_mode=cfg.initial_mode)
+        return cls(dec, cen, block, initial_mode=cfg.initial_mode, both_loops=cfg.estimators == "both")
 
     def new_state(self) -> SwitchedState:
         dec_state, cen_state = self.dec.new_state(), self.cen.new_state()
@@ -189,11 +192,26 @@ class SwitchedISM(Strategy):
         state.index_filtered = float("nan")
         state.samples_to_index = 0
         state.pending_switch = False
-        self._loops[mode].start(self._sub(state, mode), t, q, dq, q_ref, dq_ref)
+        if not self.both_loops:  # with both running, the loops started at t0 and go on
+            self._loops[mode].start(self._sub(state, mode), t, q, dq, q_ref, dq_ref)
 
     def start(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> None:
         state.switch_times = []
         self._enter(state, self.initial_mode, t, q, dq, q_ref, dq_ref)
+        if self.both_loops:
+            for mode in (MODE_DEC, MODE_CEN):
+                self._loops[mode].start(self._sub(state, mode), t, q, dq, q_ref, dq_ref)
+
+    def feed_inactive(self, state: SwitchedState, q, dq, applied) -> None:
+        """Both loops running: the inactive loop's integral fed the control the ``applied`` torque
+        realises in its coordinates (its own torque, computed in :meth:`compute`, is not applied)."""
+        from . import applied_control
+
+        mode = MODE_CEN if state.mode == MODE_DEC else MODE_DEC
+        loop, sub = self._loops[mode], self._sub(state, mode)
+        v_applied = applied_control(loop, sub, q, dq, applied, state.inactive_torque)
+        sub.ism.phi -= loop.ism.estimator.dt * (v_applied - sub.info.v)
+        sub.info.v = v_applied
 
     def compute(self, state: SwitchedState, t, q, dq, q_ref, dq_ref) -> np.ndarray:
         if state.pending_switch:
@@ -232,4 +250,8 @@ class SwitchedISM(Strategy):
             sub.info.h_hat,
         )
         info.p_sw, info.threshold = state.index_filtered, state.threshold
+        if self.both_loops:
+            inactive = MODE_CEN if state.mode == MODE_DEC else MODE_DEC
+            state.inactive_torque = self._loops[inactive].compute(self._sub(state, inactive), t, q, dq, q_ref, dq_ref)
+            info.h_hat_dec, info.h_hat_cen = state.dec.info.h_hat, state.cen.info.h_hat
         return tau

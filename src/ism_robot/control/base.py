@@ -49,6 +49,9 @@ class StepInfo:
         in the active mode's coordinates.
     p_sw, threshold
         Switching index and the threshold it is compared with (NaN without a switching block).
+    h_hat_dec, h_hat_cen
+        With both ISM loops running (``switching.estimators = "both"``), each loop's estimate,
+        whichever is active; ``None`` otherwise.
     """
 
     n: int
@@ -60,6 +63,8 @@ class StepInfo:
     h_hat: np.ndarray = field(init=False)
     p_sw: float = float("nan")
     threshold: float = float("nan")
+    h_hat_dec: np.ndarray | None = None
+    h_hat_cen: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.scale = np.ones(self.n)

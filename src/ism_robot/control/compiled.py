@@ -41,6 +41,9 @@ class CompiledStrategy(Strategy):
     """A strategy whose :meth:`compute` is the compiled controller on its :meth:`program`."""
 
     n: int
+    both_loops = False
+    """Whether both ISM loops run at every sample (the switched scheme's ``switching.estimators =
+    "both"``): its :class:`~.base.StepInfo` then holds ``h_hat_dec`` and ``h_hat_cen``."""
     actuator = None
     """The actuator (:mod:`ism_robot.control.actuators`) the program runs after the strategy's
     torque, set by :func:`ism_robot.control.factory.make`; ``None``: the ideal one."""
@@ -101,6 +104,10 @@ class CompiledStrategy(Strategy):
         info.v, info.sigma, info.Sigma, info.h_hat = (ism[L.ISM_V], ism[L.ISM_SIGMA], ism[L.ISM_SIGMA_INTEGRAL],
                                                       ism[L.ISM_H_HAT])
         info.p_sw, info.threshold = p_sw, threshold
+        if self.both_loops:
+            other = wk[L.W_OTHER_ISM:L.W_OTHER_ISM + L.NISM]
+            dec, cen = (ism, other) if mode == 1 else (other, ism)
+            info.h_hat_dec, info.h_hat_cen = dec[L.ISM_H_HAT], cen[L.ISM_H_HAT]
         return wk[L.W_TAU].copy()
 
 

@@ -10,8 +10,10 @@ eq. (13)-(15):
 At a switch the incoming loop restarts: phi is reset so that Sigma = 0 at the switch instant
 (sliding is kept across the switch) and its filter restarts from zero. A fresh filter reads
 h_hat ~ 0, so no switch is allowed until the dwell time has passed since t0 or the last switch.
-Only the active loop is computed, which is what makes the decentralized mode cheap. The block's
-sequence is compiled with the loops (:func:`ism_robot.kernels.driver.control`).
+By default only the active loop is computed, which is what makes the decentralized mode cheap;
+with ``switching.estimators = "both"`` both loops run at every sample (the paper's Fig. 1,
+:class:`SwitchedISM`). The block's sequence is compiled with the loops
+(:func:`ism_robot.kernels.driver.control`).
 """
 
 from __future__ import annotations
@@ -236,14 +238,32 @@ class SwitchedISM(CompiledStrategy):
         The switching block.
     initial_mode
         Mode active at t0 (1 or 2).
+    both_loops
+        Run both ISM loops at every sample (``switching.estimators = "both"``), the paper's
+        Fig. 1, where both ISM blocks feed the switching block and Fig. 2 draws h_dec-hat and
+        h_cen-hat over the whole run. Both loops start at t0 (Sigma = 0) and are never restarted;
+        the inactive loop computes its own control v and torque, which are not applied: its
+        integral is fed the control the applied torque realises in its coordinates (Mode 1:
+        v + (tau_applied - tau_dec) / (-B-bar / Kr) per joint; Mode 2: -B^-1 (tau_applied - n_hat
+        - friction model), the anti-windup's inverses), so that its Sigma-dot = u_ISM + h holds
+        and its estimate h_hat = -u~ tracks its own h. The rule sees what eq. (14) says: in Mode
+        1 the index of h_dec-hat, in Mode 2 that of h_cen-hat, each from a loop that has run since
+        t0, so right after a switch it reads the incoming loop's settled estimate, not a fresh
+        filter's zero; the index's smoothing restarts at a switch (it smooths another signal
+        from then on), and the rule keeps its dwell. The run logs both estimates at every sample
+        (series ``h_hat_dec``, ``h_hat_cen``); ``h_hat``, ``sigma``, ``Sigma`` and ``h_true`` stay
+        the active loop's. ``False`` (``"active"``, the default): only the active loop runs,
+        and the incoming one restarts at Sigma = 0 at a switch.
     """
 
     name = "sw"
     modes = (MODE_DEC, MODE_CEN)
 
-    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC):
+    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC,
+                 both_loops: bool = False):
         self.dec, self.cen, self.block = dec, cen, block
         self.initial_mode = initial_mode
+        self.both_loops = both_loops
 
     @property
     def n(self) -> int:
@@ -266,7 +286,7 @@ class SwitchedISM(CompiledStrategy):
             every=index_period_samples(cfg.index_period_s, setup.dt),
             rule=rule_from_config(cfg),
         )
-        return cls(dec, cen, block, initial_mode=cfg.initial_mode)
+        return cls(dec, cen, block, initial_mode=cfg.initial_mode, both_loops=cfg.estimators == "both")
 
     def compile_into(self, program) -> None:
         """Both loops with their torques, the block, and the mode active at t0."""
@@ -275,3 +295,4 @@ class SwitchedISM(CompiledStrategy):
         self.block.compile_into(program)
         program.P[L.P_FIXED_MODE] = 0.0
         program.P[L.P_INITIAL_MODE] = self.initial_mode
+        program.P[L.P_BOTH_LOOPS] = 1.0 if self.both_loops else 0.0

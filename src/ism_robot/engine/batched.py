@@ -18,6 +18,7 @@ import numpy as np
 
 from ..control.factory import make
 from ..errors import InputError
+from ..kernels import layout as L
 from ..reference import ProfileBatch
 from . import plan
 from .drive import advance, series, summaries
@@ -111,5 +112,5 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     wall = done["wall_s"]
     out = {"metrics": summaries(setups, done["accumulators"], wall / B, batch.time_constants), "wall_s": wall}
     if full:
-        out["series"] = [series(*done["log"], b) for b in range(B)]
+        out["series"] = [series(*done["log"], b, bool(batch.P[b, L.P_BOTH_LOOPS])) for b in range(B)]
     return out

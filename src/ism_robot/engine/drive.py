@@ -41,10 +41,12 @@ def _fill_noise(executor, workers, sensors, count, out):
         list(executor.map(fill, parts))
 
 
-def series(LOG, LOGS, b: int) -> dict:
+def series(LOG, LOGS, b: int, both_loops: bool = False) -> dict:
     """Scenario ``b``'s full time series (the keys of the Python loop's output) as views of a
-    full run's log: the driver wrote each series contiguously, so nothing is copied."""
-    out = {name: LOG[b, row] for name, row in L.SERIES.items()}
+    full run's log: the driver wrote each series contiguously, so nothing is copied. With
+    ``both_loops`` (the scenario's ``P_BOTH_LOOPS``) also each loop's estimate."""
+    rows = {**L.SERIES, **L.BOTH_LOOPS_SERIES} if both_loops else L.SERIES
+    out = {name: LOG[b, row] for name, row in rows.items()}
     out["p_sw"], out["threshold"] = LOGS[b, L.L_P_SW], LOGS[b, L.L_THRESHOLD]
     out["mode_flag"] = L.mode_flag(LOGS[b, L.L_MODE])
     return out

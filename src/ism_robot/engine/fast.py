@@ -60,11 +60,12 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
     dict
         The series of :class:`~ism_robot.results.Result` the loop produces (``q``, ``dq``,
         ``ddq``, ``tau``, ``sigma``, ``Sigma``, ``h_hat``, ``h_true``, ``p_sw``, ``threshold``,
-        ``mode_flag``), the reference ``q_ref``, ``dq_ref``, ``ddq_ref``, the tool point's
+        ``mode_flag``; with both loops running ``h_hat_dec`` and ``h_hat_cen``), the reference ``q_ref``, ``dq_ref``, ``ddq_ref``, the tool point's
         path ``tool`` (N, 3; ``None`` if the chain has no compiled tool frame) and ``"wall_s"``.
     """
     N, n = setup.n_steps, setup.robot.nv
     batch = plan.batch([setup], [strategy])
+    both = bool(batch.P[0, L.P_BOTH_LOOPS])
     references = _Single(setup.reference, setup.dt, keep=(N, n))
     try:
         track = tool_tracker(setup.robot)
@@ -82,11 +83,11 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
     except (ComponentError, SimulationError) as exc:
         k = getattr(exc, "partial_samples", 0)
         if k > 0:  # the samples before the failed one, as a run of that horizon returns them
-            partial = {name: value[:k] for name, value in series(*exc.partial_log, 0).items()}
+            partial = {name: value[:k] for name, value in series(*exc.partial_log, 0, both).items()}
             partial.update(zip(("q_ref", "dq_ref", "ddq_ref"), (x[:k] for x in references.kept)))
             exc.partial_series = {**partial, "tool": None, "wall_s": float("nan")}
         raise
-    out = series(*done["log"], 0)
+    out = series(*done["log"], 0, both)
     out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references.kept))
     out["tool"] = tool
     out["wall_s"] = done["wall_s"]

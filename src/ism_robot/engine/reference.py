@@ -18,6 +18,7 @@ import numpy as np
 from ..control.base import MODE_DEC, takes_ddq_ref
 from ..kernels import pieces
 from ..kernels.failures import state_not_finite
+from ..kernels.layout import BOTH_LOOPS_SERIES
 from ..plant import PlantState
 from ..errors import SimulationError
 
@@ -54,7 +55,8 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
     dict
         The series ``q``, ``dq``, ``ddq``, ``tau``, ``sigma``, ``Sigma``, ``h_hat``, ``h_true``
         (N, n), ``p_sw``, ``threshold`` (N,), ``mode_flag`` (N,, int8: 1 in Mode 1),
-        ``controller_ns`` (N,, int64) and ``wall_s``.
+        ``controller_ns`` (N,, int64) and ``wall_s``; with both loops running (the strategy's
+        ``both_loops``), also ``h_hat_dec`` and ``h_hat_cen`` (N, n).
 
     Raises
     ------
@@ -74,6 +76,9 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
     cstate = ctrl.new_state()
     info = cstate.info
     with_ddq_ref = takes_ddq_ref(ctrl)  # a strategy written before ddq_ref is called without it
+    both = bool(getattr(ctrl, "both_loops", False))
+    if both:
+        out.update({name: np.empty((N, n)) for name in BOTH_LOOPS_SERIES})
     for obs in observers:
         obs.on_start(ctrl.name, N)
     wall0 = time.perf_counter()
@@ -95,6 +100,8 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
                                  np.ascontiguousarray(info.v, dtype=float), out["h_true"][k])
         out["sigma"][k], out["Sigma"][k], out["h_hat"][k] = info.sigma, info.Sigma, info.h_hat
         p_sw[k], threshold[k] = info.p_sw, info.threshold
+        if both:
+            out["h_hat_dec"][k], out["h_hat_cen"][k] = info.h_hat_dec, info.h_hat_cen
         mode_flag[k] = 1 if info.mode == MODE_DEC else -1
         if (k + 1) % chunk == 0 or k + 1 == N:
             if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):

@@ -28,14 +28,15 @@ from . import accumulate, aot
 from .dynamics import MODEL, call_dynamics
 from .layout import (
     ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, C_FILTER, C_INDEX, C_LAW, C_NOMINAL, C_RULE, FILTER_SLOTS,
-    FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V, I_SETTLE,
-    I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX, J_K, J_LAW_A, J_LAW_B, J_LIMIT, J_TORQUE_PER_V,
-    L_MODE, L_P_SW, L_THRESHOLD, NOMINAL_SLOTS, NOMINAL_STATES, O_DDQ, O_DQ, O_E, O_H_HAT, O_H_TRUE, O_Q, O_SIGMA,
-    O_SIGMA_INTEGRAL, O_TAU, P_ACTUATOR, P_ANTI_WINDUP, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_GRAVITY_FEEDFORWARD,
-    P_INDEX_GRAVITY, P_INITIAL_MODE, P_M, P_NOMINAL, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS,
-    S_INDEX, S_LAST_SWITCH, S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_APPLIED_V, W_COMMANDED, W_DDQ,
-    W_DDQ_SUBSTEP, W_DQM, W_E1, W_E2, W_FRIC, W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_QM, W_TAU, W_ZERO, X_ACTUATOR,
-    X_DQ, X_FILTER, X_NOMINAL, X_PHI, X_Q, X_W,
+    FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V,
+    I_SETTLE, I_STARTS, J_BAND, J_FS, J_FS_HAT, J_FV, J_FV_HAT, J_GEAR, J_INDEX, J_K, J_LAW_A, J_LAW_B, J_LIMIT,
+    J_TORQUE_PER_V, L_MODE, L_P_SW, L_THRESHOLD, NISM, NOMINAL_SLOTS, NOMINAL_STATES, O_DDQ, O_DQ, O_E, O_H_HAT,
+    O_H_HAT_CEN, O_H_HAT_DEC, O_H_TRUE, O_Q, O_SIGMA, O_SIGMA_INTEGRAL, O_TAU, P_ACTUATOR, P_ANTI_WINDUP,
+    P_BOTH_LOOPS, P_DT, P_EVERY, P_FILTER, P_FIXED_MODE, P_GRAVITY_FEEDFORWARD, P_INDEX_GRAVITY, P_INITIAL_MODE,
+    P_M, P_NOMINAL, P_PAYLOAD_FROM, P_RULE, P_SMOOTHING, P_SUBSTEPS, P_VS, RULE_SLOTS, S_INDEX, S_LAST_SWITCH,
+    S_MODE, S_PENDING, S_STARTED, S_THRESHOLD, S_TO_INDEX, W_APPLIED_V, W_COMMANDED, W_DDQ, W_DDQ_SUBSTEP, W_DQM,
+    W_E1, W_E2, W_FRIC, W_GRAV, W_ISM, W_MINUS_V, W_NET, W_ONES, W_OTHER_ISM, W_OTHER_TAU, W_QM, W_TAU, W_ZERO,
+    X_ACTUATOR, X_DQ, X_FILTER, X_NOMINAL, X_PHI, X_Q, X_W,
 )
 from .pieces import (
     ADDRESSES, CompiledOnFirstCall, actuate, add_gravity, anti_windup, borrow, centralized_applied_v,
@@ -58,6 +59,7 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     t = k * p[P_DT]
     qm, dqm = wk[W_QM], wk[W_DQM]
     fixed = int(p[P_FIXED_MODE])
+    both = p[P_BOTH_LOOPS] != 0.0
     # The switching block's entry: a pending switch (or t0) makes a mode active and restarts it.
     if fixed == 0:
         first = s[S_STARTED] == 0.0
@@ -74,26 +76,19 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
             s[S_TO_INDEX] = 0.0
             s[S_PENDING] = 0.0
         mode = int(s[S_MODE])
+        # With both loops running they start at t0 and are never restarted: the incoming loop has
+        # run all along, fed the applied control (Fig. 1).
+        if both:
+            restart = first
     else:
         mode = fixed
         restart = k == 0
     r = mode - 1
-    scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
-    e1, e2 = wk[W_E1], wk[W_E2]
-    mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2)
-    phi, w = x[X_PHI + r], x[X_W + r]
-    filter_state = x[X_FILTER + r * FILTER_STATES:X_FILTER + (r + 1) * FILTER_STATES]
-    nominal_state = x[X_NOMINAL + r * NOMINAL_STATES:X_NOMINAL + (r + 1) * NOMINAL_STATES]
-    if restart:
-        ism_start(p[P_M + r], e1, e2, phi, filter_state, nominal_state, w)
     ism = wk[W_ISM:]
-    if not ism_step(components[C_NOMINAL + r], p[P_NOMINAL + r * NOMINAL_SLOTS:P_NOMINAL + (r + 1) * NOMINAL_SLOTS],
-                    nominal_state, C_NOMINAL + r, p[P_M + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
-                    pj[J_LAW_B + r], components[C_LAW + r], C_LAW + r, components[C_FILTER + r],
-                    p[P_FILTER + r * FILTER_SLOTS:P_FILTER + (r + 1) * FILTER_SLOTS], C_FILTER + r, e1, e2, phi,
-                    filter_state, w, ism, fail):
+    if not loop_step(mode, restart, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ism, components, fail):
         fail[F_SAMPLE] = k
         return mode, np.nan, np.nan
+    phi = x[X_PHI + r]
     tau = wk[W_TAU]
     if mode == 1:
         decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
@@ -137,7 +132,57 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
         else:
             centralized_applied_v(ctrl, qm, dqm, tau, wk[W_FRIC], wk[W_NET], applied_v)
         anti_windup(ism[ISM_V], applied_v, p[P_DT], phi, ism[ISM_V])
+    if both and not inactive_loop(3 - mode, restart, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, fail):
+        fail[F_SAMPLE] = k
+        return mode, np.nan, np.nan
     return mode, p_sw, threshold
+
+
+@numba.njit(cache=True, inline="always")
+def loop_step(mode, restart, p, pj, x, qm, dqm, q_ref, dq_ref, wk, out, components, fail):
+    """Mode ``mode``'s ISM loop at the sample (:func:`~.pieces.ism_step` on its error coordinates,
+    state and components; started first if ``restart``), its rows into ``out`` (:data:`~.layout.ISM_AXIS`).
+    Returns False if a component failed (recorded in ``fail``; the caller adds the sample)."""
+    r = mode - 1
+    scale = pj[J_GEAR] if mode == 1 else wk[W_ONES]
+    e1, e2 = wk[W_E1], wk[W_E2]
+    mode_errors(scale, qm, dqm, q_ref, dq_ref, e1, e2)
+    phi, w = x[X_PHI + r], x[X_W + r]
+    filter_state = x[X_FILTER + r * FILTER_STATES:X_FILTER + (r + 1) * FILTER_STATES]
+    nominal_state = x[X_NOMINAL + r * NOMINAL_STATES:X_NOMINAL + (r + 1) * NOMINAL_STATES]
+    if restart:
+        ism_start(p[P_M + r], e1, e2, phi, filter_state, nominal_state, w)
+    return ism_step(components[C_NOMINAL + r], p[P_NOMINAL + r * NOMINAL_SLOTS:P_NOMINAL + (r + 1) * NOMINAL_SLOTS],
+                    nominal_state, C_NOMINAL + r, p[P_M + r], p[P_DT], pj[J_K + r], pj[J_LAW_A + r],
+                    pj[J_LAW_B + r], components[C_LAW + r], C_LAW + r, components[C_FILTER + r],
+                    p[P_FILTER + r * FILTER_SLOTS:P_FILTER + (r + 1) * FILTER_SLOTS], C_FILTER + r, e1, e2, phi,
+                    filter_state, w, out, fail)
+
+
+@numba.njit(cache=True, inline="always")
+def inactive_loop(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, fail):
+    """With both loops running (``P_BOTH_LOOPS``): the inactive Mode ``mode``'s loop at the sample,
+    its rows into ``wk[W_OTHER_ISM]``, its integral fed the control that the applied torque
+    ``wk[W_TAU]`` realises in its own coordinates, as the anti-windup feeds the active one
+    (Mode 1: :func:`~.pieces.decentralized_applied_v` against the loop's own torque; Mode 2:
+    :func:`~.pieces.centralized_applied_v`, one articulated-body call), so that its Sigma-dot =
+    u_ISM + h holds and its estimate h_hat tracks its h although its torque is not applied.
+    Returns False if a component failed (recorded in ``fail``)."""
+    other = wk[W_OTHER_ISM:W_OTHER_ISM + NISM]
+    if not loop_step(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, other, components, fail):
+        return False
+    applied_v = wk[W_APPLIED_V]
+    if mode == 1:
+        own = wk[W_OTHER_TAU]
+        decentralized_torque(pj[J_TORQUE_PER_V], other[ISM_V], own)
+        if p[P_GRAVITY_FEEDFORWARD] != 0.0:
+            add_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV], own)
+        decentralized_applied_v(pj[J_TORQUE_PER_V], own, wk[W_TAU], other[ISM_V], applied_v)
+    else:
+        friction(pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], dqm, wk[W_FRIC])
+        centralized_applied_v(ctrl, qm, dqm, wk[W_TAU], wk[W_FRIC], wk[W_NET], applied_v)
+    anti_windup(other[ISM_V], applied_v, p[P_DT], x[X_PHI + mode - 1], other[ISM_V])
+    return True
 
 
 @numba.njit(cache=True, inline="always")
@@ -188,6 +233,12 @@ def sample(k, c, slot, p, pj, ip, s, x, noise, q_ref, dq_ref, ddq_ref, wk, log, 
         log[O_SIGMA, slot, j] = ism[ISM_SIGMA, j]
         log[O_SIGMA_INTEGRAL, slot, j] = ism[ISM_SIGMA_INTEGRAL, j]
         log[O_H_HAT, slot, j] = ism[ISM_H_HAT, j]
+    if p[P_BOTH_LOOPS] != 0.0:
+        other = wk[W_OTHER_ISM:W_OTHER_ISM + NISM]
+        dec, cen = (ism, other) if mode == 1 else (other, ism)
+        for j in range(n):
+            log[O_H_HAT_DEC, slot, j] = dec[ISM_H_HAT, j]
+            log[O_H_HAT_CEN, slot, j] = cen[ISM_H_HAT, j]
     logs[L_P_SW, slot] = p_sw
     logs[L_THRESHOLD, slot] = threshold
     logs[L_MODE, slot] = mode

@@ -43,12 +43,13 @@ P_AXIS = Blocks(
     "gravity_feedforward",  # 1 if Mode 1's torque adds the controller model's g_hat(q)
     ("actuator", ACTUATOR_SLOTS),  # the actuator's parameters, in the order it declares them
     "anti_windup",  # 1: the ISM integral is fed the control the actuator applied
+    "both_loops",  # 1: both ISM loops run at every sample, the inactive one fed the applied control (Fig. 1)
 )
 (P_DT, P_NOMINAL, P_M, P_FIXED_MODE, P_SMOOTHING, P_EVERY, P_INITIAL_MODE, P_INDEX_GRAVITY, P_VS,
- P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER, P_GRAVITY_FEEDFORWARD, P_ACTUATOR, P_ANTI_WINDUP) = P_AXIS(
+ P_SUBSTEPS, P_PAYLOAD_FROM, P_RULE, P_FILTER, P_GRAVITY_FEEDFORWARD, P_ACTUATOR, P_ANTI_WINDUP, P_BOTH_LOOPS) = P_AXIS(
     "dt", "nominal", "m", "fixed_mode", "smoothing", "every", "initial_mode", "index_gravity",
     "coulomb_velocity", "substeps", "payload_from", "rule", "filter", "gravity_feedforward", "actuator",
-    "anti_windup")
+    "anti_windup", "both_loops")
 NP = P_AXIS.size
 
 # --- PJ (B, NPJ, n): per-joint parameters per scenario ---
@@ -99,15 +100,19 @@ NX = X_AXIS.size
 # --- WK (B, NWK, n): work vectors of one sample ---
 ISM_AXIS = Blocks("ISM", "v", "sigma", "Sigma", "h_hat", "u_ism")  # the rows pieces.ism_step writes
 ISM_V, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_H_HAT, ISM_U = ISM_AXIS("v", "sigma", "Sigma", "h_hat", "u_ism")
+NISM = ISM_AXIS.size
 WK_AXIS = Blocks(
     "WK",
     "qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep", "grav", "zero", "ones", "net",
     "commanded", "applied_v",  # the controller's torque before the actuator; the control the applied one realises
-    ("ism", ISM_AXIS.size),
+    "other_tau",  # with both loops running: the inactive Mode-1 loop's own torque (its applied control's input)
+    ("other_ism", NISM),  # with both loops running: the inactive loop's rows (as "ism")
+    ("ism", NISM),  # the active loop's rows (last: the driver reads them as wk[W_ISM:])
 )
 (W_QM, W_DQM, W_E1, W_E2, W_TAU, W_MINUS_V, W_FRIC, W_DDQ, W_DDQ_SUBSTEP, W_GRAV, W_ZERO, W_ONES, W_NET,
- W_COMMANDED, W_APPLIED_V, W_ISM) = WK_AXIS("qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep",
-                                            "grav", "zero", "ones", "net", "commanded", "applied_v", "ism")
+ W_COMMANDED, W_APPLIED_V, W_OTHER_TAU, W_OTHER_ISM, W_ISM) = WK_AXIS(
+    "qm", "dqm", "e1", "e2", "tau", "minus_v", "fric", "ddq", "ddq_substep", "grav", "zero", "ones", "net",
+    "commanded", "applied_v", "other_tau", "other_ism", "ism")
 NWK = WK_AXIS.size
 
 # --- The compiled components called through an address (the driver's ``components`` table) ---
@@ -158,17 +163,21 @@ A_STATE = A_PARAMETERS + max(ACTUATOR_SLOTS, NOMINAL_SLOTS)
 A_INDEX_GRAVITY = FAIL_AXIS.widths["args"] // 2
 
 # --- LOG (B, NLOG, slots, n) and LOGS (B, NLOGS, slots): outputs per sample, series first ---
-LOG_AXIS = Blocks("LOG", "q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true", "e")
-O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIGMA_INTEGRAL, O_H_HAT, O_H_TRUE, O_E = LOG_AXIS(
-    "q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true", "e")
+LOG_AXIS = Blocks("LOG", "q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true", "e",
+                  "h_hat_dec", "h_hat_cen")  # the last two written only with both loops running
+O_Q, O_DQ, O_DDQ, O_TAU, O_SIGMA, O_SIGMA_INTEGRAL, O_H_HAT, O_H_TRUE, O_E, O_H_HAT_DEC, O_H_HAT_CEN = LOG_AXIS(
+    "q", "dq", "ddq", "tau", "sigma", "Sigma", "h_hat", "h_true", "e", "h_hat_dec", "h_hat_cen")
 NLOG = LOG_AXIS.size
 LOGS_AXIS = Blocks("LOGS", "p_sw", "threshold", "mode")
 L_P_SW, L_THRESHOLD, L_MODE = LOGS_AXIS("p_sw", "threshold", "mode")
 NLOGS = LOGS_AXIS.size
 
-SERIES = {name: offset for name, offset, _ in LOG_AXIS.rows() if name != "e"}
-"""The result series each vector output row holds (keys of :class:`ism_robot.results.Result`:
-the row names)."""
+BOTH_LOOPS_SERIES = {"h_hat_dec": O_H_HAT_DEC, "h_hat_cen": O_H_HAT_CEN}
+"""The rows a run with both loops running adds (``P_BOTH_LOOPS``): each loop's estimate at every
+sample, whichever is active (:data:`ism_robot.results.BOTH_LOOPS_SERIES`)."""
+SERIES = {name: offset for name, offset, _ in LOG_AXIS.rows() if name != "e" and name not in BOTH_LOOPS_SERIES}
+"""The result series each vector output row holds in every run (keys of
+:class:`ism_robot.results.Result`: the row names)."""
 
 
 def mode_flag(modes: np.ndarray) -> np.ndarray:

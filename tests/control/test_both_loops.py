@@ -1,0 +1,81 @@
+"""Both ISM loops running (``switching.estimators = "both"``, the paper's Fig. 1): the compiled
+driver, the batched engine and the strategy objects in the Python loop equal the numpy oracle on
+every series, both estimates included, through switches both ways, with and without a saturating
+actuator and with Mode 1's gravity feed-forward; the incoming loop is not restarted at a switch;
+the default ("active") runs one loop and logs no extra series; a bad value is refused by name."""
+
+import numpy as np
+import pytest
+
+from ism_robot import Result, Scenario, build, simulate
+from ism_robot.engine.batched import run_batch
+from ism_robot.errors import InputError
+from tests import oracle
+from tests.engine.test_fast import assert_equals_oracle
+
+# Low T_max and a high A_min: the rule switches every dwell, both ways, within a short horizon.
+TOGGLING = {"switching.estimators": "both", "switching.t_max": 50.0, "switching.a_min": 1e3,
+            "switching.dwell_s": 0.02}
+ESTIMATES = ("h_hat_dec", "h_hat_cen")
+
+
+def assert_estimates_equal(series, expected, what):
+    for key in ESTIMATES:
+        scale = max(1.0, float(np.max(np.abs(expected[key]))))
+        np.testing.assert_allclose(series[key], expected[key], rtol=0, atol=1e-9 * scale, err_msg=f"{what}: {key}")
+
+
+@pytest.mark.parametrize("changes", [
+    {},
+    {"actuator": {"name": "saturation", "rate_limit_nm_per_s": 2e6}},
+    {"mode1.gravity_feedforward": True, "switching.mode1_index": "rms"},
+], ids=["ideal", "saturated", "gravity_feedforward"])
+def test_both_loops_equal_the_oracle_on_every_engine(changes):
+    setup = build(Scenario().replace(horizon_s=0.1, **TOGGLING, **changes))
+    expected = oracle.run(setup, "sw")
+    assert set(ESTIMATES) <= set(expected)
+    flag = expected["mode_flag"]
+    assert np.count_nonzero(np.diff(flag)) >= 3  # switches both ways: each loop both active and inactive
+    fast = simulate(setup, "sw", engine="fast")
+    assert fast.facts["engine"] == "fast" and "engine_note" not in fast.facts
+    python = simulate(setup, "sw", engine="reference")
+    batch = run_batch([setup, setup], "sw", full=True)["series"][1]
+    for series, what in ((fast.series, "compiled"), (python.series, "Python loop"), (batch, "batched")):
+        assert_equals_oracle(series, expected, what)
+        assert_estimates_equal(series, expected, what)
+    # The active loop's estimate is the logged h_hat: the one the switching block reads (eq. (14)).
+    np.testing.assert_array_equal(np.where(flag[:, None] == 1, fast["h_hat_dec"], fast["h_hat_cen"]), fast["h_hat"])
+
+
+def test_the_incoming_loop_is_not_restarted_at_a_switch():
+    setup = build(Scenario().replace(horizon_s=0.05, **TOGGLING))
+    both = simulate(setup, "sw")
+    active = simulate(build(setup.scenario.replace(**{"switching.estimators": "active"})), "sw")
+    k = int(np.flatnonzero(np.diff(both["mode_flag"]))[0]) + 1  # the first sample in Mode 2
+    assert int(np.flatnonzero(np.diff(active["mode_flag"]))[0]) + 1 == k  # the same first switch
+    # Restarted, the incoming loop's Sigma is 0 and its fresh filter reads 0 at the switch;
+    # running since t0, its estimate at the switch goes on from where it was.
+    np.testing.assert_array_equal(active["Sigma"][k], 0.0)
+    np.testing.assert_array_equal(active["h_hat"][k], 0.0)
+    assert np.all(both["h_hat"][k] != 0.0)
+    assert np.max(np.abs(both["h_hat"][k] - both["h_hat_cen"][k - 1])) < 0.05 * np.max(np.abs(both["h_hat_cen"][k - 1]))
+    assert "h_hat_dec" not in active.series and "h_hat_cen" not in active.series
+
+
+def test_a_both_loops_result_saves_and_loads_with_its_estimates(tmp_path):
+    result = simulate(build(Scenario().replace(horizon_s=0.01, **{"switching.estimators": "both"})), "sw")
+    loaded = Result.load(result.save(tmp_path / "both.npz"))
+    for key in ESTIMATES:
+        np.testing.assert_array_equal(loaded[key], result[key])
+
+
+def test_single_mode_strategies_run_their_one_loop_under_both():
+    setup = build(Scenario().replace(horizon_s=0.01, **{"switching.estimators": "both"}))
+    dec = simulate(setup, "dec")
+    assert "h_hat_dec" not in dec.series  # the option is the switching block's
+    np.testing.assert_array_equal(dec["tau"], simulate(build(Scenario().replace(horizon_s=0.01)), "dec")["tau"])
+
+
+def test_a_bad_estimators_value_is_refused_naming_the_key():
+    with pytest.raises(InputError, match="scenario key 'switching.estimators' must be one of active, both, got 'all'"):
+        Scenario().replace(**{"switching.estimators": "all"})
