@@ -12,7 +12,7 @@ from . import config as config_mod
 from . import fit, paper
 from .checks import assess
 from .config import Scenario
-from .metrics import summarize
+from .metrics import WHOLE_RUN_ESTIMATES, summarize, whole_run_estimates
 from .results import Result, library_versions
 from .setup import build
 from .simulate import Observer, simulate
@@ -63,6 +63,9 @@ def format_comparison(report: dict) -> str:
             ref = theirs[j] if theirs and j < len(theirs) else {}
             cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    if report.get("h_columns"):
+        lines.append(f"h columns: {report['h_columns']} (switching.estimators = \"both\"); the paper's Table II does "
+                     "not say which samples its h columns are over")
     if with_paper and report["horizon_s"] != PAPER_HORIZON_S:
         lines.append(f"note: the paper's values are over its run ({PAPER_HORIZON_S:g} s in our reading), ours over "
                      f"{report['horizon_s']:g} s: RMS values over different horizons")
@@ -182,10 +185,17 @@ def run_comparison(
         "paper": {"source": paper.SOURCE, "table_ii": paper.TABLE_II},
     }
     results: dict[str, Result] = {}
+    whole_run = scenario.switching.estimators == "both"
+    if whole_run:
+        report["h_columns"] = WHOLE_RUN_ESTIMATES
     for name, label in labels(strategies).items():
         results[label] = simulate(setup, name, observers=observers, engine=engine)
         report["strategies"][label] = summary = summarize(results[label])
         summary["checks"] = assess(summary, results[label].scenario, label=label)
+        if whole_run:  # Table II's h columns from each loop's estimate over the run (Fig. 2's signals)
+            estimates = whole_run_estimates(results[label])
+            for j, row in enumerate(summary["joints"]):
+                row.update({column: None if values is None else values[j] for column, values in estimates.items()})
     if scenario.name in PAPER_SCENARIOS:
         from .explain import reasons
 

@@ -158,11 +158,14 @@ class _Bounds:
                               "tracking the reference takes RMS tau_ID (the plant's inverse dynamics)"))
             return out
         if column == "h_dec_rms":
-            mode1 = result["mode_flag"] == 1
+            # The samples the column is over: Mode 1's, or every one when it is read from both loops' estimates.
+            whole_run = bool(self.report.get("h_columns"))
+            mode1 = np.ones_like(result["mode_flag"], dtype=bool) if whole_run else result["mode_flag"] == 1
             if not mode1.any() or s.mode1.gravity_feedforward:  # (with it, Mode 1's torque holds g_hat: no part of h)
                 return []
             return [Reason("gravity_share", float(gravity_share(self.setup, result["q"][mode1])[j]), PART,
-                           "gravity alone over the Mode-1 samples: RMS of Kr B^-1 g(q)")]
+                           f"gravity alone over the {'whole run' if whole_run else 'Mode-1 samples'}: RMS of "
+                           "Kr B^-1 g(q)")]
         if column == "h_cen_rms":
             return [Reason("mismatch_along_reference", float(h_cen_along_reference(self.along)[j]), PART,
                            "the model mismatch alone: h_cen along perfect tracking has RMS")]

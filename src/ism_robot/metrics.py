@@ -25,6 +25,9 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
   (:func:`ism_robot.analysis.band.noise_allowance`). These three need the run's full series:
   a metrics-only (batched) run reports them as ``None``.
   ``sup_abs_filtered_h``: per mode, max |F[h_j]| after the reaching phase (against K).
+- :func:`whole_run_estimates` (not in :func:`summarize`): the RMS over the whole run of each
+  loop's estimate, the h columns of Table II read from a run with both ISM loops running
+  (``switching.estimators = "both"``; ``ism-robot compare`` uses it under that option).
 """
 
 from __future__ import annotations
@@ -207,4 +210,31 @@ def summarize(result: Result) -> dict:
     out["sliding_band"] = {"mode1": list(band[0]), "mode2": list(band[1])} if band is not None else None
     noise = result.facts.get("sliding_band_noise")
     out["band_noise"] = {"mode1": list(noise[0]), "mode2": list(noise[1])} if noise is not None else None
+    return out
+
+
+WHOLE_RUN_ESTIMATES = "the ISM estimates over the whole run (both loops running)"
+"""How the h columns are read under ``switching.estimators = "both"`` (:func:`whole_run_estimates`)."""
+
+
+def whole_run_estimates(result: Result) -> dict:
+    """RMS per joint over the whole run of each mode's estimate, ``{"h_dec_rms": [...],
+    "h_cen_rms": [...]}`` (``None`` for a mode whose loop did not run the whole run).
+
+    With both ISM loops running (the series ``h_hat_dec`` and ``h_hat_cen``), both; a run that
+    stayed in one mode (a single-mode strategy) ran that mode's loop throughout, and its
+    ``h_hat`` is that loop's estimate; a switched run with only the active loop running has no
+    whole-run estimate of either mode.
+    """
+    flag = result["mode_flag"]
+    out = {}
+    for column, series, mode_flag in (("h_dec_rms", "h_hat_dec", 1), ("h_cen_rms", "h_hat_cen", -1)):
+        if series in result.series:
+            h = result[series]
+        elif np.all(flag == mode_flag):
+            h = result["h_hat"]
+        else:
+            out[column] = None
+            continue
+        out[column] = np.sqrt(np.mean(h * h, axis=0)).tolist()
     return out

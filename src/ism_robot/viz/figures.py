@@ -38,7 +38,7 @@ import numpy as np
 from .._io import atomic_open
 from ..errors import InputError
 from ..metrics import filtered_true_h, segments
-from ..results import Result
+from ..results import BOTH_LOOPS_SERIES, Result
 
 PAPER_COLOURS = {"Sw": "black", "Dec": "tab:orange", "Cen": "tab:blue"}
 """The paper's strategies, by label, always in these colours."""
@@ -734,7 +734,11 @@ def comparison(results: Mapping[str, Result], *, fig=None, window=None, joints=N
 
 def estimator(result: Result, *, fig=None, window=None, joints=None, style=None):
     """The perturbation estimator at work: h_hat against the true h (raw, and through the
-    estimator's filter), one column per mode used, each in that mode's coordinates.
+    estimator's filter), one column per mode used, each in that mode's coordinates. A run with
+    both ISM loops running (``switching.estimators = "both"``) has a column for each mode, and
+    each draws its loop's estimate over the whole run, as the paper's Fig. 2 does: beside the
+    true h where the mode is active, alone where its loop runs inactive (the true h is the
+    active mode's only).
 
     The filtered true h is computed over the whole run before the window cuts it, as the
     estimator saw it.
@@ -758,7 +762,8 @@ def estimator(result: Result, *, fig=None, window=None, joints=None, style=None)
         else:
             filtered = filtered_all
         chosen = joint_indices(_n(result), joints)
-        modes = [f for f in (1, -1) if np.any(result["mode_flag"] == f)]
+        both = all(name in result.series for name in BOTH_LOOPS_SERIES)
+        modes = [f for f in (1, -1) if both or np.any(result["mode_flag"] == f)]
         fig = _figure(fig, style, 1.3 * len(modes) + 0.3, 1.15 * len(chosen) + 0.9)
         axes = fig.subplots(len(chosen), len(modes), sharex=True, squeeze=False)
         t = result["t"]
@@ -778,8 +783,16 @@ def estimator(result: Result, *, fig=None, window=None, joints=None, style=None)
                 ax.plot(tb, high, color="tab:red", lw=0.6, drawstyle="steps-post",
                         label="ĥ = −ũ, the estimate (min and max per pixel)")
                 ax.plot(tb, low, color="tab:red", lw=0.6, drawstyle="steps-post")
+                drawn = [f, h]
+                if both:
+                    idle = np.where(inside, np.nan, result["h_hat_dec" if mode == 1 else "h_hat_cen"][:, j])
+                    tb, low, high = min_max(t, idle)
+                    ax.plot(tb, high, color="tab:orange", lw=0.6, drawstyle="steps-post",
+                            label="ĥ while its loop runs inactive (both loops running)")
+                    ax.plot(tb, low, color="tab:orange", lw=0.6, drawstyle="steps-post")
+                    drawn.append(idle)
                 ax.plot(*envelope(t, f), color="black", lw=0.9, label="true h through the filter F (on top)")
-                _robust_limits(ax, [f, h], "rad/s²", q=99.0, pad=0.25)
+                _robust_limits(ax, drawn, "rad/s²", q=99.0, pad=0.25)
                 ax.set_ylabel(rf"$h_{{{sub},{j + 1}}}$ [rad/s$^2$]")
                 _time_axis(ax, result)
                 if i == 0:
