@@ -237,3 +237,23 @@ def test_write_all_takes_the_same_options_and_refuses_bad_ones_before_drawing(ru
     with pytest.raises(InputError, match=r"among 1\.\.3"):
         figures.write_all(runs, empty, joints=[7])
     assert list(empty.iterdir()) == []
+
+
+def test_the_estimator_figure_draws_both_estimates_over_the_whole_run_when_both_loops_run(short_setup):
+    both = simulate(short_setup.scenario.replace(**{"switching.estimators": "both"}), "sw")
+    window = (0.0, 0.07)  # the first switch (0.06 s) inside, and fewer samples than pixel buckets: drawn as they are
+    part = figures.windowed(both, window)
+    flag = part["mode_flag"]
+    assert (flag == 1).any() and (flag == -1).any() and part.n_samples <= 1500
+    fig = figures.estimator(both, window=window, joints=[1])
+    axes = fig.axes
+    assert [ax.get_title() for ax in axes[:2]] == [figures.MODE_NAMES[1], figures.MODE_NAMES[-1]]
+    for ax, mode, series in ((axes[0], 1, "h_hat_dec"), (axes[1], -1, "h_hat_cen")):
+        idle = [line for line in ax.get_lines() if line.get_label().startswith("ĥ while its loop runs inactive")]
+        assert idle, ax.get_title()
+        drawn = np.asarray(idle[0].get_ydata(), dtype=float)
+        # Where the mode is not active, the line is that loop's estimate; where it is, nothing.
+        np.testing.assert_array_equal(drawn[flag != mode], part[series][flag != mode, 0])
+        assert np.all(np.isnan(drawn[flag == mode]))
+    plain = figures.estimator(simulate(short_setup, "dec"), joints=[1])
+    assert len(plain.axes) == 1  # one loop, one column, as before
