@@ -148,8 +148,8 @@ class SwitchedISM(Strategy):
     name = "sw"
     modes = (MODE_DEC, MODE_CEN)
 
-    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC,
-                 both_loops: bool = False):
+    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *,
+                 initial_mode: int = MODE_DEC, both_loops: bool = False):
         self.dec, self.cen, self.block = dec, cen, block
         self.initial_mode = initial_mode
         self.both_loops = both_loops  # both loops at every sample, the inactive fed the applied torque (Fig. 1)

@@ -259,8 +259,8 @@ class SwitchedISM(CompiledStrategy):
     name = "sw"
     modes = (MODE_DEC, MODE_CEN)
 
-    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *, initial_mode: int = MODE_DEC,
-                 both_loops: bool = False):
+    def __init__(self, dec: DecentralizedISM, cen: CentralizedISM, block: SwitchingBlock, *,
+                 initial_mode: int = MODE_DEC, both_loops: bool = False):
         self.dec, self.cen, self.block = dec, cen, block
         self.initial_mode = initial_mode
         self.both_loops = both_loops

@@ -60,8 +60,9 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
     dict
         The series of :class:`~ism_robot.results.Result` the loop produces (``q``, ``dq``,
         ``ddq``, ``tau``, ``sigma``, ``Sigma``, ``h_hat``, ``h_true``, ``p_sw``, ``threshold``,
-        ``mode_flag``; with both loops running ``h_hat_dec`` and ``h_hat_cen``), the reference ``q_ref``, ``dq_ref``, ``ddq_ref``, the tool point's
-        path ``tool`` (N, 3; ``None`` if the chain has no compiled tool frame) and ``"wall_s"``.
+        ``mode_flag``; with both loops running ``h_hat_dec`` and ``h_hat_cen``), the reference
+        ``q_ref``, ``dq_ref``, ``ddq_ref``, the tool point's path ``tool`` (N, 3; ``None`` if
+        the chain has no compiled tool frame) and ``"wall_s"``.
     """
     N, n = setup.n_steps, setup.robot.nv
     batch = plan.batch([setup], [strategy])

@@ -2,9 +2,11 @@
 
 At each sample t_k = k T (as :mod:`ism_robot.simulate` describes): measure, run the switching
 block's entry (a pending switch restarts the incoming loop), the active mode's ISM loop and its
-torque, the switching index and rule, the actuator and its anti-windup; then the plant over the
-hold interval with the torque held, the check that the state is finite, the true perturbation,
-and, for a metrics-only run, the sample folded into the scenario's streaming metrics. Every
+torque, the switching index and rule, the actuator and its anti-windup, and, with both loops
+running (``P_BOTH_LOOPS``, the paper's Fig. 1), the inactive loop fed the applied torque; then
+the plant over the hold interval with the torque held, the check that the state is finite, the
+true perturbation, and, for a metrics-only run, the sample folded into the scenario's streaming
+metrics. Every
 formula is a call into :mod:`.pieces` (or :mod:`.dynamics`, :mod:`.accumulate`); the nominal
 law, reaching law, filter and index of each mode, the rule and the actuator are components
 called through the ``components`` address table, and a failed call (or a state that
@@ -55,7 +57,12 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
     """The controller at sample ``k`` for one scenario: the measurement is in ``wk[W_QM]``,
     ``wk[W_DQM]``; writes the held torque ``wk[W_TAU]`` and the loop's outputs ``wk[W_ISM:]``;
     returns ``(mode, p_sw, threshold)``. A component that fails is recorded in ``fail``
-    (:data:`~.layout.NFAIL`, its sample included) and the controller stops there."""
+    (:data:`~.layout.NFAIL`, its sample included) and the controller stops there.
+
+    With ``p[P_BOTH_LOOPS]`` (the switched scheme's ``switching.estimators = "both"``) both loops
+    start at t0 and are never restarted, the inactive one runs after the actuator
+    (:func:`inactive_loop`, its outputs in ``wk[W_OTHER_ISM]``), and the index still reads the
+    active loop's estimate, eq. (14); without it nothing of the inactive loop is computed."""
     t = k * p[P_DT]
     qm, dqm = wk[W_QM], wk[W_DQM]
     fixed = int(p[P_FIXED_MODE])
