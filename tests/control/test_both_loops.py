@@ -79,3 +79,23 @@ def test_single_mode_strategies_run_their_one_loop_under_both():
 def test_a_bad_estimators_value_is_refused_naming_the_key():
     with pytest.raises(InputError, match="scenario key 'switching.estimators' must be one of active, both, got 'all'"):
         Scenario().replace(**{"switching.estimators": "all"})
+
+
+def test_the_inactive_decentralized_loop_estimates_its_own_perturbation():
+    """While Mode 2 is active, Mode 1's loop runs on the applied torque: its estimate follows its
+    own h = Kr (ddq_ref - ddq) - v, v = tau / (-B-bar / Kr) the control the applied torque
+    realises, through the estimator's filter (numpy here), to 10 % (the sign law's ripple through
+    the filter, K T / mu = 2.3 rad/s^2 on joint 1, is most of joint 1's 7 % here)."""
+    setup = build(Scenario().replace(horizon_s=1.0, **{"switching.estimators": "both"}))
+    run = simulate(setup, "sw")
+    idle = (run["mode_flag"] == -1) & (run["t"] > 0.5)  # Mode 2 active, the inactive loop settled
+    assert idle.sum() > 5000
+    gear, inertia = setup.robot.gear_ratio, setup.nominal_inertia
+    h = gear * (run["ddq_ref"] - run["ddq"]) - run["tau"] / (-inertia / gear)
+    alpha = -np.expm1(-setup.dt / setup.scenario.mode1.mu_s)
+    filtered, y = np.empty_like(h), np.zeros(h.shape[1])
+    for k in range(h.shape[0]):  # the filter's output at a sample, then its step (eq. (21), held input)
+        filtered[k] = y
+        y = y + alpha * (h[k] - y)
+    error = np.sqrt(np.mean((run["h_hat_dec"][idle] - filtered[idle]) ** 2, axis=0))
+    assert np.all(error < 0.10 * np.sqrt(np.mean(filtered[idle] ** 2, axis=0))), error
