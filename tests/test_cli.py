@@ -479,11 +479,13 @@ def test_strict_json_replaces_every_non_finite_float_by_null_with_its_path():
     assert "non_finite" not in _strict(strict_json({"a": 1.0}))
 
 
-def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tmp_path):
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tmp_path, engine):
     config_file = tmp_path / "div.toml"
     config_file.write_text("horizon_s = 1.0\n[mode1]\nkd = 1e9\n")  # diverges within 10 samples
     out = tmp_path / "r.npz"
-    proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress")
+    proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress",
+               "--engine", engine)
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
@@ -494,6 +496,7 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
     kept = Result.load(partial)
     assert kept.n_samples == 8 and kept.scenario["horizon_s"] == pytest.approx(8 * 5e-5)
     assert kept.facts["stopped_at_s"] == pytest.approx(8 * 5e-5) and "not finite" in kept.facts["stopped_because"]
+    assert kept.facts["engine"] == engine
     assert np.isfinite(kept["q"]).all() and kept["q"][0] == pytest.approx(Scenario().initial.q)
 
 

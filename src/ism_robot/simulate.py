@@ -60,9 +60,10 @@ def result_bytes(setup: "Setup") -> int:
     return setup.n_steps * ((13 * n + 6) * 8 + 1)
 
 
-def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str) -> Result | None:
+def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str, engine: str) -> Result | None:
     """The samples a failed run logged before the failure (``out``: its series, cut there), as the
-    result of a run whose horizon ends there; ``None`` if not one sample was logged."""
+    result of a run whose horizon ends there on ``engine``; ``None`` if not one sample was logged.
+    A controller time the engine did not measure is -1."""
     k = out["q"].shape[0]
     if k < 1:
         return None
@@ -72,8 +73,8 @@ def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str) -> Result | N
     series = {name: value for name, value in out.items() if name not in ("tool", "wall_s")}
     series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"],
                   tool_xz=setup.robot.tool_position(out["q"])[:, [0, 2]],
-                  controller_ns=np.full(k, -1, dtype=np.int64))
-    facts = {"engine": "fast", "robot": setup.robot.name, "urdf": str(setup.robot.urdf_path),
+                  controller_ns=out.get("controller_ns", np.full(k, -1, dtype=np.int64)))
+    facts = {"engine": engine, "robot": setup.robot.name, "urdf": str(setup.robot.urdf_path),
              "joint_names": list(setup.robot.model.names[1:]), "stopped_at_s": k * setup.dt,
              "stopped_because": note[:2000]}
     return Result(strategy=ctrl.name, series=series, scenario=scenario, seed=setup.scenario.seed,
@@ -175,7 +176,7 @@ def simulate(
             out = run(setup, ctrl, sensor=sensor, observers=observers, chunk=max(chunk, 20_000))
         except SimulationError as exc:  # diverged: what it logged before is kept (a component's failure keeps nothing)
             if getattr(exc, "partial_series", None) is not None:
-                exc.partial = _partial_result(setup, ctrl, exc.partial_series, note=str(exc))
+                exc.partial = _partial_result(setup, ctrl, exc.partial_series, note=str(exc), engine=engine)
             raise
         except FastPathUnavailable as exc:
             note = f"fast engine unavailable ({exc}); ran the reference engine"
@@ -185,7 +186,14 @@ def simulate(
             out["controller_ns"] = np.full(N, -1, dtype=np.int64)  # not measured in compiled code
     if engine == "reference":
         references = setup.reference.sample(t)
-        out = reference_engine.run(setup, ctrl, sensor, t, references, observers, chunk)
+        try:
+            out = reference_engine.run(setup, ctrl, sensor, t, references, observers, chunk)
+        except SimulationError as exc:  # diverged: the samples before it are kept, as on the compiled engine
+            if getattr(exc, "partial_series", None) is not None:
+                exc.partial = _partial_result(setup, ctrl, exc.partial_series, note=str(exc), engine=engine)
+                if exc.partial is not None and note:
+                    exc.partial.facts["engine_note"] = note
+            raise
         out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references), tool=None)
     switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     wall = out.pop("wall_s")

@@ -98,7 +98,8 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
         mode_flag[k] = 1 if info.mode == MODE_DEC else -1
         if (k + 1) % chunk == 0 or k + 1 == N:
             if not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
-                raise _not_finite(ctrl.name, out, state, k, chunk, setup.dt)
+                out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns)
+                raise _not_finite(ctrl.name, out, references, state, k, chunk, setup.dt)
             for obs in observers:
                 obs.on_progress(k + 1)
     wall = time.perf_counter() - wall0
@@ -108,9 +109,11 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
     return out
 
 
-def _not_finite(name: str, out: dict, state, k: int, chunk: int, dt: float) -> SimulationError:
+def _not_finite(name: str, out: dict, references, state, k: int, chunk: int, dt: float) -> SimulationError:
     """The error of a state found not finite after sample ``k``: the first sample of the chunk
-    after whose hold interval it was, as the compiled driver reports it."""
+    after whose hold interval it was, as the compiled driver reports it. The error carries, as
+    ``partial_series``, the series of the samples before that one (the compiled engine's
+    :func:`~ism_robot.engine.fast.run` keeps the same), so that the caller may keep them."""
     first = k - (k % chunk)
     logged = ~(np.isfinite(out["q"][first + 1:k + 1]) & np.isfinite(out["dq"][first + 1:k + 1]))
     rows = np.flatnonzero(logged.any(axis=1))
@@ -118,4 +121,8 @@ def _not_finite(name: str, out: dict, state, k: int, chunk: int, dt: float) -> S
         sample, bad = first + int(rows[0]), logged[rows[0]]
     else:
         sample, bad = k, ~(np.isfinite(state.q) & np.isfinite(state.dq))
-    return state_not_finite(f"strategy '{name}': ", sample, int(np.flatnonzero(bad)[0]), dt, out["tau"][sample])
+    exc = state_not_finite(f"strategy '{name}': ", sample, int(np.flatnonzero(bad)[0]), dt, out["tau"][sample])
+    kept = {key: value[:sample] for key, value in out.items()}
+    kept.update(zip(("q_ref", "dq_ref", "ddq_ref"), (x[:sample] for x in references)))
+    exc.partial_series = {**kept, "tool": None, "wall_s": float("nan")}
+    return exc
