@@ -291,6 +291,75 @@ def test_campaign_factors_that_are_not_numbers_are_named(tmp_path):
         assert leftovers(tmp_path) == ["c.toml"]  # refused before the folder is made
 
 
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    from ism_robot import Scenario, simulate
+
+    return simulate(Scenario().replace(horizon_s=0.02), "sw").save(tmp_path_factory.mktemp("run") / "sw.npz")
+
+
+@pytest.mark.parametrize("argv, culprit", [
+    (["sweep", "{campaign}", "--out", "{tmp}/out", "--threads", "1e20"], "--threads"),
+    (["sweep", "{campaign}", "--out", "{tmp}/out", "--threads", "100000000000000000000"], "--threads"),
+    (["fit", "--threads", "1e20"], "--threads"),
+    (["fit", "--threads", "99999"], "--threads"),
+    (["fit", "--generations", "1e9"], "--generations"),
+    (["fit", "--search-seed", "-4"], "--search-seed"),
+    (["tune", "--out", "{tmp}/t.toml", "--population", "100000000"], "--population"),
+    (["tune", "--out", "{tmp}/t.toml", "--tracking-weight", "inf"], "--tracking-weight"),
+    (["run", "--strategy", "sw", "--out", "{tmp}/r.npz", "--seed", "1e20"], "--seed"),
+    (["run", "--strategy", "sw", "--out", "{tmp}/r.npz", "--horizon", "0.1s"], "--horizon"),
+    (["run", "--strategy", "sw", "--out", "{tmp}/r.npz", "--max-memory", "1e400"], "--max-memory"),
+    (["replay", "{run}", "--html", "{tmp}/r.html", "--repetitions", "100000000000000000000"], "--repetitions"),
+    (["replay", "{run}", "--video", "{tmp}/r.gif", "--video-fps", "1e-300"], "--video-fps"),
+    (["replay", "{run}", "--html", "{tmp}/r.html", "--speed", "fast"], "--speed"),
+    (["scenario", "--check-gains", "--margin", "1e3x"], "--margin"),
+], ids=lambda v: " ".join(v[-2:]) if isinstance(v, list) else v)
+def test_an_absurd_numeric_flag_is_one_line_naming_it_before_any_work(tmp_path, saved_run, argv, culprit):
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\nseed = [0]\n')
+    argv = [a.format(tmp=tmp_path, campaign=campaign, run=saved_run) for a in argv]
+    # (tune's budget is refused before its design runs: assert_refused allows no line before the error)
+    assert_refused(cli(*argv), culprit)
+    assert leftovers(tmp_path) == ["c.toml"]
+
+
+def test_every_numeric_flag_of_every_command_refuses_a_non_number_in_one_line(capsys):
+    # In-process over the parser itself (nothing runs before the parse), so that a flag added
+    # later is covered too; the console script's own line is tested above.
+    import argparse
+
+    from ism_robot.cli import main, make_parser
+
+    parser = make_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    checked = 0
+    for name, sub in commands.items():
+        for action in sub._actions:
+            if action.type not in (int, float) or not action.option_strings:
+                continue
+            positional = {"sweep": ["c.toml"], "replay": ["r.npz"]}.get(name, [])
+            with pytest.raises(SystemExit) as exit_:
+                main([name, *positional, action.option_strings[0], "1e20x"])
+            line = capsys.readouterr().err.strip()
+            assert exit_.value.code == 2 and "\n" not in line, (name, action.option_strings, line)
+            assert line.startswith(f"ism-robot: error: argument {action.option_strings[0]}: "), line
+            checked += 1
+    assert checked >= 20 and isinstance(parser, argparse.ArgumentParser)
+
+
+def test_a_huge_memory_limit_is_no_limit_and_a_tiny_replay_fps_one_keyframe(tmp_path, saved_run):
+    from ism_robot.results import Result
+    from ism_robot.viz.replay import keyframes
+
+    out = tmp_path / "r.npz"
+    proc = cli("run", "--strategy", "sw", "--horizon", "0.01", "--max-memory", "1e300", "--out", str(out))
+    assert proc.returncode == 0 and out.is_file(), proc.stderr
+    run = Result.load(saved_run)
+    assert keyframes(run, 1e-300).tolist() == [0, run.n_samples - 1]
+    assert keyframes(run, 5e-324).tolist() == [0, run.n_samples - 1]
+
+
 def test_threads_must_be_positive(tmp_path):
     campaign = tmp_path / "c.toml"
     campaign.write_text('strategies = ["sw"]\nhorizon_s = 0.05\n[parameters]\nseed = [0]\n')

@@ -798,18 +798,35 @@ def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
             sys.modules.pop("failing_law", None)
 
 
-def test_a_diverged_run_of_a_campaign_is_named_by_its_run_id_and_sample_time(tmp_path):
+def test_a_diverged_run_of_a_campaign_is_a_marked_row_and_the_others_of_its_chunk_are_kept(tmp_path):
+    # Three runs in one chunk (one batch): the middle one diverges within 10 samples. Its row says
+    # when and why; the other two are run again without it and keep their metrics; the sweep
+    # writes the table and exits 1, saying which run diverged.
     path = tmp_path / "c.toml"
-    path.write_text('strategies = ["dec"]\nhorizon_s = 0.2\nchunk_runs = 4\n[parameters]\n'
+    path.write_text('strategies = ["dec"]\nhorizon_s = 0.02\nchunk_runs = 4\n[parameters]\n'
                     '"mode1.kd" = [5000.0, 1e9, 6000.0]\n')
-    proc = _cli("sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress")
+    out = tmp_path / "out"
+    proc = _cli("sweep", str(path), "--out", str(out), "--no-progress")
     assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert lines[0].startswith("ism-robot: simulation failed: campaign run 1 (values {'mode1.kd': 1000000000.0}): "
-                               "strategy 'dec': the state is not finite at t = 0.00045 s"), lines[0]
-    assert "of the batch" not in lines[0]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # no chunk finished: nothing left
+    assert lines[0].startswith("diverged: run 1 (dec) at t = 0.00045 s: campaign run 1 (values {'mode1.kd': "
+                               "1000000000.0}): strategy 'dec': the state is not finite at t = 0.00045 s"), lines
+    assert "of the batch" not in proc.stderr
+    assert lines[-1] == (f"ism-robot: 1 run(s) of the campaign diverged; their rows in {out / 'results.parquet'} "
+                         "are marked diverged (no metrics)")
+    table = pd.read_parquet(out / "results.parquet")
+    assert table["diverged"].tolist() == [False, True, False]
+    assert not table["admissible"][1] and table["inadmissible_because"][1].startswith("diverged: campaign run 1")
+    assert table["diverged_at_s"][1] == pytest.approx(0.00045) and table["diverged_at_s"][[0, 2]].isna().all()
+    assert table["e_rms_j1"][[0, 2]].notna().all() and pd.isna(table["e_rms_j1"][1])
+    # The kept runs are those of a campaign without the diverged one, to the last digit.
+    alone = tmp_path / "alone.toml"
+    alone.write_text('strategies = ["dec"]\nhorizon_s = 0.02\nchunk_runs = 4\n[parameters]\n'
+                     '"mode1.kd" = [5000.0, 6000.0]\n')
+    assert _cli("sweep", str(alone), "--out", str(tmp_path / "alone"), "--no-progress").returncode == 0
+    reference = pd.read_parquet(tmp_path / "alone" / "results.parquet")
+    assert table["e_rms_j1"][[0, 2]].tolist() == reference["e_rms_j1"].tolist()
 
 
 def test_the_summary_s_ticks_are_readable_and_its_title_clear_of_the_legend():

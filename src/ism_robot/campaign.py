@@ -24,6 +24,8 @@ bad file (unknown parameter, empty range, wrong type) fails at once with the key
 Runs are grouped by chunk; each chunk runs on the batched engine (metrics only) and is written
 atomically as ``chunks/chunk-NNNNN.parquet`` under the output folder, so a killed campaign,
 rerun with the same file and folder, skips its finished chunks and ends with the same table.
+A run that diverges is a row marked so (:data:`DIVERGED_COLUMNS`), the other runs of its batch
+are run again without it, and the campaign goes on; a component that raises stops it.
 With a Dask scheduler address the chunks run as tasks on the cluster's workers (which must import
 ism_robot and the campaign's ``imports``, know its strategies and see the output folder; all is
 checked before any chunk is sent).
@@ -402,12 +404,22 @@ def load(path: str | Path, *, check: bool = True) -> Campaign:
     return parse(read_toml(path, "campaign file"), folder=path.parent, check=check)
 
 
-def _flatten(run: Run, metrics: dict) -> dict:
-    from .checks import assess, inadmissible
+DIVERGED_COLUMNS = ("diverged", "diverged_at_s", "diverged_because")
+"""The columns that mark a run whose state left the finite numbers (every row has them)."""
 
+
+def _identity(run: Run) -> dict:
+    """The columns that say which run a row is: its id, strategy, seed and swept values."""
     row = {"run_id": run.run_id, "strategy": run.strategy, "seed": run.scenario.seed}
     for key, value in run.values.items():
         row[key] = value if not isinstance(value, list) else json.dumps(value)
+    return row
+
+
+def _flatten(run: Run, metrics: dict) -> dict:
+    from .checks import assess, inadmissible
+
+    row = _identity(run)
     for j, joint in enumerate(metrics["joints"], start=1):
         for key, value in joint.items():
             row[f"{key}_j{j}"] = value
@@ -430,16 +442,81 @@ def _flatten(run: Run, metrics: dict) -> dict:
     row["admissible"] = not reasons
     row["inadmissible_because"] = "; ".join(reasons)
     row["switch_times_s"] = json.dumps(metrics["switch_times_s"])
+    row.update(zip(DIVERGED_COLUMNS, (False, math.nan, "")))
     return row
 
 
-def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
-    """Metrics rows of a chunk of runs: batched engine per (strategy, model) group."""
-    from .engine.batched import _model_key, run_batch
+_FAILURE_TIME = re.compile(r"\bat t = ([-+0-9.eE]+) s\b")  # the instant in a failure's message (kernels/failures.py)
+
+
+def _diverged_row(run: Run, exc: SimulationError) -> dict:
+    """The row of a run that diverged: its id, strategy, seed and values, when and why it
+    stopped (``diverged_at_s``: the instant the message names; NaN if it names none), no metrics,
+    and not admissible."""
+    text = str(_in_run(exc, run))
+    found = _FAILURE_TIME.search(text)
+    row = _identity(run)
+    row.update(zip(DIVERGED_COLUMNS, (True, float(found.group(1)) if found else math.nan, text[:2000])))
+    row.update(admissible=False, inadmissible_because=f"diverged: {text[:2000]}")
+    return row
+
+
+def _batch_rows(members: list[Run], setups: dict, strategy: str, threads) -> dict:
+    """The rows of one batch of runs (one strategy and model); a run that diverges gets its
+    :func:`_diverged_row` and the others are run again without it (a batch stops at its first failure).
+
+    Raises
+    ------
+    ComponentError
+        A component (a plug-in's law, filter, ...) raised in a run: a defect, not a result, which
+        stops the chunk, naming the run.
+    SimulationError
+        A run diverged in a batch that does not say which (never so with the batched engine).
+    """
+    from .engine.batched import run_batch
     from .engine.plan import FastPathUnavailable
     from .metrics import summarize
-    from .setup import build
     from .simulate import simulate
+
+    rows = {}
+    left = list(members)
+    while left:
+        try:
+            metrics = run_batch([setups[r.run_id] for r in left], strategy, threads=threads)["metrics"]
+        except FastPathUnavailable:
+            for r in left:  # one by one, on the reference engine
+                try:
+                    rows[r.run_id] = _flatten(r, summarize(simulate(setups[r.run_id], strategy)))
+                except SimulationError as exc:
+                    rows[r.run_id] = _diverged_row(r, exc)
+                except ComponentError as exc:
+                    raise _in_run(exc, r) from exc
+            return rows
+        except (ComponentError, SimulationError) as exc:
+            b = getattr(exc, "scenario", None)  # the failed scenario's index in the batch
+            if b is None and len(left) == 1:
+                b = 0
+            if b is None or b >= len(left):
+                raise type(exc)(f"campaign runs {', '.join(str(r.run_id) for r in left)}: {exc}") from exc
+            if isinstance(exc, ComponentError):
+                raise _in_run(exc, left[b]) from exc
+            rows[left[b].run_id] = _diverged_row(left[b], exc)
+            del left[b]
+            continue
+        for run, m in zip(left, metrics):
+            rows[run.run_id] = _flatten(run, m)
+        break
+    return rows
+
+
+def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
+    """Metrics rows of a chunk of runs: batched engine per (strategy, model) group.
+
+    A run that diverges is a row too, marked (:data:`DIVERGED_COLUMNS`, see :func:`_diverged_row`);
+    a component that raises stops the chunk (:func:`_batch_rows`).
+    """
+    from .engine.batched import _model_key
+    from .setup import build
 
     setups = {run.run_id: build(run.scenario) for run in runs}
     groups: dict = {}
@@ -449,25 +526,7 @@ def run_chunk(runs: list[Run], *, threads: int | None = None) -> list[dict]:
                           []).append(run)
     rows = {}
     for (strategy, _, _), members in groups.items():
-        try:
-            out = run_batch([setups[r.run_id] for r in members], strategy, threads=threads)
-            metrics = out["metrics"]
-        except FastPathUnavailable:
-            metrics = []
-            for r in members:  # one by one, on the reference engine
-                try:
-                    metrics.append(summarize(simulate(setups[r.run_id], strategy)))
-                except (ComponentError, SimulationError) as exc:
-                    raise _in_run(exc, r) from exc
-        except (ComponentError, SimulationError) as exc:
-            b = getattr(exc, "scenario", None)  # the failed scenario's index in the batch
-            if b is None and len(members) == 1:
-                b = 0
-            if b is None or b >= len(members):
-                raise type(exc)(f"campaign runs {', '.join(str(r.run_id) for r in members)}: {exc}") from exc
-            raise _in_run(exc, members[b]) from exc
-        for run, m in zip(members, metrics):
-            rows[run.run_id] = _flatten(run, m)
+        rows.update(_batch_rows(members, setups, strategy, threads))
     return [rows[r.run_id] for r in runs]
 
 
@@ -693,6 +752,17 @@ def assemble(campaign: Campaign, out_dir: Path) -> Path:
     return path
 
 
+def diverged_runs(table) -> list[str]:
+    """One line per run of the campaign's ``table`` that diverged: its id, strategy, values and when."""
+    if "diverged" not in table.columns:
+        return []
+    lines = []
+    for _, row in table[table["diverged"].fillna(False).astype(bool)].iterrows():
+        at = f"at t = {row['diverged_at_s']:.6g} s" if np.isfinite(row["diverged_at_s"]) else "(time not known)"
+        lines.append(f"run {row['run_id']} ({row['strategy']}) {at}: {row['diverged_because']}")
+    return lines
+
+
 def rank_against_table_ii(table, campaign: Campaign):
     """One row per swept point (Sw, Dec and Cen together): the distance to the paper's Table II
     (:func:`ism_robot.fit.distance`), the entries within 2x and 3x, and whether every run of the
@@ -780,7 +850,7 @@ def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
         the worst joint, max |Sigma| over the sliding band of the worst joint and mode, the
         estimator error of the worst mode in %, the number of switches and the Mode-1 share in %;
         ``failed``: per run, sliding lost (a band ratio above 1) or the rule toggled, as
-        :func:`ism_robot.checks.inadmissible` judges them.
+        :func:`ism_robot.checks.inadmissible` judges them, or the run diverged.
 
     Raises
     ------
@@ -815,7 +885,8 @@ def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
         "mode1_share": ("mode1_share", "Mode 1 share [%]",
                         100 * _worst(table, ["mode1_share"] if "mode1_share" in table else []), "linear", None),
     }
-    return {"rows": [rows[m] for m in metrics], "failed": ((band > 1.0) | (toggles > 0)).to_numpy()}
+    diverged = table["diverged"].fillna(False).astype(bool) if "diverged" in table.columns else False
+    return {"rows": [rows[m] for m in metrics], "failed": ((band > 1.0) | (toggles > 0) | diverged).to_numpy()}
 
 
 def build_summary_figure(table, campaign: Campaign, metrics=SUMMARY_METRICS, *, style=None):
@@ -1092,8 +1163,9 @@ def sweep(campaign_file: str | Path, out_dir: str | Path, *, scheduler: str | No
     """
     from tqdm import tqdm
 
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
-        raise InputError(f"threads (--threads) must be a positive integer, got {threads!r}")
+    from .engine.batched import check_threads
+
+    check_threads(threads, "threads (--threads)")
     campaign_file = Path(campaign_file).resolve()
     imports = import_strategy_modules(imports)  # (absolute paths: the workers run elsewhere)
     campaign = load(campaign_file)  # every run validated and built before any work

@@ -162,7 +162,7 @@ def _memory_limit(args) -> int | None:
 
     if not (math.isfinite(value) and value > 0):
         raise InputError(f"--max-memory must be a positive number of GB, got {value!r}")
-    return int(value * 2**30)
+    return int(min(value, 2.0**30) * 2**30)  # beyond an exbibyte a limit is no limit (and 1e300 GB no integer)
 
 
 def design_hint(args, scenario: Scenario) -> str | None:
@@ -441,8 +441,6 @@ def check_extras(args) -> None:
 def cmd_sweep(args) -> int:
     from .campaign import sweep
 
-    if args.threads is not None and args.threads < 1:
-        raise InputError(f"--threads must be a positive integer, got {args.threads}")
     out = Path(args.out) if args.out else Path(args.campaign).with_suffix("")
     if out.exists() and not out.is_dir():
         raise InputError(f"sweep output is a file, not a folder: {out}")
@@ -451,14 +449,23 @@ def cmd_sweep(args) -> int:
         check_writable_folder(probe)
     path = sweep(args.campaign, out, scheduler=args.scheduler, threads=args.threads, progress=not args.no_progress,
                  echo=lambda line: print(line, flush=True), imports=args.imports)
+    import pandas as pd
+
+    from .campaign import diverged_runs
+
     print(f"wrote {path} and {path.parent / 'summary.png'}")
     ranking = path.parent / "ranking.csv"
     if ranking.is_file():
-        import pandas as pd
-
         top = pd.read_csv(ranking).head(5)
         print(f"\nclosest to the paper's Table II (distance = mean |log10(ours / paper)|), of {ranking}:")
         print(top.to_string(index=False, max_colwidth=60))
+    diverged = diverged_runs(pd.read_parquet(path))
+    for line in diverged:
+        print(f"diverged: {shown(line, 400)}", file=sys.stderr)
+    if diverged:
+        print(f"ism-robot: {len(diverged)} run(s) of the campaign diverged; their rows in {path} are marked "
+              "diverged (no metrics)", file=sys.stderr)
+        return EXIT_DIVERGED
     return 0
 
 
@@ -653,12 +660,11 @@ def cmd_design(args) -> int:
 
 
 def _search_budget(args) -> dict:
-    """The optimizer's budget from --generations, --population, --search-seed, --threads."""
-    for name in ("generations", "population", "threads"):
-        value = getattr(args, name)
-        least = {"generations": 0, "population": 2, "threads": 1}[name]
-        if value is not None and value < least:
-            raise InputError(f"--{name} must be an integer >= {least}, got {value}")
+    """The optimizer's budget from --generations, --population, --search-seed, --threads (checked
+    before any work, as :class:`ism_robot.optimize.Search` does)."""
+    from .optimize import check_budget
+
+    check_budget(args.generations, args.population, args.search_seed, args.threads)
     return {"generations": args.generations, "population": args.population, "seed": args.search_seed,
             "threads": args.threads}
 
@@ -731,9 +737,7 @@ def cmd_tune(args) -> int:
     if "sw" not in strategies:
         raise InputError("tune judges the switched strategy: its --strategies must include 'sw'")
     weights = {"tracking": args.tracking_weight, "torque": args.torque_weight, "chattering": args.chattering_weight}
-    for name, value in weights.items():
-        if not (value >= 0 and value < float("inf")):
-            raise InputError(f"--{name}-weight must be a finite number >= 0, got {value}")
+    optimize.check_weights(weights)
     if args.start == "design":
         from .design import apply_design, verified_design
 
@@ -794,6 +798,14 @@ def _robots_help() -> str:
 ROBOTS_HELP = _robots_help()
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with our one-line errors: ``ism-robot: error: argument --threads: ...`` and exit
+    code 2, in place of its usage lines (``COMMAND --help`` shows those)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"ism-robot: error: {shown(message, 300)} ('{self.prog} --help' lists the options)\n")
+
+
 def _add_import_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
                    help="import this module first (a dotted name on the Python path, or the path of a .py file), so "
@@ -824,7 +836,7 @@ def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ism-robot``."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(prog="ism-robot", description=__doc__.splitlines()[0],
+    parser = _Parser(prog="ism-robot", description=__doc__.splitlines()[0],
                                      epilog=f"Robots: --robot takes {ROBOTS_HELP}. 'ism-robot COMMAND --help' for a "
                                             "command's options.")
     parser.add_argument("--version", action="version", version=f"ism-robot {__version__}")

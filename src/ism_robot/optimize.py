@@ -30,9 +30,11 @@ import numpy as np
 from . import config as config_mod
 from . import fit
 from .config import Scenario
-from .errors import ComponentError, InputError, SimulationError
+from .errors import ComponentError, InputError, SimulationError, shown
 
 FAILED_CHECK_PENALTY = 1.0  # per failed check: above any admissible candidate's (squashed) cost
+MAX_GENERATIONS = 10_000  # a search's budget beyond these would run for days: never a plausible request
+MAX_POPULATION = 1_000
 DIVERGED_COST = 1e3  # a candidate whose run left the finite numbers
 FAILING = ("no_data", "sliding", "toggling", "estimator")  # the checks that make a run inadmissible
 
@@ -103,6 +105,29 @@ class Parameter:
         return float(node)
 
 
+def check_budget(generations, population, seed, threads) -> None:
+    """Refuse a search budget out of range: generations 0 to :data:`MAX_GENERATIONS`, population
+    2 to :data:`MAX_POPULATION`, seed 0 to 2**32 - 1 (the optimizer's), threads as
+    :func:`~ism_robot.engine.batched.check_threads` takes them; each named by its option."""
+    from .engine.batched import check_threads
+
+    for name, value, least, most in (("generations", generations, 0, MAX_GENERATIONS),
+                                     ("population", population, 2, MAX_POPULATION),
+                                     ("seed", seed, 0, 2**32 - 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or not least <= value <= most:
+            raise InputError(f"search {name} (--{'search-seed' if name == 'seed' else name}) must be an integer "
+                             f"from {least} to {most:,}, got {shown(value)}")
+    check_threads(threads, "search threads (--threads)")
+
+
+def check_weights(weights: dict) -> dict:
+    """The tuning cost's weights (``{"tracking": 1.0, ...}``), each a finite number >= 0."""
+    for name, value in weights.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+            raise InputError(f"--{name}-weight must be a finite number >= 0, got {shown(value)}")
+    return dict(weights)
+
+
 @dataclass(frozen=True)
 class Search:
     """What is searched and with what budget.
@@ -133,9 +158,7 @@ class Search:
     def __post_init__(self) -> None:
         if not self.parameters:
             raise InputError("a search needs at least one parameter")
-        for name, value, least in (("generations", self.generations, 0), ("population", self.population, 2)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < least:
-                raise InputError(f"search {name} must be an integer >= {least}, got {value!r}")
+        check_budget(self.generations, self.population, self.seed, self.threads)
 
     @property
     def evaluations(self) -> int:
@@ -419,7 +442,7 @@ def tune(base: Scenario, *, strategies: Sequence[str] = ("sw", "dec", "cen"), ge
         raise InputError("tune judges the switched strategy: its strategies must include 'sw'")
     from .setup import build
 
-    weights = dict(weights or {})
+    weights = check_weights(weights or {})
     limit = build(base).robot.torque_limit
 
     def cost(metrics_by_label, scenario):

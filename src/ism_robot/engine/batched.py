@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from ..control.factory import make
-from ..errors import InputError
+from ..errors import InputError, shown
 from ..reference import ProfileBatch
 from . import plan
 from .drive import advance, series, summaries
@@ -64,6 +64,24 @@ def check_batch_memory(scenarios: int, joints: int, *, what: str = "a batch of")
         raise InputError(f"{what} {scenarios:,} runs would take about {scenarios * each / 2**30:.3g} GB in the batched "
                          f"engine (~{each / 2**10:.0f} KB a run), over the limit of {limit / 2**30:.3g} GB; at most "
                          f"{int(limit // each):,} runs at a time")
+
+
+MAX_THREADS = 1024
+"""Workers a caller may ask for: far above any machine's cores (numba runs at most the cores)."""
+
+
+def check_threads(threads, option: str = "threads") -> int | None:
+    """``threads`` (``None``: every core) as a count of workers from 1 to :data:`MAX_THREADS`.
+
+    Raises
+    ------
+    InputError
+        Naming ``option`` (``"--threads"``), for anything else.
+    """
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                or not 1 <= threads <= MAX_THREADS):
+        raise InputError(f"{option} must be an integer from 1 to {MAX_THREADS}, got {shown(threads)}")
+    return threads
 
 
 def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int | None = None, full: bool = False,

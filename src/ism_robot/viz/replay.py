@@ -49,11 +49,13 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_open, atomic_path
-from ..errors import InputError
+from ..errors import InputError, shown
 from ..results import Result
 from ..robot import Robot
 
 MAX_FPS = 60.0
+MIN_VIDEO_FPS = 0.1  # a frame every 10 s of video; a GIF cannot hold a frame much longer (65.5 s)
+MAX_REPETITIONS = 1_000_000  # times an animation plays: meshcat's message holds 64 bits, a page far fewer
 MAX_MESH_BYTES = 64 * 2**20  # a robot's visual meshes, summed (example-robot-data's UR5: 6 MB, Panda: 10 MB, Z1: 20 MB)
 MAX_ROBOT_FILE_BYTES = 16 * 2**20  # a run's URDF or data file, read by the replay
 MAX_PAGE_BYTES = 160 * 2**20  # a replay page: the meshes in base64 and the keyframes
@@ -369,8 +371,9 @@ class ReplayOptions:
             raise InputError(f"replay speed must be a positive number, got {self.speed}")
         if not 0 < self.max_fps <= MAX_FPS:
             raise InputError(f"replay fps must be in (0, {MAX_FPS:g}], got {self.max_fps}")
-        if self.loop < 1:
-            raise InputError(f"replay repetitions must be at least 1, got {self.loop}")
+        if not 1 <= self.loop <= MAX_REPETITIONS:
+            raise InputError(f"replay repetitions (--repetitions) must be from 1 to {MAX_REPETITIONS:,}, "
+                             f"got {shown(self.loop)}")
 
 
 def robot_of(result: Result) -> Robot:
@@ -454,7 +457,9 @@ def visual_meshes(urdf: Path, package_dirs: list[str]) -> list[Path]:
 
 def _keyframe_step(result: Result, max_fps: float) -> int:
     """Samples between keyframes: at most ``max_fps`` keyframes per second of simulated time."""
-    return max(1, int(np.ceil(1.0 / (max_fps * result.sample_time))))
+    # (At most the run's length: a tiny max_fps makes one keyframe and the last, not a step of 1e300 samples.)
+    step = np.ceil(1.0 / (max_fps * result.sample_time)) if max_fps * result.sample_time > 0 else np.inf
+    return int(min(max(1.0, step), max(result.n_samples, 1)))
 
 
 def keyframes(result: Result, max_fps: float = MAX_FPS) -> np.ndarray:
@@ -714,8 +719,8 @@ VIDEO_FORMATS = (".mp4", ".gif")
 def video_times(result: Result, options: ReplayOptions, video_fps: float) -> np.ndarray:
     """Simulated times of a video's frames: ``video_fps`` frames a second of video, the run
     played at ``options.speed``, from the first sample to the last."""
-    if not 0 < video_fps <= MAX_FPS:
-        raise InputError(f"video fps must be in (0, {MAX_FPS:g}], got {video_fps}")
+    if not MIN_VIDEO_FPS <= video_fps <= MAX_FPS:
+        raise InputError(f"video fps (--video-fps) must be from {MIN_VIDEO_FPS:g} to {MAX_FPS:g}, got {video_fps}")
     t0, t1 = float(result["t"][0]), float(result["t"][-1])
     count = int(np.floor((t1 - t0) * video_fps / options.speed)) + 1
     if count > MAX_VIDEO_FRAMES:
