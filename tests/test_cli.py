@@ -497,6 +497,9 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
     assert kept.n_samples == 8 and kept.scenario["horizon_s"] == pytest.approx(8 * 5e-5)
     assert kept.facts["stopped_at_s"] == pytest.approx(8 * 5e-5) and "not finite" in kept.facts["stopped_because"]
     assert kept.facts["engine"] == engine
+    from ism_robot.results import REQUIRED_FACTS
+
+    assert set(REQUIRED_FACTS) <= set(kept.facts) and kept.facts["switch_times_s"] == []  # the figures can draw it
     assert np.isfinite(kept["q"]).all() and kept["q"][0] == pytest.approx(Scenario().initial.q)
 
 

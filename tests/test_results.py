@@ -202,6 +202,14 @@ DAMAGES = {
                     "'mode_flag' has values [7]"),
     "q_float16": (lambda src, dst: _rewrite(src, dst, _series("q", lambda v: v.astype(np.float16))),
                   "'q' has dtype float16, expected float64"),
+    "facts_empty": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps({**_json.loads(m), "facts": {}}))),
+                    "metadata's facts lack 'engine', 'robot', 'joint_names', 'switch_times_s', 'gear_ratio', "
+                    "'torque_limit', 'sliding_band'"),
+    "facts_without_band": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps(
+        {**_json.loads(m), "facts": {k: v for k, v in _json.loads(m)["facts"].items() if k != "sliding_band"}}))),
+        "metadata's facts lack 'sliding_band'"),
+    "facts_a_list": (lambda src, dst: _rewrite(src, dst, _meta(lambda m: _json.dumps({**_json.loads(m), "facts": []}))),
+                     "metadata key 'facts' is missing or not a dict (it is list)"),
     "encrypted_member": (lambda src, dst: _set_flag_bits(src, dst, "q.npy", 0x1), "cannot open"),
     "unknown_compression": (lambda src, dst: _set_method(src, dst, "q.npy", 99), "cannot open"),
 }
@@ -268,7 +276,7 @@ def test_damaged_result_files_are_named(saved, tmp_path, damage):
 
 
 @pytest.mark.parametrize("damage", ["truncated", "bad_crc", "metadata_not_json", "tau_strings", "q_nan",
-                                    "robot_a_number", "mode_flag_7", "q_float16", "json_nested_deep",
+                                    "robot_a_number", "mode_flag_7", "q_float16", "json_nested_deep", "facts_empty",
                                     "encrypted_member", "unknown_compression", "strategy_5_mb"])
 def test_replay_and_figures_of_a_damaged_file_exit_2_with_one_line(saved, tmp_path, damage):
     make, problem = DAMAGES[damage]
@@ -356,6 +364,7 @@ def test_save_refuses_what_load_would_refuse(result, tmp_path):
         (dict(series={**result.series, "mode_flag": np.zeros_like(result["mode_flag"])}), "'mode_flag' has values [0]"),
         (dict(series={**result.series, "q": result["q"].astype(np.float16)}), "'q' has dtype float16"),
         (dict(facts={**result.facts, "robot": 3}), "fact 'robot' must be name"),
+        (dict(facts={}), "metadata's facts lack 'engine'"),
         (dict(scenario={**result.scenario, "name": "n" * 20_000_000}), "metadata takes"),
     ]
     for change, problem in cases:

@@ -64,7 +64,11 @@ FACTS: dict[str, str] = {
     "wall_s": "number", "engine": "name", "engine_note": "text", "robot": "name", "urdf": "text",
     "switch_times_s": "numbers", "joint_names": "n names", "nominal_inertia": "n numbers",
     "gear_ratio": "n numbers", "torque_limit": "n limits", "sliding_band": "2 x n limits",
+    "sliding_band_noise": "2 x n limits", "stopped_at_s": "number", "stopped_because": "text",
 }
+REQUIRED_FACTS = ("engine", "robot", "joint_names", "switch_times_s", "gear_ratio", "torque_limit", "sliding_band")
+"""The facts every saved result carries (:func:`ism_robot.simulate.run_facts` writes them, and
+the metrics and the figures read them): a result without one is refused by save and load."""
 
 
 def library_versions() -> dict[str, str]:
@@ -362,7 +366,8 @@ def check_metadata(meta: dict, where: str) -> tuple[int, int]:
     InputError
         Starting with ``where``, naming the key: a missing key or one of the wrong type, a
         strategy name too long to be a name, a seed outside [0, 2^64), a scenario that is not a
-        valid scenario, a fact of :data:`FACTS` of the wrong kind or size.
+        valid scenario, a fact of :data:`REQUIRED_FACTS` missing, a fact of :data:`FACTS` of the
+        wrong kind or size.
     """
     from .config import from_dict
 
@@ -381,6 +386,10 @@ def check_metadata(meta: dict, where: str) -> tuple[int, int]:
     except RecursionError as exc:
         raise InputError(f"{where}: metadata's scenario is nested too deeply") from exc
     n_samples, n_joints = _expected_size(where, meta)
+    missing = [name for name in REQUIRED_FACTS if name not in meta["facts"]]
+    if missing:
+        raise InputError(f"{where}: metadata's facts lack {', '.join(repr(m) for m in missing)} (every result of a "
+                         "run has them)")
     for name, kind in FACTS.items():
         if name in meta["facts"] and not _is_fact(meta["facts"][name], kind, n_joints):
             raise InputError(f"{where}: fact '{name}' must be {kind.replace('n ', f'{n_joints} ')}, got "

@@ -60,10 +60,29 @@ def result_bytes(setup: "Setup") -> int:
     return setup.n_steps * ((13 * n + 6) * 8 + 1)
 
 
+def run_facts(setup: "Setup", ctrl, *, engine: str, mode_flag: np.ndarray) -> dict:
+    """The facts of a run of ``ctrl`` on ``setup`` that are not time series (every result has
+    them, :data:`~ism_robot.results.REQUIRED_FACTS`): the engine that ran, the switch instants
+    (from ``mode_flag``), the robot, its joints, the model quantities the metrics and figures read."""
+    t = np.arange(len(mode_flag)) * setup.dt
+    return {
+        "engine": engine,
+        "switch_times_s": [float(x) for x in t[1:][np.diff(mode_flag) != 0]],
+        "joint_names": list(setup.robot.model.names[1:]),
+        "robot": setup.robot.name,
+        "urdf": str(setup.robot.urdf_path),
+        "nominal_inertia": setup.nominal_inertia.tolist(),
+        "gear_ratio": setup.robot.gear_ratio.tolist(),
+        "torque_limit": setup.robot.torque_limit.tolist(),
+        "sliding_band": strategy_band(setup, ctrl).tolist(),
+        "sliding_band_noise": noise_allowance(setup).tolist(),
+    }
+
+
 def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str, engine: str) -> Result | None:
     """The samples a failed run logged before the failure (``out``: its series, cut there), as the
     result of a run whose horizon ends there on ``engine``; ``None`` if not one sample was logged.
-    A controller time the engine did not measure is -1."""
+    A controller time the engine did not measure is -1; the facts say where and why it stopped."""
     k = out["q"].shape[0]
     if k < 1:
         return None
@@ -74,8 +93,7 @@ def _partial_result(setup: "Setup", ctrl, out: dict, *, note: str, engine: str) 
     series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"],
                   tool_xz=setup.robot.tool_position(out["q"])[:, [0, 2]],
                   controller_ns=out.get("controller_ns", np.full(k, -1, dtype=np.int64)))
-    facts = {"engine": engine, "robot": setup.robot.name, "urdf": str(setup.robot.urdf_path),
-             "joint_names": list(setup.robot.model.names[1:]), "stopped_at_s": k * setup.dt,
+    facts = {**run_facts(setup, ctrl, engine=engine, mode_flag=out["mode_flag"]), "stopped_at_s": k * setup.dt,
              "stopped_because": note[:2000]}
     return Result(strategy=ctrl.name, series=series, scenario=scenario, seed=setup.scenario.seed,
                   versions=library_versions(), facts=facts)
@@ -195,26 +213,13 @@ def simulate(
                     exc.partial.facts["engine_note"] = note
             raise
         out.update(zip(("q_ref", "dq_ref", "ddq_ref"), references), tool=None)
-    switch_times = t[1:][np.diff(out["mode_flag"]) != 0].tolist()
     wall = out.pop("wall_s")
     tool = out.pop("tool")
     if tool is None:
         tool = setup.robot.tool_position(out["q"])
     series = dict(out)
     series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"], tool_xz=tool[:, [0, 2]])
-    facts = {
-        "wall_s": wall,
-        "engine": engine,
-        "switch_times_s": [float(x) for x in switch_times],
-        "joint_names": list(setup.robot.model.names[1:]),
-        "robot": setup.robot.name,
-        "urdf": str(setup.robot.urdf_path),
-        "nominal_inertia": setup.nominal_inertia.tolist(),
-        "gear_ratio": setup.robot.gear_ratio.tolist(),
-        "torque_limit": setup.robot.torque_limit.tolist(),
-        "sliding_band": strategy_band(setup, ctrl).tolist(),
-        "sliding_band_noise": noise_allowance(setup).tolist(),
-    }
+    facts = {"wall_s": wall, **run_facts(setup, ctrl, engine=engine, mode_flag=out["mode_flag"])}
     if note:
         facts["engine_note"] = note
     return Result(

@@ -237,3 +237,16 @@ def test_write_all_takes_the_same_options_and_refuses_bad_ones_before_drawing(ru
     with pytest.raises(InputError, match=r"among 1\.\.3"):
         figures.write_all(runs, empty, joints=[7])
     assert list(empty.iterdir()) == []
+
+
+def test_a_run_without_the_facts_a_figure_needs_is_named(runs):
+    from ism_robot.results import Result
+
+    sw = runs["Sw"]
+    bare = Result(sw.strategy, sw.series, sw.scenario, sw.seed, sw.versions, facts={})  # built by hand
+    for draw in (figures.fig2_overview, figures.fig3_sliding):
+        with pytest.raises(InputError, match="the run of strategy 'sw' has no fact '(switch_times_s|sliding_band)'"):
+            draw(bare)
+    with pytest.raises(InputError, match="has no fact 'gear_ratio'"):
+        figures.comparison({"Sw": Result(sw.strategy, sw.series, sw.scenario, sw.seed, sw.versions,
+                                               facts={k: v for k, v in sw.facts.items() if k != "gear_ratio"})})

@@ -492,7 +492,7 @@ def fig2_overview(result: Result, *, fig=None, window=None, joints=None, style=N
             _zoom_first_segment(ax_zoom, result, values=np.where(flag == int(flag[0]), p, np.nan),
                                 threshold=t_max if flag[0] == 1 else a_min)
             dwell = result.scenario["switching"]["dwell_s"]
-            switches = result.facts.get("switch_times_s", [])
+            switches = fact(result, "switch_times_s")
             shown = ", ".join(f"{s:.3g}" for s in switches[:4]) + (" ..." if len(switches) > 4 else "")
             ax_flag.set_title(f"{len(switches)} switch(es) at {shown or 'none'} s (dwell {dwell * 1e3:.3g} ms)",
                               loc="left")
@@ -528,6 +528,21 @@ def _zoom_first_segment(ax, result: Result, values: np.ndarray, threshold: float
     ax.xaxis.set_major_locator(MaxNLocator(3))
 
 
+def fact(result: Result, name: str):
+    """``result.facts[name]``, or an error naming the run and the fact (a result built by hand
+    may lack it; one of :func:`~ism_robot.simulate.simulate` or :meth:`Result.load` has it).
+
+    Raises
+    ------
+    InputError
+        If the result has no such fact.
+    """
+    if name not in result.facts:
+        raise InputError(f"the run of strategy '{result.strategy}' has no fact '{name}', which the figures need "
+                         "(a result of simulate() or Result.load() has it)")
+    return result.facts[name]
+
+
 def sigma_over_band(result: Result) -> np.ndarray:
     """|Sigma_j| divided by the discrete sliding band of the active mode and joint, shape (N, n).
 
@@ -535,7 +550,7 @@ def sigma_over_band(result: Result) -> np.ndarray:
     band (``result.facts["sliding_band"]``, (2, n)) is in the same units, so the ratio compares
     the modes: below 1 after the reaching phase means sliding is kept.
     """
-    band = np.asarray(result.facts["sliding_band"], dtype=float)
+    band = np.asarray(fact(result, "sliding_band"), dtype=float)
     row = np.where(result["mode_flag"] == 1, 0, 1)
     return np.abs(result["Sigma"]) / band[row]
 
@@ -559,7 +574,7 @@ def fig3_sliding(result: Result, *, fig=None, window=None, joints=None, style=No
         stacked = np.atleast_1d(fig.subplots(len(chosen), 1, sharex=True, squeeze=False)[:, 0])
         grid = {j: [ax] for j, ax in zip(chosen, stacked)}  # one above the other: long time axes
         t = result["t"]
-        band = np.asarray(result.facts["sliding_band"], dtype=float)
+        band = np.asarray(fact(result, "sliding_band"), dtype=float)
         ratio = sigma_over_band(result)
         floor = 1e-2
         reaching_s = result.scenario.get("checks", {}).get("reaching_s")
@@ -695,7 +710,7 @@ def comparison(results: Mapping[str, Result], *, fig=None, window=None, joints=N
             tau = result["tau"]
             mean = running_mean(result, tau, passes=2)
             ripple = np.sqrt(np.maximum(running_mean(result, (tau - mean) ** 2, passes=2), 0.0))
-            gear = np.asarray(result.facts["gear_ratio"], dtype=float)
+            gear = np.asarray(fact(result, "gear_ratio"), dtype=float)
             h = result["h_hat"] / np.where(result["mode_flag"][:, None] == 1, gear[None, :], 1.0)
             for j in chosen:
                 axes = grid[j]
