@@ -146,3 +146,40 @@ def test_planted_or_damaged_machine_code_is_not_loaded_but_rebuilt_with_a_note(t
     assert third.returncode == 0 and third.stdout.strip() == "42.0" and third.stderr == "", third.stderr
     for folder in (tmp_path / "gen", *[p for p in (tmp_path / "numba").rglob("*") if p.is_dir()]):
         assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700, folder
+
+
+def test_a_damaged_generated_module_is_written_again_with_a_note_and_no_pyc_is_run(tmp_path):
+    # A run writes the robot's generated modules; then one is made invalid UTF-8, the others are
+    # cut in half, and beside the first an unchecked hash-based .pyc is planted (Python would run
+    # it without looking at the source). The next run writes each module again, says so once a
+    # module, runs none of the planted bytecode, and ends as the first did.
+    import importlib.util
+
+    gen = tmp_path / "gen"
+    gen.mkdir(mode=0o700)
+    # The session's signing key, so that numba's cache (the session's) stays valid: only the
+    # generated modules of this folder are compiled anew (for the small double pendulum).
+    key = gen / _cache.KEY_NAME
+    key.write_bytes(_cache.signing_key())
+    key.chmod(0o600)
+    env = _env(ISM_ROBOT_CACHE_DIR=str(gen))
+    command = [sys.executable, "-m", "ism_robot.cli", "run", "--strategy", "dec", "--robot", "double_pendulum",
+               "--horizon", "0.01", "--out", str(tmp_path / "r.npz"), "--no-progress"]
+    first = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0 and "note" not in first.stderr, first.stderr
+    modules = sorted(gen.glob("ism_robot_generated_*.py"))
+    saved = {path: path.read_bytes() for path in modules}
+    assert modules
+    modules[0].write_bytes(b"\xff\xfe not UTF-8")
+    for path in modules[1:]:
+        path.write_bytes(saved[path][: len(saved[path]) // 2])
+    planted = Path(importlib.util.cache_from_source(str(modules[0])))
+    planted.parent.mkdir(exist_ok=True)
+    planted.write_bytes(importlib.util.MAGIC_NUMBER + (1).to_bytes(4, "little") + b"\0" * 8 + b"garbage")
+    second = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    assert second.returncode == 0 and "Traceback" not in second.stderr, second.stderr
+    notes = [line for line in second.stderr.splitlines() if line.startswith("ism-robot: note: ")]
+    assert sorted(notes) == [f"ism-robot: note: generated module {path} is not the code it was generated as "
+                             "(damaged or edited); writing it again" for path in modules], second.stderr
+    assert all(path.read_bytes() == saved[path] for path in modules)
+    assert second.stdout.splitlines()[0].startswith("Dec: 200 samples, wall ")

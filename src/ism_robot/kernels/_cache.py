@@ -16,6 +16,9 @@ what they wrote (numba unpickles its ``.nbi`` index and ``.nbc`` data files). So
 - every cache folder of ours (numba's for the package's functions, and the generated code's,
   :func:`generated_folder`) must be a real folder owned by the user, and is made private (mode
   0700): one owned by anyone else is refused with one line (:func:`private_folder`);
+- a generated module (:func:`import_generated`) is run from its source as generated, compared
+  byte for byte with the file on disk: a file that differs (damaged, edited) is written again
+  with a one-line note, and no ``.pyc`` of it is ever read (none is written);
 - every ``.nbi`` and ``.nbc`` file of our functions is written with an HMAC-SHA256 of its bytes,
   keyed by a secret of the user's (:func:`signing_key`, mode 0600 in the generated-code folder),
   and checked before a byte of it is unpickled: an entry that fails (tampered, planted, damaged,
@@ -24,8 +27,10 @@ what they wrote (numba unpickles its ``.nbi`` index and ``.nbc`` data files). So
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
+import importlib.util
 import io
 import os
 import pickle
@@ -126,6 +131,49 @@ def generated_folder() -> Path:
     raise InputError(f"no folder for the generated code can be created (tried {', '.join(str(c[0]) for c in candidates)})")
 
 
+def import_generated(name: str, source: str, *, context=None):
+    """Import generated ``source`` as module ``name`` from ``name.py`` in :func:`generated_folder`.
+
+    The file is written (atomically: a temporary file, then a rename) unless it holds exactly
+    ``source``; one that holds anything else (damaged, truncated, edited) is written again,
+    with a one-line note on stderr. The module runs the code compiled from ``source`` itself,
+    never a ``.pyc`` (which nothing would check), inside ``context`` (numba compiles it there,
+    or loads its signed cache beside the file, which it finds by the file's path).
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read or written (a folder in its place, say), naming it.
+    """
+    path = generated_folder() / f"{name}.py"
+    wanted = source.encode()
+    try:
+        found = path.read_bytes()
+    except FileNotFoundError:
+        found = None
+    except OSError as exc:
+        raise InputError(f"cannot read the generated module {path}: {exc.strerror or exc}; remove it") from exc
+    if found != wanted:
+        if found is not None:
+            print(f"ism-robot: note: generated module {path} is not the code it was generated as (damaged or "
+                  "edited); writing it again", file=sys.stderr)
+        temporary = path.with_name(f".{name}.{os.getpid()}.tmp")
+        try:
+            temporary.write_bytes(wanted)
+            os.replace(temporary, path)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                temporary.unlink()
+            raise InputError(f"cannot write the generated module {path}: {exc.strerror or exc}") from exc
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    code = compile(source, str(path), "exec", dont_inherit=True)  # numba's cache locates by this path
+    sys.modules[name] = module  # numba's cache finds the module's globals by its name
+    with context if context is not None else contextlib.nullcontext():
+        exec(code, module.__dict__)
+    return module
+
+
 _KEY: bytes | None = None
 
 
@@ -220,8 +268,10 @@ def install() -> bool:
             def get_source_stamp(self):
                 # A function of the layer: the layer's stamp. One elsewhere in the package (that
                 # inlines the layer's pieces, as metrics.py does): its own file's stamp beside it.
-                if self._ism_robot_generated:  # named by its source's hash: numba's stamp of it suffices
-                    return super().get_source_stamp()
+                if self._ism_robot_generated:
+                    # Named by its source's hash, and run only from that source (import_generated):
+                    # the name is the stamp, so a file written again keeps its machine code.
+                    return ("generated", Path(self._py_file).name)
                 own = () if self._ism_robot_in_layer else super().get_source_stamp()
                 return (stamp, own)
 

@@ -27,10 +27,7 @@ enters each joint's pivot, as in Pinocchio.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import math
-import os
-import sys
 import threading
 from dataclasses import dataclass
 from functools import cached_property
@@ -43,7 +40,7 @@ from numba.extending import intrinsic
 
 from .calls import address_of, call_at
 from .chain import PRISMATIC, Chain, compile_model
-from ._cache import generated_folder
+from ._cache import generated_folder, import_generated
 from .compiling import compiling
 
 N_BODY = 10
@@ -518,18 +515,7 @@ def load_generated(source: str):
 
 
 def _import(digest: str, source: str):
-    name = f"ism_robot_generated_{digest}"
-    path = cache_folder() / f"{name}.py"
-    if not path.exists() or path.read_text() != source:
-        temporary = path.with_name(f".{name}.{os.getpid()}.tmp")
-        temporary.write_text(source)
-        os.replace(temporary, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # numba's cache finds the module's globals by its name
-    with compiling("the robot's generated dynamics"):
-        spec.loader.exec_module(module)
-    return module
+    return import_generated(f"ism_robot_generated_{digest}", source, context=compiling("the robot's generated dynamics"))
 
 
 @dataclass(frozen=True, eq=False)
