@@ -324,6 +324,21 @@ def test_an_absurd_numeric_flag_is_one_line_naming_it_before_any_work(tmp_path, 
     assert leftovers(tmp_path) == ["c.toml"]
 
 
+@pytest.mark.parametrize("argv, culprit", [
+    (["design", "--robot", "", "--out", "{tmp}/d.toml"], "--robot is empty"),  # not the paper's robot, silently
+    (["run", "--strategy", "sw", "--config", " ", "--out", "{tmp}/r.npz"], "--config is empty"),
+    (["run", "--strategy", "sw", "--scenario", "fast:1e300", "--out", "{tmp}/r.npz"],
+     "scenario 'fast:1e300': speed factor must be a number from 0.001 to 1000"),  # was numpy's overflow warnings
+    (["run", "--strategy", "sw", "--scenario", "fast:0", "--out", "{tmp}/r.npz"], "from 0.001 to 1000, got 0.0"),
+    (["sweep", "{fast}", "--out", "{tmp}/out"], "speed factor must be a number from 0.001 to 1000, got 1e+300"),
+], ids=["empty-robot", "empty-config", "fast-1e300", "fast-0", "campaign-speed-1e300"])
+def test_an_empty_option_or_an_absurd_speed_factor_is_refused_before_any_work(tmp_path, argv, culprit):
+    fast = tmp_path / "fast.toml"
+    fast.write_text('strategies = ["sw"]\nhorizon_s = 0.02\n[parameters]\n"reference.speed_factor" = [1e300]\n')
+    assert_refused(cli(*[a.format(tmp=tmp_path, fast=fast) for a in argv]), culprit)
+    assert leftovers(tmp_path) == ["fast.toml"]
+
+
 def test_every_numeric_flag_of_every_command_refuses_a_non_number_in_one_line(capsys):
     # In-process over the parser itself (nothing runs before the parse), so that a flag added
     # later is covered too; the console script's own line is tested above.

@@ -1080,6 +1080,14 @@ def _say_compiling_once():
     return say
 
 
+def _refuse_empty_values(args) -> None:
+    """Refuse an option given as an empty string (``--robot ''``), which would otherwise read as
+    not given at all (the paper's robot) and run something the user did not ask for."""
+    for key, value in vars(args).items():
+        if isinstance(value, str) and not value.strip():
+            raise InputError(f"{'--' + key.replace('_', '-') if key not in ('run', 'campaign') else key} is empty")
+
+
 def _main(argv: list[str]) -> int:
     parser = make_parser()
     given_stdout = sys.stdout
@@ -1090,6 +1098,7 @@ def _main(argv: list[str]) -> int:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
         args = parser.parse_args(argv)
+        _refuse_empty_values(args)
         if not getattr(args, "no_progress", False):  # --no-progress: the results alone, even on a first run
             compiling.add_listener(say_compiling)
             listening = True

@@ -25,13 +25,25 @@ import numpy as np
 
 from . import config
 from .config import Scenario
-from .errors import InputError
+from .errors import InputError, shown
+
+
+SPEED_FACTORS = (1e-3, 1e3)
+"""The speed factors a scenario may take: beyond them the move lasts less than a sample or more
+than any horizon (and 1e300 overflows the reference's arithmetic)."""
 
 
 def with_speed_factor(scenario: Scenario, factor: float) -> Scenario:
-    """The same reference paths ``factor`` times faster (durations / k, speeds * k)."""
-    if not factor > 0:
-        raise InputError(f"speed factor must be positive, got {factor!r}")
+    """The same reference paths ``factor`` times faster (durations / k, speeds * k).
+
+    Raises
+    ------
+    InputError
+        If ``factor`` is outside :data:`SPEED_FACTORS` (or not a number).
+    """
+    low, high = SPEED_FACTORS
+    if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not low <= factor <= high:
+        raise InputError(f"speed factor must be a number from {low:g} to {high:g}, got {factor!r}")
     ref = scenario.reference
     t_end = [ref.t_start + (t - ref.t_start) / factor for t in ref.t_end]
     cruise = [factor * v for v in ref.cruise_speed]
@@ -132,9 +144,13 @@ def named(name: str) -> Scenario:
         if key != "fast":
             raise InputError(f"scenario '{key}' takes no argument")
         try:
-            return fast(float(arg))
+            factor = float(arg)
         except ValueError as exc:
-            raise InputError(f"scenario 'fast:{arg}': the factor must be a number") from exc
+            raise InputError(f"scenario 'fast:{shown(arg)}': the factor must be a number") from exc
+        try:
+            return fast(factor)
+        except InputError as exc:
+            raise InputError(f"scenario 'fast:{shown(arg)}': {exc}") from exc
     return LIBRARY[key]()
 
 
