@@ -331,12 +331,17 @@ def test_an_absurd_numeric_flag_is_one_line_naming_it_before_any_work(tmp_path, 
      "scenario 'fast:1e300': speed factor must be a number from 0.001 to 1000"),  # was numpy's overflow warnings
     (["run", "--strategy", "sw", "--scenario", "fast:0", "--out", "{tmp}/r.npz"], "from 0.001 to 1000, got 0.0"),
     (["sweep", "{fast}", "--out", "{tmp}/out"], "speed factor must be a number from 0.001 to 1000, got 1e+300"),
-], ids=["empty-robot", "empty-config", "fast-1e300", "fast-0", "campaign-speed-1e300"])
+    (["sweep", "{seed}", "--out", "{tmp}/out"], "must be at most 2**64 - 1, got 636961687321454365392"),
+], ids=["empty-robot", "empty-config", "fast-1e300", "fast-0", "campaign-speed-1e300", "campaign-seed-1e300"])
 def test_an_empty_option_or_an_absurd_speed_factor_is_refused_before_any_work(tmp_path, argv, culprit):
     fast = tmp_path / "fast.toml"
     fast.write_text('strategies = ["sw"]\nhorizon_s = 0.02\n[parameters]\n"reference.speed_factor" = [1e300]\n')
-    assert_refused(cli(*[a.format(tmp=tmp_path, fast=fast) for a in argv]), culprit)
-    assert leftovers(tmp_path) == ["fast.toml"]
+    seed = tmp_path / "seed.toml"  # a random integer seed up to 1e300: a 300-digit draw, named, not echoed whole
+    seed.write_text('strategies = ["sw"]\nhorizon_s = 0.02\nsampling = "random"\nsamples = 2\n[parameters]\n'
+                    'seed = { low = 0, high = 1e300, integer = true }\n')
+    line = assert_refused(cli(*[a.format(tmp=tmp_path, fast=fast, seed=seed) for a in argv]), culprit)
+    assert len(line) < 600
+    assert leftovers(tmp_path) == ["fast.toml", "seed.toml"]
 
 
 def test_every_numeric_flag_of_every_command_refuses_a_non_number_in_one_line(capsys):

@@ -60,7 +60,7 @@ from . import config as config_mod
 from ._io import atomic_open, read_toml
 from .config import Scenario
 from .control.base import import_strategy_modules, strategy_class
-from .errors import ComponentError, InputError, SimulationError
+from .errors import ComponentError, InputError, SimulationError, shown
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
 MANIFEST_FORMAT = 3  # 2: the fingerprint covers the chunking; 3: and the code version, and every chunk carries it
@@ -361,7 +361,7 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
         try:
             scenario = _apply(base, values)
         except InputError as exc:
-            raise InputError(f"campaign values {values}: {exc}") from exc
+            raise InputError(f"campaign values {shown(values, 300)}: {exc}") from exc
         for strategy in strategies:
             runs.append(Run(len(runs), strategy, values, scenario))
     samples = sum(_samples(run.scenario) for run in runs)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ._io import read_toml
-from .errors import InputError
+from .errors import InputError, shown
 
 Vector = tuple[float, ...]
 
@@ -361,7 +361,7 @@ def _validate(scenario: Scenario) -> None:
     if scenario.sample_time_s > scenario.horizon_s:
         raise InputError("scenario key 'sample_time_s' must not exceed 'horizon_s'")
     if scenario.seed > MAX_SEED:
-        raise InputError(f"scenario key 'seed' must be at most 2**64 - 1, got {scenario.seed}")
+        raise InputError(f"scenario key 'seed' must be at most 2**64 - 1, got {shown(scenario.seed)}")
     substeps = scenario.plant.substeps
     if substeps > MAX_SUBSTEPS:
         raise InputError(f"scenario key 'plant.substeps' must be at most {MAX_SUBSTEPS}, got {substeps}")
