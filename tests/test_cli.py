@@ -503,6 +503,21 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
     assert np.isfinite(kept["q"]).all() and kept["q"][0] == pytest.approx(Scenario().initial.q)
 
 
+def test_a_diverged_run_whose_samples_make_no_valid_result_says_so_in_its_one_line(tmp_path):
+    # Diverges after 1 sample: a 0.05-ms result is no valid scenario (mu_s at most 100 horizons),
+    # so the partial file cannot be written; the divergence is still what is reported, exit 1.
+    config_file = tmp_path / "div.toml"
+    config_file.write_text("horizon_s = 0.02\n[initial]\nq = [1e300, 0.0, 0.0]\n")
+    proc = cli("run", "--strategy", "sw", "--config", str(config_file), "--out", str(tmp_path / "r.npz"),
+               "--no-progress")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ism-robot: simulation failed: strategy 'sw': the state is not "
+                                                   "finite at t = 0.0001 s"), proc.stderr
+    assert "the 1 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["div.toml"]
+
+
 # --- The quick start as installed: a command whose extra is missing says so, before any work ---
 
 BLOCKED_RUN = """

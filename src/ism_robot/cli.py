@@ -213,7 +213,10 @@ def cmd_run(args) -> int:
         partial = getattr(exc, "partial", None)
         if partial is None:
             raise
-        kept = partial.save(out.with_name(f"{out.stem}.partial.npz"), compress=args.compress)
+        try:
+            kept = partial.save(out.with_name(f"{out.stem}.partial.npz"), compress=args.compress)
+        except InputError as refused:  # the samples before it do not make a valid result (too short a horizon, say)
+            raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were not kept ({refused})") from exc
         raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
     result.save(out, compress=args.compress)
     summary = summarize(result)

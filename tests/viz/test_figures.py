@@ -250,3 +250,17 @@ def test_a_run_without_the_facts_a_figure_needs_is_named(runs):
     with pytest.raises(InputError, match="has no fact 'gear_ratio'"):
         figures.comparison({"Sw": Result(sw.strategy, sw.series, sw.scenario, sw.seed, sw.versions,
                                                facts={k: v for k, v in sw.facts.items() if k != "gear_ratio"})})
+
+
+def test_limits_of_huge_equal_values_are_set_without_a_warning():
+    # A diverged run's partial result holds torques of 1e209: a span of 1e-12 is nothing there.
+    import warnings
+
+    from matplotlib.figure import Figure
+
+    ax = Figure().subplots()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figures._robust_limits(ax, [np.full(10, 1e209)], "N m")
+    low, high = ax.get_ylim()
+    assert low < 1e209 < high

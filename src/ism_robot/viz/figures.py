@@ -345,7 +345,7 @@ def _robust_limits(ax, values: list[np.ndarray], unit: str, *, q: float = 99.8, 
     if symmetric:
         high = max(abs(low), abs(high))
         low = -high
-    span = max(high - low, 1e-12)
+    span = max(high - low, 1e-12 * max(1.0, abs(low), abs(high)))  # relative: 1e209 +- 1e-12 is 1e209
     low, high = low - pad * span, high + pad * span
     ax.set_ylim(low, high)
     outside = (data < low) | (data > high)
