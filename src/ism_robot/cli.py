@@ -840,8 +840,7 @@ def make_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     parser = _Parser(prog="ism-robot", description=__doc__.splitlines()[0],
-                                     epilog=f"Robots: --robot takes {ROBOTS_HELP}. 'ism-robot COMMAND --help' for a "
-                                            "command's options.")
+                     epilog=f"Robots: --robot takes {ROBOTS_HELP}. 'ism-robot COMMAND --help' for a command's options.")
     parser.add_argument("--version", action="version", version=f"ism-robot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
