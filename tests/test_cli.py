@@ -479,11 +479,13 @@ def test_strict_json_replaces_every_non_finite_float_by_null_with_its_path():
     assert "non_finite" not in _strict(strict_json({"a": 1.0}))
 
 
-def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tmp_path):
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tmp_path, engine):
     config_file = tmp_path / "div.toml"
     config_file.write_text("horizon_s = 1.0\n[mode1]\nkd = 1e9\n")  # diverges within 10 samples
     out = tmp_path / "r.npz"
-    proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress")
+    proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress",
+               "--engine", engine)
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
@@ -494,7 +496,26 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
     kept = Result.load(partial)
     assert kept.n_samples == 8 and kept.scenario["horizon_s"] == pytest.approx(8 * 5e-5)
     assert kept.facts["stopped_at_s"] == pytest.approx(8 * 5e-5) and "not finite" in kept.facts["stopped_because"]
+    assert kept.facts["engine"] == engine
+    from ism_robot.results import REQUIRED_FACTS
+
+    assert set(REQUIRED_FACTS) <= set(kept.facts) and kept.facts["switch_times_s"] == []  # the figures can draw it
     assert np.isfinite(kept["q"]).all() and kept["q"][0] == pytest.approx(Scenario().initial.q)
+
+
+def test_a_diverged_run_whose_samples_make_no_valid_result_says_so_in_its_one_line(tmp_path):
+    # Diverges after 1 sample: a 0.05-ms result is no valid scenario (mu_s at most 100 horizons),
+    # so the partial file cannot be written; the divergence is still what is reported, exit 1.
+    config_file = tmp_path / "div.toml"
+    config_file.write_text("horizon_s = 0.02\n[initial]\nq = [1e300, 0.0, 0.0]\n")
+    proc = cli("run", "--strategy", "sw", "--config", str(config_file), "--out", str(tmp_path / "r.npz"),
+               "--no-progress")
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ism-robot: simulation failed: strategy 'sw': the state is not "
+                                                   "finite at t = 0.0001 s"), proc.stderr
+    assert "the 1 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["div.toml"]
 
 
 # --- The quick start as installed: a command whose extra is missing says so, before any work ---

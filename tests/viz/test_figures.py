@@ -257,3 +257,30 @@ def test_the_estimator_figure_draws_both_estimates_over_the_whole_run_when_both_
         assert np.all(np.isnan(drawn[flag == mode]))
     plain = figures.estimator(simulate(short_setup, "dec"), joints=[1])
     assert len(plain.axes) == 1  # one loop, one column, as before
+
+
+def test_a_run_without_the_facts_a_figure_needs_is_named(runs):
+    from ism_robot.results import Result
+
+    sw = runs["Sw"]
+    bare = Result(sw.strategy, sw.series, sw.scenario, sw.seed, sw.versions, facts={})  # built by hand
+    for draw in (figures.fig2_overview, figures.fig3_sliding):
+        with pytest.raises(InputError, match="the run of strategy 'sw' has no fact '(switch_times_s|sliding_band)'"):
+            draw(bare)
+    with pytest.raises(InputError, match="has no fact 'gear_ratio'"):
+        figures.comparison({"Sw": Result(sw.strategy, sw.series, sw.scenario, sw.seed, sw.versions,
+                                               facts={k: v for k, v in sw.facts.items() if k != "gear_ratio"})})
+
+
+def test_limits_of_huge_equal_values_are_set_without_a_warning():
+    # A diverged run's partial result holds torques of 1e209: a span of 1e-12 is nothing there.
+    import warnings
+
+    from matplotlib.figure import Figure
+
+    ax = Figure().subplots()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        figures._robust_limits(ax, [np.full(10, 1e209)], "N m")
+    low, high = ax.get_ylim()
+    assert low < 1e209 < high
