@@ -67,15 +67,37 @@ def test_a_failing_rule_stops_the_run_at_its_evaluation_with_its_error(plugin, s
 def test_a_state_that_leaves_the_finite_numbers_is_reported_where_it_does_on_both_engines(plugin, setup):
     from ism_robot.errors import SimulationError
 
+    huge = build(Scenario().replace(horizon_s=0.02, **{"actuator.name": "huge"}))
     messages = []
     for engine in ("fast", "reference"):
         with pytest.raises(SimulationError) as caught:
-            simulate(setup, "dec_nan", engine=engine)
+            simulate(huge, "dec", engine=engine)
         messages.append(str(caught.value))
-    # The law returns NaN at sample 100: the state after that sample's hold interval, t = 101 T.
+    # The actuator applies 1.7e308 N m at sample 100: the state after that sample's hold interval, t = 101 T.
     assert messages[0] == messages[1]
-    assert messages[0].startswith("strategy 'dec_nan': the state is not finite at t = 0.00505 s (joint 1, after the "
-                                  "hold interval of sample 100); the torque held was [nan, "), messages[0]
+    assert messages[0] == ("strategy 'dec': the state is not finite at t = 0.00505 s (joint 1, after the hold "
+                           "interval of sample 100); the torque held was [1.7e+308, 1.7e+308, 1.7e+308] N m"), messages[0]
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_law_that_returns_nan_stops_the_run_at_that_sample(plugin, setup, engine):
+    with pytest.raises(ComponentError) as caught:
+        simulate(setup, "dec_nan", engine=engine)
+    assert re.fullmatch(r"strategy 'dec_nan': Mode 1's reaching law 'nan_law' failed at t = 0\.005 s \(sample 100, "
+                        r"joint 1\): it returned nan, not a finite number \(called with [-0-9.e]+, [0-9.e]+, 0, 0, 100, "
+                        r"5e-05\)", str(caught.value)), str(caught.value)
+
+
+def test_a_filter_that_returns_nan_stops_the_run_and_the_batch(plugin):
+    # No exception: a NaN estimate, which never crosses a threshold, would run on silently.
+    short = build(Scenario().replace(horizon_s=0.02, **{"mode1.filter": "nan"}))
+    message = ("Mode 1's equivalent-control filter 'nan_filter' failed at t = 0.00245 s (sample 49, joint 1): "
+               "it returned nan, not a finite number (called with ")
+    with pytest.raises(ComponentError) as caught:
+        simulate(short, "sw")
+    assert str(caught.value).startswith(f"strategy 'sw': {message}"), str(caught.value)
+    with pytest.raises(ComponentError, match=re.escape(message)):
+        run_batch([short, short], "sw")
 
 
 @pytest.mark.parametrize("engine", ["fast", "reference"])
@@ -192,17 +214,22 @@ def test_an_unregistered_rule_is_refused_for_every_strategy(setup):
     ("actuator", ["--strategy", "dec", "--config", "FILTER_CONFIG"],
      "strategy 'dec': the actuator 'dividing_actuator' failed at t = 0 s (sample 0, joint 1): "
      "ZeroDivisionError: division by zero"),
+    ("nan_filter", ["--strategy", "sw", "--config", "FILTER_CONFIG"],
+     "strategy 'sw': Mode 1's equivalent-control filter 'nan_filter' failed at t = 0.00245 s (sample 49, joint 1): "
+     "it returned nan, not a finite number (called with "),
     ("nominal", ["--strategy", "sw", "--config", "FILTER_CONFIG"],
      "strategy 'sw': Mode 1's nominal law 'dividing_nominal' failed at t = 0 s (sample 0, joint 1): "
      "ZeroDivisionError: division by zero"),
 ])
 def test_a_failing_index_filter_actuator_or_nominal_law_through_the_console_script(tmp_path_factory, kind, options, message):
     config = tmp_path_factory.mktemp("config") / "failing_component.toml"
-    config.write_text({"actuator": '[actuator]\nname = "failing"\n',
-                       "nominal": '[mode1]\nnominal = "failing"\n'}.get(kind, '[mode2]\nfilter = "failing"\n'))
+    config.write_text({"actuator": '[actuator]\nname = "failing"\n', "nominal": '[mode1]\nnominal = "failing"\n',
+                       "nan_filter": '[mode1]\nfilter = "nan"\n'}.get(kind, '[mode2]\nfilter = "failing"\n'))
     out = tmp_path_factory.mktemp("out")
     args = [str(config) if a == "FILTER_CONFIG" else a for a in options]
     proc = _cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.strip().splitlines() == [f"ism-robot: run stopped: {message}"], proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"ism-robot: run stopped: {message}"), proc.stderr
+    assert lines[0] == f"ism-robot: run stopped: {message}" or message.endswith("(called with "), proc.stderr
     assert list(out.iterdir()) == []

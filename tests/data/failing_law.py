@@ -69,6 +69,17 @@ def nan_law(Sigma, K, a, b, w, dt):
 
 
 @numba.njit
+def nan_filter(x, parameters, state, dt):
+    """A first-order low-pass (time constant parameters[0]) that returns NaN from its 50th call
+    on (state[1] counts the calls): no exception, a NaN estimate."""
+    state[1] += 1.0
+    if state[1] >= 50.0:
+        return np.nan
+    state[0] += dt / parameters[0] * (x - state[0])
+    return state[0]
+
+
+@numba.njit
 def four_argument_law(Sigma, K, a, b):
     """Not the law signature: four arguments."""
     return -K * np.sign(Sigma), 0.0
@@ -145,6 +156,7 @@ class CentralizedWithoutModel(SwitchedISM):
 
 
 register_filter("failing", lambda cfg, dt: CompiledFilter(dividing_filter, (), cfg.mu_s, dt))
+register_filter("nan", lambda cfg, dt: CompiledFilter(nan_filter, (cfg.mu_s,), cfg.mu_s, dt))
 
 
 @numba.njit
@@ -163,3 +175,14 @@ def dividing_nominal(e1, e2, parameters, state, dt):
 
 
 register_nominal("failing", lambda cfg: CompiledNominal(dividing_nominal, ()))
+
+
+@numba.njit
+def huge_actuator(tau, limit, parameters, state, dt):
+    """The commanded torque until its 100th call on a joint (state[0] counts them), then 1.7e308 N m (near the largest float):
+    a finite torque under which the state leaves the finite numbers over one hold interval."""
+    state[0] += 1.0
+    return tau if state[0] <= 100.0 else 1.7e308
+
+
+register_actuator("huge", lambda cfg, limit, dt: CompiledActuator(huge_actuator, (), limit, False))

@@ -20,7 +20,7 @@ from ..kernels import pieces
 from ..kernels.failures import state_not_finite
 from ..kernels.layout import BOTH_LOOPS_SERIES
 from ..plant import PlantState
-from ..errors import SimulationError
+from ..errors import ComponentError, SimulationError
 
 if TYPE_CHECKING:
     from ..control.base import Strategy
@@ -88,10 +88,18 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
         if k == 0:
             ctrl.start(cstate, t[0], q_meas, dq_meas, q_ref[0], dq_ref[0])
         c0 = clock()
-        if with_ddq_ref:
-            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k], ddq_ref=ddq_ref[k])
-        else:
-            tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
+        try:
+            if with_ddq_ref:
+                tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k], ddq_ref=ddq_ref[k])
+            else:
+                tau = ctrl.compute(cstate, t[k], q_meas, dq_meas, q_ref[k], dq_ref[k])
+        except ComponentError:
+            # A component given a state that had already left the finite numbers: the state's
+            # failure comes first, as the compiled driver, which checks it every sample, says.
+            if k and not (np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.dq))):
+                out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns)
+                raise _not_finite(ctrl.name, out, references, state, k - 1, chunk, setup.dt) from None
+            raise
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])

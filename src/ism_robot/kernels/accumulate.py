@@ -17,7 +17,7 @@ from numba import types
 from . import aot
 from .declare import Blocks
 from .layout import C_FILTER, F_COMPONENT, F_SAMPLE, FILTER_SLOTS, FILTER_STATES
-from .pieces import call_filter, record_filter_failure
+from .pieces import call_filter, failed, record_filter_failure
 
 # Per-joint running sums, axis 1 of ``sums`` (B, FIELDS, n).
 SUMS_AXIS = Blocks(
@@ -123,7 +123,7 @@ def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau
         # F[h]: the estimator's filter on the true h, restarted with each segment.
         state = sums[FILTER:FILTER + FILTER_STATES, j]
         ok, fj = call_filter(filters[m], hj, parameters, state, dt)
-        if not ok:
+        if failed(ok, fj, fail):
             record_filter_failure(fail, C_FILTER + m, j, hj, dt, parameters, state)
             fail[F_SAMPLE] = k
             return

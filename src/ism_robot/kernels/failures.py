@@ -60,7 +60,11 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     if code in SIGNATURES and function is not None:  # the build that ran (a plug-in's is bounds-checked)
         function = checked(function, SIGNATURES[code])
     args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
-    if args is None:
+    returned = row[L.F_RETURNED]
+    if not np.isfinite(returned):  # from what it was given: a diverging run shows in huge arguments
+        given = "" if args is None else f" (called with {_shown(args)})"
+        error = f"it returned {returned}, not a finite number{given}"
+    elif args is None:
         error = (f"it raised in the compiled run (its arguments are recorded for at most "
                  f"{L.A_INDEX_GRAVITY} joints, so its own message cannot be shown)")
     else:
@@ -84,6 +88,14 @@ def state_not_finite(where: str, sample: int, joint: int, dt: float, torque) -> 
     held = f"; the torque held was [{', '.join(f'{x:.4g}' for x in torque)}] N m" if len(torque) else ""
     return SimulationError(f"{where}the state is not finite at t = {(sample + 1) * dt:.6g} s (joint {joint + 1}, after "
                            f"the hold interval of sample {sample}){held}")
+
+
+def _shown(args: tuple) -> str:
+    """A call's arguments in a line: scalars and arrays to 4 significant digits."""
+    def one(x):
+        return f"[{', '.join(f'{v:.4g}' for v in np.ravel(x))}]" if np.ndim(x) else f"{x:.4g}"
+
+    return ", ".join(one(x) for x in args)
 
 
 def _arguments(code: int, recorded: np.ndarray, n: int, pj: np.ndarray | None) -> tuple | None:

@@ -141,13 +141,14 @@ COMPONENTS = {C_NOMINAL: "Mode 1's nominal law", C_NOMINAL + 1: "Mode 2's nomina
 FAIL_AXIS = Blocks(
     "FAIL",
     "component", "sample", "joint",  # which component (its code), at which sample and joint
+    "returned",  # what it returned if that was not a number it may return (NaN, or inf); 0 if it raised
     # The failing call's arguments, to call it again from Python for its message; room for the
     # widest call: a law's 6 scalars, the rule's 3 and its parameters, a filter's 2, its
     # parameters and its state, a nominal law's or the actuator's 3, its parameters and its state.
     ("args", max(6, 3 + RULE_SLOTS, 2 + FILTER_SLOTS + FILTER_STATES,
                  3 + max(ACTUATOR_SLOTS, NOMINAL_SLOTS) + max(ACTUATOR_STATES, NOMINAL_STATES))),
 )
-F_COMPONENT, F_SAMPLE, F_JOINT, F_ARGS = FAIL_AXIS("component", "sample", "joint", "args")
+F_COMPONENT, F_SAMPLE, F_JOINT, F_RETURNED, F_ARGS = FAIL_AXIS("component", "sample", "joint", "returned", "args")
 NFAIL = FAIL_AXIS.size
 # Within "args": a law's 6 scalars from 0; the rule's mode, index, elapsed from 0, its parameters
 # from A_RULE_PARAMETERS; a filter's input and dt from 0, its parameters and state from

@@ -31,6 +31,8 @@ ism_robot compiles and writes nothing.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from numba import types
@@ -40,7 +42,7 @@ from ..errors import InputError
 from .calls import address_of, call_at
 from .compiling import compiling
 from .layout import (A_FILTER_PARAMETERS, A_FILTER_STATE, A_INDEX_GRAVITY, A_PARAMETERS, A_RULE_PARAMETERS, A_STATE,
-                     C_ACTUATOR, C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT)
+                     C_ACTUATOR, C_RULE, C_STATE, F_ARGS, F_COMPONENT, F_JOINT, F_RETURNED)
 from .dynamics import call_dynamics
 
 LAW_SIGNATURE = types.UniTuple(types.float64, 2)(types.float64, types.float64, types.float64, types.float64,
@@ -389,6 +391,19 @@ def low_pass(previous, x, alpha):
 
 
 @numba.njit(cache=True, inline="always")
+def failed(ok, value, fail):
+    """Whether a component's call failed: it raised (``ok`` false), or it returned ``value`` that
+    is not a finite number, which is then kept in ``fail`` for the message (its first failure
+    only; the caller records the rest). A NaN or an infinite torque, estimate or control would
+    otherwise run on silently: an estimate that is NaN never crosses a threshold."""
+    if ok and math.isfinite(value):
+        return False
+    if fail[F_COMPONENT] == 0.0:
+        fail[F_RETURNED] = value if ok else 0.0
+    return True
+
+
+@numba.njit(cache=True, inline="always")
 def record_failure(fail, component, joint, x0, x1, x2, x3, x4, x5):
     """Record the first failure of a compiled component in the scenario's ``fail`` row
     (:data:`~.layout.NFAIL`): its code, the joint and the call's scalar arguments (the driver
@@ -448,6 +463,7 @@ def switching_index(address, component, h_hat, gravity, parameters, fail):
     """:func:`call_index`; a failure is recorded in ``fail`` (the first joints' h_hat and gravity)
     and reads as NaN. Returns ``(ok, index)``."""
     ok, value = call_index(address, h_hat, gravity, parameters)
+    ok = not failed(ok, value, fail)
     if not ok and fail[F_COMPONENT] == 0.0:
         fail[F_COMPONENT] = component
         for j in range(min(h_hat.shape[0], A_INDEX_GRAVITY)):
@@ -461,6 +477,9 @@ def switching_rule(address, mode, index, elapsed, parameters, fail):
     """:func:`call_rule`; a failure is recorded in ``fail`` (its arguments and parameters).
     Returns ``(ok, switch, threshold)``."""
     ok, switch, threshold = call_rule(address, float(mode), index, elapsed, parameters)
+    ok = not failed(ok, switch, fail)
+    if ok and math.isnan(threshold):  # the threshold may be infinite (none), never NaN
+        ok = not failed(True, threshold, fail)
     if not ok and fail[F_COMPONENT] == 0.0:
         record_failure(fail, C_RULE, 0, float(mode), index, elapsed, 0.0, 0.0, 0.0)
         for i in range(parameters.shape[0]):
@@ -513,19 +532,19 @@ def ism_step(nominal, nominal_parameters, nominal_state, nominal_code, m, dt, K,
     for j in range(e1.shape[0]):
         column = nominal_state[:, j]
         ok, u = call_nominal(nominal, e1[j], e2[j], nominal_parameters, column, dt)
-        if not ok:
+        if failed(ok, u, fail):
             record_stateful_failure(fail, nominal_code, j, e1[j], e2[j], dt, nominal_parameters, column)
             return False
         sigma = m * e1[j] + e2[j]
         Sigma = sigma + phi[j]
         ok, u_ism, w_next = call_law(law, Sigma, K[j], a[j], b[j], w[j], dt)
-        if not ok:
+        if failed(ok, u_ism, fail) or failed(True, w_next, fail):
             record_failure(fail, law_code, j, Sigma, K[j], a[j], b[j], w[j], dt)
             return False
         w[j] = w_next
         state = filter_state[:, j]
         ok, y = call_filter(estimator, u_ism, estimator_parameters, state, dt)
-        if not ok:
+        if failed(ok, y, fail):
             record_filter_failure(fail, estimator_code, j, u_ism, dt, estimator_parameters, state)
             return False
         out[3, j] = -y
@@ -628,7 +647,7 @@ def actuate(address, limit, parameters, state, dt, tau, commanded, fail):
         commanded[j] = tau[j]
         column = state[:, j]
         ok, applied = call_actuator(address, tau[j], limit[j], parameters, column, dt)
-        if not ok:
+        if failed(ok, applied, fail):
             record_stateful_failure(fail, C_ACTUATOR, j, tau[j], limit[j], dt, parameters, column)
             return False, changed
         if applied != tau[j]:
