@@ -82,7 +82,7 @@ def first_sample_floor(peak_abs_tau: float, n_samples: int) -> float:
 def switching_amplitude(setup) -> np.ndarray:
     """B-bar_j K_j / Kr_j, shape (n,): the torque Mode 1's sign law switches by, at every sample,
     while it slides (N m); its RMS cannot fall far below it in Mode 1."""
-    return setup.nominal_inertia * np.asarray(setup.scenario.mode1.K) / setup.robot.gear_ratio
+    return np.asarray(setup.scenario.mode1.K) / mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)
 
 
 def gravity_share(setup, q: np.ndarray) -> np.ndarray:
@@ -106,7 +106,8 @@ def tracking_torque(setup, along: dict) -> np.ndarray:
     """RMS of the plant's inverse dynamics along the reference, shape (n,): the torque any
     controller that tracks must supply, on average (N m). ``along``: :func:`along_reference`;
     h_dec there is Kr B-bar^-1 tau_ID."""
-    return np.sqrt(np.mean((setup.nominal_inertia / setup.robot.gear_ratio * along["mode1"]) ** 2, axis=0))
+    torque = along["mode1"] / mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)
+    return np.sqrt(np.mean(torque ** 2, axis=0))
 
 
 def h_cen_along_reference(along: dict) -> np.ndarray:
