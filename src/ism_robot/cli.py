@@ -1,4 +1,4 @@
-"""Command line of ism_robot: compare, reproduce, run, replay, figures, sweep, bench, design, scenario, strategies.
+"""Command line of ism_robot: compare, readings, reproduce, run, replay, figures, sweep, bench, design, scenario, strategies.
 
 Exit codes: 0 success, 1 a simulation that diverged or a design that no closed-loop check
 passed, 2 bad input (the message names the culprit; nothing is written), 130 interrupted
@@ -249,9 +249,42 @@ def cmd_reproduce(args) -> int:
     report = run_comparison(scenario, ("sw", "dec", "cen"), observers=[TqdmProgress(enabled=not args.no_progress)],
                             keep_results=True, engine=args.engine)
     results = report.pop("results")
-    page = write_report(report, results, scenario, out, echo=say)
+    args.only = None
+    table = _readings_table(args, memory_runs=6)  # (beside the three runs the report keeps)
+    page = write_report(report, results, scenario, out, echo=say, readings=table)
     print(f"Table II: {fit.counts_line(report['table_ii_entries'])}")
+    print(f"readings: {len(table['readings'])} run, best admissible: {table['best_admissible'] or 'none'}")
     print(f"wrote {page} (self-contained), {out / 'report.md'} and {out / 'report.json'}")
+    return 0
+
+
+def _readings_table(args, *, memory_runs: int = 3):
+    """The readings table (:func:`ism_robot.readings.readings_table`) at the command's horizon
+    and seed, each reading's runs checked against the memory limit first."""
+    from . import readings
+
+    names = None if not getattr(args, "only", None) else [n.strip() for n in args.only.split(",") if n.strip()]
+    chosen = readings.select(names)  # unknown names refused before any run
+    if not chosen:
+        raise InputError(f"--only: no reading given in {args.only!r}; known: {', '.join(readings.BY_NAME)}")
+    for r in chosen:
+        check_memory(build(readings.scenario_of(r, horizon_s=args.horizon, seed=args.seed)), memory_runs,
+                     _memory_limit(args))
+    set_memory_limit(_memory_limit(args))
+    return readings.readings_table(names, horizon_s=args.horizon, seed=args.seed, engine=args.engine,
+                                   observers=[TqdmProgress(enabled=not args.no_progress)], echo=_stage(args))
+
+
+def cmd_readings(args) -> int:
+    from .readings import format_table
+
+    out = _check_output(args.json, ".json")
+    table = _readings_table(args)
+    if out is not None:
+        _write_json(out, table)
+    print(format_table(table))
+    if out is not None:
+        print(f"\nwrote {out}")
     return 0
 
 
@@ -842,6 +875,19 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder to create (must not exist or be empty)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("readings", help="Table II under each reading of the paper (saturation, gravity feed-forward, "
+                                        "the plain RMS index, ...): counts, distance, admissible, source")
+    from .readings import BY_NAME
+
+    p.add_argument("--only", metavar="NAME,...", help=f"only these readings (default: all): {', '.join(BY_NAME)}")
+    p.add_argument("--horizon", type=float, metavar="S", help="override every reading's horizon_s (default 10)")
+    p.add_argument("--seed", type=int, help="override every reading's seed")
+    p.add_argument("--json", metavar="PATH", help="also write the table as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--max-memory", type=float, metavar="GB", help="memory the full logs of one reading's runs may take")
+    p.add_argument("--engine", choices=["reference", "fast"], default="fast", help="fast (default) or reference")
+    p.set_defaults(func=cmd_readings)
 
     p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
     _add_scenario_options(p)

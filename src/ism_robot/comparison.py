@@ -57,12 +57,16 @@ def format_comparison(report: dict) -> str:
         f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
     ]
     specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
+    keys = table_ii_keys(report)
     for label, entry in report["strategies"].items():
         theirs = paper.TABLE_II.get(label) if with_paper else None
         for j, row in enumerate(entry["joints"]):
             ref = theirs[j] if theirs and j < len(theirs) else {}
-            cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
+            cells = " ".join(_pair(row[keys[k]], ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    read = reading_note(keys)
+    if read:
+        lines.append(f"note: Table II read as {read} (scenario section [table_ii])")
     if with_paper and report["horizon_s"] != PAPER_HORIZON_S:
         lines.append(f"note: the paper's values are over its run ({PAPER_HORIZON_S:g} s in our reading), ours over "
                      f"{report['horizon_s']:g} s: RMS values over different horizons")
@@ -97,6 +101,30 @@ def format_comparison(report: dict) -> str:
         lines += sliding_lines(entry)
         lines += [f"    warning: {w}" for w in entry["checks"]["warnings"]]
     return "\n".join(lines)
+
+
+def table_ii_keys(report: dict) -> dict[str, str]:
+    """Table II column -> the metric of ours it is read from, by the report's scenario
+    (:func:`ism_robot.fit.metric_keys`)."""
+    return fit.metric_keys(config_mod.from_dict(report["config"]).table_ii)
+
+
+def reading_note(keys: dict[str, str]) -> str:
+    """What a Table II reading other than the default reads each changed column from ("" for the
+    default reading)."""
+    default = fit.metric_keys()
+    return ", ".join(f"{column} from {key}" for column, key in keys.items() if key != default[column])
+
+
+def table_ii(report: dict, setup, results: dict) -> dict:
+    """Table II entry by entry for a comparison's runs, read as ``setup``'s scenario says
+    (its ``table_ii`` section), with the reasons of the far entries
+    (:func:`ism_robot.explain.reasons`), their counts and the distance: the keys
+    ``table_ii_entries``, ``table_ii_counts`` and ``table_ii_distance`` of the report."""
+    from .explain import reasons
+
+    table = reasons(report, setup, results)
+    return {"table_ii_entries": table, "table_ii_counts": fit.counts(table), "table_ii_distance": fit.distance(table)}
 
 
 def _joints(values, spec: str = ".2g") -> str:
@@ -187,12 +215,7 @@ def run_comparison(
         report["strategies"][label] = summary = summarize(results[label])
         summary["checks"] = assess(summary, results[label].scenario, label=label)
     if scenario.name in PAPER_SCENARIOS:
-        from .explain import reasons
-
-        table = reasons(report, setup, results)
-        report["table_ii_entries"] = table
-        report["table_ii_counts"] = fit.counts(table)
-        report["table_ii_distance"] = fit.distance(table)
+        report.update(table_ii(report, setup, results))
     if keep_results:
         report["results"] = results
     return report

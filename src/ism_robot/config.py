@@ -202,6 +202,25 @@ class ChecksConfig:
     reaching_s: float = 0.3
 
 
+TAU_RMS_READINGS = ("from_t0", "after_10ms")
+H_COLUMNS_READINGS = ("filtered_true", "estimate")
+
+
+@dataclass(frozen=True)
+class TableIIConfig:
+    """How the paper's Table II is read off the runs (not how they run): a reading of the paper,
+    which does not say over which samples or of which signal its RMS values are taken.
+
+    ``tau_rms``: ``"from_t0"`` (the RMS over the whole run) or ``"after_10ms"`` (leaving out the
+    first 10 ms, where the nominal PD meets the initial error). ``h_columns``: the h columns
+    from ``"filtered_true"`` (the true perturbation through the estimator's filter, F[h]) or from
+    ``"estimate"`` (h-hat, the switching block's input, as Fig. 2 draws it).
+    """
+
+    tau_rms: str = "from_t0"
+    h_columns: str = "filtered_true"
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything that defines one run. Travels with its result."""
@@ -230,6 +249,7 @@ class Scenario:
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
     actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
     checks: ChecksConfig = field(default_factory=ChecksConfig)
+    table_ii: TableIIConfig = field(default_factory=TableIIConfig)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -378,6 +398,10 @@ def _validate(scenario: Scenario) -> None:
         raise InputError("scenario key 'reference.durations' must be positive")
     if scenario.sensor.velocity not in ("measured", "levant"):
         raise InputError(f"scenario key 'sensor.velocity' must be 'measured' or 'levant', got {scenario.sensor.velocity!r}")
+    for key, value, allowed in (("tau_rms", scenario.table_ii.tau_rms, TAU_RMS_READINGS),
+                                ("h_columns", scenario.table_ii.h_columns, H_COLUMNS_READINGS)):
+        if value not in allowed:
+            raise InputError(f"scenario key 'table_ii.{key}' must be {' or '.join(map(repr, allowed))}, got {value!r}")
     if scenario.mode2.gravity_feedforward:
         raise InputError("scenario key 'mode2.gravity_feedforward' must be false: Mode 2's inverse dynamics holds "
                          "g_hat(q) already (it is Mode 1's option)")
@@ -675,6 +699,8 @@ KEY_HELP = {
     "actuator.rate_limit_nm_per_s": "saturation's rate limit; 0: none [N m/s]",
     "actuator.parameters": "a plug-in actuator's own numbers, in the order it reads them",
     "checks.reaching_s": "sliding is judged after this time (the reaching phase) [s]",
+    "table_ii.tau_rms": "Table II's tau_RMS: from_t0 (the whole run) or after_10ms",
+    "table_ii.h_columns": "Table II's h columns: filtered_true (F[h]) or estimate (h-hat)",
 }
 """What each scenario key is, with its unit in brackets: the comments of :func:`dumps`."""
 

@@ -14,6 +14,11 @@ import math
 from . import paper
 
 COLUMNS = ("e_rms", "tau_rms", "h_dec_rms", "h_cen_rms")
+# Which metric of a run (:func:`ism_robot.metrics.summarize`'s per-joint keys) each Table II
+# column is read from, by the scenario's ``table_ii`` reading (:class:`ism_robot.config.TableIIConfig`).
+TAU_METRIC = {"from_t0": "tau_rms", "after_10ms": "tau_rms_after_10ms"}
+H_METRICS = {"filtered_true": {"h_dec_rms": "h_dec_rms", "h_cen_rms": "h_cen_rms"},
+             "estimate": {"h_dec_rms": "h_dec_hat_rms", "h_cen_rms": "h_cen_hat_rms"}}
 # Marks of one entry by its ratio ours / paper.
 WITHIN_2X, WITHIN_3X, WITHIN_10X, BEYOND = "within 2x", "within 3x", "within 10x", "beyond 10x"
 NOT_COMPUTED = "not computed"  # the strategy ran but never used the mode the column is about
@@ -33,7 +38,16 @@ def mark(ratio: float | None) -> str:
     return WITHIN_10X if factor <= 10 else BEYOND
 
 
-def entries(joints_by_label: dict[str, list[dict]]) -> list[dict]:
+def metric_keys(table_ii=None) -> dict[str, str]:
+    """Table II column -> the per-joint metric it is read from, under a scenario's ``table_ii``
+    reading (:class:`ism_robot.config.TableIIConfig`; ``None``: the default reading)."""
+    from .config import TableIIConfig
+
+    table_ii = TableIIConfig() if table_ii is None else table_ii
+    return {"e_rms": "e_rms", "tau_rms": TAU_METRIC[table_ii.tau_rms], **H_METRICS[table_ii.h_columns]}
+
+
+def entries(joints_by_label: dict[str, list[dict]], keys: dict[str, str] | None = None) -> list[dict]:
     """Every entry of the paper's Table II beside ours.
 
     Parameters
@@ -41,13 +55,17 @@ def entries(joints_by_label: dict[str, list[dict]]) -> list[dict]:
     joints_by_label
         Strategy label (Sw, Dec, Cen) -> our per-joint metrics (``summarize(...)["joints"]``); a
         label of the paper's that is missing (not run) contributes no entry.
+    keys
+        Table II column -> the metric it is read from (:func:`metric_keys`; default: the
+        default reading).
 
     Returns
     -------
     list of dict
-        ``label``, ``joint`` (1-based), ``column``, ``ours``, ``paper``, ``ratio`` (ours / paper,
-        ``None`` where ours is missing) and ``mark``.
+        ``label``, ``joint`` (1-based), ``column`` (Table II's), ``ours`` (its metric's value),
+        ``paper``, ``ratio`` (ours / paper, ``None`` where ours is missing) and ``mark``.
     """
+    keys = metric_keys() if keys is None else keys
     out = []
     for label, rows in paper.TABLE_II.items():
         ours_rows = joints_by_label.get(label)
@@ -58,7 +76,7 @@ def entries(joints_by_label: dict[str, list[dict]]) -> list[dict]:
                 theirs = row[column]
                 if theirs is None:
                     continue
-                ours = ours_rows[j][column] if j < len(ours_rows) else None
+                ours = ours_rows[j][keys[column]] if j < len(ours_rows) else None
                 ratio = ours / theirs if ours is not None else None
                 out.append({"label": label, "joint": j + 1, "column": column, "ours": ours, "paper": theirs,
                             "ratio": ratio, "mark": mark(ratio)})

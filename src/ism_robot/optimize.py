@@ -340,7 +340,8 @@ def table_ii_cost(metrics_by_label: dict, scenario: Scenario) -> tuple[float, di
     """The fit's cost: the distance d to the fitted entries of Table II (:func:`held_out`) as
     d / (1 + d) (:func:`squash`), plus :data:`FAILED_CHECK_PENALTY` per failed check; the detail
     carries the distances over the fitted, held-out and all entries and the failed checks."""
-    table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()})
+    table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()},
+                        fit.metric_keys(scenario.table_ii))
     fitted, scored = held_out(table)
     failed, penalty = failed_checks(metrics_by_label, scenario)
     d_fit, d_held, d_all = fit.distance(fitted), fit.distance(scored), fit.distance(table)

@@ -2,14 +2,16 @@
 
 :func:`settings` lists every setting of the scenario with its source (the paper, the identified
 model, fitted to Table II, or our choice); :func:`write_report` runs nothing itself: it takes a
-comparison (:func:`ism_robot.comparison.run_comparison` with ``keep_results=True``) and writes
+comparison (:func:`ism_robot.comparison.run_comparison` with ``keep_results=True``) and, if
+given, the readings table (:func:`ism_robot.readings.readings_table`), and writes
 
-- ``report.html``: the settings, Table II entry by entry (ratios, marks, reasons), Figs. 2-4 and
+- ``report.html``: the settings, Table II entry by entry (ratios, marks, reasons), the readings
+  of the paper (counts, distance, admissible, what each changes and its source), Figs. 2-4 and
   the estimator figure as embedded PNG, the replay of the switched run embedded (an iframe
   ``srcdoc``: no server, no network), and the deviations;
 - ``report.md``: the same text, with the figures beside it in ``images/`` and the replay as
   ``replay.html``;
-- ``report.json``: the comparison's numbers.
+- ``report.json``: the comparison's numbers (and the readings table under ``readings``).
 
 The folder is built beside its final name and renamed into place, so a failed report leaves
 nothing behind.
@@ -79,6 +81,9 @@ SOURCES = {
     "mode1.gravity_feedforward": (PAPER, "Section III-A as printed: tau = -B-bar Kr^-1 v, no gravity term"),
     "actuator.name": (PAPER, "Section V reports no saturation (the first sample's PD kick is 323x joint 1's limit)"),
     "actuator.anti_windup": (OURS, "with saturation: the ISM integral fed the applied control"),
+    "table_ii.tau_rms": (OURS, "Section V, Table II: the RMS's samples are not stated; the whole run"),
+    "table_ii.h_columns": (OURS, "Section V, Table II: 'the RMS values of the uncertainties'; the true h "
+                                 "through the estimator's filter (Fig. 2 draws h-hat)"),
 }
 
 DEVIATIONS = [
@@ -171,13 +176,16 @@ def _strategy_rows(report: dict) -> list[list[str]]:
 
 def _compact_rows(report: dict) -> list[list[str]]:
     """Table II as the paper prints it, one row per strategy and joint, each cell "ours | paper"."""
+    from .comparison import table_ii_keys
+
     specs = {"e_rms": ".3g", "tau_rms": ".4g", "h_dec_rms": ".4g", "h_cen_rms": ".3g"}
+    keys = table_ii_keys(report)
     rows = []
     for label, entry in report["strategies"].items():
         theirs = paper.TABLE_II.get(label) or []
         for j, row in enumerate(entry["joints"]):
             ref = theirs[j] if j < len(theirs) else {}
-            cells = [" | ".join("-" if v is None else format(v, spec) for v in (row[key], ref.get(key)))
+            cells = [" | ".join("-" if v is None else format(v, spec) for v in (row[keys[key]], ref.get(key)))
                      for key, spec in specs.items()]
             rows.append([label if j == 0 else "", str(j + 1), *cells])
     return rows
@@ -204,11 +212,14 @@ def _html_table(header: list[str], rows: list[list[str]], table_id: str) -> str:
     return f'<table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
-def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[list[str]]]]:
+def _sections(report: dict, scenario, readings: dict | None = None) -> list[tuple[str, str, list[str], list[list[str]]]]:
+    from . import readings as readings_mod
     from .setup import build
 
     rows = robot_settings(build(scenario)) + settings(scenario)
     setting_rows = [[s["key"], json.dumps(s["value"]), s["source"], s["note"]] for s in rows]
+    reading_sections = [] if readings is None else [
+        ("readings", readings_mod.title(readings), readings_mod.HEADER, readings_mod.table_rows(readings))]
     return [
         ("settings", "Every setting and its source", ["key", "value", "source", "note"], setting_rows),
         ("table-ii-compact", "Table II, ours | paper (RMS per joint over the run)",
@@ -217,6 +228,7 @@ def _sections(report: dict, scenario) -> list[tuple[str, str, list[str], list[li
         ("table-ii", f"Table II entry by entry: {fit.counts_line(report['table_ii_entries'])}",
          ["strategy", "joint", "column", "ours", "paper", "ours / paper", "mark", "reason (beyond 3x, from our run)"],
          _entries_rows(report)),
+        *reading_sections,
         ("runs", "The runs: switches, estimator, sliding and warnings",
          ["strategy", "switch times [s]", "Mode 1 share", "estimator error while sliding (vs filtered h)",
           "estimator error vs raw h", "reaching phase per joint (|Sigma| / band)",
@@ -233,10 +245,11 @@ def _intro(report: dict) -> str:
             f"Paper: {paper.SOURCE}.")
 
 
-def render_markdown(report: dict, scenario) -> str:
-    """The report as Markdown (figures in ``images/``, the replay in ``replay.html``)."""
+def render_markdown(report: dict, scenario, readings: dict | None = None) -> str:
+    """The report as Markdown (figures in ``images/``, the replay in ``replay.html``); with
+    ``readings`` (:func:`ism_robot.readings.readings_table`), their table after Table II."""
     lines = ["# Reproduction of the paper's comparison", "", _intro(report), ""]
-    for _, title, header, rows in _sections(report, scenario):
+    for _, title, header, rows in _sections(report, scenario, readings):
         lines += [f"## {title}", ""] + _md_table(header, rows) + [""]
     lines += ["## Figures", ""]
     for stem, caption in FIGURES:
@@ -255,12 +268,13 @@ iframe { width: 100%; height: 560px; border: 1px solid #ccc; }
 """
 
 
-def render_html(report: dict, scenario, images: dict[str, bytes], replay_page: str) -> str:
-    """The report as one self-contained HTML page (PNG as data URIs, the replay in ``srcdoc``)."""
+def render_html(report: dict, scenario, images: dict[str, bytes], replay_page: str, readings: dict | None = None) -> str:
+    """The report as one self-contained HTML page (PNG as data URIs, the replay in ``srcdoc``;
+    ``readings`` as in :func:`render_markdown`)."""
     parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>ism_robot: reproduction report</title>",
              f"<style>{STYLE}</style></head><body>", "<h1>Reproduction of the paper's comparison</h1>",
              f"<p>{html.escape(_intro(report))}</p>"]
-    for table_id, title, header, rows in _sections(report, scenario):
+    for table_id, title, header, rows in _sections(report, scenario, readings):
         parts += [f"<h2>{html.escape(title)}</h2>", _html_table(header, rows, table_id)]
     parts.append("<h2>Figures</h2>")
     for stem, caption in FIGURES:
@@ -283,7 +297,8 @@ def check_folder(out_dir: str | os.PathLike) -> Path:
     return out
 
 
-def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLike, *, echo=None) -> Path:
+def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLike, *, echo=None,
+                 readings: dict | None = None) -> Path:
     """Write ``report.html``, ``report.md`` (+ ``images/``, ``replay.html``) and ``report.json``.
 
     Parameters
@@ -298,6 +313,9 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
         The folder to create; it must not exist yet (or be empty). Built beside it and renamed.
     echo
         Called with a line of text as each step starts (progress), or ``None``.
+    readings
+        The readings table (:func:`ism_robot.readings.readings_table`), set after Table II and
+        stored in ``report.json`` under ``readings``; ``None``: no such section.
     """
     from .viz.figures import write_all
     from .viz.replay import replay_html
@@ -315,9 +333,9 @@ def write_report(report: dict, results: dict, scenario, out_dir: str | os.PathLi
             echo("writing the replay of the switched run")
         page = replay_html(main)
         (tmp / "replay.html").write_text(page)
-        (tmp / "report.md").write_text(render_markdown(report, scenario))
-        (tmp / "report.html").write_text(render_html(report, scenario, images, page))
-        (tmp / "report.json").write_text(strict_json(report))
+        (tmp / "report.md").write_text(render_markdown(report, scenario, readings))
+        (tmp / "report.html").write_text(render_html(report, scenario, images, page, readings))
+        (tmp / "report.json").write_text(strict_json(report if readings is None else {**report, "readings": readings}))
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; a report is an ordinary folder
         if out.exists():
             out.rmdir()  # empty, checked above
