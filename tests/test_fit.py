@@ -41,3 +41,18 @@ def test_an_entry_not_computed_leaves_the_distance_undetermined():
     assert counts["missing"] == 1 and counts["within_2x"] == 29
     assert "1 not computed" in fit.counts_line(table) and "distance undetermined" in fit.counts_line(table)
     assert fit.distance([]) is None
+
+
+def test_a_table_ii_reading_reads_each_column_from_its_metric():
+    from ism_robot import Scenario
+
+    keys = fit.metric_keys(Scenario().replace(**{"table_ii.tau_rms": "after_10ms",
+                                                 "table_ii.h_columns": "estimate"}).table_ii)
+    assert keys == {"e_rms": "e_rms", "tau_rms": "tau_rms_after_10ms", "h_dec_rms": "h_dec_hat_rms",
+                    "h_cen_rms": "h_cen_hat_rms"}
+    assert fit.metric_keys() == {c: c for c in fit.COLUMNS}
+    row = {"e_rms": 1.0, "tau_rms": 2.0, "tau_rms_after_10ms": 3.0, "h_dec_rms": 4.0, "h_dec_hat_rms": 5.0,
+           "h_cen_rms": 6.0, "h_cen_hat_rms": 7.0}
+    table = fit.entries({"Dec": [row] * 3}, keys)
+    ours = {(e["joint"], e["column"]): e["ours"] for e in table}
+    assert ours[(1, "tau_rms")] == 3.0 and ours[(1, "h_dec_rms")] == 5.0 and ours[(1, "e_rms")] == 1.0

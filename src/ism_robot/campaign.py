@@ -710,16 +710,18 @@ def rank_against_table_ii(table, campaign: Campaign):
     for key, members in groups:
         key = key if isinstance(key, tuple) else (key,)
         joints, reasons = {}, []
+        # Table II read as the point's scenario says ([table_ii]: which metric each column is).
+        keys = fit.metric_keys(campaign.runs[int(members["run_id"].iloc[0])].scenario.table_ii)
         for _, run in members.iterrows():
             if run["strategy"] not in by_label:
                 continue
             n = sum(1 for c in run.index if c.startswith("e_rms_j"))
             joints[by_label[run["strategy"]]] = [
-                {c: (None if pd.isna(run[f"{c}_j{j}"]) else float(run[f"{c}_j{j}"])) for c in fit.COLUMNS}
+                {c: (None if pd.isna(run[f"{c}_j{j}"]) else float(run[f"{c}_j{j}"])) for c in keys.values()}
                 for j in range(1, n + 1)]
             if not run["admissible"]:
                 reasons.append(f"{by_label[run['strategy']]}: {run['inadmissible_because']}")
-        entries = fit.entries(joints)
+        entries = fit.entries(joints, keys)
         counts = fit.counts(entries)
         rows.append({**dict(zip(names, key)), "distance": fit.distance(entries), "within_2x": counts["within_2x"],
                      "within_3x": counts["within_3x"], "admissible": not reasons,
