@@ -69,7 +69,7 @@ REASON = re.compile(r"= (?P<bound>[-+0-9.e]+) \S+(?: m)? (?P<side>[<>]) the pape
 
 
 def check_reasons(table):
-    """Every entry beyond 3x has a reason or says none explains it, and no reason contradicts
+    """Every entry beyond 2x has a reason or says none explains it, and no reason contradicts
     its own numbers: the printed bound is the stored one, on the printed side of the paper's
     number, a lower bound holds and is above the paper's, a part is on ours' side."""
     for e in table:
@@ -85,6 +85,8 @@ def check_reasons(table):
             assert (found["side"] == ">") == (r["bound"] > e["paper"])
             if r["relation"] == explain.LOWER:
                 assert e["ours"] >= r["bound"] * (1 - 1e-9) and r["bound"] > e["paper"], e
+            elif r["relation"] == explain.UPPER:
+                assert e["ours"] <= r["bound"] * (1 + 1e-9) and r["bound"] < e["paper"], e
             else:
                 assert (r["bound"] > e["paper"]) == (e["ours"] > e["paper"]), e
         if "unexplained" in e:
@@ -139,3 +141,48 @@ def test_with_mode1s_gravity_feedforward_gravity_is_no_reason_for_h_dec():
     check_reasons(report["table_ii_entries"])
     assert not any(e.get("reason", {}).get("kind") == "gravity_share" for e in report["table_ii_entries"])
     assert "gravity alone" not in format_comparison(report)
+
+
+def test_pd_free_response_and_noise_gains_match_their_definitions():
+    kp, kd, m = 200.0, 100.0, 1.0
+    t = np.linspace(0.0, 2.0, 2001)
+    x = explain.pd_free_response(np.array([0.3]), np.array([-1.0]), kp, kd, t)[:, 0]
+    dt = t[1] - t[0]
+    residual = np.gradient(np.gradient(x, dt), dt) + kd * np.gradient(x, dt) + kp * x
+    assert x[0] == pytest.approx(0.3) and np.gradient(x, dt)[0] == pytest.approx(-1.0, abs=0.06)
+    assert np.max(np.abs(residual[5:-5])) < 1e-2 * kp * 0.3
+    under = explain.pd_free_response(np.array([1.0]), np.array([0.0]), 100.0, 2.0, t)[:, 0]  # complex roots
+    assert under.min() < -0.5 and np.isrealobj(under)
+    # H2 norms by Parseval: (1 / 2 pi) integral of |G(j w)|^2 over all w.
+    w = np.linspace(-2e5, 2e5, 2_000_001)
+    D = -(w ** 2) + 1j * kd * w + kp
+    for gain, G in zip(explain.pd_noise_gains(kp, kd, m), ((m * 1j * w + kp) / D, (m - kd - 1j * w) / D)):
+        assert gain ** 2 == pytest.approx(np.trapezoid(np.abs(G) ** 2, w) / (2 * np.pi), rel=2e-3)
+
+
+@pytest.mark.parametrize("actuator", ["none", "saturation"])
+def test_the_closed_loop_bound_is_above_every_joints_e_rms_of_every_strategy(actuator):
+    setup = build(Scenario(horizon_s=1.0).replace(**{"actuator.name": actuator}))
+    for name in ("sw", "dec", "cen"):
+        result = simulate(setup, name, engine="fast")
+        bound, own = explain.closed_loop_error_bound(setup, result)
+        ours = column(summarize(result), "e_rms")
+        assert np.all(ours <= bound) and np.all(own <= ours * (1 + 1e-12)), (name, ours, bound)
+        if actuator == "none":
+            assert np.all(own == 0)
+    assert explain.closed_loop_error_bound(build(Scenario(horizon_s=1.0).replace(**{"mode1.nominal": "pid"})),
+                                           result) is None  # another loop: no such bound
+
+
+def test_under_the_saturated_reading_every_entry_beyond_2x_has_a_computed_reason():
+    """The best admissible reading of the readings table (saturation with anti-windup), over the
+    paper's 10 s: every entry beyond 2x of the paper's is explained by a computed bound, checked
+    in direction against the paper's number."""
+    from ism_robot import readings
+
+    report = run_comparison(readings.scenario_of(readings.reading("saturated")), engine="fast")
+    check_reasons(report["table_ii_entries"])
+    far = [e for e in report["table_ii_entries"] if max(e["ratio"], 1 / e["ratio"]) > 2]
+    assert far and all("reason" in e for e in far), [e for e in far if "reason" not in e]
+    kinds = {e["reason"]["kind"] for e in far}
+    assert "closed_loop_error_bound" in kinds

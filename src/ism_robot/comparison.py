@@ -32,11 +32,13 @@ PAPER_HORIZON_S = 10.0  # our reading of the paper's horizon (SPEC: not stated; 
 
 
 def format_entries(report: dict) -> list[str]:
-    """Table II entry by entry: ours | paper, the ratio, its mark, and the reason beyond 3x."""
+    """Table II entry by entry: ours | paper, the ratio, its mark, and the reason of an entry beyond
+    :data:`ism_robot.explain.BEYOND_FACTOR`."""
     names = {"e_rms": "e_RMS", "tau_rms": "tau_RMS", "h_dec_rms": "h_dec,RMS", "h_cen_rms": "h_cen,RMS"}
-    from .explain import reason_text
+    from .explain import BEYOND_FACTOR, reason_text
 
-    lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond 3x)"]
+    lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond "
+                 f"{BEYOND_FACTOR:g}x)"]
     for e in report["table_ii_entries"]:
         ratio = "-" if e["ratio"] is None else f"{e['ratio']:.3g}"
         lines.append(f"  {e['label']:4}{e['joint']:>2}  {names[e['column']]:10}{_pair(e['ours'], e['paper'], '.4g')}"

@@ -1,11 +1,11 @@
 """Why an entry of our Table II is far from the paper's: bounds evaluated on our own run.
 
 Each function computes one quantity from the setup and the run that bounds, or makes up part
-of, one Table II column; :func:`reasons` evaluates them for the entries beyond 3x of the
+of, one Table II column; :func:`reasons` evaluates them for the entries beyond 2x of the
 paper's and prints one only where its direction is the entry's: a lower bound of ours explains
 an entry only where the bound itself is above the paper's number, and a part of ours (gravity's
 share of h_dec, the sign law's torque, ...) only where it is on the same side of the paper's
-number as ours. Where no bound qualifies the entry says so (:data:`UNEXPLAINED`).
+number as ours, an upper bound only where ours and the bound are both below it. Where no bound qualifies the entry says so (:data:`UNEXPLAINED`).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import pinocchio as pin
 from .analysis.model import mode1_torque_gain, perturbation_along_reference, reaching_samples
 from .fit import entries, metric_keys
 
-BEYOND_FACTOR = 3.0  # entries further than this from the paper's get a reason
-LOWER, PART = "lower bound", "part"  # how a bound relates to our entry (:class:`Reason`)
+BEYOND_FACTOR = 2.0  # entries further than this from the paper's get a reason
+LOWER, UPPER, PART = "lower bound", "upper bound", "part"  # how a bound relates to our entry (:class:`Reason`)
 UNEXPLAINED = "no computed bound explains it"
 
 
@@ -35,7 +35,8 @@ class Reason:
     bound
         Its value, in the column's unit.
     relation
-        :data:`LOWER` (ours >= bound by construction) or :data:`PART` (a part of ours).
+        :data:`LOWER` (ours >= bound by construction), :data:`UPPER` (ours <= bound) or
+        :data:`PART` (a part of ours).
     what
         What it is, in words, for the printed line (without the comparison).
     """
@@ -48,11 +49,14 @@ class Reason:
     def explains(self, ours: float, theirs: float) -> bool:
         """Whether this quantity accounts for ours being on its side of the paper's ``theirs``:
         a lower bound only for ours above the paper's with the bound above it too (ours >= bound
-        > paper), a part only on the same side of the paper's number as ours."""
+        > paper), an upper bound only for ours below it with the bound below it too (ours <=
+        bound < paper), a part only on the same side of the paper's number as ours."""
         if not (math.isfinite(self.bound) and ours > 0 and theirs > 0):
             return False
         if self.relation == LOWER:
             return ours > theirs and self.bound > theirs and ours >= self.bound * (1 - 1e-9)
+        if self.relation == UPPER:
+            return ours < theirs and self.bound < theirs and ours <= self.bound * (1 + 1e-9)
         return (self.bound > theirs) == (ours > theirs) and self.bound != theirs
 
     def text(self, theirs: float, unit: str) -> str:
@@ -132,18 +136,105 @@ def reaching_share(e: np.ndarray, reaching_samples: int) -> np.ndarray:
     return np.sqrt(np.sum(head ** 2, axis=0) / max(1, e.shape[0]))
 
 
+NOISE_IC_SIGMAS = 4.0  # the measurement noise at a loop's (re)start, bounded by this many standard deviations
+
+
+def pd_free_response(x0: np.ndarray, v0: np.ndarray, kp: float, kd: float, t: np.ndarray) -> np.ndarray:
+    """x(t) of x'' + KD x' + KP x = 0 from x(0) = x0, x'(0) = v0, shape (len(t), len(x0)): the
+    nominal PD loop left to itself (roots of s^2 + KD s + KP, complex if underdamped)."""
+    disc = complex(kd * kd - 4 * kp)
+    r1, r2 = (-kd + np.sqrt(disc)) / 2, (-kd - np.sqrt(disc)) / 2
+    x0, v0, t = np.asarray(x0, float), np.asarray(v0, float), np.asarray(t, float)[:, None]
+    if abs(r1 - r2) < 1e-12 * max(1.0, abs(r1)):  # critically damped
+        r = r1.real
+        return (x0 + (v0 - r * x0) * t) * np.exp(r * t)
+    c1 = (v0 - r2 * x0) / (r1 - r2)
+    return np.real(c1 * np.exp(r1 * t) + (x0 - c1) * np.exp(r2 * t))
+
+
+def pd_noise_gains(kp: float, kd: float, m: float) -> tuple[float, float]:
+    """H2 norms (sqrt(s)) from the position and the velocity measurement noise to the true error
+    in the nominal PD loop with the ISM integral: E = [s Sigma - (m s + KP) A + (m - KD - s) B] / D,
+    D = s^2 + KD s + KP. For (b1 s + b0) / (s^2 + a1 s + a0) the H2 norm squared is
+    (b1^2 a0 + b0^2) / (2 a0 a1)."""
+    position = (m * m * kp + kp * kp) / (2 * kp * kd)
+    velocity = (kp + (kd - m) ** 2) / (2 * kp * kd)
+    return math.sqrt(position), math.sqrt(velocity)
+
+
+def closed_loop_error_bound(setup, result) -> tuple[np.ndarray, np.ndarray] | None:
+    """An upper bound of e_RMS per joint from the ISM's nominal loop, and the part of it that is
+    the run's own error while a torque was limited (both shape (n,), rad).
+
+    While the ISM runs, the true error obeys the nominal PD loop driven by Sigma and the
+    measurement noise (A on q, B on q-dot; from Sigma = sigma + phi, eq. (18)-(19), and
+    u = -KP e1 - KD e2): E = [s Sigma - (m s + KP) A + (m - KD - s) B] / D with
+    D = s^2 + KD s + KP, in either mode's coordinates (Mode 1's motor-side Sigma / Kr on the
+    joint side). On each segment of one mode from its (re)start, by the triangle inequality,
+    ||e||_2 <= ||free response from the run's (e, e-dot) at the start||_2
+    + ||free response of the noise at the start (NOISE_IC_SIGMAS standard deviations)||_2
+    + ||s / D||_inf ||Sigma||_2 (= ||Sigma||_2 / KD) + the noise's expected ||.||_2 (H2 norms,
+    :func:`pd_noise_gains`: sqrt(L T (sigma_q^2 Ha^2 + sigma_dq^2 Hb^2))).
+    Where the actuator limited a torque the anti-windup feeds the integral the applied control,
+    an input the identity does not hold (Mode 1: that joint's; Mode 2: every joint's, through
+    B^-1): the samples of a segment up to its last limited one count with the run's own error,
+    and the bound starts after it. ``None`` where the loop is not that: a nominal law other than
+    the PD, a velocity other than the measured one, an actuator other than none or saturation.
+    """
+    s = setup.scenario
+    if (s.mode1.nominal, s.mode2.nominal) != ("pd", "pd") or s.sensor.velocity != "measured" \
+            or s.actuator.name not in ("none", "saturation"):
+        return None
+    from .metrics import segments
+
+    dt = result.sample_time
+    e, de, Sigma, flag, tau = result["e"], result["de"], result["Sigma"], result["mode_flag"], result["tau"]
+    n = e.shape[1]
+    limit = np.asarray(setup.robot.torque_limit, dtype=float)
+    limited = np.abs(tau) >= limit * (1 - 1e-12) if s.actuator.name == "saturation" else np.zeros(tau.shape, bool)
+    energy, own = np.zeros(n), np.zeros(n)
+    for a, b, f in segments(flag):
+        cfg, scale = (s.mode1, setup.robot.gear_ratio) if f == 1 else (s.mode2, np.ones(n))
+        hits = limited[a:b] if f == 1 else np.repeat(limited[a:b].any(axis=1, keepdims=True), n, axis=1)
+        ha, hb = pd_noise_gains(cfg.kp, cfg.kd, cfg.m)
+        noise0 = NOISE_IC_SIGMAS * math.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
+        for j in range(n):
+            hit = np.flatnonzero(hits[:, j])
+            start = a if hit.size == 0 else a + int(hit[-1]) + 1
+            head = float(np.sum(e[a:start, j] ** 2))
+            energy[j] += head
+            own[j] += head
+            if start >= b:
+                continue
+            t = np.arange(b - start) * dt
+            free = pd_free_response(e[start, j:j + 1], de[start, j:j + 1], cfg.kp, cfg.kd, t)[:, 0]
+            kick = pd_free_response(np.zeros(1), np.ones(1), cfg.kp, cfg.kd, t)[:, 0] * noise0
+            noise = math.sqrt((b - start) * dt * ((s.noise.q_std * ha) ** 2 + (s.noise.dq_std * hb) ** 2))
+            sigma = math.sqrt(float(np.sum((Sigma[start:b, j] / scale[j]) ** 2))) / cfg.kd
+            energy[j] += (math.sqrt(float(np.sum(free ** 2))) + math.sqrt(float(np.sum(kick ** 2))) + sigma
+                          + noise) ** 2
+    return np.sqrt(energy / e.shape[0]), np.sqrt(own / e.shape[0])
+
+
 class _Bounds:
     """The bounds of one comparison, each computed on first need."""
 
     def __init__(self, setup, report: dict, results: dict) -> None:
         self.setup, self.report, self.results = setup, report, results
         self._along = None
+        self._error_bounds: dict = {}
 
     @property
     def along(self) -> dict:
         if self._along is None:
             self._along = along_reference(self.setup)
         return self._along
+
+    def error_bound(self, label: str):
+        """:func:`closed_loop_error_bound` of one strategy's run (computed once)."""
+        if label not in self._error_bounds:
+            self._error_bounds[label] = closed_loop_error_bound(self.setup, self.results[label])
+        return self._error_bounds[label]
 
     def candidates(self, label: str, column: str, j: int) -> list[Reason]:
         """Every computed quantity that bears on one entry, in the order they are tried."""
@@ -172,6 +263,13 @@ class _Bounds:
         e0 = float(np.asarray(s.initial.q)[j] - np.asarray(s.reference.q_start)[j])
         cfg = s.mode1 if label == "Dec" else s.mode2
         out = []
+        loop = self.error_bound(label)
+        if loop is not None:
+            bound, own = loop
+            out.append(Reason("closed_loop_error_bound", float(bound[j]), UPPER,
+                              "upper bound: the nominal PD loop driven by the run's Sigma and the noise"
+                              + (f" (of it {own[j]:.3g} rad the run's own error while a torque was limited)"
+                                 if own[j] > 0 else "")))
         if e0 != 0:
             out.append(Reason("initial_error_decay", initial_error_rms(e0, cfg.kp, cfg.kd, s.horizon_s), PART,
                               "the initial error decaying at the PD's slow pole: RMS"))

@@ -214,6 +214,7 @@ def _html_table(header: list[str], rows: list[list[str]], table_id: str) -> str:
 
 def _sections(report: dict, scenario, readings: dict | None = None) -> list[tuple[str, str, list[str], list[list[str]]]]:
     from . import readings as readings_mod
+    from .explain import BEYOND_FACTOR
     from .setup import build
 
     rows = robot_settings(build(scenario)) + settings(scenario)
@@ -226,7 +227,7 @@ def _sections(report: dict, scenario, readings: dict | None = None) -> list[tupl
          ["strategy", "joint", "e_RMS [rad]", "tau_RMS [N m]", "h_dec,RMS [rad/s^2]", "h_cen,RMS [rad/s^2]"],
          _compact_rows(report)),
         ("table-ii", f"Table II entry by entry: {fit.counts_line(report['table_ii_entries'])}",
-         ["strategy", "joint", "column", "ours", "paper", "ours / paper", "mark", "reason (beyond 3x, from our run)"],
+         ["strategy", "joint", "column", "ours", "paper", "ours / paper", "mark", f"reason (beyond {BEYOND_FACTOR:g}x, from our run)"],
          _entries_rows(report)),
         *reading_sections,
         ("runs", "The runs: switches, estimator, sliding and warnings",
