@@ -174,15 +174,41 @@ def test_the_closed_loop_bound_is_above_every_joints_e_rms_of_every_strategy(act
                                            result) is None  # another loop: no such bound
 
 
-def test_under_the_saturated_reading_every_entry_beyond_2x_has_a_computed_reason():
-    """The best admissible reading of the readings table (saturation with anti-windup), over the
-    paper's 10 s: every entry beyond 2x of the paper's is explained by a computed bound, checked
-    in direction against the paper's number."""
+@pytest.mark.parametrize("name", ["saturated", "gravity_compensated_fitted"])
+def test_under_the_best_admissible_readings_every_entry_beyond_2x_has_a_computed_reason(name):
+    """The best admissible readings of the readings table (saturation with anti-windup; the
+    gravity-compensated reading with its settings refitted), over the paper's 10 s: every entry
+    beyond 2x of the paper's is explained by a computed bound, checked in direction against the
+    paper's number."""
     from ism_robot import readings
 
-    report = run_comparison(readings.scenario_of(readings.reading("saturated")), engine="fast")
+    report = run_comparison(readings.scenario_of(readings.reading(name)), engine="fast")
     check_reasons(report["table_ii_entries"])
     far = [e for e in report["table_ii_entries"] if max(e["ratio"], 1 / e["ratio"]) > 2]
     assert far and all("reason" in e for e in far), [e for e in far if "reason" not in e]
     kinds = {e["reason"]["kind"] for e in far}
     assert "closed_loop_error_bound" in kinds
+
+
+def test_the_pd_noise_torque_is_the_direct_part_of_what_the_noise_makes_of_tau():
+    """With K ~ 0 the Mode-1 torque is the PD's: its sample-to-sample change is the noise's. The
+    direct term B_j (KP sigma_q, KD sigma_dq) is a part of it (the loop's reaction adds to it)."""
+    scenario = Scenario(horizon_s=0.2).replace(**{"mode1.K": [1e-6] * 3, "noise.q_std": 4.9e-5,
+                                                  "noise.dq_std": 3.9e-3, "initial.q": [0.0, 0.0, math.pi / 2]})
+    setup = build(scenario)
+    tau = simulate(setup, "dec", engine="fast")["tau"]
+    white = np.sqrt(np.mean(np.diff(tau, axis=0) ** 2, axis=0)) / math.sqrt(2)
+    part = explain.pd_noise_torque(setup)
+    assert np.all(part <= white) and np.all(white <= 1.5 * part), (part, white)
+
+
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_h_dec_along_the_reference_is_a_part_of_the_runs_on_the_moving_joints(feedforward):
+    """What perfect tracking needs is part of h_dec (the transient and the coupling of the joints'
+    switching add to it): not above the run's on any joint."""
+    scenario = Scenario(horizon_s=2.0).replace(**{"mode1.gravity_feedforward": feedforward,
+                                                  "actuator.name": "saturation"})
+    setup = build(scenario)
+    metrics = summarize(simulate(setup, "dec", engine="fast"))
+    ratio = explain.h_dec_along_reference(setup, explain.along_reference(setup)) / column(metrics, "h_dec_rms")
+    assert np.all(ratio < 1.1) and np.all(ratio > 0), ratio

@@ -114,6 +114,32 @@ def tracking_torque(setup, along: dict) -> np.ndarray:
     return np.sqrt(np.mean(torque ** 2, axis=0))
 
 
+def h_dec_along_reference(setup, along: dict, mode1: np.ndarray | None = None) -> np.ndarray:
+    """RMS of h_dec along perfect tracking of the reference, shape (n,): Kr B-bar^-1 tau_ID, less
+    Kr B-bar^-1 g_hat(q_ref) where Mode 1 feeds the controller model's gravity forward (rad/s^2),
+    over the instants of ``along`` where ``mode1`` (bool, one per instant) holds: the samples
+    the h_dec column is taken over (all if ``None``). ``along``: :func:`along_reference`."""
+    h = along["mode1"]
+    if setup.scenario.mode1.gravity_feedforward:
+        model = setup.controller_model
+        data = model.createData()
+        q, _, _ = setup.reference.sample(along["t"])
+        g = np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q])
+        h = h - mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia) * g
+    if mode1 is not None:
+        h = h[mode1]
+    return np.sqrt(np.mean(h ** 2, axis=0)) if len(h) else np.full(h.shape[1], np.nan)
+
+
+def pd_noise_torque(setup) -> np.ndarray:
+    """RMS of the torque Mode 1's nominal PD commands from the measurement noise alone, shape
+    (n,) (N m): motor side u = -KP Kr a - KD Kr b with tau = -B-bar Kr^-1 u, so
+    tau = (B-bar / Kr) Kr (KP a + KD b), independent noises adding in quadrature."""
+    s = setup.scenario
+    pd = math.hypot(s.mode1.kp * s.noise.q_std, s.mode1.kd * s.noise.dq_std)
+    return pd * setup.robot.gear_ratio / mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)
+
+
 def h_cen_along_reference(along: dict) -> np.ndarray:
     """RMS of h_cen along perfect tracking of the reference, shape (n,): what the scenario's
     model mismatch n-hat - n alone makes of it (rad/s^2). ``along``: :func:`along_reference`."""
@@ -248,15 +274,27 @@ class _Bounds:
             if share > 0:
                 out.append(Reason("switching_amplitude", float(switching_amplitude(self.setup)[j] * math.sqrt(share)),
                                   PART, "Mode 1's sign law alone, +-B_j K_j / Kr_j at every Mode-1 sample: RMS"))
+            if share > 0 and s.sensor.velocity == "measured":
+                out.append(Reason("pd_noise_torque", float(pd_noise_torque(self.setup)[j] * math.sqrt(share)), PART,
+                                  "Mode 1's PD on the measurement noise alone, B_j (KP sigma_q, KD sigma_dq) at every "
+                                  "Mode-1 sample: RMS"))
             out.append(Reason("tracking_torque", float(tracking_torque(self.setup, self.along)[j]), PART,
                               "tracking the reference takes RMS tau_ID (the plant's inverse dynamics)"))
             return out
         if column == "h_dec_rms":
             mode1 = result["mode_flag"] == 1
-            if not mode1.any() or s.mode1.gravity_feedforward:  # (with it, Mode 1's torque holds g_hat: no part of h)
+            if not mode1.any():
                 return []
-            return [Reason("gravity_share", float(gravity_share(self.setup, result["q"][mode1])[j]), PART,
-                           "gravity alone over the Mode-1 samples: RMS of Kr B^-1 g(q)")]
+            out = []
+            if not s.mode1.gravity_feedforward:  # (with it, Mode 1's torque holds g_hat: no part of h)
+                out.append(Reason("gravity_share", float(gravity_share(self.setup, result["q"][mode1])[j]), PART,
+                                  "gravity alone over the Mode-1 samples: RMS of Kr B^-1 g(q)"))
+            at = np.clip(np.round(self.along["t"] / result.sample_time).astype(int), 0, len(mode1) - 1)
+            out.append(Reason("h_dec_along_reference", float(h_dec_along_reference(self.setup, self.along,
+                                                                                    mode1[at])[j]), PART,
+                              "h_dec along perfect tracking over the Mode-1 samples: RMS of Kr B^-1 (tau_ID"
+                              + (" - g_hat)" if s.mode1.gravity_feedforward else ")")))
+            return out
         if column == "h_cen_rms":
             return [Reason("mismatch_along_reference", float(h_cen_along_reference(self.along)[j]), PART,
                            "the model mismatch alone: h_cen along perfect tracking has RMS")]

@@ -93,6 +93,14 @@ READINGS: tuple[Reading, ...] = (
     Reading("gravity_compensated_h_from_estimate", {"table_ii.h_columns": "estimate"},
             "gravity_compensated, with Table II's h columns from h-hat",
             "as gravity_compensated and h_from_estimate", based_on="gravity_compensated"),
+    Reading("gravity_compensated_fitted",
+            {"noise.q_std": 4.888e-05, "noise.dq_std": 0.003901, "mismatch.friction_scale": 0.6215,
+             "mode1.mu_s": 0.09091, "mode2.mu_s": 0.02771, "switching.dwell_s": 0.08193, "switching.window_s": 0.1013},
+            "gravity_compensated with the unpublished settings (noise, friction mismatch, mu, dwell, index window) "
+            "refitted to it: 'ism-robot fit --config examples/gravity_compensated.toml' (search seed 0, 245 "
+            "evaluations, fitted on 20 entries, 2026-12-19), its values to 4 digits",
+            "the settings the paper does not give (Section V: noise injected, n-hat 'a quite accurate replica')",
+            based_on="gravity_compensated"),
     Reading("gravity_compensated_initial_mode_2", {"switching.initial_mode": 2},
             "gravity_compensated, Sw starting in Mode 2", "as gravity_compensated and initial_mode_2",
             based_on="gravity_compensated"),
