@@ -95,6 +95,16 @@ def test_fit_prints_the_fitted_and_the_held_out_distances(tmp_path, capsys):
     assert fitted.horizon_s == 0.4 and "# fitted by ism-robot fit" in out.read_text()
 
 
+def test_a_start_on_a_bound_of_its_range_is_searched():
+    """The tuner's dwell starts at its lower bound; scipy checks the start after scaling it into
+    [0, 1], where log10(0.02008) on the bound rounds to -1.1e-16 (it raised, a traceback for tune)."""
+    base = Scenario(horizon_s=0.4).replace(**{"switching.dwell_s": 0.02008})
+    search = optimize.Search((optimize.Parameter("switching.dwell_s", 0.02008, 6 * 0.02008, log=True),), ("cen",),
+                             generations=0, population=2, threads=1)
+    out = optimize.minimize(base, search, lambda metrics, scenario: (0.0, {}))
+    assert out.evaluations == 5 and 0.02008 <= out.values["switching.dwell_s"] <= 6 * 0.02008
+
+
 def test_tune_writes_a_scenario_compare_takes(tmp_path, capsys):
     base = tmp_path / "short.toml"
     base.write_text("horizon_s = 0.5\n")

@@ -301,7 +301,10 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
         return costs
 
     # The base scenario is one of the first candidates: the search never returns worse than it.
-    start = [p.coordinate(p.base_value(base)) for p in params]
+    # Nudged off a bound by 1e-9 of the range: scipy checks x0 after scaling it into [0, 1], where
+    # a start on a bound (the tuner's dwell starts at its lower bound) can round to just outside.
+    start = [min(max(p.coordinate(p.base_value(base)), lo + 1e-9 * (hi - lo)), hi - 1e-9 * (hi - lo))
+             for p, (lo, hi) in zip(params, (p.bounds for p in params))]
     result = differential_evolution(
         evaluate, [p.bounds for p in params], vectorized=True, updating="deferred", maxiter=search.generations,
         popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube", x0=start)
