@@ -106,7 +106,8 @@ def _base_scenario(args) -> Scenario:
     if getattr(args, "scenario", None):
         return scenarios.named(args.scenario)
     if getattr(args, "robot", None):
-        return scenarios.for_robot(args.robot)
+        scenario, args.gains_from = scenarios.for_robot_with_gains(args.robot)
+        return scenario
     return Scenario()
 
 
@@ -194,6 +195,8 @@ def cmd_compare(args) -> int:
     if out is not None:  # before printing: a reader that leaves early (| head) must not cost the file
         _write_json(out, report)
     print(format_comparison(report))
+    if getattr(args, "gains_from", None):
+        print(f"gains (--robot {args.robot}): {args.gains_from}")
     hint = design_hint(args, scenario)
     if hint and any(entry["checks"]["warnings"] for entry in report["strategies"].values()):
         print(hint)

@@ -58,7 +58,7 @@ class Reading:
 _SATURATION = {"actuator.name": "saturation", "actuator.anti_windup": True}
 
 READINGS: tuple[Reading, ...] = (
-    Reading("today", {}, "nothing: the package's defaults (every setting and its source: ism-robot reproduce)",
+    Reading("today", {}, "the package's defaults, unchanged (every setting and its source: ism-robot reproduce)",
             "the settings table: the paper's values, the identified model, the fit to Table II"),
     Reading("saturated", _SATURATION,
             "the torque saturates at the robot's limits, the ISM integral fed the applied control (anti-windup)",

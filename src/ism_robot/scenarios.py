@@ -14,12 +14,15 @@ the paper's K fail the existence condition there.
 - ``pick_and_place``: a repeated cycle, slow approach, fast transfer, slow place.
 
 :func:`for_robot` makes a scenario for any robot :func:`~ism_robot.robot.load_robot` accepts:
-a move of every joint from a home pose, with gains and thresholds designed from the model.
+a move of every joint from a home pose, with gains and thresholds designed from the model;
+:func:`for_robot_with_gains` takes, for a bundled robot, its shipped tuned scenario instead
+(``ism-robot tune``'s output, checked in closed loop), and says which.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -136,6 +139,37 @@ def named(name: str) -> Scenario:
         except ValueError as exc:
             raise InputError(f"scenario 'fast:{arg}': the factor must be a number") from exc
     return LIBRARY[key]()
+
+
+TUNED_FOLDER = Path(__file__).parent / "tuned"
+"""Shipped tuned scenarios of bundled robots, ``NAME.toml``: what ``ism-robot tune --robot NAME``
+wrote, its header saying the command, seed, date and closed-loop evidence."""
+
+
+def tuned_file(robot_name: str) -> Path | None:
+    """The shipped tuned scenario of a bundled robot (``None`` if there is none)."""
+    path = TUNED_FOLDER / f"{robot_name}.toml"
+    return path if robot_name and "/" not in robot_name and path.is_file() else None
+
+
+def provenance(path: Path) -> str:
+    """The ``# provenance:`` line of a tuned scenario's header (without the marker)."""
+    for line in path.read_text().splitlines():
+        if line.startswith("# provenance:"):
+            return line.removeprefix("# provenance:").strip()
+    raise InputError(f"{path}: no '# provenance:' line in its header")
+
+
+def for_robot_with_gains(robot_name: str) -> tuple[Scenario, str]:
+    """The scenario ``--robot NAME`` runs, and where its gains come from: the shipped tuned
+    scenario of a bundled robot (:func:`tuned_file`), whose gains passed the closed-loop checks,
+    else :func:`for_robot` (the model's proposal, not checked in closed loop)."""
+    path = tuned_file(robot_name)
+    if path is not None:
+        return config.load(path), f"tuned, checked in closed loop: {provenance(path)}"
+    return for_robot(robot_name), (f"the model's proposal (ism-robot design), not checked in closed loop: 'ism-robot "
+                                   f"design --robot {robot_name}' checks it, 'ism-robot tune --robot {robot_name}' "
+                                   "searches gains that pass")
 
 
 def for_robot(robot_name: str, *, move_rad: float = 0.4, duration_s: float = 2.0, margin: float = 0.3) -> Scenario:
