@@ -47,6 +47,15 @@ def test_report_folder_holds_the_page_its_markdown_twin_and_the_numbers(report_d
     assert "(see above)" not in md  # every note stands on its own
     numbers = json.loads((report_dir / "report.json").read_text())
     assert len(numbers["table_ii_entries"]) == 30 and numbers["horizon_s"] == 1.0
+    # The readings table, computed by running every reading at the report's horizon.
+    from ism_robot.readings import READINGS
+
+    table = numbers["readings"]
+    assert [r["name"] for r in table["readings"]] == [r.name for r in READINGS] and table["horizon_s"] == 1.0
+    readings_md = md.split("## Readings of the paper")[1].split("\n## ")[0]
+    assert readings_md.count("\n| ") == len(READINGS) + 1  # the header and a row per reading
+    assert "examples/saturated.toml" in readings_md and "Section V" in readings_md
+    assert 'id="readings"' in (report_dir / "report.html").read_text()
     page = (report_dir / "report.html").read_text()
     assert "http://" not in page.split("<iframe")[0] and "https://" not in page.split("<iframe")[0]
 
