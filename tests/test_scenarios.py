@@ -148,3 +148,25 @@ def test_every_registered_strategy_runs_on_every_robot(robot_setup):
             r = simulate(short, strategy, engine="fast")
         assert np.all(np.isfinite(r["q"])), (name, strategy)
         assert np.max(np.abs(r["e"][-1])) <= np.max(np.abs(r["e"][0])) + 1e-3, (name, strategy)
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_compare_on_a_bundled_robot_runs_its_shipped_tuned_gains_without_toggling_and_keeps_sliding(robot):
+    """--robot ur5 / panda take the tuned scenario shipped with the package (ism-robot tune's
+    output, its provenance in the header), not the model's proposal: a short comparison shows Sw
+    without toggling and every mode's sliding kept after the reaching phase."""
+    from ism_robot.scenarios import for_robot_with_gains, provenance, tuned_file
+
+    from .test_cli import cli
+
+    path = tuned_file(robot)
+    assert path is not None and "ism-robot tune --robot " + robot in provenance(path)
+    scenario, said = for_robot_with_gains(robot)
+    assert said.startswith("tuned, checked in closed loop") and scenario.robot.urdf == robot
+    proc = cli("compare", "--robot", robot, "--horizon", "1.5", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert "warning:" not in proc.stdout, proc.stdout  # no sliding lost, no K <= sup|h|, no toggling
+    assert f"gains (--robot {robot}): tuned, checked in closed loop" in proc.stdout
+    sw = next(line for line in proc.stdout.splitlines() if line.startswith("Sw: "))
+    assert "switch(es)" in sw
+    assert tuned_file("double_pendulum") is None and tuned_file("../x") is None
