@@ -552,15 +552,17 @@ def test_version_and_the_help_on_robots():
 
 
 def test_a_run_whose_checks_fail_on_another_robot_points_to_design(tmp_path):
-    proc = cli("run", "--robot", "ur5", "--strategy", "sw", "--horizon", "1", "--no-progress",
-               "--out", str(tmp_path / "ur5.npz"))
+    # (The UR5 and the Panda run shipped tuned gains that pass; the double pendulum the model's proposal.)
+    proc = cli("run", "--robot", "double_pendulum", "--strategy", "sw", "--horizon", "1", "--no-progress",
+               "--out", str(tmp_path / "pendulum.npz"))
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     warnings = [line for line in lines if line.startswith("warning: ")]
-    assert warnings  # the paper's structure with generic gains loses sliding on the direct-drive UR5
+    assert warnings  # the model's proposal loses sliding on the direct-drive double pendulum
     hints = [line for line in lines if line.startswith("hint: ")]
-    assert hints == ["hint: the checks failed on this robot; 'ism-robot design --robot ur5 --out designed.toml' "
-                     "designs gains for it and checks them in closed loop, then run with --config designed.toml"]
+    assert hints == ["hint: the checks failed on this robot; 'ism-robot design --robot double_pendulum --out "
+                     "designed.toml' designs gains for it and checks them in closed loop, then run with --config "
+                     "designed.toml"]
     # On the paper's robot, with the paper's gains, no such hint (nothing failed, and design is no fix there).
     proc = cli("run", "--strategy", "sw", "--horizon", "0.5", "--no-progress", "--out", str(tmp_path / "sw.npz"))
     assert proc.returncode == 0 and "hint:" not in proc.stdout
