@@ -32,11 +32,13 @@ PAPER_HORIZON_S = 10.0  # our reading of the paper's horizon (SPEC: not stated; 
 
 
 def format_entries(report: dict) -> list[str]:
-    """Table II entry by entry: ours | paper, the ratio, its mark, and the reason beyond 3x."""
+    """Table II entry by entry: ours | paper, the ratio, its mark, and the reason of an entry beyond
+    :data:`ism_robot.explain.BEYOND_FACTOR`."""
     names = {"e_rms": "e_RMS", "tau_rms": "tau_RMS", "h_dec_rms": "h_dec,RMS", "h_cen_rms": "h_cen,RMS"}
-    from .explain import reason_text
+    from .explain import BEYOND_FACTOR, reason_text
 
-    lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond 3x)"]
+    lines = ["", "Table II entry by entry (ratio = ours / paper; reasons computed from our run for entries beyond "
+                 f"{BEYOND_FACTOR:g}x)"]
     for e in report["table_ii_entries"]:
         ratio = "-" if e["ratio"] is None else f"{e['ratio']:.3g}"
         lines.append(f"  {e['label']:4}{e['joint']:>2}  {names[e['column']]:10}{_pair(e['ours'], e['paper'], '.4g')}"
@@ -57,15 +59,19 @@ def format_comparison(report: dict) -> str:
         f"{'':8}{'joint':>5}  {'e_RMS [rad]':^22} {'tau_RMS [N m]':^22} {'h_dec,RMS':^22} {'h_cen,RMS':^22}",
     ]
     specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
+    keys = table_ii_keys(report)
     for label, entry in report["strategies"].items():
         theirs = paper.TABLE_II.get(label) if with_paper else None
         for j, row in enumerate(entry["joints"]):
             ref = theirs[j] if theirs and j < len(theirs) else {}
-            cells = " ".join(_pair(row[k], ref.get(k), spec) for k, spec in specs.items())
+            cells = " ".join(_pair(row[keys[k]], ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
     if report.get("h_columns"):
         lines.append(f"h columns: {report['h_columns']} (switching.estimators = \"both\"); the paper's Table II does "
                      "not say which samples its h columns are over")
+    read = reading_note(keys)
+    if read:
+        lines.append(f"note: Table II read as {read} (scenario section [table_ii])")
     if with_paper and report["horizon_s"] != PAPER_HORIZON_S:
         lines.append(f"note: the paper's values are over its run ({PAPER_HORIZON_S:g} s in our reading), ours over "
                      f"{report['horizon_s']:g} s: RMS values over different horizons")
@@ -100,6 +106,30 @@ def format_comparison(report: dict) -> str:
         lines += sliding_lines(entry)
         lines += [f"    warning: {w}" for w in entry["checks"]["warnings"]]
     return "\n".join(lines)
+
+
+def table_ii_keys(report: dict) -> dict[str, str]:
+    """Table II column -> the metric of ours it is read from, by the report's scenario
+    (:func:`ism_robot.fit.metric_keys`)."""
+    return fit.metric_keys(config_mod.from_dict(report["config"]).table_ii)
+
+
+def reading_note(keys: dict[str, str]) -> str:
+    """What a Table II reading other than the default reads each changed column from ("" for the
+    default reading)."""
+    default = fit.metric_keys()
+    return ", ".join(f"{column} from {key}" for column, key in keys.items() if key != default[column])
+
+
+def table_ii(report: dict, setup, results: dict) -> dict:
+    """Table II entry by entry for a comparison's runs, read as ``setup``'s scenario says
+    (its ``table_ii`` section), with the reasons of the far entries
+    (:func:`ism_robot.explain.reasons`), their counts and the distance: the keys
+    ``table_ii_entries``, ``table_ii_counts`` and ``table_ii_distance`` of the report."""
+    from .explain import reasons
+
+    table = reasons(report, setup, results)
+    return {"table_ii_entries": table, "table_ii_counts": fit.counts(table), "table_ii_distance": fit.distance(table)}
 
 
 def _joints(values, spec: str = ".2g") -> str:
@@ -197,12 +227,7 @@ def run_comparison(
             for j, row in enumerate(summary["joints"]):
                 row.update({column: None if values is None else values[j] for column, values in estimates.items()})
     if scenario.name in PAPER_SCENARIOS:
-        from .explain import reasons
-
-        table = reasons(report, setup, results)
-        report["table_ii_entries"] = table
-        report["table_ii_counts"] = fit.counts(table)
-        report["table_ii_distance"] = fit.distance(table)
+        report.update(table_ii(report, setup, results))
     if keep_results:
         report["results"] = results
     return report

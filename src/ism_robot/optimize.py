@@ -324,7 +324,10 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
         return costs
 
     # The base scenario is one of the first candidates: the search never returns worse than it.
-    start = [p.coordinate(p.base_value(base)) for p in params]
+    # Nudged off a bound by 1e-9 of the range: scipy checks x0 after scaling it into [0, 1], where
+    # a start on a bound (the tuner's dwell starts at its lower bound) can round to just outside.
+    start = [min(max(p.coordinate(p.base_value(base)), lo + 1e-9 * (hi - lo)), hi - 1e-9 * (hi - lo))
+             for p, (lo, hi) in zip(params, (p.bounds for p in params))]
     result = differential_evolution(
         evaluate, [p.bounds for p in params], vectorized=True, updating="deferred", maxiter=search.generations,
         popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube", x0=start)
@@ -363,7 +366,8 @@ def table_ii_cost(metrics_by_label: dict, scenario: Scenario) -> tuple[float, di
     """The fit's cost: the distance d to the fitted entries of Table II (:func:`held_out`) as
     d / (1 + d) (:func:`squash`), plus :data:`FAILED_CHECK_PENALTY` per failed check; the detail
     carries the distances over the fitted, held-out and all entries and the failed checks."""
-    table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()})
+    table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()},
+                        fit.metric_keys(scenario.table_ii))
     fitted, scored = held_out(table)
     failed, penalty = failed_checks(metrics_by_label, scenario)
     d_fit, d_held, d_all = fit.distance(fitted), fit.distance(scored), fit.distance(table)
