@@ -83,6 +83,12 @@ READINGS: tuple[Reading, ...] = (
     Reading("initial_mode_2", {"switching.initial_mode": 2},
             "Sw starts in Mode 2 (the centralized loop)",
             "Section III-C and Fig. 2: the mode Sw starts in is not stated"),
+    Reading("both_loops", {"switching.estimators": "both"},
+            "both ISM loops run at every sample, the inactive one fed the control the applied torque realises, "
+            "and Table II's h columns are each loop's estimate over the whole run (ours: the active loop only, "
+            "the incoming one restarted at Sigma = 0)",
+            "Fig. 1 (both ISM blocks feed the switching block) and Fig. 2 (h_dec-hat and h_cen-hat over the "
+            "whole run)", example="examples/both_loops.toml"),
     Reading("coulomb_friction", {"plant.coulomb_friction": True, "plant.substeps": 4},
             "the identified Coulomb friction in the plant and (scaled by the mismatch) in n-hat, Table I's gains; "
             "4 integration substeps a sample (the friction is stiff near rest)",
