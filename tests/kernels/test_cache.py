@@ -183,3 +183,39 @@ def test_a_damaged_generated_module_is_written_again_with_a_note_and_no_pyc_is_r
                              "(damaged or edited); writing it again" for path in modules], second.stderr
     assert all(path.read_bytes() == saved[path] for path in modules)
     assert second.stdout.splitlines()[0].startswith("Dec: 200 samples, wall ")
+
+
+def test_a_file_signed_under_another_key_of_the_users_is_said_so_and_rebuilt(tmp_path, monkeypatch, capsys):
+    # The same numba cache beside another ISM_ROBOT_CACHE_DIR (another key): not damage.
+    payload = b"numba's bytes"
+    signed = _cache.sign(payload)
+    assert _cache.verified(signed) == (payload, "ok")
+    monkeypatch.setattr(_cache, "_KEY", b"\x01" * 32)  # another key of the user's
+    assert _cache.verified(signed) == (None, "other key")
+    tampered = signed[:-1] + bytes([signed[-1] ^ 1])
+    monkeypatch.setattr(_cache, "_KEY", None)
+    assert _cache.verified(tampered) == (None, "damaged")
+    assert _cache.verified(b"planted pickle") == (None, "damaged")
+    assert _cache.verified(_cache.EARLIER_MAGICS[0] + b"x" * 40) == (None, "other format")
+    _cache._note("/cache/a.nbi", "other key")
+    _cache._note("/cache/b.nbi", "other format")  # an earlier version's file: written again, no note
+    assert capsys.readouterr().err.splitlines() == [
+        "ism-robot: note: cache entry /cache/a.nbi was signed with another cache key of yours (ISM_ROBOT_CACHE_DIR "
+        "changed beside the same numba cache); not loaded, compiling it again"]
+
+
+KEY_PROBE = "from ism_robot.kernels import _cache; print(_cache.signing_key().hex())"
+
+
+def test_processes_creating_the_key_at_once_all_read_the_same_whole_key(tmp_path):
+    # The key is written whole and linked into place: none reads it half written (a second process
+    # used to find 0 bytes between the first one's creation and its write, and stop).
+    gen = tmp_path / "gen"
+    env = _env(ISM_ROBOT_CACHE_DIR=str(gen))
+    procs = [subprocess.Popen([sys.executable, "-c", KEY_PROBE], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=env) for _ in range(8)]
+    results = [proc.communicate(timeout=300) for proc in procs]
+    assert all(proc.returncode == 0 for proc in procs), [err for _, err in results]
+    keys = {out.strip() for out, _ in results}
+    assert len(keys) == 1 and len(keys.pop()) == 64
+    assert sorted(p.name for p in gen.iterdir() if p.name.startswith(_cache.KEY_NAME)) == [_cache.KEY_NAME]

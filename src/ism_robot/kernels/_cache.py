@@ -44,7 +44,9 @@ from ..errors import InputError
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
-SIGNED_MAGIC = b"ism_robot signed cache v1\n"  # then the 32-byte HMAC, then numba's own bytes
+SIGNED_MAGIC = b"ism_robot signed cache v2\n"  # then the key's id (8 bytes), its HMAC (32), numba's own bytes
+KEY_ID_BYTES = 8
+EARLIER_MAGICS = (b"ism_robot signed cache v1\n",)  # files of earlier versions: written again, no note
 KEY_NAME = ".signing-key"
 _SIGNED_PATHS: set[str] = set()  # cache folders of our functions: their files are signed
 _LOCK = threading.Lock()
@@ -190,13 +192,20 @@ def signing_key() -> bytes:
     with _LOCK:
         if _KEY is None:
             path = generated_folder() / KEY_NAME
-            try:
-                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
-            except FileExistsError:
-                pass
-            else:
-                with os.fdopen(fd, "wb") as handle:
-                    handle.write(os.urandom(32))
+            if not os.path.lexists(path):
+                # Written whole, then linked into place (which fails if another process was first):
+                # no process ever reads a key half written.
+                temporary = path.with_name(f"{KEY_NAME}.{os.getpid()}.{threading.get_ident()}.tmp")
+                fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+                try:
+                    with os.fdopen(fd, "wb") as handle:
+                        handle.write(os.urandom(32))
+                    try:
+                        os.link(temporary, path)
+                    except FileExistsError:
+                        pass
+                finally:
+                    os.unlink(temporary)
             try:
                 fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
             except OSError as exc:
@@ -207,37 +216,53 @@ def signing_key() -> bytes:
             if not stat.S_ISREG(info.st_mode) or info.st_uid != os.getuid() or stat.S_IMODE(info.st_mode) & 0o077:
                 raise InputError(f"the cache's signing key {path} is not a private file of yours (owner uid "
                                  f"{info.st_uid}, mode {stat.S_IMODE(info.st_mode):o}): refused; remove it")
-            if len(key) != 32:  # a second process may be between our O_EXCL and its write: wait for it
+            if len(key) != 32:
                 raise InputError(f"the cache's signing key {path} is damaged ({len(key)} bytes); remove it")
             _KEY = key
         return _KEY
 
 
+def key_id() -> bytes:
+    """Which key signed a file (not the key: a hash of it), so that a file signed under another
+    key (another ``ISM_ROBOT_CACHE_DIR`` beside the same numba cache) is told from a damaged one."""
+    return hashlib.sha256(b"ism_robot key id\0" + signing_key()).digest()[:KEY_ID_BYTES]
+
+
 def sign(payload: bytes) -> bytes:
-    """``payload`` as a signed cache file holds it: :data:`SIGNED_MAGIC`, its HMAC, itself."""
-    return SIGNED_MAGIC + hmac.new(signing_key(), payload, hashlib.sha256).digest() + payload
+    """``payload`` as a signed cache file holds it: :data:`SIGNED_MAGIC`, the key's id, its HMAC,
+    itself."""
+    return SIGNED_MAGIC + key_id() + hmac.new(signing_key(), payload, hashlib.sha256).digest() + payload
 
 
-def verified(raw: bytes) -> bytes | None:
-    """The payload of a signed cache file's bytes ``raw``, or ``None`` if they fail the check."""
+def verified(raw: bytes) -> tuple[bytes | None, str]:
+    """The payload of a signed cache file's bytes ``raw`` and ``"ok"``; or ``None`` and why not:
+    ``"other format"`` (a signed file of an earlier version), ``"other key"`` (signed by another
+    key of this user's), ``"damaged"`` (anything else that fails the check: damaged, or not
+    written by ism_robot)."""
     head = len(SIGNED_MAGIC)
-    if not raw.startswith(SIGNED_MAGIC) or len(raw) < head + 32:
-        return None
-    mac, payload = raw[head : head + 32], raw[head + 32 :]
+    if raw.startswith(EARLIER_MAGICS):
+        return None, "other format"
+    if not raw.startswith(SIGNED_MAGIC) or len(raw) < head + KEY_ID_BYTES + 32:
+        return None, "damaged"
+    signer, mac = raw[head : head + KEY_ID_BYTES], raw[head + KEY_ID_BYTES : head + KEY_ID_BYTES + 32]
+    payload = raw[head + KEY_ID_BYTES + 32 :]
     if not hmac.compare_digest(mac, hmac.new(signing_key(), payload, hashlib.sha256).digest()):
-        return None
-    return payload
+        return None, "other key" if signer != key_id() else "damaged"
+    return payload, "ok"
 
 
 _NOTED: set[str] = set()
 
 
-def _note(path: str) -> None:
-    if path in _NOTED:  # numba reads an index twice when it rebuilds its entry
+def _note(path: str, why: str) -> None:
+    """One line for a cache file that is not loaded and why, once a file; none for a file of an
+    older format, which is simply written again."""
+    if path in _NOTED or why == "other format":  # (numba reads an index twice when it rebuilds its entry)
         return
     _NOTED.add(path)
-    print(f"ism-robot: note: cache entry {path} failed its integrity check (damaged or not written by "
-          "ism_robot); not loaded, compiling it again", file=sys.stderr)
+    said = ("was signed with another cache key of yours (ISM_ROBOT_CACHE_DIR changed beside the same numba cache)"
+            if why == "other key" else "failed its integrity check (damaged, or not written by ism_robot)")
+    print(f"ism-robot: note: cache entry {path} {said}; not loaded, compiling it again", file=sys.stderr)
 
 
 def package_stamp(folder: Path = HERE) -> str:
@@ -332,9 +357,9 @@ def _signed_cache_file(base):
         def _read_verified(self, path: str) -> bytes | None:
             with open(path, "rb") as f:
                 raw = f.read()
-            payload = verified(raw)
+            payload, why = verified(raw)
             if payload is None:
-                _note(path)
+                _note(path, why)
             return payload
 
         def _load_index(self):
