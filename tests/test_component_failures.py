@@ -233,3 +233,40 @@ def test_a_failing_index_filter_actuator_or_nominal_law_through_the_console_scri
     assert len(lines) == 1 and lines[0].startswith(f"ism-robot: run stopped: {message}"), proc.stderr
     assert lines[0] == f"ism-robot: run stopped: {message}" or message.endswith("(called with "), proc.stderr
     assert list(out.iterdir()) == []
+
+
+BROKEN = Path(__file__).resolve().parent / "data" / "broken_plugins.py"
+
+
+@pytest.mark.parametrize("options, code, line", [
+    (["--strategy", "sw", "--config", "LAW=exploding"], 2,
+     "ism-robot: error: scenario key 'mode1.law': the law 'exploding' could not be made: its factory "
+     "exploding_factory raised RuntimeError: factory exploded"),
+    (["--strategy", "sw", "--config", "LAW=number"], 2,
+     "ism-robot: error: scenario key 'mode1.law': the law 'number''s factory returned 42 (int), not a component "
+     "(an object with its compiled 'function')"),
+    (["--strategy", "broken_from_setup"], 2,
+     "ism-robot: error: strategy 'broken_from_setup' (broken_plugins.BrokenFromSetup) could not be built: its "
+     "from_setup raised ValueError: my strategy is broken"),
+    (["--strategy", "two_torques"], 1,
+     "ism-robot: run stopped: strategy 'two_torques': its compute returned a torque of shape (2,) at t = 0 s "
+     "(sample 0); the robot has 3 joints"),
+    (["--strategy", "raising_compute"], 1,
+     "ism-robot: run stopped: strategy 'raising_compute': its compute failed at t = 0.00505 s (sample 101): "
+     "ZeroDivisionError: mine"),
+])
+def test_a_plugins_own_python_error_is_one_line_naming_it(tmp_path, options, code, line):
+    args = []
+    for a in options:
+        if a.startswith("LAW="):
+            config = tmp_path / "law.toml"
+            config.write_text(f'[mode1]\nlaw = "{a[4:]}"\n')
+            a = str(config)
+        args.append(a)
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = _cli("run", "--import", str(BROKEN), *args, "--horizon", "0.01", "--out", "r.npz", "--no-progress", cwd=out)
+    assert proc.returncode == code, proc.stderr
+    lines = [x for x in proc.stderr.splitlines() if not x.startswith(("ism-robot: compiling", "ism-robot: warning"))]
+    assert lines == [line], proc.stderr
+    assert list(out.iterdir()) == []

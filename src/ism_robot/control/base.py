@@ -178,7 +178,27 @@ class Registry(dict):
         found = self.get(str(name).lower())
         if found is None:
             raise InputError(f"scenario key '{key}': unknown {self.kind} '{name}'; available: {', '.join(sorted(self))}")
-        return found
+        kind = self.kind
+
+        def make(*args, **kwargs):
+            """The component ``found`` makes; a factory that raises, or makes no component (an
+            object with its compiled ``function``), is named in one line: it is a plug-in's own
+            code, and the user's to mend."""
+            try:
+                made = found(*args, **kwargs)
+            except InputError:
+                raise
+            except Exception as exc:  # whatever the plug-in raises
+                raise InputError(f"scenario key '{key}': the {kind} '{name}' could not be made: its factory "
+                                 f"{getattr(found, '__qualname__', found)!s:.80} raised {type(exc).__name__}: "
+                                 f"{shown(str(exc))}") from exc
+            if not hasattr(made, "function"):
+                raise InputError(f"scenario key '{key}': the {kind} '{name}''s factory returned {shown(made)} "
+                                 f"({type(made).__name__}), not a component (an object with its compiled 'function')")
+            return made
+
+        make.__wrapped__ = found
+        return make
 
 
 _REGISTRY: dict[str, type[Strategy]] = {}

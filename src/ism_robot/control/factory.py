@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ComponentError, InputError, shown
 from .actuators import actuator_from_config
 from .base import MODE_CEN, MODE_DEC, Strategy, strategy_class
 from .compiled import CompiledStrategy, runs_compiled
@@ -37,7 +37,14 @@ def make(name: str, setup: Setup) -> Strategy:
         filter_from_config(getattr(scenario, key), setup.dt, key=f"{key}.filter")
         index_from_config(setup, mode)
     actuator = actuator_from_config(scenario.actuator, setup.robot.torque_limit, setup.dt)
-    strategy = strategy_class(name).from_setup(setup)
+    cls = strategy_class(name)
+    try:
+        strategy = cls.from_setup(setup)
+    except (InputError, ComponentError):
+        raise
+    except Exception as exc:  # a plug-in strategy's own code: named in one line, the user's to mend
+        raise InputError(f"strategy '{name}' ({cls.__module__}.{cls.__qualname__}) could not be built: its "
+                         f"from_setup raised {type(exc).__name__}: {shown(str(exc))}") from exc
     if scenario.actuator.name == "saturation":
         robot = setup.robot
         unlimited = [j for j, limit in enumerate(robot.torque_limit) if not np.isfinite(limit)]

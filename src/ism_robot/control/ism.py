@@ -337,15 +337,16 @@ class IntegralSlidingMode:
 
     @classmethod
     def from_gains(cls, *, kp, kd, K, m: float, mu: float, dt: float, law: str = "sign",
-                   width: float = 0.01, estimator=None, nominal=None) -> "IntegralSlidingMode":
+                   width: float = 0.01, estimator=None, nominal=None, key: str = "law") -> "IntegralSlidingMode":
         """Build the loop from gains (K one entry per joint).
 
         ``law`` names a registered law (:data:`LAWS`): ``"sign"`` (eq. 20), ``"boundary_layer"``
         (layer ``width`` in Sigma's units), ``"super_twisting"`` (gains from K) or a plug-in;
         ``estimator`` the filter (default: the paper's, :class:`EquivalentControlFilter` with
-        ``mu``); ``nominal`` the nominal law (default: :class:`NominalPD` with ``kp``, ``kd``).
+        ``mu``); ``nominal`` the nominal law (default: :class:`NominalPD` with ``kp``, ``kd``);
+        ``key`` the scenario key that names the law, for messages.
         """
-        factory = LAWS.factory(law, key="law")
+        factory = LAWS.factory(law, key=key)
         return cls(nominal if nominal is not None else NominalPD(float(kp), float(kd)), IntegralManifold(float(m)),
                    factory(np.asarray(K, dtype=float), width=width, dt=dt),
                    estimator if estimator is not None else EquivalentControlFilter(mu, dt))

@@ -40,7 +40,7 @@ def ism_from_config(cfg: "IsmConfig", dt: float, n: int, *, mode_key: str = "a m
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,
                                           width=cfg.boundary_width,
                                           estimator=filter_from_config(cfg, dt, key=f"{mode_key}.filter"),
-                                          nominal=nominal)
+                                          nominal=nominal, key=f"{mode_key}.law")
 
 
 class IsmModeStrategy(CompiledStrategy):

@@ -20,7 +20,7 @@ from ..kernels import pieces
 from ..kernels.failures import state_not_finite
 from ..kernels.layout import BOTH_LOOPS_SERIES
 from ..plant import PlantState
-from ..errors import ComponentError, SimulationError
+from ..errors import ComponentError, SimulationError, shown
 
 if TYPE_CHECKING:
     from ..control.base import Strategy
@@ -100,6 +100,14 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
                 out.update(p_sw=p_sw, threshold=threshold, mode_flag=mode_flag, controller_ns=controller_ns)
                 raise _not_finite(ctrl.name, out, references, state, k - 1, chunk, setup.dt) from None
             raise
+        except (SimulationError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a strategy's own Python compute: named in one line
+            raise ComponentError(f"strategy '{ctrl.name}': its compute failed at t = {t[k]:.6g} s (sample {k}): "
+                                 f"{type(exc).__name__}: {shown(str(exc))}") from exc
+        if np.shape(tau) != (n,):
+            raise ComponentError(f"strategy '{ctrl.name}': its compute returned a torque of shape {np.shape(tau)} at "
+                                 f"t = {t[k]:.6g} s (sample {k}); the robot has {n} joints")
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])
