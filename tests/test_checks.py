@@ -120,7 +120,7 @@ def test_the_judgement_is_a_typed_record_with_the_json_of_assess():
     assert judged.findings == [Finding("sliding", "mode1", 2, 2.0, 1.0), Finding("gain", "mode1", 3, 600.0, 500.0),
                                Finding("estimator", "mode1", None, 0.3, 0.25)]
     assert judged.to_json(scenario, label="Dec") == assess(metrics, scenario, label="Dec")
-    assert list(assess(metrics, scenario)) == ["sliding_kept", "gain_ok", "toggles", "warnings"]
+    assert list(assess(metrics, scenario)) == ["sliding_kept", "gain_ok", "toggles", "warnings", "failed"]
     assert judged.findings[0].to_row() == {"check": "sliding", "mode": "mode1", "joint": 2, "value": 2.0, "bound": 1.0}
     assert inadmissible(metrics, assess(metrics, scenario)) == ["sliding lost in mode1 on joint(s) [2]",
                                                                 "mode1 estimator 30 % off"]

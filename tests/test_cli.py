@@ -587,6 +587,11 @@ def test_a_run_whose_checks_fail_on_another_robot_points_to_design(tmp_path):
     # On the paper's robot, with the paper's gains, no such hint (nothing failed, and design is no fix there).
     proc = cli("run", "--strategy", "sw", "--horizon", "0.5", "--no-progress", "--out", str(tmp_path / "sw.npz"))
     assert proc.returncode == 0 and "hint:" not in proc.stdout
+    # A run too short to be judged failed nothing: "not verified", and no hint that checks failed.
+    proc = cli("run", "--robot", "double_pendulum", "--strategy", "sw", "--horizon", "0.01", "--no-progress",
+               "--out", str(tmp_path / "short.npz"))
+    assert proc.returncode == 0, proc.stderr
+    assert any("not verified" in line for line in proc.stdout.splitlines()) and "hint:" not in proc.stdout, proc.stdout
 
 
 def test_progress_off_a_terminal_is_a_plain_line_now_and_then(monkeypatch, capsys):

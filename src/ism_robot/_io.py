@@ -136,6 +136,20 @@ def atomic_files(folder: str | os.PathLike) -> Iterator[Path]:
         shutil.rmtree(staging, ignore_errors=True)
 
 
+def regular_file(path, what: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if it is a regular file to read, else an ``InputError``
+    saying what it is instead: missing, a folder, or something else (a FIFO would block the read,
+    a device never end)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{what} does not exist: {path}")
+    if path.is_dir():
+        raise InputError(f"{what} {path} is a folder, not a file")
+    if not path.is_file():
+        raise InputError(f"{what} {path} is not a regular file")
+    return path
+
+
 def read_toml(path: str | os.PathLike, what: str) -> dict:
     """Parse a TOML file; a missing or malformed file is an ``InputError`` naming it.
 
@@ -146,13 +160,7 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
     what
         What the file is, for the message (``"scenario file"``, ``"robot data file"``).
     """
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{what} does not exist: {path}")
-    if path.is_dir():
-        raise InputError(f"{what} {path} is a folder, not a file")
-    if not path.is_file():  # a FIFO would block the read, a device never end
-        raise InputError(f"{what} {path} is not a regular file")
+    path = regular_file(path, what)
     try:
         with path.open("rb") as handle:
             return tomllib.load(handle)

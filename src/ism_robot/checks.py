@@ -116,10 +116,12 @@ class Judgement:
 
     def to_json(self, scenario: dict, *, label: str = "") -> dict:
         """The judgement as ``compare --json`` stores it under ``checks``: ``sliding_kept``,
-        ``gain_ok``, ``toggles`` and ``warnings`` (:func:`warning_lines`, prefixed by ``label``;
-        ``scenario``: the run's, as a dict)."""
+        ``gain_ok``, ``toggles``, ``warnings`` (:func:`warning_lines`, prefixed by ``label``;
+        ``scenario``: the run's, as a dict) and ``failed``, whether a check failed (not only
+        "not judged")."""
         return {"sliding_kept": self.sliding_kept, "gain_ok": self.gain_ok, "toggles": self.toggles,
-                "warnings": warning_lines(self, scenario, label=label)}
+                "warnings": warning_lines(self, scenario, label=label),
+                "failed": any(f.check != "no_data" for f in self.findings)}
 
 
 def reaching_of(scenario: dict) -> float:

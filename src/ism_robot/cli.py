@@ -198,7 +198,7 @@ def cmd_compare(args) -> int:
     if getattr(args, "gains_from", None):
         print(f"gains (--robot {args.robot}): {args.gains_from}")
     hint = design_hint(args, scenario)
-    if hint and any(entry["checks"]["warnings"] for entry in report["strategies"].values()):
+    if hint and any(entry["checks"]["failed"] for entry in report["strategies"].values()):
         print(hint)
     if out is not None:
         print(f"\nwrote {out}")
@@ -228,11 +228,11 @@ def cmd_run(args) -> int:
     shown = label(result.strategy)  # as compare and the figures call it
     print(f"{shown}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
           f"{summary['n_switches']} switch(es) at [{times or 'none'}{more}] s")
-    warned = assess(summary, result.scenario, label=shown)["warnings"]
-    for warning in warned:
+    checks = assess(summary, result.scenario, label=shown)
+    for warning in checks["warnings"]:
         print(f"warning: {warning}")
     hint = design_hint(args, scenario)
-    if warned and hint:
+    if checks["failed"] and hint:  # a run too short to be judged failed nothing
         print(hint)
     print(f"wrote {out}")
     return 0

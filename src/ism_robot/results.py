@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_open
+from ._io import atomic_open, regular_file
 from .errors import InputError, shown
 
 FORMAT_VERSION = 1
@@ -233,9 +233,7 @@ class Result:
             damaged (bad CRC), metadata that is not the JSON :meth:`save` writes, a missing or
             unknown series, a series of the wrong shape, dtype or length, non-finite values.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"result file does not exist: {path}")
+        path = regular_file(path, "result file")
         if path.stat().st_size == 0:
             raise InputError(f"result file {path} is empty")
         try:

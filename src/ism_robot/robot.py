@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ._io import read_toml
+from ._io import read_toml, regular_file
 from .errors import InputError
 from .kernels.chain import CONTINUOUS, JOINT_KINDS, PRISMATIC, joint_axis
 
@@ -241,8 +241,7 @@ def _read_data_file(path: Path) -> dict:
 
 
 def _build_model(urdf: Path) -> pin.Model:
-    if not urdf.is_file():
-        raise InputError(f"URDF does not exist: {urdf}")
+    regular_file(urdf, "URDF")
     _check_urdf_xml(urdf)
     with native_stderr() as said:  # urdfdom prints its reasons on the process's stderr, in C++
         try:
