@@ -166,6 +166,13 @@ def loop_step(mode, restart, p, pj, x, qm, dqm, q_ref, dq_ref, wk, out, componen
                     filter_state, w, out, fail)
 
 
+loop_step_apart = numba.njit(cache=True)(loop_step.py_func)
+"""The same compiled once apart, for the inactive loop: its inlined copy made the driver's
+compile on first use 1.4x as long (63.5 s against 43.9 s here) for a path that only
+``switching.estimators = "both"`` takes. (The active loop's copy stays inlined: apart it cost
+the batched engine about 15 %.)"""
+
+
 @numba.njit(cache=True, inline="always")
 def inactive_loop(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, fail):
     """With both loops running (``P_BOTH_LOOPS``): the inactive Mode ``mode``'s loop at the sample,
@@ -176,7 +183,7 @@ def inactive_loop(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, compo
     u_ISM + h holds and its estimate h_hat tracks its h although its torque is not applied.
     Returns False if a component failed (recorded in ``fail``)."""
     other = wk[W_OTHER_ISM:W_OTHER_ISM + NISM]
-    if not loop_step(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, other, components, fail):
+    if not loop_step_apart(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, other, components, fail):
         return False
     applied_v = wk[W_APPLIED_V]
     if mode == 1:
