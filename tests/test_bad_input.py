@@ -560,7 +560,10 @@ def test_a_closed_stdout_neither_fails_nor_lands_in_a_file(tmp_path):
     proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.01", "--out", str(out)],
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=300,
                           preexec_fn=lambda: os.close(1))
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    # The run is saved; what it prints is lost, and it says so (the review: `compare >&-` exits 0 silently).
+    said = [line for line in proc.stderr.splitlines() if not line.startswith("ism-robot: compiling")]
+    assert proc.returncode == 0 and said == [
+        "ism-robot: note: stdout is closed (>&-); what this command prints there is discarded"], proc.stderr
     from ism_robot import Result
 
     assert Result.load(out).n_samples == 200  # whole: nothing printed went into it

@@ -1036,7 +1036,10 @@ def main(argv: list[str] | None = None) -> int:
                 default(message, category, *rest, **kwargs)
 
         warnings.showwarning = show
-        _reopen_closed_standard_streams()
+        if "stdout" in _reopen_closed_standard_streams():
+            # Not silent: the table or the summary a command prints is its output.
+            print("ism-robot: note: stdout is closed (>&-); what this command prints there is discarded",
+                  file=sys.stderr)
         previous = signal.getsignal(signal.SIGTERM)
         if threading.current_thread() is threading.main_thread():  # (signals reach only the main thread)
             signal.signal(signal.SIGTERM, _terminate)
@@ -1051,13 +1054,15 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
-def _reopen_closed_standard_streams() -> None:
-    """Point a closed stdin, stdout or stderr (``>&-``) at the null device.
+def _reopen_closed_standard_streams() -> set[str]:
+    """Point a closed stdin, stdout or stderr (``>&-``) at the null device; returns the names of
+    those it reopened.
 
     Otherwise the next file opened would get its descriptor, and what is printed, by us or by a
     library's native code, would land in it (a result file, say). What is printed is discarded,
     as with a closed pipe.
     """
+    reopened = set()
     for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
         try:
             os.fstat(fd)
@@ -1067,6 +1072,8 @@ def _reopen_closed_standard_streams() -> None:
                 os.dup2(null, fd)
                 os.close(null)
             setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))
+            reopened.add(name)
+    return reopened
 
 
 class _WatchedStream:
@@ -1107,12 +1114,13 @@ def compile_takes() -> str:
     """How long a first run compiles, by ``python -m benchmarks``' "first run after a fresh
     install" on an idle 2-core machine: with the driver compiled with the package
     (:mod:`ism_robot.kernels.aot`) the robot's dynamics and the components are left (2-12 s a
-    robot), without it the driver too (about 17 s more)."""
+    robot), without it the driver too (44 s for the driver alone here, a first compare about a
+    minute)."""
     from .kernels import driver
 
     if driver.AHEAD_OF_TIME:
         return "a few seconds on an idle 2-core machine for each new robot"
-    return ("about 20 s on an idle 2-core machine (the driver was not compiled with the package: "
+    return ("about a minute on an idle 2-core machine (the driver was not compiled with the package: "
             f"{driver.NOT_AHEAD_OF_TIME_BECAUSE}), plus a few seconds for each new robot")
 
 
