@@ -401,7 +401,11 @@ def _check_size(n_runs: int, base: Scenario, what: str, n_strategies: int) -> No
 def load(path: str | Path, *, check: bool = True) -> Campaign:
     """Read and validate a campaign file (see the module docstring); see :func:`parse`."""
     path = Path(path)
-    return parse(read_toml(path, "campaign file"), folder=path.parent, check=check)
+    table = read_toml(path, "campaign file")
+    if not table:  # more likely the wrong file than the wish for one default run per strategy
+        raise InputError(f"campaign file {path} is empty: a campaign names its [parameters], its strategies "
+                         "or its base scenario (see `ism-robot sweep --help`)")
+    return parse(table, folder=path.parent, check=check)
 
 
 DIVERGED_COLUMNS = ("diverged", "diverged_at_s", "diverged_because")
@@ -446,17 +450,14 @@ def _flatten(run: Run, metrics: dict) -> dict:
     return row
 
 
-_FAILURE_TIME = re.compile(r"\bat t = ([-+0-9.eE]+) s\b")  # the instant in a failure's message (kernels/failures.py)
-
-
 def _diverged_row(run: Run, exc: SimulationError) -> dict:
     """The row of a run that diverged: its id, strategy, seed and values, when and why it
-    stopped (``diverged_at_s``: the instant the message names; NaN if it names none), no metrics,
-    and not admissible."""
+    stopped (``diverged_at_s``: the error's ``time_s``; NaN if it has none), no metrics, and not
+    admissible."""
     text = str(_in_run(exc, run))
-    found = _FAILURE_TIME.search(text)
+    at = getattr(exc, "time_s", None)
     row = _identity(run)
-    row.update(zip(DIVERGED_COLUMNS, (True, float(found.group(1)) if found else math.nan, text[:2000])))
+    row.update(zip(DIVERGED_COLUMNS, (True, math.nan if at is None else float(at), text[:2000])))
     row.update(admissible=False, inadmissible_because=f"diverged: {text[:2000]}")
     return row
 
@@ -543,7 +544,9 @@ def _in_run(exc: Exception, run: Run) -> Exception:
     b = getattr(exc, "scenario", None)
     if b is not None:
         text = text.replace(f"scenario {b} of the batch, ", "", 1)
-    return type(exc)(f"campaign run {run.run_id} (values {run.values}): {text}")
+    named = type(exc)(f"campaign run {run.run_id} (values {run.values}): {text}")
+    named.time_s = getattr(exc, "time_s", None)
+    return named
 
 
 def _chunk_path(out_dir: Path, index: int) -> Path:

@@ -13,19 +13,22 @@ class ComponentError(RuntimeError):
 
     The message names the component, the sample time and the error. The CLI turns it into one
     line and exit code 1, with no result file written. ``scenario`` is the index of the failed
-    scenario in its batch, when there is one.
+    scenario in its batch, when there is one; ``time_s`` the sample time it failed at, when known.
     """
 
     scenario: int | None = None
+    time_s: float | None = None
 
 
 class SimulationError(RuntimeError):
     """The simulation left the finite numbers (gains or step too large for the plant).
 
-    ``scenario`` is the index of the failed scenario in its batch, when there is one.
+    ``scenario`` is the index of the failed scenario in its batch, when there is one; ``time_s``
+    the instant the state was found not finite, when known.
     """
 
     scenario: int | None = None
+    time_s: float | None = None
 
 
 def shown(value, limit: int = 80) -> str:

@@ -103,11 +103,15 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
         except (SimulationError, KeyboardInterrupt):
             raise
         except Exception as exc:  # a strategy's own Python compute: named in one line
-            raise ComponentError(f"strategy '{ctrl.name}': its compute failed at t = {t[k]:.6g} s (sample {k}): "
-                                 f"{type(exc).__name__}: {shown(str(exc))}") from exc
+            failure = ComponentError(f"strategy '{ctrl.name}': its compute failed at t = {t[k]:.6g} s (sample {k}): "
+                                     f"{type(exc).__name__}: {shown(str(exc))}")
+            failure.time_s = float(t[k])
+            raise failure from exc
         if np.shape(tau) != (n,):
-            raise ComponentError(f"strategy '{ctrl.name}': its compute returned a torque of shape {np.shape(tau)} at "
-                                 f"t = {t[k]:.6g} s (sample {k}); the robot has {n} joints")
+            failure = ComponentError(f"strategy '{ctrl.name}': its compute returned a torque of shape "
+                                     f"{np.shape(tau)} at t = {t[k]:.6g} s (sample {k}); the robot has {n} joints")
+            failure.time_s = float(t[k])
+            raise failure
         controller_ns[k] = clock() - c0
         out["q"][k], out["dq"][k], out["tau"][k] = state.q, state.dq, tau
         ddq = plant.step(state, tau, t[k])

@@ -78,6 +78,7 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
     failure = ComponentError(f"{prefix}{scenario}{(names or L.COMPONENTS).get(code, f'component {code}')} '{name}' "
                              f"failed at t = {k * dt:.6g} s ({at}): {error}")
     failure.scenario = b if rows.shape[0] > 1 else None
+    failure.time_s = k * dt
     raise failure
 
 
@@ -86,8 +87,10 @@ def state_not_finite(where: str, sample: int, joint: int, dt: float, torque) -> 
     ``sample`` (the first such ``joint``), under ``torque`` (its first joints; none: not shown):
     one wording for every engine. ``where`` ("strategy 'sw': ") leads the message."""
     held = f"; the torque held was [{', '.join(f'{x:.4g}' for x in torque)}] N m" if len(torque) else ""
-    return SimulationError(f"{where}the state is not finite at t = {(sample + 1) * dt:.6g} s (joint {joint + 1}, after "
-                           f"the hold interval of sample {sample}){held}")
+    error = SimulationError(f"{where}the state is not finite at t = {(sample + 1) * dt:.6g} s (joint {joint + 1}, "
+                            f"after the hold interval of sample {sample}){held}")
+    error.time_s = (sample + 1) * dt
+    return error
 
 
 def _shown(args: tuple) -> str:
