@@ -52,6 +52,23 @@ def test_compare_prints_table_ii_beside_the_paper_and_writes_json(tmp_path):
     assert config.from_dict(report["config"]).horizon_s == 0.2  # the full configuration travels
 
 
+def test_a_run_of_a_robot_given_by_a_relative_path_names_it_wherever_the_result_is_read(tmp_path, monkeypatch):
+    # The review: `run --robot my.toml` in one folder, `replay` from another found no robot.
+    made = tmp_path / "made"
+    made.mkdir()
+    for name in ("mixed_joints.toml", "mixed_joints.urdf"):
+        shutil.copy(ROOT / "tests" / "data" / name, made / name)
+    proc = cli("run", "--strategy", "dec", "--robot", "mixed_joints.toml", "--horizon", "0.01", "--out", "r.npz", cwd=made)
+    assert proc.returncode == 0, proc.stderr
+    result = Result.load(made / "r.npz")
+    assert Path(result.scenario["robot"]["urdf"]) == made / "mixed_joints.toml"
+    assert Path(result.facts["urdf"]) == made / "mixed_joints.urdf"
+    from ism_robot.viz.replay import robot_of
+
+    monkeypatch.chdir(tmp_path)  # elsewhere: the same robot
+    assert robot_of(result).model.nq == 5
+
+
 def test_compare_runs_an_arm_of_continuous_prismatic_and_revolute_joints_compiled(tmp_path):
     data = ROOT / "tests" / "data" / "mixed_joints.toml"
     out = tmp_path / "mixed.json"

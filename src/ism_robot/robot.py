@@ -579,7 +579,7 @@ def load_robot(name_or_path: str | Path | None = None, *, data: str | Path | Non
         if path.suffix == ".toml":
             data_path, urdf_path = path, None
         else:
-            urdf_path = path
+            urdf_path = path.resolve()  # a result names it wherever it is read from
             data_path = Path(data) if data is not None else None
             if urdf_path.suffix != ".urdf" and not urdf_path.exists():
                 raise InputError(f"unknown robot '{name_or_path}': not one of {available_robots()} "

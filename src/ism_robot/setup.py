@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -22,7 +23,7 @@ from .config import Scenario
 from .errors import InputError
 from .plant import Plant, Sensor, with_mass_scale
 from .reference import SegmentedProfile, TrapezoidalProfile
-from .robot import Robot, load_robot, mean_inertia_diagonal
+from .robot import Robot, available_robots, load_robot, mean_inertia_diagonal
 
 
 _BANDS: dict[str, np.ndarray] = {}  # sliding bands by scenario without its seed
@@ -124,6 +125,10 @@ def build(scenario: Scenario) -> Setup:
         robot = load_robot(rc.data)
     else:
         robot = load_robot()
+    # The files as absolute paths: a result's scenario must name the same robot read elsewhere
+    # (a replay from another folder); a named robot stays its name.
+    scenario = dataclasses.replace(scenario, robot=config.RobotConfig(
+        urdf=_absolute(rc.urdf) if rc.urdf not in available_robots() else rc.urdf, data=_absolute(rc.data)))
     n = robot.nv
     ref_cfg = scenario.reference
     for key in ("q_start", "q_end", "t_end", "cruise_speed"):
@@ -170,6 +175,11 @@ def build(scenario: Scenario) -> Setup:
         dt=dt,
         n_steps=int(round(scenario.horizon_s / dt)),
     )
+
+
+def _absolute(path: str) -> str:
+    """``path`` made absolute (empty stays empty)."""
+    return str(Path(path).resolve()) if path else path
 
 
 MAX_PAYLOAD_RATIO = 1e3  # payload_kg at most this times the robot's total mass
