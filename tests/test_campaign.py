@@ -88,6 +88,15 @@ def test_bad_campaign_from_the_cli_exits_2_and_writes_nothing(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("text", ["", "# nothing but a comment\n"])
+def test_an_empty_campaign_file_is_refused_not_run_as_the_defaults(tmp_path, text):
+    empty = tmp_path / "c.toml"
+    empty.write_text(text)
+    proc = _cli("sweep", str(empty), "--out", str(tmp_path / "out"), "--no-progress")
+    _one_error_line(proc, f"campaign file {empty} is empty")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+
+
 @pytest.fixture(scope="module")
 def reference_table(tmp_path_factory):
     folder = tmp_path_factory.mktemp("camp")
@@ -487,7 +496,9 @@ def test_bad_sweep_arguments_exit_2_quickly_with_one_line_and_no_folder(tmp_path
     start = time.monotonic()
     with listener:
         proc = _cli("sweep", str(path), "--out", str(out), "--no-progress", *args)
-    assert time.monotonic() - start < 15  # the scheduler probe waits 5 s, not Dask's 30
+    # The probe waits 5 s, Dask's own connect 30 s: the bound tells them apart with room for a
+    # loaded 2-core machine's start of the process (it took 15 s once beside the whole suite).
+    assert time.monotonic() - start < 28
     _one_error_line(proc, culprit)
     if case == "out-under-a-file":
         out = out.parent
