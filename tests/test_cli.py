@@ -652,3 +652,15 @@ def test_figures_take_a_window_joints_and_the_paper_style_and_refuse_bad_ones_be
         proc = cli("figures", "--horizon", "0.2", "--no-progress", "--out", str(tmp_path / "bad"), *args)
         assert proc.returncode == 2 and needle in proc.stderr and len(proc.stderr.splitlines()) == 1, proc.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_every_command_that_may_compile_takes_no_progress():
+    # The review: design and replay, which may compile on a first run too, had no --no-progress.
+    from ism_robot.cli import make_parser
+
+    parser = make_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    quiet = {name for name, sub in commands.items() if "--no-progress" in sub._option_string_actions}
+    assert quiet >= {"compare", "reproduce", "readings", "run", "replay", "figures", "sweep", "design", "fit", "tune"}
+    assert parser.parse_args(["design", "--no-progress"]).no_progress
+    assert parser.parse_args(["replay", "r.npz", "--no-progress"]).no_progress

@@ -942,6 +942,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--package-dir", action="append", metavar="DIR",
                    help="a folder holding the URDF's package://NAME/ meshes (NAME/ inside it); repeatable, "
                         "looked in before the robot data file's package_dirs and the folders above the URDF")
+    p.add_argument("--no-progress", action="store_true", help="no progress output (a first run's compile note)")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("figures", help="the paper's figures (PNG and SVG), from saved runs or a new comparison")
@@ -982,6 +983,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="NAME|PATH", help=f"design a move of this robot: {ROBOTS_HELP}")
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
+    p.add_argument("--no-progress", action="store_true", help="no progress output (a first run's compile note)")
     p.set_defaults(func=_design_command)
 
     def add_budget(p, generations: int, population: int) -> None:
