@@ -381,7 +381,7 @@ def controller_cost(robots: list[str], horizon: float, target_s: float, rounds: 
             row[name] = {"compiled_ns_per_step": statistics.median(per_step), "compiled_min_ns": min(per_step),
                          "compiled_max_ns": max(per_step), "repetitions_per_call": reps, "rounds": rounds,
                          "python_us_per_step": float(np.median(ns[ns >= 0])) / 1e3,
-                         "python_us_per_step_by_mode": summarize(result)["controller_us_per_step"],
+                         "python_us_per_step_by_mode": summarize(result).controller_us_per_step,
                          "replay_max_abs_tau_difference": difference}
         row["mode2_over_mode1"] = {
             "compiled": row["cen"]["compiled_ns_per_step"] / row["dec"]["compiled_ns_per_step"],

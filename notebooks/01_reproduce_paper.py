@@ -33,7 +33,7 @@ SEED = 0
 
 # %%
 from ism_robot import Scenario
-from ism_robot.comparison import format_comparison, run_comparison
+from ism_robot.comparison import format_comparison, metrics_of, run_comparison
 
 scenario = Scenario().replace(horizon_s=HORIZON_S, seed=SEED)
 report = run_comparison(scenario, keep_results=True)
@@ -58,17 +58,17 @@ from ism_robot.explain import gravity_share, switching_amplitude
 setup = build(scenario)
 sign_law_torque = switching_amplitude(setup)  # B-bar_j K_j / Kr_j: what Mode 1's sign law switches by
 gravity = gravity_share(setup, results["Sw"]["q"])  # RMS of Kr B-bar^-1 g(q) along the run
-sw = report["strategies"]["Sw"]
+sw = metrics_of(report)["Sw"]  # the report is JSON: its entries read back as Metrics records
 entries = {(e["label"], e["joint"], e["column"]): e for e in report["table_ii_entries"]}
 below = [j for j in (1, 2, 3) if entries[("Sw", j, "h_dec_rms")]["paper"] < gravity[j - 1]]
-switches = sw["switch_times_s"]
+switches = sw.switch_times_s
 first_in_reaching = bool(switches) and switches[0] <= scenario.checks.reaching_s
 joint3_arrives = scenario.reference.t_end[2]
 tau1 = entries[("Sw", 1, "tau_rms")]
 counts = report["table_ii_counts"]
 display(Markdown("\n".join([
     f"- **τ_RMS of joint 1** is dominated by the first samples: the Mode-1 PD meets the initial error "
-    f"π/15 with a peak of {sw['peak_abs_tau'][0]:.3g} N·m (the paper reports no saturation, and neither does "
+    f"π/15 with a peak of {sw.peak_abs_tau[0]:.3g} N·m (the paper reports no saturation, and neither does "
     f"our default). Our τ_RMS of joint 1 for Sw is {tau1['ours']:.4g} N·m against the paper's {tau1['paper']:.4g} "
     f"({tau1['ratio']:.3g}x: {tau1.get('reason', {}).get('text', 'within 3x, no reason needed')}). "
     f"After that, Mode 1's sign law alone switches ±K_j B̄_j / Kr_j = "
@@ -90,7 +90,7 @@ display(Markdown("\n".join([
     + (f"; it returned to Mode 1 at {switches[1]:.3f} s, "
        + ("after" if switches[1] >= joint3_arrives else "before") + f" joint 3's reference arrived ({joint3_arrives:g} s)"
        if len(switches) > 1 else "")
-    + f". Mode 1 share {100 * sw['mode1_share']:.1f} %.",
+    + f". Mode 1 share {100 * sw.mode1_share:.1f} %.",
 ])))
 
 # %% [markdown]
@@ -101,11 +101,10 @@ display(Markdown("\n".join([
 # without which the rule toggles (notebook 02 shows it).
 
 # %%
-summary = {label: report["strategies"][label] for label in results}
+summary = {label: m for label, m in metrics_of(report).items() if label in results}
 for label, entry in summary.items():
-    after = ", ".join("-" if j["tau_rms_after_10ms"] is None else f"{j['tau_rms_after_10ms']:.1f}"
-                      for j in entry["joints"])
-    switches = ", ".join(f"{t:.3f}" for t in entry["switch_times_s"]) or "none"
+    after = ", ".join("-" if j.tau_rms_after_10ms is None else f"{j.tau_rms_after_10ms:.1f}" for j in entry.joints)
+    switches = ", ".join(f"{t:.3f}" for t in entry.switch_times_s) or "none"
     print(f"{label}: switches at [{switches}] s, tau_RMS after 10 ms = [{after}] N m")
 
 # %% [markdown]

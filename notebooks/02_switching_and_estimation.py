@@ -33,27 +33,38 @@ HORIZON_S = float(os.environ.get("ISM_NOTEBOOK_HORIZON", "10.0"))
 import numpy as np
 from IPython.display import Markdown, display
 
-from ism_robot import Scenario, build, config, simulate, summarize
-from ism_robot.checks import assess
+from dataclasses import dataclass
+
+from ism_robot import Result, Scenario, build, config, simulate, summarize
+from ism_robot.checks import judge
+from ism_robot.metrics import Metrics
 
 base = Scenario().replace(horizon_s=HORIZON_S)
 
 
-def switched(changes: dict) -> dict:
-    """Run the switched scheme with some scenario keys changed: its metrics, the run's checks
-    (``toggles``) and the result itself."""
+@dataclass(frozen=True)
+class Run:
+    """A switched run: its metrics, how many of its switches toggled (its checks), the result itself."""
+
+    metrics: Metrics
+    toggles: int
+    result: Result
+
+
+def switched(changes: dict) -> Run:
+    """Run the switched scheme with some scenario keys changed."""
     scenario = config.from_dict(changes, base=base)
     result = simulate(build(scenario), "sw")
     metrics = summarize(result)
-    return {**metrics, "toggles": assess(metrics, result.scenario)["toggles"], "result": result}
+    return Run(metrics, judge(metrics, result.scenario).toggles, result)
 
 
-def describe(label: str, run: dict) -> str:
+def describe(label: str, run: Run) -> str:
     """One line: the switches, how many were toggles, the Mode-1 share."""
-    times = run["switch_times_s"]
+    times = run.metrics.switch_times_s
     shown = ", ".join(f"{t:.3f}" for t in times[:6]) + (" ..." if len(times) > 6 else "")
-    line = (f"{label:30} {len(times):3d} switches ({run['toggles']} at the first chance the dwell allowed) "
-            f"[{shown}]  Mode 1 share {100 * run['mode1_share']:5.1f} %")
+    line = (f"{label:30} {len(times):3d} switches ({run.toggles} at the first chance the dwell allowed) "
+            f"[{shown}]  Mode 1 share {100 * run.metrics.mode1_share:5.1f} %")
     print(line)
     return line
 
@@ -87,8 +98,8 @@ t_max = base.switching.t_max
 display(Markdown(
     f"At the final pose the gravity load alone is Kr B̄⁻¹ g(q) = {', '.join(f'{x:.0f}' for x in at_rest)} rad/s² "
     f"(RMS {np.sqrt(np.mean(at_rest ** 2)):.0f}), against T_max = {t_max:g}. With the plain RMS the scheme switches "
-    f"{len(plain['switch_times_s'])} times, {plain['toggles']} of them at the first decision the dwell allowed "
-    f"(toggling); with gravity discounted, {len(default['switch_times_s'])} times, {default['toggles']} toggling."
+    f"{len(plain.metrics.switch_times_s)} times, {plain.toggles} of them at the first decision the dwell allowed "
+    f"(toggling); with gravity discounted, {len(default.metrics.switch_times_s)} times, {default.toggles} toggling."
     + ("" if HORIZON_S >= 7 else f" (This run's horizon, {HORIZON_S:g} s, ends before the motion does, at 6.7 s: "
                                  "the paper's 10 s shows the whole story.)")))
 
@@ -108,7 +119,7 @@ for t, run in by_t_max.items():
     describe(f"T_max = {t:g}", run)
 
 # %%
-result = default["result"]
+result = default.result
 t, p, flag = result["t"], result["p_sw"], result["mode_flag"]
 dwell = base.switching.dwell_s
 returns = [s for s in result.facts["switch_times_s"] if flag[min(int(round(s / result.sample_time)), len(t) - 1)] == 1]
@@ -125,7 +136,7 @@ if returns:
     for t_max_value, run in by_t_max.items():
         verdict = "above" if at_decision > t_max_value else "below"
         lines.append(f"- T_max = {t_max_value:g}: the index at that first decision is {verdict} it, and the run "
-                     f"switches {len(run['switch_times_s'])} times, {run['toggles']} of them toggling.")
+                     f"switches {len(run.metrics.switch_times_s)} times, {run.toggles} of them toggling.")
     text = "\n".join(lines)
 else:
     text = (f"The default run does not return to Mode 1 within {HORIZON_S:g} s, so this horizon says nothing about "
@@ -154,15 +165,15 @@ for dwell_s in (0.005, 0.05, 0.2):
 # %%
 by_mu = {}
 for mu in (0.002, 0.01, 0.05):
-    m = by_mu[mu] = switched({"mode1": {"mu_s": mu}, "mode2": {"mu_s": mu}, "switching": {"dwell_s": 5 * mu}})
-    err, raw = m["estimator_rel_error"], m["estimator_rel_error_raw"]
+    m = by_mu[mu] = switched({"mode1": {"mu_s": mu}, "mode2": {"mu_s": mu}, "switching": {"dwell_s": 5 * mu}}).metrics
+    err, raw = m.estimator_rel_error, m.estimator_rel_error_raw
     print(f"mu = {1e3 * mu:4.0f} ms: error vs filtered h: mode 1 {percent(err['mode1'])}, mode 2 {percent(err['mode2'])}; "
           f"vs raw h: mode 1 {percent(raw['mode1'])}, mode 2 {percent(raw['mode2'])}; "
-          f"{len(m['switch_times_s'])} switches")
+          f"{len(m.switch_times_s)} switches")
 
 # %%
-judged = {mu: m["estimator_rel_error"]["mode2"] for mu, m in by_mu.items() if m["estimator_rel_error"]["mode2"]}
-raw2 = {mu: m["estimator_rel_error_raw"]["mode2"] for mu, m in by_mu.items() if m["estimator_rel_error_raw"]["mode2"]}
+judged = {mu: m.estimator_rel_error["mode2"] for mu, m in by_mu.items() if m.estimator_rel_error["mode2"]}
+raw2 = {mu: m.estimator_rel_error_raw["mode2"] for mu, m in by_mu.items() if m.estimator_rel_error_raw["mode2"]}
 if judged and raw2:
     best = min(judged, key=judged.get)
     display(Markdown(
@@ -210,6 +221,6 @@ class StiffDec(DecentralizedISM):
 
 stiff = summarize(simulate(build(base), "stiffdec"))
 dec = summarize(simulate(build(base), "dec"))
-tv_dec, tv_stiff = dec["tau_total_variation_per_s"][0], stiff["tau_total_variation_per_s"][0]
+tv_dec, tv_stiff = dec.tau_total_variation_per_s[0], stiff.tau_total_variation_per_s[0]
 print(f"chattering of joint 1, TV(tau_1) per s: Dec {tv_dec:.3g}, StiffDec {tv_stiff:.3g} N m/s: twice the gain "
       f"{'raises' if tv_stiff > tv_dec else 'does not raise'} it ({tv_stiff / tv_dec:.2f}x)")

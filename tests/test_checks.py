@@ -5,7 +5,9 @@ import pytest
 
 from ism_robot import Scenario, build, config, paper, simulate, summarize
 from ism_robot.analysis.band import sliding_band
-from ism_robot.checks import assess, inadmissible, toggles
+from ism_robot.checks import assess, inadmissible, judge, toggles
+
+from .test_metrics_records import metrics_with
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +47,7 @@ def test_dec_and_cen_keep_the_sliding_band_after_the_reaching_phase_with_table_i
         assert np.all(np.abs(r["Sigma"][late]) <= band[row]), name
         m = summarize(r)
         checks = assess(m, r.scenario, label=name)
-        assert checks["warnings"] == [] and not inadmissible(m, checks)
+        assert checks["warnings"] == [] and not inadmissible(judge(m, r.scenario))
     # The band is tight enough to see a loss: the reaching phase itself is far outside it.
     early = ~late
     assert np.max(np.abs(runs["dec"]["Sigma"][early]) / band[0]) > 50
@@ -59,7 +61,7 @@ def test_a_lost_sliding_mode_is_reported_by_joint_and_mode():
     assert checks["sliding_kept"]["mode1"] == [True, True, False]
     assert any("Mode 1 on joint 3" in w for w in checks["warnings"])
     assert checks["gain_ok"]["mode1"][2] is False
-    assert "sliding lost in mode1 on joint(s) [3]" in inadmissible(m, checks)[0]
+    assert "sliding lost in mode1 on joint(s) [3]" in inadmissible(judge(m, r.scenario))[0]
 
 
 def test_toggles_count_switches_a_dwell_apart():
@@ -81,7 +83,7 @@ def test_the_switched_run_on_the_paper_scenario_switches_a_few_times_without_tog
     r = simulate(Scenario(), "sw", engine="fast")
     m = summarize(r)
     checks = assess(m, r.scenario)
-    assert 2 <= m["n_switches"] <= 4 and checks["toggles"] == 0
+    assert 2 <= m.n_switches <= 4 and checks["toggles"] == 0
     assert checks["warnings"] == []
 
 
@@ -110,11 +112,11 @@ def test_run_and_compare_warn_through_the_console_script(tmp_path):
 
 
 def test_the_judgement_is_a_typed_record_with_the_json_of_assess():
-    from ism_robot.checks import Finding, judge
+    from ism_robot.checks import Finding
 
-    metrics = {"sigma_band_ratio": {"mode1": [0.5, 2.0, 0.9], "mode2": None},
-               "sup_abs_filtered_h": {"mode1": [10.0, 20.0, 600.0], "mode2": None},
-               "switch_times_s": [], "estimator_rel_error": {"mode1": 0.3, "mode2": None}}
+    metrics = metrics_with(sigma_band_ratio={"mode1": [0.5, 2.0, 0.9], "mode2": None},
+                           sup_abs_filtered_h={"mode1": [10.0, 20.0, 600.0], "mode2": None},
+                           estimator_rel_error={"mode1": 0.3, "mode2": None})
     scenario = config.to_dict(Scenario())
     judged = judge(metrics, scenario)
     assert judged.findings == [Finding("sliding", "mode1", 2, 2.0, 1.0), Finding("gain", "mode1", 3, 600.0, 500.0),
@@ -122,15 +124,13 @@ def test_the_judgement_is_a_typed_record_with_the_json_of_assess():
     assert judged.to_json(scenario, label="Dec") == assess(metrics, scenario, label="Dec")
     assert list(assess(metrics, scenario)) == ["sliding_kept", "gain_ok", "toggles", "warnings", "failed"]
     assert judged.findings[0].to_row() == {"check": "sliding", "mode": "mode1", "joint": 2, "value": 2.0, "bound": 1.0}
-    assert inadmissible(metrics, assess(metrics, scenario)) == ["sliding lost in mode1 on joint(s) [2]",
-                                                                "mode1 estimator 30 % off"]
+    assert judged.failed and assess(metrics, scenario)["failed"]
+    assert inadmissible(judged) == ["sliding lost in mode1 on joint(s) [2]", "mode1 estimator 30 % off"]
 
 
 # --- A check with no data says so and never passes --------------------------------------------
 
 def test_a_horizon_within_the_reaching_phase_judges_nothing_and_does_not_pass():
-    from ism_robot.checks import judge
-
     scenario = config.from_dict({"horizon_s": 0.2})  # checks.reaching_s = 0.3
     r = simulate(build(scenario), "dec", engine="fast")
     m = summarize(r)
@@ -139,7 +139,8 @@ def test_a_horizon_within_the_reaching_phase_judges_nothing_and_does_not_pass():
     checks = assess(m, r.scenario, label="Dec")
     assert checks["sliding_kept"] == {"mode1": None, "mode2": None}
     assert any("not verified: no sample after the reaching phase" in w for w in checks["warnings"])
-    assert inadmissible(m, checks) == ["not judged: no sample after the reaching phase"]
+    assert not judged.failed and not checks["failed"]  # not judged is no failure
+    assert inadmissible(judged) == ["not judged: no sample after the reaching phase"]
 
 
 def test_a_campaign_row_without_a_judged_sample_is_not_admissible():
@@ -163,18 +164,18 @@ def test_the_reaching_phase_is_reported_with_its_duration_and_peak(paper_runs):
     setup, runs = paper_runs
     reaching = setup.scenario.checks.reaching_s
     m = summarize(runs["dec"])
-    phase = m["reaching_phase"]
+    phase = m.reaching_phase
     # The PD's kick at t0 throws every joint out of the band; each is back before reaching_s.
-    assert all(0 < d < reaching for d in phase["duration_s"])
-    assert all(p > 10 for p in phase["peak_band_ratio"])
+    assert all(0 < d < reaching for d in phase.duration_s)
+    assert all(p > 10 for p in phase.peak_band_ratio)
     # From t0 the band ratio includes the reaching phase; after it, the check's own figure.
-    assert m["sigma_band_ratio_from_t0"]["mode1"] == pytest.approx(phase["peak_band_ratio"])
-    assert all(a <= 1 < b for a, b in zip(m["sigma_band_ratio"]["mode1"], m["sigma_band_ratio_from_t0"]["mode1"]))
-    assert m["sigma_band_ratio_from_t0"]["mode2"] is None
+    assert m.sigma_band_ratio_from_t0["mode1"] == pytest.approx(phase.peak_band_ratio)
+    assert all(a <= 1 < b for a, b in zip(m.sigma_band_ratio["mode1"], m.sigma_band_ratio_from_t0["mode1"]))
+    assert m.sigma_band_ratio_from_t0["mode2"] is None
     # What the phase's end means: |Sigma| within the band from then to reaching_s, on every joint.
     r = runs["dec"]
     band = np.asarray(r.facts["sliding_band"])[0]
-    for j, end in enumerate(phase["duration_s"]):
+    for j, end in enumerate(phase.duration_s):
         window = (r["t"] >= end) & (r["t"] < reaching)
         assert np.all(np.abs(r["Sigma"][window, j]) <= band[j])
         assert np.abs(r["Sigma"][r["t"] < end, j]).max() > band[j]
@@ -186,7 +187,7 @@ def test_the_noise_allowance_is_reported_beside_the_band(paper_runs):
     setup, runs = paper_runs
     m = summarize(runs["cen"])
     for mode in ("mode1", "mode2"):
-        assert all(0 < x < b for x, b in zip(m["band_noise"][mode], m["sliding_band"][mode]))
+        assert all(0 < x < b for x, b in zip(m.band_noise[mode], m.sliding_band[mode]))
     quiet = build(config.from_dict({"noise": {"q_std": 0.0, "dq_std": 0.0}}))
     np.testing.assert_array_equal(noise_allowance(quiet), 0.0)
     # The band is the reach plus the allowance: removing the noise removes exactly it.

@@ -19,15 +19,15 @@ def runs():
 
 
 def column(metrics, key):
-    return np.array([j[key] for j in metrics["joints"]])
+    return np.array([getattr(j, key) for j in metrics.joints])
 
 
 def test_first_sample_floor_bounds_tau_rms(runs):
     _, results, metrics = runs
     for name, m in metrics.items():
-        floor = [explain.first_sample_floor(p, results[name].n_samples) for p in m["peak_abs_tau"]]
+        floor = [explain.first_sample_floor(p, results[name].n_samples) for p in m.peak_abs_tau]
         assert np.all(column(m, "tau_rms") >= floor)
-    assert explain.first_sample_floor(metrics["dec"]["peak_abs_tau"][0], results["dec"].n_samples) > 1000
+    assert explain.first_sample_floor(metrics["dec"].peak_abs_tau[0], results["dec"].n_samples) > 1000
 
 
 def test_mode1_torque_stays_above_the_sign_laws_amplitude_while_sliding(runs):
@@ -56,7 +56,7 @@ def test_initial_error_decay_is_joint_1s_e_rms(runs):
     e0 = s.initial.q[0] - s.reference.q_start[0]
     for name, cfg in (("dec", s.mode1), ("cen", s.mode2)):
         expected = explain.initial_error_rms(e0, cfg.kp, cfg.kd, s.horizon_s)
-        assert metrics[name]["joints"][0]["e_rms"] == pytest.approx(expected, rel=0.03)
+        assert metrics[name].joints[0].e_rms == pytest.approx(expected, rel=0.03)
 
 
 def test_tracking_torque_is_below_what_the_centralized_loop_spends(runs):

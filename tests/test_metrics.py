@@ -52,11 +52,11 @@ def test_table_ii_columns_per_mode_and_null_for_unused_modes():
     tau = np.tile([3.0, -4.0, 0.5], (200, 1))
     r = make_result(flag, np.full((200, 3), 2.0), tau=tau)
     m = summarize(r)
-    assert m["joints"][1]["tau_rms"] == pytest.approx(4.0)
-    assert m["joints"][0]["h_cen_rms"] is None
-    assert m["estimator_rel_error"]["mode2"] is None and m["controller_us_per_step"]["mode2"] is None
-    assert m["controller_us_per_step"]["mode1"] == pytest.approx(1.0)
-    assert m["mode1_share"] == 1.0 and m["peak_abs_tau"] == [3.0, 4.0, 0.5]
+    assert m.joints[1].tau_rms == pytest.approx(4.0)
+    assert m.joints[0].h_cen_rms is None
+    assert m.estimator_rel_error["mode2"] is None and m.controller_us_per_step["mode2"] is None
+    assert m.controller_us_per_step["mode1"] == pytest.approx(1.0)
+    assert m.mode1_share == 1.0 and m.peak_abs_tau == [3.0, 4.0, 0.5]
 
 
 def test_estimator_error_is_zero_for_a_perfect_estimator():
@@ -66,8 +66,8 @@ def test_estimator_error_is_zero_for_a_perfect_estimator():
     filtered = filtered_true_h(r)
     r.series["h_hat"] = filtered
     m = summarize(r)
-    assert m["estimator_rel_error"]["mode1"] == pytest.approx(0.0, abs=1e-12)
-    assert m["estimator_rel_error_raw"]["mode1"] > 0
+    assert m.estimator_rel_error["mode1"] == pytest.approx(0.0, abs=1e-12)
+    assert m.estimator_rel_error_raw["mode1"] > 0
 
 
 def test_the_estimator_is_judged_after_the_reaching_phase_and_the_reaching_phase_apart():
@@ -78,8 +78,8 @@ def test_the_estimator_is_judged_after_the_reaching_phase_and_the_reaching_phase
     hat[:200] += 1.0  # wrong only during the reaching phase (the first 0.2 s)
     r.series["h_hat"] = hat
     m = summarize(r)
-    assert m["estimator_rel_error"]["mode1"] == pytest.approx(0.0, abs=1e-12)
-    assert m["estimator_rel_error_reaching"] > 0.4
+    assert m.estimator_rel_error["mode1"] == pytest.approx(0.0, abs=1e-12)
+    assert m.estimator_rel_error_reaching > 0.4
 
 
 def test_sigma_is_judged_against_the_band_after_the_reaching_phase():
@@ -89,5 +89,5 @@ def test_sigma_is_judged_against_the_band_after_the_reaching_phase():
     r.series["Sigma"][:200] = 50.0  # the reaching phase: not judged
     r.series["Sigma"][300, 1] = 0.25
     m = summarize(r)
-    assert m["sigma_band_ratio"]["mode1"] == pytest.approx([0.0, 2.5, 0.0])
-    assert m["sigma_band_ratio"]["mode2"] is None
+    assert m.sigma_band_ratio["mode1"] == pytest.approx([0.0, 2.5, 0.0])
+    assert m.sigma_band_ratio["mode2"] is None

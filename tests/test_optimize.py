@@ -8,6 +8,8 @@ import pytest
 from ism_robot import InputError, Scenario, config, fit, optimize, paper
 from ism_robot.cli import main
 
+from .test_fit import as_joints
+
 
 def test_a_log_parameter_is_searched_in_decades_and_bad_ranges_are_refused():
     p = optimize.Parameter("noise.q_std", 1e-8, 1e-4, log=True)
@@ -21,7 +23,7 @@ def test_a_log_parameter_is_searched_in_decades_and_bad_ranges_are_refused():
 
 
 def test_cross_validation_holds_out_ten_of_the_thirty_entries():
-    table = fit.entries(paper.TABLE_II)
+    table = fit.entries(as_joints(paper.TABLE_II))
     fitted, scored = optimize.held_out(table)
     assert (len(fitted), len(scored)) == (20, 10)
     key = lambda e: (e["label"], e["joint"], e["column"])  # noqa: E731
@@ -35,7 +37,7 @@ def test_the_search_runs_its_budget_and_returns_a_candidate_whose_cost_reproduce
     seen = []
 
     def cost(metrics, scenario):
-        value = float(np.mean([j["e_rms"] for j in metrics["Cen"]["joints"]]))
+        value = float(np.mean([j.e_rms for j in metrics["Cen"].joints]))
         seen.append(value)
         return value, {"e": value}
 

@@ -74,7 +74,7 @@ def test_the_metrics_filter_the_true_h_through_the_runs_filter(plugin):
     from ism_robot.metrics import summarize
 
     full = summarize(result)
-    assert streamed["joints"][0]["h_dec_rms"] == pytest.approx(full["joints"][0]["h_dec_rms"], rel=1e-12)
+    assert streamed.joints[0].h_dec_rms == pytest.approx(full.joints[0].h_dec_rms, rel=1e-12)
 
 
 def test_an_unknown_filter_name_is_refused_naming_the_key():

@@ -87,8 +87,14 @@ def test_admissible_is_every_runs_checks_and_the_best_is_chosen_among_admissible
 
 
 def test_a_toggling_reading_is_not_admissible():
-    report = {"strategies": {"Sw": {"estimator_rel_error": {"mode1": 0.01, "mode2": 0.4},
-                                    "checks": {"sliding_kept": {"mode1": [True], "mode2": [True]}, "toggles": 3}}}}
+    from .test_metrics_records import metrics_with
+
+    scenario = config.to_dict(Scenario())
+    dwell = scenario["switching"]["dwell_s"]
+    sw = metrics_with(switch_times_s=[1.0 + k * dwell for k in range(4)],  # three at the first chance
+                      estimator_rel_error={"mode1": 0.01, "mode2": 0.4},
+                      sigma_band_ratio={"mode1": [0.5] * 3, "mode2": [0.5] * 3})
+    report = {"config": scenario, "strategies": {"Sw": {**sw.to_json(), "checks": {}}}}
     why = readings.admissibility(report)
     assert why == ["Sw: the rule toggled 3 time(s); mode2 estimator 40 % off"]
 

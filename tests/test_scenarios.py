@@ -75,7 +75,7 @@ def test_every_strategy_tracks_and_slides_on_every_robot(robot_setup):
         # 2 rad/s: below 40 % after 0.6 s), the others stay small.
         assert e[-1, 0] < 0.4 * e[0, 0], (name, strategy, e[-1])
         assert np.max(e[-1, 1:]) < 1e-3, (name, strategy, e[-1])
-        assert summarize(r)["joints"][n - 1]["e_rms"] < 0.05
+        assert summarize(r).joints[n - 1].e_rms < 0.05
         late = r["t"] > 0.3
         if not designed["mode1_sliding_guaranteed"]:
             late &= r["mode_flag"] == -1

@@ -53,8 +53,8 @@ def test_centralized_slides_from_t0_and_tracks(short_runs, short_scenario):
     e = np.abs(r["e"][:, 0])
     assert e[-1] < 0.75 * e[0]  # the initial error pi/15 decays at the nominal PD's rate
     m = summarize(r)
-    assert m["estimator_rel_error"]["mode2"] < 0.05
-    assert m["mode1_share"] == 0.0 and m["joints"][0]["h_dec_rms"] is None
+    assert m.estimator_rel_error["mode2"] < 0.05
+    assert m.mode1_share == 0.0 and m.joints[0].h_dec_rms is None
 
 
 def test_decentralized_regains_sliding_after_the_initial_transient(short_runs, short_scenario):
@@ -127,7 +127,7 @@ def test_switched_scheme_on_the_full_paper_scenario():
     scenario = Scenario()
     r = simulate(build(scenario), "sw")
     m = summarize(r)
-    times = m["switch_times_s"]
+    times = m.switch_times_s
     assert 2 <= len(times) <= 4, times
     # To Mode 2 at the start (initial error, accelerations), back to Mode 1 when joint 3
     # has arrived (5 s) and only the slow joints 1-2 move.
@@ -140,7 +140,7 @@ def test_switched_scheme_on_the_full_paper_scenario():
         np.testing.assert_array_equal(r["Sigma"][k], 0.0)
     late = r["t"] > 0.3
     assert np.all(np.abs(r["Sigma"][late]) <= sliding_band(r, scenario, late))
-    assert m["estimator_rel_error"]["mode1"] < 0.05 and m["estimator_rel_error"]["mode2"] < 0.05
+    assert m.estimator_rel_error["mode1"] < 0.05 and m.estimator_rel_error["mode2"] < 0.05
     e_final = np.abs(r["e"][-1])
     assert np.all(e_final < 1e-3)
 
@@ -167,4 +167,4 @@ def test_saturation_wrapper_clips_and_the_metrics_say_so(short_scenario):
     limit = np.array(r.facts["torque_limit"])
     assert np.all(np.abs(r["tau"]) <= limit + 1e-9)
     m = summarize(r)
-    assert m["share_over_torque_limit"][0] > 0  # the initial error saturates joint 1
+    assert m.share_over_torque_limit[0] > 0  # the initial error saturates joint 1

@@ -61,6 +61,7 @@ from ._io import atomic_open, read_toml
 from .config import Scenario
 from .control.base import import_strategy_modules, strategy_class
 from .errors import ComponentError, InputError, SimulationError, shown
+from .metrics import JOINT_METRICS, JointMetrics, Metrics
 
 DERIVED = {"reference.speed_factor", "mode1.K_scale", "mode2.K_scale"}
 MANIFEST_FORMAT = 3  # 2: the fingerprint covers the chunking; 3: and the code version, and every chunk carries it
@@ -416,32 +417,17 @@ def _identity(run: Run) -> dict:
     return row
 
 
-def _flatten(run: Run, metrics: dict) -> dict:
-    from .checks import assess, inadmissible
+def _flatten(run: Run, metrics: Metrics) -> dict:
+    """The row of a run: its identity, its metrics (:meth:`~ism_robot.metrics.Metrics.to_row`),
+    its checks (``toggles``, ``admissible``, ``inadmissible_because``) and not diverged."""
+    from .checks import inadmissible, judge
 
-    row = _identity(run)
-    for j, joint in enumerate(metrics["joints"], start=1):
-        for key, value in joint.items():
-            row[f"{key}_j{j}"] = value
-    for key in ("n_switches", "mode1_share", "wall_s"):
-        row[key] = metrics.get(key)
-    for key in ("peak_abs_tau", "max_abs_sigma_int", "tau_total_variation_per_s", "share_over_torque_limit"):
-        for j, value in enumerate(metrics[key], start=1):
-            row[f"{key}_j{j}"] = value
-    for key in ("estimator_rel_error", "estimator_rel_error_raw"):
-        for mode, value in metrics[key].items():
-            row[f"{key}_{mode}"] = value
-    row["estimator_rel_error_reaching"] = metrics["estimator_rel_error_reaching"]
-    for key in ("sigma_band_ratio", "sup_abs_filtered_h"):
-        for mode, values in metrics[key].items():
-            for j, value in enumerate(values or [None] * len(metrics["joints"]), start=1):
-                row[f"{key}_{mode}_j{j}"] = value
-    assessment = assess(metrics, config_mod.to_dict(run.scenario))
-    row["toggles"] = assessment["toggles"]
-    reasons = inadmissible(metrics, assessment)
-    row["admissible"] = not reasons
-    row["inadmissible_because"] = "; ".join(reasons)
-    row["switch_times_s"] = json.dumps(metrics["switch_times_s"])
+    row = {**_identity(run), **metrics.to_row()}
+    switch_times = row.pop("switch_times_s")  # (the table's column after the checks')
+    judged = judge(metrics, config_mod.to_dict(run.scenario))
+    reasons = inadmissible(judged)
+    row.update(toggles=judged.toggles, admissible=not reasons, inadmissible_because="; ".join(reasons),
+               switch_times_s=switch_times)
     row.update(zip(DIVERGED_COLUMNS, (False, math.nan, "")))
     return row
 
@@ -787,7 +773,8 @@ def rank_against_table_ii(table, campaign: Campaign):
                 continue
             n = sum(1 for c in run.index if c.startswith("e_rms_j"))
             joints[by_label[run["strategy"]]] = [
-                {c: (None if pd.isna(run[f"{c}_j{j}"]) else float(run[f"{c}_j{j}"])) for c in keys.values()}
+                JointMetrics(**{c: (None if pd.isna(run.get(f"{c}_j{j}")) else float(run[f"{c}_j{j}"]))
+                                for c in JOINT_METRICS})
                 for j in range(1, n + 1)]
             if not run["admissible"]:
                 reasons.append(f"{by_label[run['strategy']]}: {run['inadmissible_because']}")

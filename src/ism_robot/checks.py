@@ -16,7 +16,7 @@ import numpy as np
 from .analysis.model import index_period_samples, reaching_samples
 from .config import ChecksConfig
 from .kernels import accumulate
-from .metrics import late_from
+from .metrics import MODES, Metrics, late_from
 
 MODE_NAMES = {"mode1": "Mode 1", "mode2": "Mode 2"}
 ESTIMATOR_LIMIT = 0.25  # relative error of h_hat against F[h] while sliding beyond which it is broken
@@ -114,14 +114,18 @@ class Judgement:
         """The findings of the named checks, in order."""
         return [f for f in self.findings if f.check in checks]
 
+    @property
+    def failed(self) -> bool:
+        """Whether a check failed (not only "not judged": a run too short to be judged failed nothing)."""
+        return any(f.check != "no_data" for f in self.findings)
+
     def to_json(self, scenario: dict, *, label: str = "") -> dict:
         """The judgement as ``compare --json`` stores it under ``checks``: ``sliding_kept``,
         ``gain_ok``, ``toggles``, ``warnings`` (:func:`warning_lines`, prefixed by ``label``;
         ``scenario``: the run's, as a dict) and ``failed``, whether a check failed (not only
         "not judged")."""
         return {"sliding_kept": self.sliding_kept, "gain_ok": self.gain_ok, "toggles": self.toggles,
-                "warnings": warning_lines(self, scenario, label=label),
-                "failed": any(f.check != "no_data" for f in self.findings)}
+                "warnings": warning_lines(self, scenario, label=label), "failed": self.failed}
 
 
 def reaching_of(scenario: dict) -> float:
@@ -129,7 +133,7 @@ def reaching_of(scenario: dict) -> float:
     return float(scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s))
 
 
-def judge(metrics: dict, scenario: dict) -> Judgement:
+def judge(metrics: Metrics, scenario: dict) -> Judgement:
     """The checks of one run from its metrics and its scenario (as stored in the result).
 
     Parameters
@@ -142,8 +146,8 @@ def judge(metrics: dict, scenario: dict) -> Judgement:
         ``switching.index_period_s`` counts no period).
     """
     sliding_kept, gain_ok, findings = {}, {}, []
-    for mode in ("mode1", "mode2"):
-        ratio, sup = metrics["sigma_band_ratio"][mode], metrics["sup_abs_filtered_h"][mode]
+    for mode in MODES:
+        ratio, sup = metrics.sigma_band_ratio[mode], metrics.sup_abs_filtered_h[mode]
         if ratio is None:
             sliding_kept[mode] = gain_ok[mode] = None
             continue
@@ -156,7 +160,7 @@ def judge(metrics: dict, scenario: dict) -> Judgement:
         # A horizon within the reaching phase: no sample judged, so no check passed either.
         findings.append(Finding("no_data", value=float(scenario["horizon_s"]), bound=reaching_of(scenario)))
     switching = scenario["switching"]
-    toggled = toggles(metrics["switch_times_s"], switching["dwell_s"], scenario["sample_time_s"],
+    toggled = toggles(metrics.switch_times_s, switching["dwell_s"], scenario["sample_time_s"],
                       switching.get("index_period_s", 0.0))  # older files: no period
     if toggled:
         findings.append(Finding("toggling", value=toggled, bound=switching["dwell_s"]))
@@ -164,7 +168,7 @@ def judge(metrics: dict, scenario: dict) -> Judgement:
     return Judgement(sliding_kept, gain_ok, toggled, findings)
 
 
-def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
+def assess(metrics: Metrics, scenario: dict, *, label: str = "") -> dict:
     """The checks of one run (:func:`judge`), with a warning line for each failed one but the
     estimators'.
 
@@ -173,7 +177,8 @@ def assess(metrics: dict, scenario: dict, *, label: str = "") -> dict:
     dict
         ``sliding_kept`` (per mode, per joint, or ``None`` for a mode not used after the
         reaching phase), ``gain_ok`` (K > sup|F[h]| after the reaching phase, likewise),
-        ``toggles`` (int) and ``warnings`` (one line each, naming strategy, mode and joint).
+        ``toggles`` (int), ``warnings`` (one line each, naming strategy, mode and joint) and
+        ``failed`` (:meth:`Judgement.to_json`).
     """
     return judge(metrics, scenario).to_json(scenario, label=label)
 
@@ -204,26 +209,26 @@ def no_data_text(finding: Finding) -> str:
             f"checks.reaching_s = {finding.bound:g} s), so sliding, K and the estimators were not judged")
 
 
-def inadmissible(metrics: dict, assessment: dict) -> list[str]:
-    """Why a run cannot stand for the paper's scheme (empty if it can): nothing judged (no
-    sample after the reaching phase), sliding lost after it, the rule toggling, or an
-    estimator more than :data:`ESTIMATOR_LIMIT` off the filtered true h while sliding
-    (``assessment``: :func:`assess` of the same metrics)."""
+def inadmissible(judged: Judgement) -> list[str]:
+    """Why a run cannot stand for the paper's scheme (empty if it can), from its checks
+    (:func:`judge`): nothing judged (no sample after the reaching phase), sliding lost after it,
+    the rule toggling, or an estimator more than :data:`ESTIMATOR_LIMIT` off the filtered true h
+    while sliding."""
     reasons = []
-    if all(kept is None for kept in assessment["sliding_kept"].values()):
+    if all(kept is None for kept in judged.sliding_kept.values()):
         reasons.append("not judged: no sample after the reaching phase")
-    for mode, kept in assessment["sliding_kept"].items():
+    for mode, kept in judged.sliding_kept.items():
         if kept is not None and not all(kept):
             reasons.append(f"sliding lost in {mode} on joint(s) {[j + 1 for j, k in enumerate(kept) if not k]}")
-    if assessment["toggles"]:
-        reasons.append(f"the rule toggled {assessment['toggles']} time(s)")
-    for f in estimator_findings(metrics):
+    if judged.toggles:
+        reasons.append(f"the rule toggled {judged.toggles} time(s)")
+    for f in judged.of("estimator"):
         reasons.append(f"{f.mode} estimator {100 * f.value:.0f} % off")
     return reasons
 
 
-def estimator_findings(metrics: dict) -> list[Finding]:
+def estimator_findings(metrics: Metrics) -> list[Finding]:
     """The modes whose estimator is more than :data:`ESTIMATOR_LIMIT` off the filtered true h."""
     return [Finding("estimator", mode, value=error, bound=ESTIMATOR_LIMIT)
-            for mode, error in metrics["estimator_rel_error"].items()
+            for mode, error in metrics.estimator_rel_error.items()
             if error is not None and error > ESTIMATOR_LIMIT]

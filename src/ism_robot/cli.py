@@ -25,7 +25,7 @@ from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
 from .errors import ComponentError, InputError, SimulationError, shown
 from .kernels import compiling
-from .checks import assess
+from .checks import judge, warning_lines
 from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
 from .setup import build
@@ -223,16 +223,16 @@ def cmd_run(args) -> int:
         raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
     result.save(out, compress=args.compress)
     summary = summarize(result)
-    times = ", ".join(f"{t:.4f}" for t in summary["switch_times_s"][:10])
-    more = f", ... ({summary['n_switches']} in all)" if summary["n_switches"] > 10 else ""
+    times = ", ".join(f"{t:.4f}" for t in summary.switch_times_s[:10])
+    more = f", ... ({summary.n_switches} in all)" if summary.n_switches > 10 else ""
     shown = label(result.strategy)  # as compare and the figures call it
-    print(f"{shown}: {result.n_samples} samples, wall {summary['wall_s']:.2f} s, "
-          f"{summary['n_switches']} switch(es) at [{times or 'none'}{more}] s")
-    checks = assess(summary, result.scenario, label=shown)
-    for warning in checks["warnings"]:
+    print(f"{shown}: {result.n_samples} samples, wall {summary.wall_s:.2f} s, "
+          f"{summary.n_switches} switch(es) at [{times or 'none'}{more}] s")
+    judged = judge(summary, result.scenario)
+    for warning in warning_lines(judged, result.scenario, label=shown):
         print(f"warning: {warning}")
     hint = design_hint(args, scenario)
-    if checks["failed"] and hint:  # a run too short to be judged failed nothing
+    if judged.failed and hint:  # a run too short to be judged failed nothing
         print(hint)
     print(f"wrote {out}")
     return 0

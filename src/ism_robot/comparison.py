@@ -1,18 +1,21 @@
 """The paper's comparison: run strategies on one scenario, report Table II beside the paper's.
 
 Computing apart from presenting: :func:`run_comparison` returns a JSON-ready report,
-:func:`format_comparison` turns it into the text ``ism-robot compare`` prints.
+:func:`format_comparison` turns it into the text ``ism-robot compare`` prints. Each strategy's
+entry in it is its metrics' JSON (:meth:`ism_robot.metrics.Metrics.to_json`) with its ``checks``;
+what reads an entry's metrics reads them through :func:`metrics_of`.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Sequence
 
 from . import config as config_mod
 from . import fit, paper
 from .checks import assess
 from .config import Scenario
-from .metrics import WHOLE_RUN_ESTIMATES, summarize, whole_run_estimates
+from .metrics import WHOLE_RUN_ESTIMATES, Metrics, summarize, whole_run_estimates
 from .results import Result, library_versions
 from .setup import build
 from .simulate import Observer, simulate
@@ -60,11 +63,12 @@ def format_comparison(report: dict) -> str:
     ]
     specs = {"e_rms": ".3g", "tau_rms": ".5g", "h_dec_rms": ".5g", "h_cen_rms": ".3g"}
     keys = table_ii_keys(report)
-    for label, entry in report["strategies"].items():
+    metrics = metrics_of(report)
+    for label, m in metrics.items():
         theirs = paper.TABLE_II.get(label) if with_paper else None
-        for j, row in enumerate(entry["joints"]):
+        for j, row in enumerate(m.joints):
             ref = theirs[j] if theirs and j < len(theirs) else {}
-            cells = " ".join(_pair(row[keys[k]], ref.get(k), spec) for k, spec in specs.items())
+            cells = " ".join(_pair(getattr(row, keys[k]), ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
     if report.get("h_columns"):
         lines.append(f"h columns: {report['h_columns']} (switching.estimators = \"both\"); the paper's Table II does "
@@ -79,31 +83,32 @@ def format_comparison(report: dict) -> str:
         lines += format_entries(report)
     lines.append("")
     for label, entry in report["strategies"].items():
-        switches = entry["switch_times_s"]
+        m = metrics[label]
+        switches = m.switch_times_s
         shown = switches if len(switches) <= 10 else switches[:8]
         when = ", ".join(f"{t:.3f}" for t in shown) if switches else "none"
         if len(shown) < len(switches):
             when += f", ... ({len(switches)} in all, see --json)"
-        est, us = entry["estimator_rel_error"], entry["controller_us_per_step"]
+        est, us = m.estimator_rel_error, m.controller_us_per_step
         lines += [
-            f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * entry['mode1_share']:.1f} %; "
-            f"wall {entry['wall_s']:.2f} s",
-            "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in entry["peak_abs_tau"]),
-            "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in entry["max_abs_sigma_int"]),
+            f"{label}: {len(switches)} switch(es) at [{when}] s; Mode 1 share {100 * m.mode1_share:.1f} %; "
+            f"wall {m.wall_s:.2f} s",
+            "    peak |tau| per joint [N m]:      " + ", ".join(f"{x:.4g}" for x in m.peak_abs_tau),
+            "    max |Sigma| after t0 per joint:  " + ", ".join(f"{x:.3g}" for x in m.max_abs_sigma_int),
             "    estimator error vs filtered h:   "
-            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.2f')} %" for m, v in est.items())
+            + ", ".join(f"{mode} {_fmt(None if v is None else 100 * v, '.2f')} %" for mode, v in est.items())
             + "; vs the raw h (its sample-rate chattering included): "
-            + ", ".join(f"{m} {_fmt(None if v is None else 100 * v, '.0f')} %"
-                        for m, v in entry["estimator_rel_error_raw"].items()),
-            "    controller time per step [us]:   " + (", ".join(f"{m} {_fmt(v, '.2f')}" for m, v in us.items())
+            + ", ".join(f"{mode} {_fmt(None if v is None else 100 * v, '.0f')} %"
+                        for mode, v in m.estimator_rel_error_raw.items()),
+            "    controller time per step [us]:   " + (", ".join(f"{mode} {_fmt(v, '.2f')}" for mode, v in us.items())
                                                   if any(v is not None for v in us.values())
                                                   else "not measured by the fast engine (--engine reference)"),
-            "    chattering, TV(tau) per s [N m/s]: " + ", ".join(f"{x:.3g}" for x in entry["tau_total_variation_per_s"]),
+            "    chattering, TV(tau) per s [N m/s]: " + ", ".join(f"{x:.3g}" for x in m.tau_total_variation_per_s),
             "    max |Sigma| / sliding band after the reaching phase: "
-            + ", ".join(f"{m} " + ("-" if r is None else "[" + ", ".join(f"{x:.2g}" for x in r) + "]")
-                        for m, r in entry["sigma_band_ratio"].items()),
+            + ", ".join(f"{mode} " + ("-" if r is None else "[" + ", ".join(f"{x:.2g}" for x in r) + "]")
+                        for mode, r in m.sigma_band_ratio.items()),
         ]
-        lines += sliding_lines(entry)
+        lines += sliding_lines(m)
         lines += [f"    warning: {w}" for w in entry["checks"]["warnings"]]
     return "\n".join(lines)
 
@@ -112,6 +117,12 @@ def table_ii_keys(report: dict) -> dict[str, str]:
     """Table II column -> the metric of ours it is read from, by the report's scenario
     (:func:`ism_robot.fit.metric_keys`)."""
     return fit.metric_keys(config_mod.from_dict(report["config"]).table_ii)
+
+
+def metrics_of(report: dict) -> dict[str, Metrics]:
+    """Label -> the metrics of each strategy of a report (its entries read back,
+    :meth:`~ism_robot.metrics.Metrics.from_json`)."""
+    return {label: Metrics.from_json(entry) for label, entry in report["strategies"].items()}
 
 
 def reading_note(keys: dict[str, str]) -> str:
@@ -136,17 +147,17 @@ def _joints(values, spec: str = ".2g") -> str:
     return "-" if values is None else "[" + ", ".join(_fmt(x, spec) for x in values) + "]"
 
 
-def sliding_lines(entry: dict) -> list[str]:
+def sliding_lines(metrics: Metrics) -> list[str]:
     """Sliding judged from t0: the reaching phase as its own figure, the band from t0 per mode,
     and the band beside its noise allowance (nothing for a metrics-only run, which has no
     series to judge them on)."""
-    phase, band, noise = entry.get("reaching_phase"), entry.get("sliding_band"), entry.get("band_noise")
+    phase, band, noise = metrics.reaching_phase, metrics.sliding_band, metrics.band_noise
     lines = []
     if phase is not None:
-        lines.append("    reaching phase per joint: ends at " + _joints(phase["duration_s"], ".3g")
-                     + " s, peak |Sigma| / band " + _joints(phase["peak_band_ratio"], ".3g"))
+        lines.append("    reaching phase per joint: ends at " + _joints(phase.duration_s, ".3g")
+                     + " s, peak |Sigma| / band " + _joints(phase.peak_band_ratio, ".3g"))
         lines.append("    max |Sigma| / sliding band from t0: " + ", ".join(
-            f"{m} {_joints(r)}" for m, r in entry["sigma_band_ratio_from_t0"].items()))
+            f"{m} {_joints(r)}" for m, r in metrics.sigma_band_ratio_from_t0.items()))
     if band is not None and noise is not None:
         lines.append("    sliding band (of it, the noise allowance): " + "; ".join(
             f"{m} {_joints(band[m], '.3g')} ({_joints(noise[m], '.3g')})" for m in ("mode1", "mode2")))
@@ -220,12 +231,14 @@ def run_comparison(
         report["h_columns"] = WHOLE_RUN_ESTIMATES
     for name, label in labels(strategies).items():
         results[label] = simulate(setup, name, observers=observers, engine=engine)
-        report["strategies"][label] = summary = summarize(results[label])
-        summary["checks"] = assess(summary, results[label].scenario, label=label)
+        metrics = summarize(results[label])
         if whole_run:  # Table II's h columns from each loop's estimate over the run (Fig. 2's signals)
             estimates = whole_run_estimates(results[label])
-            for j, row in enumerate(summary["joints"]):
-                row.update({column: None if values is None else values[j] for column, values in estimates.items()})
+            metrics = replace(metrics, joints=[
+                replace(row, **{column: None if values is None else values[j] for column, values in estimates.items()})
+                for j, row in enumerate(metrics.joints)])
+        report["strategies"][label] = {**metrics.to_json(),
+                                       "checks": assess(metrics, results[label].scenario, label=label)}
     if scenario.name in PAPER_SCENARIOS:
         report.update(table_ii(report, setup, results))
     if keep_results:

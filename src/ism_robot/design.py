@@ -317,14 +317,14 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
         metrics = summarize(result)
         judged = checks.judge(metrics, result.scenario)
         entry = {
-            "switches": metrics["n_switches"],
-            "mode1_share": metrics["mode1_share"],
+            "switches": metrics.n_switches,
+            "mode1_share": metrics.mode1_share,
             "toggles": judged.toggles,
             "sliding_kept": judged.sliding_kept,
             "gain_ok": judged.gain_ok,
-            "sigma_band_ratio": metrics["sigma_band_ratio"],
-            "sup_abs_filtered_h": metrics["sup_abs_filtered_h"],
-            "estimator_rel_error": metrics["estimator_rel_error"],
+            "sigma_band_ratio": metrics.sigma_band_ratio,
+            "sup_abs_filtered_h": metrics.sup_abs_filtered_h,
+            "estimator_rel_error": metrics.estimator_rel_error,
             "warnings": checks.warning_lines(judged, result.scenario, label=label),
         }
         for f in judged.findings:
@@ -345,7 +345,7 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
                                                                                         sw.index_period_s))
                 failures.append({"strategy": label, "check": "toggling", "toggles": f.value,
                                  "text": f"{label}: the rule toggled {f.value} time(s) in "
-                                         f"{metrics['n_switches']} switches (dwell {sw.dwell_s:.4g} s)"})
+                                         f"{metrics.n_switches} switches (dwell {sw.dwell_s:.4g} s)"})
             else:
                 failures.append({"strategy": label, "check": "estimator", "mode": f.mode,
                                  "text": f"{label}: the {names[f.mode]} estimator is {100 * f.value:.0f} % off the "

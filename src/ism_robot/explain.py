@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from .analysis.model import mode1_torque_gain, perturbation_along_reference, reaching_samples
 from .fit import entries, metric_keys
+from .metrics import Metrics
 
 BEYOND_FACTOR = 2.0  # entries further than this from the paper's get a reason
 LOWER, UPPER, PART = "lower bound", "upper bound", "part"  # how a bound relates to our entry (:class:`Reason`)
@@ -264,13 +265,14 @@ class _Bounds:
 
     def candidates(self, label: str, column: str, j: int) -> list[Reason]:
         """Every computed quantity that bears on one entry, in the order they are tried."""
-        s, entry, result = self.setup.scenario, self.report["strategies"][label], self.results[label]
+        s, result = self.setup.scenario, self.results[label]
+        entry = Metrics.from_json(self.report["strategies"][label])
         if column == "tau_rms":
             out = []
             if s.table_ii.tau_rms == "from_t0":  # (the floor is of the RMS that counts the sample at t0)
-                out.append(Reason("first_sample_floor", first_sample_floor(entry["peak_abs_tau"][j], result.n_samples),
+                out.append(Reason("first_sample_floor", first_sample_floor(entry.peak_abs_tau[j], result.n_samples),
                                   LOWER, "first-sample floor (the PD meets the initial error at t0): max|tau| / sqrt(N)"))
-            share = entry["mode1_share"] or 0.0
+            share = entry.mode1_share or 0.0
             if share > 0:
                 out.append(Reason("switching_amplitude", float(switching_amplitude(self.setup)[j] * math.sqrt(share)),
                                   PART, "Mode 1's sign law alone, +-B_j K_j / Kr_j at every Mode-1 sample: RMS"))
@@ -342,7 +344,7 @@ def reasons(report: dict, setup, results: dict) -> list[dict]:
     results
         Label -> :class:`~ism_robot.results.Result` of the same comparison.
     """
-    table = entries({label: entry["joints"] for label, entry in report["strategies"].items()},
+    table = entries({label: Metrics.from_json(entry).joints for label, entry in report["strategies"].items()},
                     metric_keys(setup.scenario.table_ii))
     bounds = _Bounds(setup, report, results)
     for e in table:

@@ -10,11 +10,15 @@ undetermined (``None``).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from . import paper
 
+if TYPE_CHECKING:
+    from .metrics import JointMetrics
+
 COLUMNS = ("e_rms", "tau_rms", "h_dec_rms", "h_cen_rms")
-# Which metric of a run (:func:`ism_robot.metrics.summarize`'s per-joint keys) each Table II
+# Which metric of a run (a field of :class:`ism_robot.metrics.JointMetrics`) each Table II
 # column is read from, by the scenario's ``table_ii`` reading (:class:`ism_robot.config.TableIIConfig`).
 TAU_METRIC = {"from_t0": "tau_rms", "after_10ms": "tau_rms_after_10ms"}
 H_METRICS = {"filtered_true": {"h_dec_rms": "h_dec_rms", "h_cen_rms": "h_cen_rms"},
@@ -47,13 +51,13 @@ def metric_keys(table_ii=None) -> dict[str, str]:
     return {"e_rms": "e_rms", "tau_rms": TAU_METRIC[table_ii.tau_rms], **H_METRICS[table_ii.h_columns]}
 
 
-def entries(joints_by_label: dict[str, list[dict]], keys: dict[str, str] | None = None) -> list[dict]:
+def entries(joints_by_label: dict[str, list[JointMetrics]], keys: dict[str, str] | None = None) -> list[dict]:
     """Every entry of the paper's Table II beside ours.
 
     Parameters
     ----------
     joints_by_label
-        Strategy label (Sw, Dec, Cen) -> our per-joint metrics (``summarize(...)["joints"]``); a
+        Strategy label (Sw, Dec, Cen) -> our per-joint metrics (``summarize(...).joints``); a
         label of the paper's that is missing (not run) contributes no entry.
     keys
         Table II column -> the metric it is read from (:func:`metric_keys`; default: the
@@ -76,7 +80,7 @@ def entries(joints_by_label: dict[str, list[dict]], keys: dict[str, str] | None 
                 theirs = row[column]
                 if theirs is None:
                     continue
-                ours = ours_rows[j][keys[column]] if j < len(ours_rows) else None
+                ours = getattr(ours_rows[j], keys[column]) if j < len(ours_rows) else None
                 ratio = ours / theirs if ours is not None else None
                 out.append({"label": label, "joint": j + 1, "column": column, "ours": ours, "paper": theirs,
                             "ratio": ratio, "mark": mark(ratio)})

@@ -28,9 +28,19 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
 - :func:`whole_run_estimates` (not in :func:`summarize`): the RMS over the whole run of each
   loop's estimate, the h columns of Table II read from a run with both ISM loops running
   (``switching.estimators = "both"``; ``ism-robot compare`` uses it under that option).
+
+:func:`summarize` returns them as a typed record, :class:`Metrics` (one :class:`JointMetrics`
+per joint), as the batched engine does for each of its runs (:func:`from_accumulators`);
+:meth:`Metrics.to_json` is the dict ``compare --json`` stores, :meth:`Metrics.to_row` the row a
+campaign's table stores.
 """
 
 from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import asdict, dataclass, fields
 
 import numba
 import numpy as np
@@ -46,6 +56,279 @@ from .kernels.program import slot_values
 from .results import Result
 
 SETTLE_MU = 5.0  # filter time constants skipped after t0 and each switch
+
+MODES = ("mode1", "mode2")
+"""The keys of every per-mode metric, Mode 1 (decentralized) then Mode 2 (centralized)."""
+
+
+@dataclass(frozen=True)
+class JointMetrics:
+    """One joint's RMS metrics of a run (``None`` where the run has no sample to take it over).
+
+    Attributes
+    ----------
+    e_rms
+        RMS of the position error over the run, rad (joint side).
+    tau_rms
+        RMS of the joint torque over the run, N m.
+    h_dec_rms, h_cen_rms
+        RMS over the samples of Mode 1 (Mode 2) of the true perturbation through the
+        estimator's filter, F[h]: rad/s^2, Mode 1's on the motor side; ``None`` for a mode the
+        run never used.
+    tau_rms_after_10ms
+        RMS of the joint torque from 10 ms after t0 on, N m.
+    h_dec_raw_rms, h_cen_raw_rms
+        The same as ``h_dec_rms``, ``h_cen_rms`` for the raw true h (its sample-rate
+        chattering included), rad/s^2.
+    h_dec_hat_rms, h_cen_hat_rms
+        The same for the estimate h_hat, the scheme's own view, rad/s^2.
+    """
+
+    e_rms: float | None
+    tau_rms: float | None
+    h_dec_rms: float | None
+    h_cen_rms: float | None
+    tau_rms_after_10ms: float | None
+    h_dec_raw_rms: float | None
+    h_cen_raw_rms: float | None
+    h_dec_hat_rms: float | None
+    h_cen_hat_rms: float | None
+
+
+JOINT_METRICS = tuple(f.name for f in fields(JointMetrics))
+"""The names of the per-joint metrics, in their order (the columns ``<name>_j<joint>`` of a
+campaign's table)."""
+
+
+@dataclass(frozen=True)
+class ReachingPhase:
+    """The reaching phase of a run, per joint (:func:`reaching_phase`).
+
+    Attributes
+    ----------
+    duration_s
+        When the last excursion of |Sigma_j| beyond the band that starts before
+        ``checks.reaching_s`` ends, s (0: sliding from t0).
+    peak_band_ratio
+        max |Sigma_j| / band over ``[t0, reaching_s)`` (``None`` for a run without a sample
+        there).
+    """
+
+    duration_s: list[float]
+    peak_band_ratio: list[float | None]
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """All metrics of one run (see the module docstring); per mode a dict keyed by
+    :data:`MODES`, ``None`` for a mode the run never used (after the reaching phase, for the
+    ones judged there).
+
+    Attributes
+    ----------
+    joints
+        One :class:`JointMetrics` per joint.
+    switch_times_s
+        The switch instants, s (a metrics-only run keeps the first 256).
+    n_switches
+        How many switches the run made.
+    mode1_share
+        The share of the samples spent in Mode 1, 0 to 1.
+    peak_abs_tau
+        max |tau_j| over the run, per joint, N m.
+    max_abs_sigma_int
+        max |Sigma_j| after t0, per joint (in each mode's units: motor side in Mode 1).
+    estimator_rel_error
+        Per mode, RMS(h_hat - F[h]) / RMS(F[h]) after the reaching phase, skipping 5 mu after
+        each (re)start (``None`` with less than one mu of such samples).
+    estimator_rel_error_raw
+        The same against the raw true h.
+    estimator_rel_error_per_joint
+        Per mode, ``estimator_rel_error`` joint by joint.
+    estimator_rel_error_reaching
+        The same ratio over the reaching phase (after its first 5 mu), both modes together.
+    tau_total_variation_per_s
+        sum |tau_j[k] - tau_j[k-1]| over the run's duration, per joint, N m/s (the chattering).
+    share_over_torque_limit
+        The share of the samples at the torque limit, per joint, 0 to 1.
+    sigma_band_ratio
+        Per mode, max |Sigma_j| after the reaching phase over the discrete sliding band, per
+        joint (above 1: sliding lost).
+    sup_abs_filtered_h
+        Per mode, max |F[h_j]| after the reaching phase, per joint, rad/s^2 (against K).
+    controller_us_per_step
+        Per mode, the median compute time of the controller per step, microseconds (``None``
+        where not measured: the compiled engines do not time it).
+    wall_s
+        Wall-clock time of the run, s (a batched run's: its share of the batch's; NaN for an
+        older file that does not have it).
+    sigma_band_ratio_from_t0
+        Per mode, ``sigma_band_ratio`` over all of the mode's samples from t0; ``None`` for a
+        metrics-only run (it needs the full series) or an older file without its band.
+    reaching_phase
+        The reaching phase (:class:`ReachingPhase`); ``None`` likewise.
+    sliding_band
+        Per mode, the discrete sliding band per joint; ``None`` for a metrics-only run or an
+        older file.
+    band_noise
+        Per mode, the part of the band that allows for the measurement noise; ``None`` for an
+        older file.
+    """
+
+    joints: list[JointMetrics]
+    switch_times_s: list[float]
+    n_switches: int
+    mode1_share: float | None
+    peak_abs_tau: list[float]
+    max_abs_sigma_int: list[float]
+    estimator_rel_error: dict[str, float | None]
+    estimator_rel_error_raw: dict[str, float | None]
+    estimator_rel_error_per_joint: dict[str, list[float | None] | None]
+    estimator_rel_error_reaching: float | None
+    tau_total_variation_per_s: list[float]
+    share_over_torque_limit: list[float]
+    sigma_band_ratio: dict[str, list[float] | None]
+    sup_abs_filtered_h: dict[str, list[float] | None]
+    controller_us_per_step: dict[str, float | None]
+    wall_s: float
+    sigma_band_ratio_from_t0: dict[str, list[float] | None] | None = None
+    reaching_phase: ReachingPhase | None = None
+    sliding_band: dict[str, list[float]] | None = None
+    band_noise: dict[str, list[float]] | None = None
+
+    def to_json(self) -> dict:
+        """The metrics as a JSON-ready dict, a key per attribute (``joints``: a dict per joint,
+        ``reaching_phase``: a dict or ``None``): what ``compare --json`` stores per strategy
+        (beside its ``checks``). A copy: changing it does not change the record."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> Metrics:
+        """The record of :meth:`to_json`'s dict (a copy of its values). Keys that are not the
+        metrics' (a comparison entry's ``checks``) are left out.
+
+        Raises
+        ------
+        KeyError
+            If a metric is missing from ``data``.
+        """
+        values = {f.name: copy.deepcopy(data[f.name]) for f in fields(cls)}
+        values["joints"] = [JointMetrics(**row) for row in values["joints"]]
+        if values["reaching_phase"] is not None:
+            values["reaching_phase"] = ReachingPhase(**values["reaching_phase"])
+        return cls(**values)
+
+    def to_row(self) -> dict:
+        """The metrics as one flat row of scalars, what a campaign's table stores of a run:
+        ``<joint metric>_j<joint>`` (joints from 1), ``n_switches``, ``mode1_share``, ``wall_s``,
+        ``<per-joint metric>_j<joint>``, ``estimator_rel_error[_raw]_<mode>``,
+        ``estimator_rel_error_reaching``, ``sigma_band_ratio_<mode>_j<joint>`` and
+        ``sup_abs_filtered_h_<mode>_j<joint>`` (``None`` for a mode not used) and
+        ``switch_times_s`` (as JSON text). The per-joint estimator errors, the controller
+        timing and what is judged from t0 are not in it."""
+        row = {}
+        for j, joint in enumerate(self.joints, start=1):
+            for key, value in asdict(joint).items():
+                row[f"{key}_j{j}"] = value
+        row.update(n_switches=self.n_switches, mode1_share=self.mode1_share, wall_s=self.wall_s)
+        for key, values in (("peak_abs_tau", self.peak_abs_tau), ("max_abs_sigma_int", self.max_abs_sigma_int),
+                            ("tau_total_variation_per_s", self.tau_total_variation_per_s),
+                            ("share_over_torque_limit", self.share_over_torque_limit)):
+            for j, value in enumerate(values, start=1):
+                row[f"{key}_j{j}"] = value
+        for key, per_mode in (("estimator_rel_error", self.estimator_rel_error),
+                              ("estimator_rel_error_raw", self.estimator_rel_error_raw)):
+            for mode, value in per_mode.items():
+                row[f"{key}_{mode}"] = value
+        row["estimator_rel_error_reaching"] = self.estimator_rel_error_reaching
+        for key, per_mode in (("sigma_band_ratio", self.sigma_band_ratio),
+                              ("sup_abs_filtered_h", self.sup_abs_filtered_h)):
+            for mode, values in per_mode.items():
+                for j, value in enumerate(values or [None] * len(self.joints), start=1):
+                    row[f"{key}_{mode}_j{j}"] = value
+        row["switch_times_s"] = json.dumps(self.switch_times_s)
+        return row
+
+
+def _ratio(num, den):
+    return float(math.sqrt(num / den)) if den > 0 else None
+
+
+def from_accumulators(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: float,
+                      mu: tuple[float, float], controller_us_per_step: dict[str, float | None], wall_s: float,
+                      switch_times_s: list[float] | None = None, **judged_from_t0) -> Metrics:
+    """The metrics of one run from its streaming accumulators (:mod:`ism_robot.kernels.accumulate`).
+
+    Parameters
+    ----------
+    sums, counts, switches
+        The run's accumulators: (FIELDS, n), (COUNTERS,) and (cap,).
+    dt, mu
+        The sample time and the two modes' filter time constants, s.
+    controller_us_per_step, wall_s
+        As :class:`Metrics` has them (not accumulated).
+    switch_times_s
+        The switch instants as the strategy recorded them (``None``: the accumulated ones, at
+        most ``cap``, with the accumulated count).
+    judged_from_t0
+        ``sigma_band_ratio_from_t0``, ``reaching_phase``, ``sliding_band``, ``band_noise``
+        (:class:`Metrics`; what is not given is ``None``).
+    """
+    A = accumulate
+    n = sums.shape[1]
+    total = counts[A.C_TOTAL]
+
+    def rms(field, count):
+        return [math.sqrt(sums[field, j] / count) if count else None for j in range(n)]
+
+    e, tau, tau_late = rms(A.E2, total), rms(A.TAU2, total), rms(A.TAU2_LATE, counts[A.C_LATE])
+    # Per mode (Mode 1: dec, Mode 2: cen): F[h], the raw h and h_hat over the mode's samples.
+    (dec, dec_raw, dec_hat), (cen, cen_raw, cen_hat) = (
+        (rms(A.F2_M1 + m, counts[A.C_M1 + m]), rms(A.RAW2_M1 + m, counts[A.C_M1 + m]),
+         rms(A.HAT2_M1 + m, counts[A.C_M1 + m])) for m in (0, 1))
+    joints = [JointMetrics(e_rms=e[j], tau_rms=tau[j], h_dec_rms=dec[j], h_cen_rms=cen[j],
+                           tau_rms_after_10ms=tau_late[j], h_dec_raw_rms=dec_raw[j], h_cen_raw_rms=cen_raw[j],
+                           h_dec_hat_rms=dec_hat[j], h_cen_hat_rms=cen_hat[j])
+              for j in range(n)]
+    est, est_raw, est_joint = {}, {}, {}
+    for m, label in enumerate(MODES):
+        enough = counts[A.C_SETTLED_M1 + m] * dt >= mu[m]  # at least one filter time constant
+        if not enough:
+            est[label] = est_raw[label] = est_joint[label] = None
+            continue
+        est[label] = _ratio(sums[A.ERR_M1 + m].sum(), sums[A.REF_M1 + m].sum())
+        est_raw[label] = _ratio(sums[A.ERRRAW_M1 + m].sum(), sums[A.REFRAW_M1 + m].sum())
+        est_joint[label] = [_ratio(sums[A.ERR_M1 + m, j], sums[A.REF_M1 + m, j]) for j in range(n)]
+    band_ratio, sup_filtered = {}, {}
+    for m, label in enumerate(MODES):
+        seen = counts[A.C_SLIDING_M1 + m] > 0
+        band_ratio[label] = sums[A.BAND_RATIO_M1 + m].tolist() if seen else None
+        sup_filtered[label] = sums[A.MAX_FILTERED_M1 + m].tolist() if seen else None
+    if switch_times_s is None:
+        n_switches = int(counts[A.C_SWITCHES])
+        switch_times_s = [float(x) for x in switches[: min(n_switches, switches.shape[0])]]
+    else:
+        switch_times_s = list(switch_times_s)
+        n_switches = len(switch_times_s)
+    return Metrics(
+        joints=joints,
+        switch_times_s=switch_times_s,
+        n_switches=n_switches,
+        mode1_share=float(counts[A.C_M1] / total) if total else None,
+        peak_abs_tau=sums[A.PEAK_TAU].tolist(),
+        max_abs_sigma_int=sums[A.MAX_SIGMA].tolist(),
+        estimator_rel_error=est,
+        estimator_rel_error_raw=est_raw,
+        estimator_rel_error_per_joint=est_joint,
+        estimator_rel_error_reaching=_ratio(sums[A.ERR_REACHING].sum(), sums[A.REF_REACHING].sum()),
+        tau_total_variation_per_s=(sums[A.TV_TAU] / (total * dt)).tolist(),
+        share_over_torque_limit=(sums[A.OVER_LIMIT] / total).tolist(),
+        sigma_band_ratio=band_ratio,
+        sup_abs_filtered_h=sup_filtered,
+        controller_us_per_step=controller_us_per_step,
+        wall_s=wall_s,
+        **judged_from_t0,
+    )
 
 
 def segments(mode_flag: np.ndarray) -> list[tuple[int, int, int]]:
@@ -130,42 +413,49 @@ def band_ratio_series(result: Result) -> np.ndarray:
     return np.abs(result["Sigma"]) / active
 
 
-def reaching_phase(result: Result, reaching_s: float) -> dict:
+def reaching_phase(result: Result, reaching_s: float) -> tuple[ReachingPhase, dict]:
     """The reaching phase of a run as its own figure, per joint, and sliding judged from t0.
 
     Returns
     -------
-    dict
-        ``duration_s``: per joint, the time at which the last excursion of |Sigma_j| beyond the
-        band that starts before ``reaching_s`` ends (0 if there is none: sliding from t0);
-        ``peak_band_ratio``: per joint, max |Sigma_j| / band over ``[t0, reaching_s)``;
-        ``from_t0``: per mode, max |Sigma_j| / band over all of its samples (``None`` for a mode
-        never used). The band is the active mode's at each sample.
+    phase : ReachingPhase
+        Per joint, the time at which the last excursion of |Sigma_j| beyond the band that starts
+        before ``reaching_s`` ends (0 if there is none: sliding from t0), and max |Sigma_j| /
+        band over ``[t0, reaching_s)``.
+    from_t0 : dict
+        Per mode, max |Sigma_j| / band over all of its samples (``None`` for a mode never used).
+        The band is the active mode's at each sample.
     """
     ratio = band_ratio_series(result)
     dt, flag = result.sample_time, result["mode_flag"]
     k_reach = min(reaching_samples(reaching_s, dt), ratio.shape[0])
     head = ratio[:k_reach]
-    out = {"duration_s": [], "peak_band_ratio": []}
+    phase = ReachingPhase(duration_s=[], peak_band_ratio=[])
     for j in range(ratio.shape[1]):
         outside = np.flatnonzero(ratio[:, j] > 1.0)
         before = outside[outside < k_reach]
         if before.size == 0:
-            out["duration_s"].append(0.0)
+            phase.duration_s.append(0.0)
         else:
             # The excursion that contains the last outside sample before reaching_s, to its end.
             k = int(before[-1])
             while k + 1 < ratio.shape[0] and ratio[k + 1, j] > 1.0:
                 k += 1
-            out["duration_s"].append(float((k + 1) * dt))
-        out["peak_band_ratio"].append(float(head[:, j].max()) if head.shape[0] else None)
-    out["from_t0"] = {mode: (ratio[flag == f].max(axis=0).tolist() if (flag == f).any() else None)
-                      for f, mode in ((1, "mode1"), (-1, "mode2"))}
-    return out
+            phase.duration_s.append(float((k + 1) * dt))
+        phase.peak_band_ratio.append(float(head[:, j].max()) if head.shape[0] else None)
+    from_t0 = {mode: (ratio[flag == f].max(axis=0).tolist() if (flag == f).any() else None)
+               for f, mode in ((1, "mode1"), (-1, "mode2"))}
+    return phase, from_t0
 
 
-def summarize(result: Result) -> dict:
-    """All metrics of one run as a JSON-ready dict (see the module docstring)."""
+def per_mode(rows) -> dict | None:
+    """Rows (2, n), one per mode (a result's ``sliding_band``, ``sliding_band_noise``), as
+    ``{"mode1": [...], "mode2": [...]}``; ``None`` for ``None``."""
+    return None if rows is None else {mode: [float(x) for x in rows[m]] for m, mode in enumerate(MODES)}
+
+
+def summarize(result: Result) -> Metrics:
+    """All metrics of one run (see the module docstring)."""
     dt = result.sample_time
     filters = RunFilters(result)
     mu = filters.time_constants
@@ -188,29 +478,22 @@ def summarize(result: Result) -> dict:
         sums, counts, switches, fail,
     )
     failures.check(fail, dt=dt, functions=filters.components, where="F[h] of the run")
-    out = accumulate.summary(sums[0], counts[0], switches[0], dt=dt, mu=mu)
-    # The switch instants as the strategy recorded them (the same as the flag's changes).
-    out["switch_times_s"] = list(result.facts.get("switch_times_s", out["switch_times_s"]))
-    out["n_switches"] = len(out["switch_times_s"])
     ns = result["controller_ns"]
     flag = result["mode_flag"]
     measured = ns >= 0  # the fast engine does not time the controller (-1)
-    out["controller_us_per_step"] = {
+    timing = {
         label: (float(np.median(ns[(flag == f) & measured])) / 1e3 if ((flag == f) & measured).any() else None)
         for f, label in ((1, "mode1"), (-1, "mode2"))
     }
-    out["wall_s"] = float(result.facts.get("wall_s", float("nan")))
-    if "sliding_band" in result.facts:
-        phase = reaching_phase(result, reaching_s)
-        out["sigma_band_ratio_from_t0"] = phase.pop("from_t0")
-        out["reaching_phase"] = phase
-    else:  # an older file without its band
-        out["sigma_band_ratio_from_t0"] = out["reaching_phase"] = None
     band = result.facts.get("sliding_band")
-    out["sliding_band"] = {"mode1": list(band[0]), "mode2": list(band[1])} if band is not None else None
-    noise = result.facts.get("sliding_band_noise")
-    out["band_noise"] = {"mode1": list(noise[0]), "mode2": list(noise[1])} if noise is not None else None
-    return out
+    phase, from_t0 = reaching_phase(result, reaching_s) if band is not None else (None, None)  # (older files: none)
+    return from_accumulators(
+        sums[0], counts[0], switches[0], dt=dt, mu=mu, controller_us_per_step=timing,
+        wall_s=float(result.facts.get("wall_s", float("nan"))),
+        # The switch instants as the strategy recorded them (the same as the flag's changes).
+        switch_times_s=result.facts.get("switch_times_s"),
+        sigma_band_ratio_from_t0=from_t0, reaching_phase=phase, sliding_band=per_mode(band),
+        band_noise=per_mode(result.facts.get("sliding_band_noise")))
 
 
 WHOLE_RUN_ESTIMATES = "the ISM estimates over the whole run (both loops running)"

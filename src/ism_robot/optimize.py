@@ -186,7 +186,7 @@ class Outcome:
     message
         The optimizer's own stopping message.
     metrics
-        Label -> the best candidate's metrics (:func:`ism_robot.metrics.summarize` keys).
+        Label -> the best candidate's metrics (:class:`~ism_robot.metrics.Metrics`).
     detail
         What the cost function reported for the best candidate.
     """
@@ -266,16 +266,16 @@ def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str]
     string per failing run, prefixed by its label, and their penalty: per failed check of
     :data:`FAILING` (each joint and mode that loses sliding counts) :data:`FAILED_CHECK_PENALTY`
     times 1 + squash(its :func:`excess`), so that fewer and smaller failures cost less."""
-    from .checks import assess, inadmissible, judge
+    from .checks import inadmissible, judge
 
     table = config_mod.to_dict(scenario)
     out, penalty = [], 0.0
     for label, m in metrics_by_label.items():
-        reasons = inadmissible(m, assess(m, table))
+        judged = judge(m, table)
+        reasons = inadmissible(judged)
         if reasons:
             out.append(f"{label}: " + "; ".join(reasons))
-        penalty += sum(FAILED_CHECK_PENALTY * (1.0 + squash(excess(f)))
-                       for f in judge(m, table).findings if f.check in FAILING)
+        penalty += sum(FAILED_CHECK_PENALTY * (1.0 + squash(excess(f))) for f in judged.of(*FAILING))
     return out, penalty
 
 
@@ -366,7 +366,7 @@ def table_ii_cost(metrics_by_label: dict, scenario: Scenario) -> tuple[float, di
     """The fit's cost: the distance d to the fitted entries of Table II (:func:`held_out`) as
     d / (1 + d) (:func:`squash`), plus :data:`FAILED_CHECK_PENALTY` per failed check; the detail
     carries the distances over the fitted, held-out and all entries and the failed checks."""
-    table = fit.entries({label: m["joints"] for label, m in metrics_by_label.items()},
+    table = fit.entries({label: m.joints for label, m in metrics_by_label.items()},
                         fit.metric_keys(scenario.table_ii))
     fitted, scored = held_out(table)
     failed, penalty = failed_checks(metrics_by_label, scenario)
@@ -411,16 +411,16 @@ def tuning_cost(metrics_by_label: dict, scenario: Scenario, *, torque_limit: Seq
     travel = np.where(travel > 0, travel, travel.max() if travel.max() > 0 else 1.0)
     limit = np.asarray(torque_limit, dtype=float)
     limit = np.where(np.isfinite(limit) & (limit > 0), limit, 1.0)
-    e = np.array([j["e_rms"] for j in m["joints"]])
-    tau = np.array([j["tau_rms"] for j in m["joints"]])
-    tv = np.asarray(m["tau_total_variation_per_s"])
+    e = np.array([j.e_rms for j in m.joints])
+    tau = np.array([j.tau_rms for j in m.joints])
+    tv = np.asarray(m.tau_total_variation_per_s)
     terms = {"tracking": float(np.mean(e / travel)), "torque": float(np.mean(tau / limit)),
              "chattering": float(np.mean(tv / (CHATTER_RATE_HZ * limit)))}
     failed, penalty = failed_checks(metrics_by_label, scenario)
     total = tracking * terms["tracking"] + torque * terms["torque"] + chattering * terms["chattering"]
     return squash(total) + penalty, {
         "J": total, "terms": terms, "penalty": penalty, "weights": {"tracking": tracking, "torque": torque, "chattering": chattering},
-        "failed_checks": failed, "switches": m["n_switches"]}
+        "failed_checks": failed, "switches": m.n_switches}
 
 
 def tune_parameters(base: Scenario) -> tuple[Parameter, ...]:

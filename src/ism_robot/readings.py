@@ -150,11 +150,13 @@ def run_key(scenario: Scenario) -> str:
 
 def admissibility(report: dict) -> list[str]:
     """Why a comparison's runs cannot stand for the paper's scheme, one string per failing run
-    prefixed by its label (empty: every run admissible)."""
-    from .checks import inadmissible
+    prefixed by its label (empty: every run admissible): each run's metrics judged against the
+    report's scenario (``config``), as ``compare`` judged them."""
+    from .checks import inadmissible, judge
+    from .comparison import metrics_of
 
-    return [f"{label}: " + "; ".join(why) for label, entry in report["strategies"].items()
-            if (why := inadmissible(entry, entry["checks"]))]
+    return [f"{label}: " + "; ".join(why) for label, metrics in metrics_of(report).items()
+            if (why := inadmissible(judge(metrics, report["config"])))]
 
 
 def select(names: Sequence[str] | None) -> list[Reading]:
@@ -193,7 +195,7 @@ def readings_table(names: Sequence[str] | None = None, *, horizon_s: float | Non
         of the admissible reading with the most entries within 2x, then the smallest distance;
         ``None`` if no reading is admissible).
     """
-    from .comparison import run_comparison, table_ii
+    from .comparison import metrics_of, run_comparison, table_ii
     from .setup import build
 
     chosen = select(names)
@@ -208,6 +210,7 @@ def readings_table(names: Sequence[str] | None = None, *, horizon_s: float | Non
             echo(f"reading {', '.join(r.name for r in members)}: running Sw, Dec and Cen over {first.horizon_s:g} s")
         report = run_comparison(first, ("sw", "dec", "cen"), observers=observers, keep_results=True, engine=engine)
         results = report.pop("results")
+        metrics = metrics_of(report)
         why = admissibility(report)
         for r in members:
             s = scenarios[r.name]
@@ -216,7 +219,7 @@ def readings_table(names: Sequence[str] | None = None, *, horizon_s: float | Non
                 "name": r.name, "what": r.what, "source": r.source, "based_on": r.based_on, "example": r.example,
                 "changes": all_changes(r), "counts": table["table_ii_counts"],
                 "distance": table["table_ii_distance"], "admissible": not why, "inadmissible": why,
-                "sw_switches": report["strategies"]["Sw"]["n_switches"],
+                "sw_switches": metrics["Sw"].n_switches,
             }
         del results
     ordered = [rows[r.name] for r in chosen]

@@ -160,35 +160,39 @@ def _entries_rows(report: dict) -> list[list[str]]:
 
 
 def _strategy_rows(report: dict) -> list[list[str]]:
+    from .metrics import Metrics
+
     rows = []
     for label, entry in report["strategies"].items():
-        est = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.2f} %'}" for m, v in entry["estimator_rel_error"].items())
+        metrics = Metrics.from_json(entry)
+        est = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.2f} %'}"
+                        for m, v in metrics.estimator_rel_error.items())
         band = "; ".join(f"{m} " + ("-" if r is None else ", ".join(f"{x:.2g}" for x in r))
-                         for m, r in entry["sigma_band_ratio"].items())
+                         for m, r in metrics.sigma_band_ratio.items())
         raw = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.0f} %'}"
-                        for m, v in entry["estimator_rel_error_raw"].items())
-        phase = entry.get("reaching_phase")
+                        for m, v in metrics.estimator_rel_error_raw.items())
+        phase = metrics.reaching_phase
         reaching = "-" if phase is None else (
-            "ends " + ", ".join(f"{x:.3g}" for x in phase["duration_s"]) + " s; peak "
-            + ", ".join(f"{x:.3g}" for x in phase["peak_band_ratio"]))
+            "ends " + ", ".join(f"{x:.3g}" for x in phase.duration_s) + " s; peak "
+            + ", ".join(f"{x:.3g}" for x in phase.peak_band_ratio))
         warnings = " / ".join(entry["checks"]["warnings"]) or "none"
-        switches = ", ".join(f"{t:.3f}" for t in entry["switch_times_s"]) or "none"
-        rows.append([label, switches, f"{100 * entry['mode1_share']:.1f} %", est, raw, reaching, band, warnings])
+        switches = ", ".join(f"{t:.3f}" for t in metrics.switch_times_s) or "none"
+        rows.append([label, switches, f"{100 * metrics.mode1_share:.1f} %", est, raw, reaching, band, warnings])
     return rows
 
 
 def _compact_rows(report: dict) -> list[list[str]]:
     """Table II as the paper prints it, one row per strategy and joint, each cell "ours | paper"."""
-    from .comparison import table_ii_keys
+    from .comparison import metrics_of, table_ii_keys
 
     specs = {"e_rms": ".3g", "tau_rms": ".4g", "h_dec_rms": ".4g", "h_cen_rms": ".3g"}
     keys = table_ii_keys(report)
     rows = []
-    for label, entry in report["strategies"].items():
+    for label, metrics in metrics_of(report).items():
         theirs = paper.TABLE_II.get(label) or []
-        for j, row in enumerate(entry["joints"]):
+        for j, row in enumerate(metrics.joints):
             ref = theirs[j] if j < len(theirs) else {}
-            cells = [" | ".join("-" if v is None else format(v, spec) for v in (row[keys[key]], ref.get(key)))
+            cells = [" | ".join("-" if v is None else format(v, spec) for v in (getattr(row, keys[key]), ref.get(key)))
                      for key, spec in specs.items()]
             rows.append([label if j == 0 else "", str(j + 1), *cells])
     return rows

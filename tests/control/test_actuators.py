@@ -51,18 +51,18 @@ def test_anti_windup_keeps_the_band_after_the_reaching_phase_and_without_it_the_
     for result in (kept, wound):
         assert np.all(np.abs(result["tau"]) <= setup.robot.torque_limit)
         assert np.any(np.abs(result["tau"]) == setup.robot.torque_limit)  # it did saturate
-    ratios = summarize(kept)["sigma_band_ratio"][mode]
+    ratios = summarize(kept).sigma_band_ratio[mode]
     assert max(ratios) < 1.0, ratios  # every joint in the band after the reaching phase
     # Without it the torque the actuator takes away accumulates in Sigma (Dec's joint 1, Cen's
     # joint 2 on this scenario): out of the band by orders of magnitude.
-    assert max(summarize(wound)["sigma_band_ratio"][mode]) > 10.0
+    assert max(summarize(wound).sigma_band_ratio[mode]) > 10.0
 
 
 def test_the_ideal_actuator_is_the_default_and_leaves_the_torque_as_it_is():
     setup = build(Scenario().replace(horizon_s=0.01))
     result = simulate(setup, "dec")
     assert np.max(np.abs(result["tau"][0])) > 100 * setup.robot.torque_limit[0]  # the paper's unsaturated kick
-    assert summarize(result)["share_over_torque_limit"][0] > 0  # reported against the robot's limits
+    assert summarize(result).share_over_torque_limit[0] > 0  # reported against the robot's limits
 
 
 def test_mode1_gravity_feedforward_equals_the_oracle():

@@ -54,7 +54,7 @@ def test_variants_track_on_the_smart3s2_and_chatter_less(name):
     assert abs(r["e"][-1, 0]) < 0.5 * abs(r["e"][0, 0])
     assert np.max(np.abs(r["e"][-1, 1:])) < 1e-3
     # Less torque chattering than the sign law on every joint.
-    assert np.all(np.array(m["tau_total_variation_per_s"]) < np.array(base["tau_total_variation_per_s"]))
+    assert np.all(np.array(m.tau_total_variation_per_s) < np.array(base.tau_total_variation_per_s))
     if name.endswith("_bl"):
         late = r["t"] > 0.3
         width = np.where(r["mode_flag"][late] == 1, setup.scenario.mode1.boundary_width,

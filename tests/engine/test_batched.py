@@ -1,10 +1,13 @@
 """The batched engine: B scenarios in lockstep give each scenario's single-run numbers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from ism_robot import InputError, Scenario, build, config, simulate, summarize
 from ism_robot.engine.batched import CHUNK_BYTES, chunk_for, run_batch
+from ism_robot.metrics import JOINT_METRICS
 
 
 @pytest.fixture(scope="module")
@@ -32,15 +35,16 @@ def test_batch_equals_single_runs(scenarios, strategy):
         np.testing.assert_allclose(series["p_sw"], single["p_sw"], rtol=0, atol=1e-9, equal_nan=True)
         # The streaming metrics of the batch are the single run's summary.
         expected, got = summarize(single), batch["metrics"][b]
-        assert got["switch_times_s"] == pytest.approx(expected["switch_times_s"])
-        for je, jg in zip(expected["joints"], got["joints"]):
-            for key, value in je.items():
+        assert got.switch_times_s == pytest.approx(expected.switch_times_s)
+        for je, jg in zip(expected.joints, got.joints):
+            for key in JOINT_METRICS:
+                value = getattr(je, key)
                 if value is None:
-                    assert jg[key] is None
+                    assert getattr(jg, key) is None
                 else:
-                    assert jg[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+                    assert getattr(jg, key) == pytest.approx(value, rel=1e-9, abs=1e-12), key
         for mode in ("mode1", "mode2"):
-            e, g = expected["estimator_rel_error"][mode], got["estimator_rel_error"][mode]
+            e, g = expected.estimator_rel_error[mode], got.estimator_rel_error[mode]
             assert (e is None and g is None) or g == pytest.approx(e, rel=1e-6)
 
 
@@ -51,9 +55,7 @@ def test_metrics_only_batch_gives_the_full_batch_metrics(scenarios):
         out = run_batch(scenarios[:3], "sw", chunk=chunk)
         assert "series" not in out
         for got, expected in zip(out["metrics"], full["metrics"]):
-            got, expected = dict(got), dict(expected)
-            got.pop("wall_s"), expected.pop("wall_s")
-            assert got == expected
+            assert replace(got, wall_s=0.0) == replace(expected, wall_s=0.0)
 
 
 def test_chunks_are_sized_by_memory():
@@ -76,7 +78,7 @@ def test_a_diverging_scenario_is_named():
     base = {"sample_time_s": 2e-3, "horizon_s": 2.0}
     stable = build(config.from_dict({**base, "mode1": {"kd": 50.0, "kp": 500.0}}))
     diverging = build(config.from_dict({**base, "seed": 1}))
-    assert np.isfinite(run_batch([stable], "dec")["metrics"][0]["joints"][0]["e_rms"])
+    assert np.isfinite(run_batch([stable], "dec")["metrics"][0].joints[0].e_rms)
     with pytest.raises(SimulationError, match="scenario 1 of the batch, the state is not finite at t = "):
         run_batch([stable, diverging], "dec")
 

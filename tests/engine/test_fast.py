@@ -1,5 +1,7 @@
 """The compiled engines, single and batched, equal the oracle on every series; what does not\ncompile runs in the Python loop and says so."""
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 
@@ -47,8 +49,8 @@ def test_every_built_in_strategy_runs_compiled_and_equals_the_oracle(setup, name
     # The batch's streaming metrics judge sliding against the band of the laws the strategy runs,
     # as the single run's summary does.
     summary = summarize(fast)
-    for mode, ratios in summary["sigma_band_ratio"].items():
-        got = batch["metrics"][0]["sigma_band_ratio"][mode]
+    for mode, ratios in summary.sigma_band_ratio.items():
+        got = batch["metrics"][0].sigma_band_ratio[mode]
         assert (ratios is None and got is None) or got == pytest.approx(ratios, rel=1e-9), (name, mode)
     assert_equals_oracle(batch["series"][1], oracle.run(build(setup.scenario.replace(seed=5)), name),
                          f"{name}, batched, second scenario")
@@ -106,11 +108,11 @@ def test_metrics_only_run_equals_the_summary_of_a_full_run(setup):
 
     full = summarize(simulate(setup, "sw", engine="fast"))
     lean = run_metrics(setup, "sw", chunk=777)  # chunk boundaries anywhere
-    assert lean["switch_times_s"] == pytest.approx(full["switch_times_s"])
-    for a, b in zip(lean["joints"], full["joints"]):
-        for key, value in b.items():
-            assert a[key] == pytest.approx(value, rel=1e-12), key
-    for mode, value in full["estimator_rel_error"].items():
-        assert (value is None and lean["estimator_rel_error"][mode] is None) or \
-            lean["estimator_rel_error"][mode] == pytest.approx(value, rel=1e-12)
-    assert lean["max_abs_sigma_int"] == pytest.approx(full["max_abs_sigma_int"])
+    assert lean.switch_times_s == pytest.approx(full.switch_times_s)
+    for a, b in zip(lean.joints, full.joints):
+        for key, value in asdict(b).items():
+            assert getattr(a, key) == pytest.approx(value, rel=1e-12), key
+    for mode, value in full.estimator_rel_error.items():
+        assert (value is None and lean.estimator_rel_error[mode] is None) or \
+            lean.estimator_rel_error[mode] == pytest.approx(value, rel=1e-12)
+    assert lean.max_abs_sigma_int == pytest.approx(full.max_abs_sigma_int)

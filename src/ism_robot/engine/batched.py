@@ -108,9 +108,10 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     Returns
     -------
     dict
-        ``"metrics"``: one metrics dict per scenario (as :func:`ism_robot.metrics.summarize`,
-        without controller timing); ``"wall_s"``; with ``full``, ``"series"``: one dict of
-        arrays per scenario (the keys of the reference engine's output).
+        ``"metrics"``: one :class:`~ism_robot.metrics.Metrics` per scenario (as
+        :func:`ism_robot.metrics.summarize`, without controller timing and what is judged from
+        t0); ``"wall_s"``; with ``full``, ``"series"``: one dict of arrays per scenario (the keys
+        of the reference engine's output).
     """
     setups = list(setups)
     if not setups:

@@ -20,6 +20,7 @@ from ..kernels import accumulate, failures
 from ..kernels import layout as L
 from ..kernels.driver import run_chunk_single
 from ..kernels.program import new_state
+from ..metrics import Metrics, from_accumulators, per_mode
 
 BLOCKS_PER_WORKER = 8
 """A batch's chunk is cut into about this many blocks of scenarios per worker, taken in turn (a
@@ -59,22 +60,17 @@ def series(LOG, LOGS, b: int, both_loops: bool = False) -> dict:
     return out
 
 
-def summaries(setups, accumulators, wall_each: float, time_constants: np.ndarray) -> list[dict]:
+def summaries(setups, accumulators, wall_each: float, time_constants: np.ndarray) -> list[Metrics]:
     """Each scenario's metrics from the streaming accumulators (as
     :func:`ism_robot.metrics.summarize`, without controller timing); ``time_constants`` (B, 2)
     are the filters' (:attr:`~.plan.Batch.time_constants`)."""
     sums, counts, switches = accumulators
-    out = []
-    for b, setup in enumerate(setups):
-        metrics = accumulate.summary(sums[b], counts[b], switches[b], dt=setup.dt, mu=tuple(time_constants[b]))
-        metrics["controller_us_per_step"] = {"mode1": None, "mode2": None}
-        metrics["wall_s"] = wall_each
-        # Judged from t0 and the reaching phase need the full series (ism_robot.metrics.reaching_phase).
-        metrics["sigma_band_ratio_from_t0"] = metrics["reaching_phase"] = metrics["sliding_band"] = None
-        noise = noise_allowance(setup)
-        metrics["band_noise"] = {"mode1": noise[0].tolist(), "mode2": noise[1].tolist()}
-        out.append(metrics)
-    return out
+    # Judged from t0 and the reaching phase need the full series (ism_robot.metrics.reaching_phase):
+    # they and the band are None here.
+    return [from_accumulators(sums[b], counts[b], switches[b], dt=setup.dt, mu=tuple(time_constants[b]),
+                              controller_us_per_step={"mode1": None, "mode2": None}, wall_s=wall_each,
+                              band_noise=per_mode(noise_allowance(setup)))
+            for b, setup in enumerate(setups)]
 
 
 def advance(batch, setups, sensors, references, *, chunk: int, full: bool, fold_metrics: bool, threads: int,

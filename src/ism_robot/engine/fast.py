@@ -16,6 +16,7 @@ from ..errors import ComponentError, SimulationError
 from . import plan
 from ..kernels import layout as L
 from ..kernels.dynamics import tool_tracker
+from ..metrics import Metrics
 from .drive import advance, series, summaries
 from .plan import FastPathUnavailable  # noqa: F401  (re-exported: what callers catch)
 
@@ -95,9 +96,9 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
     return out
 
 
-def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = CHUNK) -> dict:
+def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = CHUNK) -> Metrics:
     """A metrics-only compiled run: the metrics of :func:`ism_robot.metrics.summarize` without
-    keeping any time series.
+    keeping any time series (without the controller timing and what is judged from t0).
 
     Raises
     ------

@@ -3,12 +3,10 @@
 One numba kernel updates running sums for a batch of B runs from a chunk of their time series
 (shape (count, B, n)), so a metrics-only run needs memory independent of its number of steps, and
 :func:`~ism_robot.metrics.summarize` of a full result is the same computation with B = 1 and
-one chunk.
+one chunk. A run's sums become its metrics in :func:`ism_robot.metrics.from_accumulators`.
 """
 
 from __future__ import annotations
-
-import math
 
 import numba
 import numpy as np
@@ -205,73 +203,3 @@ UPDATE_SIGNATURE = types.void(types.int64, types.float64, _I2, types.Array(types
 which it is compiled with the package (:mod:`.aot`)."""
 update_run = aot.load("update")
 """:func:`update` compiled with the package for :data:`UPDATE_SIGNATURE`, or ``None``."""
-
-
-def _ratio(num, den):
-    return float(math.sqrt(num / den)) if den > 0 else None
-
-
-def summary(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: float, mu: tuple[float, float]) -> dict:
-    """The metrics of one run (``sums`` (FIELDS, n), ``counts`` (COUNTERS,), ``switches`` (cap,)).
-
-    Same keys as :func:`ism_robot.metrics.summarize`, without the controller timing.
-    """
-    n = sums.shape[1]
-    total = counts[C_TOTAL]
-
-    def rms(field, count):
-        return [math.sqrt(sums[field, j] / count) if count else None for j in range(n)]
-
-    e_rms, tau_rms = rms(E2, total), rms(TAU2, total)
-    tau_late = rms(TAU2_LATE, counts[C_LATE])
-    per_mode = {}
-    for m in (0, 1):
-        c = counts[C_M1 + m]
-        per_mode[m] = (rms(F2_M1 + m, c), rms(RAW2_M1 + m, c), rms(HAT2_M1 + m, c))
-    joints = [
-        {
-            "e_rms": e_rms[j],
-            "tau_rms": tau_rms[j],
-            "h_dec_rms": per_mode[0][0][j],
-            "h_cen_rms": per_mode[1][0][j],
-            "tau_rms_after_10ms": tau_late[j],
-            "h_dec_raw_rms": per_mode[0][1][j],
-            "h_cen_raw_rms": per_mode[1][1][j],
-            "h_dec_hat_rms": per_mode[0][2][j],
-            "h_cen_hat_rms": per_mode[1][2][j],
-        }
-        for j in range(n)
-    ]
-    est, est_raw, est_joint = {}, {}, {}
-    for m, label in ((0, "mode1"), (1, "mode2")):
-        enough = counts[C_SETTLED_M1 + m] * dt >= mu[m]  # at least one filter time constant
-        if not enough:
-            est[label] = est_raw[label] = est_joint[label] = None
-            continue
-        est[label] = _ratio(sums[ERR_M1 + m].sum(), sums[REF_M1 + m].sum())
-        est_raw[label] = _ratio(sums[ERRRAW_M1 + m].sum(), sums[REFRAW_M1 + m].sum())
-        est_joint[label] = [_ratio(sums[ERR_M1 + m, j], sums[REF_M1 + m, j]) for j in range(n)]
-    reaching = _ratio(sums[ERR_REACHING].sum(), sums[REF_REACHING].sum())
-    band_ratio, sup_filtered = {}, {}
-    for m, label in ((0, "mode1"), (1, "mode2")):
-        seen = counts[C_SLIDING_M1 + m] > 0
-        band_ratio[label] = sums[BAND_RATIO_M1 + m].tolist() if seen else None
-        sup_filtered[label] = sums[MAX_FILTERED_M1 + m].tolist() if seen else None
-    n_switches = int(counts[C_SWITCHES])
-    times = [float(x) for x in switches[: min(n_switches, switches.shape[0])]]
-    return {
-        "joints": joints,
-        "switch_times_s": times,
-        "n_switches": n_switches,
-        "mode1_share": float(counts[C_M1] / total) if total else None,
-        "peak_abs_tau": sums[PEAK_TAU].tolist(),
-        "max_abs_sigma_int": sums[MAX_SIGMA].tolist(),
-        "estimator_rel_error": est,
-        "estimator_rel_error_raw": est_raw,
-        "estimator_rel_error_per_joint": est_joint,
-        "estimator_rel_error_reaching": reaching,
-        "tau_total_variation_per_s": (sums[TV_TAU] / (total * dt)).tolist(),
-        "share_over_torque_limit": (sums[OVER_LIMIT] / total).tolist(),
-        "sigma_band_ratio": band_ratio,
-        "sup_abs_filtered_h": sup_filtered,
-    }
