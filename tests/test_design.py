@@ -2,6 +2,7 @@
 design checked by closed-loop runs before it is printed."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -9,6 +10,7 @@ import pytest
 
 from ism_robot import build, config, simulate
 from ism_robot import design as design_mod
+from ism_robot._io import strict_json
 from ism_robot.cli import main
 from ism_robot.analysis.model import perturbation_along_reference
 from ism_robot.design import gain_check
@@ -72,8 +74,8 @@ def paper_verified():
 
 def test_the_paper_design_passes_its_own_closed_loop_check(paper_verified):
     v = paper_verified
-    assert v["verified"] and v["stopped"] == "passed" and v["evidence"]["passed"]
-    ev = v["evidence"]
+    assert v.verified and v.stopped == "passed" and v.evidence["passed"]
+    ev = v.evidence
     assert ev["horizon_s"] == CHECK_S and not ev["full_horizon"] and ev["engine"] == "fast"
     for label, run in ev["strategies"].items():
         assert run["toggles"] == 0 and run["warnings"] == [], label
@@ -82,22 +84,29 @@ def test_the_paper_design_passes_its_own_closed_loop_check(paper_verified):
             ratio = run["sigma_band_ratio"][mode]
             assert ratio is None or max(ratio) <= 1.0, (label, mode)
     # What the model alone missed: the initial error's transient on Cen's joint 2 (issue 12).
-    first = v["rounds"][0]["failures"]
+    first = v.rounds[0]["failures"]
     assert {"strategy": "Cen", "check": "sliding", "mode": "mode2", "joint": 2} in [
         {k: f.get(k) for k in ("strategy", "check", "mode", "joint")} for f in first]
-    assert v["design"]["mode2_K"][1] > v["proposed"]["mode2_K"][1]
-    assert "0.3 s" in v["guarantee"] and "2 s (a check horizon shorter" in v["guarantee"]
+    assert v.design.mode2_K[1] > v.proposed.mode2_K[1]
+    assert "0.3 s" in v.guarantee and "2 s (a check horizon shorter" in v.guarantee
+    # The record's JSON: the designs as their own JSON, the rest as it is.
+    j = v.to_json()
+    assert list(j) == ["verified", "stopped", "design", "proposed", "rounds", "evidence", "guarantee"]
+    assert j["design"] == v.design.to_json() and j["proposed"] == v.proposed.to_json()
+    assert j["evidence"] == v.evidence and j["rounds"] == v.rounds and j["guarantee"] == v.guarantee
+    strict_json(j)  # JSON-ready
 
 
 def test_a_design_with_k_forced_low_is_repaired(paper_verified):
     from ism_robot import Scenario
 
-    bad = dict(paper_verified["proposed"], mode2_K=[0.02, 0.02, 0.02])
+    bad = replace(paper_verified.proposed, mode2_K=[0.02, 0.02, 0.02])
     v = design_mod.verified_design(build(Scenario()), horizon_s=CHECK_S, start=bad)
-    failed = {(f["mode"], f["joint"]) for f in v["rounds"][0]["failures"] if f["check"] == "sliding"}
+    failed = {(f["mode"], f["joint"]) for f in v.rounds[0]["failures"] if f["check"] == "sliding"}
     assert failed >= {("mode2", 1), ("mode2", 2), ("mode2", 3)}
-    assert v["verified"] and len(v["rounds"]) > 1
-    assert all(k > 0.02 for k in v["design"]["mode2_K"])
+    assert v.verified and len(v.rounds) > 1
+    assert all(k > 0.02 for k in v.design.mode2_K)
+    assert v.proposed == bad  # the start is the first design checked
 
 
 def test_a_design_that_stays_unverified_is_refused_naming_joint_and_mode(tmp_path, monkeypatch, capsys):
@@ -141,9 +150,29 @@ def test_the_dwell_waits_for_the_index_to_settle_from_a_restart():
     from ism_robot import Scenario
 
     d = design_mod.design(build(Scenario()))
-    assert design_mod.restart_residual(d["dwell_s"], d["mu_s"], 0.05) <= np.exp(-5) * (1 + 1e-9)
-    assert d["dwell_s"] > 5 * 0.05
-    assert design_mod.restart_residual(5 * d["mu_s"], d["mu_s"], 0.0) == pytest.approx(np.exp(-5))
+    assert design_mod.restart_residual(d.dwell_s, d.mu_s, 0.05) <= np.exp(-5) * (1 + 1e-9)
+    assert d.dwell_s > 5 * 0.05
+    assert design_mod.restart_residual(5 * d.mu_s, d.mu_s, 0.0) == pytest.approx(np.exp(-5))
+
+
+def test_the_design_is_a_typed_record_with_the_json_of_before():
+    """The proposal's record: its JSON has the keys the design dict had (``toggle_free``, the
+    older name, and ``mode1_sliding_guaranteed``, from the coupling, among them)."""
+    from ism_robot import Scenario
+
+    d = design_mod.design(build(Scenario()))
+    j = d.to_json()
+    assert list(j) == ["mode1_kp", "mode1_kd", "mode1_K", "mode2_K", "mu_s", "dwell_s", "t_max", "a_min",
+                       "toggle_free_along_reference", "toggle_free", "mode1_restart_index",
+                       "mode2_h_is_reference_acceleration", "mode1_coupling", "mode1_sliding_guaranteed", "margin",
+                       "sup_abs_h", "index_range"]
+    assert j["toggle_free"] is j["toggle_free_along_reference"] is d.toggle_free_along_reference
+    assert j["mode1_sliding_guaranteed"] is (d.mode1_coupling < 1) is True  # 0.58 on the SMART3-S2
+    assert j["mode1_K"] == d.K("mode1") and j["mode2_K"] == d.K("mode2") and j["margin"] == 0.3
+    assert set(j["sup_abs_h"]) == set(j["index_range"]) == {"mode1", "mode2"}
+    strict_json(j)  # JSON-ready
+    j["mode1_K"][0] = -1.0  # a copy
+    assert d.mode1_K[0] > 0
 
 
 def test_a_check_horizon_within_the_reaching_phase_is_not_verified(tmp_path, capsys):
@@ -174,10 +203,12 @@ def test_design_for_another_robot_does_not_blame_a_k_the_file_never_set(tmp_path
 
 
 def test_a_design_is_written_rounded_to_what_people_read():
+    from ism_robot import Scenario
     from ism_robot.design import DESIGN_DIGITS, apply_design
 
-    designed = {"mode1_K": [0.1 + 0.2, 762.123456789, 1366.0], "mode2_K": [0.42, 0.75, 2.38], "mu_s": 0.1 + 0.2,
-                "mode1_kp": 2.5e4, "mode1_kd": 5e3, "t_max": 34.1234567, "a_min": 0.248, "dwell_s": 0.0338488123}
+    designed = replace(design_mod.design(build(Scenario())), mode1_K=[0.1 + 0.2, 762.123456789, 1366.0],
+                       mode2_K=[0.42, 0.75, 2.38], mu_s=0.1 + 0.2, mode1_kp=2.5e4, mode1_kd=5e3, t_max=34.1234567,
+                       a_min=0.248, dwell_s=0.0338488123)
     scenario = apply_design(config.Scenario(), designed)
     assert scenario.mode1.K == (0.3, 762.123, 1366.0) and scenario.mode1.mu_s == 0.3
     assert scenario.switching.t_max == 34.1235 and scenario.switching.dwell_s == 0.0338488 and DESIGN_DIGITS == 6

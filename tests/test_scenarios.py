@@ -77,7 +77,7 @@ def test_every_strategy_tracks_and_slides_on_every_robot(robot_setup):
         assert np.max(e[-1, 1:]) < 1e-3, (name, strategy, e[-1])
         assert summarize(r).joints[n - 1].e_rms < 0.05
         late = r["t"] > 0.3
-        if not designed["mode1_sliding_guaranteed"]:
+        if not designed.mode1_sliding_guaranteed:
             late &= r["mode_flag"] == -1
         if not late.any():  # Dec on a direct-drive arm: nothing to check for sliding
             continue
@@ -91,17 +91,17 @@ def test_design_keeps_the_paper_gains_where_they_are_safe_and_meets_the_existenc
     from ism_robot import Scenario
 
     d = design(build(Scenario()))
-    assert d["mode1_kd"] == 5000.0 and d["mode1_kp"] == 25000.0
-    assert d["toggle_free"]
+    assert d.mode1_kd == 5000.0 and d.mode1_kp == 25000.0
+    assert d.toggle_free_along_reference
     for mode in ("mode1", "mode2"):
-        assert np.all(np.array(d[f"{mode}_K"]) > np.array(d["sup_abs_h"][mode]))
+        assert np.all(np.array(d.K(mode)) > np.array(d.sup_abs_h[mode]))
     # 20 T <= mu <= the shortest blend / 20
-    assert 20 * 5e-5 <= d["mu_s"] <= 0.455 / 20
+    assert 20 * 5e-5 <= d.mu_s <= 0.455 / 20
 
 
 def test_direct_drive_robots_get_a_slower_mode1_pd():
     d = design(build(for_robot("panda")))
-    assert d["mode1_kd"] < 5000.0
+    assert d.mode1_kd < 5000.0
 
 
 def test_named_scenarios():
@@ -128,10 +128,10 @@ def test_payload_picked_up_mid_run_changes_the_plant_then_only():
 def test_mode1_sliding_needs_diagonal_dominance_which_gears_give():
     from ism_robot import Scenario
 
-    assert design(build(Scenario()))["mode1_coupling"] < 1  # the geared SMART3-S2
+    assert design(build(Scenario())).mode1_coupling < 1  # the geared SMART3-S2
     for name in ROBOTS:  # direct drive: the joints' switching couples more than it acts
         d = design(build(for_robot(name)))
-        assert d["mode1_coupling"] > 1 and not d["mode1_sliding_guaranteed"]
+        assert d.mode1_coupling > 1 and not d.mode1_sliding_guaranteed
 
 
 def test_every_registered_strategy_runs_on_every_robot(robot_setup):

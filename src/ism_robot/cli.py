@@ -608,7 +608,7 @@ def cmd_design(args) -> int:
     print(f"ism-robot design: the model's proposal, then closed-loop runs of Sw, Dec and Cen over "
           f"{base.horizon_s:g} s (the scenario's horizon) to check it ...", file=sys.stderr, flush=True)
     result = verified_design(setup, margin=args.margin)
-    proposed, designed, evidence = result["proposed"], result["design"], result["evidence"]
+    proposed, designed, evidence = result.proposed, result.design, result.evidence
 
     def show(value):
         if isinstance(value, str):
@@ -624,15 +624,19 @@ def cmd_design(args) -> int:
            "mode2_K": "not set" if "mode2" in unset else base.mode2.K,
            "mu_s": (base.mode1.mu_s, base.mode2.mu_s), "dwell_s": base.switching.dwell_s,
            "t_max": base.switching.t_max, "a_min": base.switching.a_min}
-    columns = [("scenario", old), ("model's proposal", proposed)]
-    if result["verified"]:
-        columns.append(("designed (verified)", designed))
+
+    def by_key(d):  # a design's values of the table's rows
+        return {key: getattr(d, key) for _, key in keys}
+
+    columns = [("scenario", old), ("model's proposal", by_key(proposed))]
+    if result.verified:
+        columns.append(("designed (verified)", by_key(designed)))
     cells = [[show(col[key]) for _, col in columns] for _, key in keys]
     widths = [max(len(title), *(len(row[i]) for row in cells)) for i, (title, _) in enumerate(columns)]
     print(f"{'':12}" + "  ".join(f"{title:>{w}}" for (title, _), w in zip(columns, widths)))
     for (name, _), row in zip(keys, cells):
         print(f"{name:12}" + "  ".join(f"{cell:>{w}}" for cell, w in zip(row, widths)))
-    sup = proposed["sup_abs_h"]
+    sup = proposed.sup_abs_h
     margin = args.margin
     print(f"\nsup|h| along perfect tracking: mode1 {show(sup['mode1'])}, mode2 {show(sup['mode2'])}")
     print(f"(1 + {margin:g}) sup|h|: mode1 {show([(1 + margin) * x for x in sup['mode1']])}, "
@@ -640,11 +644,11 @@ def cmd_design(args) -> int:
     print("  (what 'ism-robot scenario --check-gains' suggests: the existence condition alone, along perfect "
           "tracking; the design's K is above it where the joints' coupling (Mode 1) or the closed loop needs more)")
     print(f"Mode-1 coupling of the joints' switching (spectral radius, < 1 guarantees sliding): "
-          f"{proposed['mode1_coupling']:.3g}")
-    print(f"index along perfect tracking: mode1 {show(proposed['index_range']['mode1'])}, "
-          f"mode2 {show(proposed['index_range']['mode2'])}; toggle-free along perfect tracking: "
-          f"{proposed['toggle_free_along_reference']} (a closed loop can still toggle: checked below)")
-    if proposed["mode2_h_is_reference_acceleration"]:
+          f"{proposed.mode1_coupling:.3g}")
+    print(f"index along perfect tracking: mode1 {show(proposed.index_range['mode1'])}, "
+          f"mode2 {show(proposed.index_range['mode2'])}; toggle-free along perfect tracking: "
+          f"{proposed.toggle_free_along_reference} (a closed loop can still toggle: checked below)")
+    if proposed.mode2_h_is_reference_acceleration:
         same = max(sup["mode2"]) - min(sup["mode2"]) <= 1e-6 * max(max(sup["mode2"]), 1e-12)
         print("note: the controller model is the plant's here (no mass error, no friction to scale), so h_cen along "
               "perfect tracking is ddq_ref itself" + ("; every joint makes the same move in the same time, hence "
@@ -652,7 +656,7 @@ def cmd_design(args) -> int:
                                                      else ""))
     horizon = f"{evidence['horizon_s']:g} s" + ("" if evidence["full_horizon"] else " (shorter than the scenario's)")
     print()
-    for i, r in enumerate(result["rounds"], 1):
+    for i, r in enumerate(result.rounds, 1):
         status = "passed" if not r["failures"] else f"failed ({len(r['failures'])} check(s))"
         print(f"closed-loop check {i} (Sw, Dec, Cen over {horizon}): {status}")
         for failure in r["failures"]:
@@ -667,27 +671,27 @@ def cmd_design(args) -> int:
         print(f"  {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
               f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: "
               f"{ratios or 'none judged (no sample after it)'}")
-    if not result["verified"]:
+    if not result.verified:
         why = {"no_rule": "no repair rule covers what failed",
-               "max_repairs": f"still failing after {len(result['rounds']) - 1} repair round(s)",
+               "max_repairs": f"still failing after {len(result.rounds) - 1} repair round(s)",
                "no_data": f"not verified: no sample after the reaching phase ({evidence['reaching_s']:g} s) in a "
                           f"{evidence['horizon_s']:g}-s check; give a longer horizon or a shorter checks.reaching_s"
-               }[result["stopped"]]
+               }[result.stopped]
         print(f"\nno verified design found ({why}); the gains tried are not a design"
               + (", nothing written" if out is not None else ""))
-        if not proposed["mode1_sliding_guaranteed"] and any(f.get("mode") == "mode1" for f in evidence["failures"]):
+        if not proposed.mode1_sliding_guaranteed and any(f.get("mode") == "mode1" for f in evidence["failures"]):
             print(f"the joints' switching in Mode 1 couples more than it acts on this arm (spectral radius "
-                  f"{proposed['mode1_coupling']:.3g} >= 1): no constant K is guaranteed to keep Mode 1 sliding")
+                  f"{proposed.mode1_coupling:.3g} >= 1): no constant K is guaranteed to keep Mode 1 sliding")
         print(f"ism-robot: no verified design: {'; '.join(f['text'] for f in evidence['failures'])}", file=sys.stderr)
         return EXIT_DIVERGED  # 1: the closed loop failed its checks
     sw = evidence["strategies"].get("Sw")
     if sw and "diverged" not in sw and sw["switches"] == 0:  # verified, but not as a switched scheme
         print(f"note: Sw did not switch in the check: it ran in Mode {1 if sw['mode1_share'] == 1 else 2} "
               "throughout, so the switching rule itself was not exercised on this motion")
-    print(f"\nguarantee: {result['guarantee']}")
+    print(f"\nguarantee: {result.guarantee}")
     if out is not None:
-        header = [f"# designed by ism-robot design (margin {margin:g}); {result['guarantee']}"]
-        header += [f"# repair: {change}" for r in result["rounds"] for change in r["changes"]]
+        header = [f"# designed by ism-robot design (margin {margin:g}); {result.guarantee}"]
+        header += [f"# repair: {change}" for r in result.rounds for change in r["changes"]]
         for shown, run in evidence["strategies"].items():
             header.append(f"# closed loop {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
                           f"/ band " + ", ".join(f"{m} {max(r):.3g}" for m, r in run["sigma_band_ratio"].items()
@@ -782,11 +786,11 @@ def cmd_tune(args) -> int:
 
         print("ism-robot tune: starting from the verified design (ism-robot design) ...", file=sys.stderr, flush=True)
         designed = verified_design(build(scenario))
-        if designed["verified"]:
-            scenario = apply_design(scenario, designed["design"])
+        if designed.verified:
+            scenario = apply_design(scenario, designed.design)
             print("start: the verified design (its closed-loop check passed)")
         else:
-            print(f"start: the scenario's own gains (design found no verified design: {designed['stopped']})")
+            print(f"start: the scenario's own gains (design found no verified design: {designed.stopped})")
     else:
         print("start: the scenario's own gains")
     params = optimize.tune_parameters(scenario)

@@ -21,6 +21,9 @@ the reference's acceleration.
 
 from __future__ import annotations
 
+import copy
+from dataclasses import asdict, dataclass, replace
+
 import numpy as np
 
 from . import checks, config, paper
@@ -146,7 +149,80 @@ def settling_dwell(mu: float, window: float, restart_index: float, t_max: float)
     return hi
 
 
-def design(setup: Setup, *, margin: float = 0.3) -> dict:
+@dataclass(frozen=True)
+class Design:
+    """Gains, filter constant and thresholds designed from the model (:func:`design`), or a
+    design repaired from closed-loop runs (:func:`verified_design`).
+
+    Attributes
+    ----------
+    mode1_kp, mode1_kd
+        Mode 1's nominal PD gains KP (1/s^2) and KD (1/s).
+    mode1_K, mode2_K
+        Each mode's ISM gain K per joint, rad/s^2 (Mode 1's on the motor side).
+    mu_s
+        The equivalent-control filter's time constant mu of both modes, s.
+    dwell_s
+        The switching rule's dwell, s.
+    t_max, a_min
+        The thresholds T_max of the Mode-1 index and A_min of the Mode-2 index, rad/s^2.
+    toggle_free_along_reference
+        Wherever the Mode-2 index is below A_min along perfect tracking, the Mode-1 index is
+        below T_max (a closed loop can still toggle, which :func:`verified_design` checks).
+    mode1_restart_index
+        The largest Mode-1 index along the reference with h_hat = 0 (a restart), rad/s^2.
+    mode2_h_is_reference_acceleration
+        The controller model is the plant's along the reference, so h_cen = ddq_ref.
+    mode1_coupling
+        Spectral radius of the coupling of the joints' switching in Mode 1 (:func:`_mode1_gains`).
+    margin
+        K = (1 + margin) sup|h|.
+    sup_abs_h
+        Per mode, sup|h| per joint along perfect tracking, rad/s^2.
+    index_range
+        Per mode, [min, max] of the switching index along perfect tracking, rad/s^2.
+    """
+
+    mode1_kp: float
+    mode1_kd: float
+    mode1_K: list[float]
+    mode2_K: list[float]
+    mu_s: float
+    dwell_s: float
+    t_max: float
+    a_min: float
+    toggle_free_along_reference: bool
+    mode1_restart_index: float
+    mode2_h_is_reference_acceleration: bool
+    mode1_coupling: float
+    margin: float
+    sup_abs_h: dict[str, list[float]]
+    index_range: dict[str, list[float]]
+
+    @property
+    def mode1_sliding_guaranteed(self) -> bool:
+        """Whether the model guarantees Mode-1 sliding: the coupling's spectral radius below 1."""
+        return bool(self.mode1_coupling < 1.0)
+
+    def K(self, mode: str) -> list[float]:
+        """The ISM gains of ``mode`` (``"mode1"`` or ``"mode2"``)."""
+        return {"mode1": self.mode1_K, "mode2": self.mode2_K}[mode]
+
+    def to_json(self) -> dict:
+        """The design as a JSON-ready dict: a key per attribute, with ``toggle_free`` (the older
+        name of ``toggle_free_along_reference``) and ``mode1_sliding_guaranteed`` after the keys
+        they come from."""
+        out = {}
+        for key, value in asdict(self).items():
+            out[key] = value
+            if key == "toggle_free_along_reference":
+                out["toggle_free"] = value
+            elif key == "mode1_coupling":
+                out["mode1_sliding_guaranteed"] = self.mode1_sliding_guaranteed
+        return out
+
+
+def design(setup: Setup, *, margin: float = 0.3) -> Design:
     """Gains, filter constant and thresholds designed from the model along the reference.
 
     - Mode-1 PD: see :func:`_mode1_pd` (the paper's gains where they are safe);
@@ -169,11 +245,8 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
 
     Returns
     -------
-    dict
-        ``mode1_K``, ``mode2_K``, ``mu_s``, ``dwell_s``, ``t_max``, ``a_min``,
-        ``toggle_free_along_reference`` (also as ``toggle_free``), ``sup_abs_h`` and the index
-        ranges, ``mode2_h_is_reference_acceleration`` (the controller model is the plant's
-        along the reference, so h_cen = ddq_ref), all JSON-ready.
+    Design
+        The proposal (:meth:`Design.to_json`: JSON-ready).
     """
     margin = check_margin(margin)
     h = perturbation_along_reference(setup)
@@ -197,26 +270,14 @@ def design(setup: Setup, *, margin: float = 0.3) -> dict:
     _, _, ddq_ref = setup.reference.sample(h["t"])
     scale = max(float(np.max(np.abs(h["mode2"]))), 1e-12)
     exact_model = bool(np.max(np.abs(h["mode2"] - ddq_ref)) <= 1e-9 * scale)
-    return {
-        "mode1_kp": kp1,
-        "mode1_kd": kd1,
-        "mode1_K": K1.tolist(),
-        "mode2_K": K2.tolist(),
-        "mu_s": mu,
-        "dwell_s": dwell,
-        "t_max": t_max,
-        "a_min": a_min,
-        "toggle_free_along_reference": toggle_free,
-        "toggle_free": toggle_free,  # the older name: along the reference, not along a run
-        "mode1_restart_index": restart_index,
-        "mode2_h_is_reference_acceleration": exact_model,
-        "mode1_coupling": rho,
-        "mode1_sliding_guaranteed": bool(rho < 1.0),
-        "margin": margin,
-        "sup_abs_h": {"mode1": sup1.tolist(), "mode2": sup2.tolist()},
-        "index_range": {"mode1": [float(index1.min()), float(index1.max())],
-                        "mode2": [float(index2.min()), float(index2.max())]},
-    }
+    return Design(
+        mode1_kp=kp1, mode1_kd=kd1, mode1_K=K1.tolist(), mode2_K=K2.tolist(), mu_s=mu, dwell_s=dwell, t_max=t_max,
+        a_min=a_min, toggle_free_along_reference=toggle_free, mode1_restart_index=restart_index,
+        mode2_h_is_reference_acceleration=exact_model, mode1_coupling=rho, margin=margin,
+        sup_abs_h={"mode1": sup1.tolist(), "mode2": sup2.tolist()},
+        index_range={"mode1": [float(index1.min()), float(index1.max())],
+                     "mode2": [float(index2.min()), float(index2.max())]},
+    )
 
 
 DESIGN_DIGITS = 6
@@ -230,23 +291,20 @@ def _rounded(value):
     return float(f"{float(value):.{DESIGN_DIGITS}g}")
 
 
-def apply_design(scenario, designed: dict):
+def apply_design(scenario, designed: Design):
     """The scenario with the designed gains, mu, dwell and thresholds, each rounded to
     :data:`DESIGN_DIGITS` significant digits."""
-    designed = {key: _rounded(value) if key in DESIGNED_KEYS else value for key, value in designed.items()}
+    d = designed
     return config.from_dict(
         {
-            "mode1": {"K": designed["mode1_K"], "mu_s": designed["mu_s"], "kp": designed["mode1_kp"],
-                      "kd": designed["mode1_kd"]},
-            "mode2": {"K": designed["mode2_K"], "mu_s": designed["mu_s"]},
-            "switching": {"t_max": designed["t_max"], "a_min": designed["a_min"], "dwell_s": designed["dwell_s"]},
+            "mode1": {"K": _rounded(d.mode1_K), "mu_s": _rounded(d.mu_s), "kp": _rounded(d.mode1_kp),
+                      "kd": _rounded(d.mode1_kd)},
+            "mode2": {"K": _rounded(d.mode2_K), "mu_s": _rounded(d.mu_s)},
+            "switching": {"t_max": _rounded(d.t_max), "a_min": _rounded(d.a_min), "dwell_s": _rounded(d.dwell_s)},
         },
         base=scenario,
     )
 
-
-DESIGNED_KEYS = ("mode1_K", "mode2_K", "mu_s", "mode1_kp", "mode1_kd", "t_max", "a_min", "dwell_s")
-"""The keys of a design that :func:`apply_design` writes into a scenario."""
 
 CHECKED_STRATEGIES = ("sw", "dec", "cen")
 MAX_REPAIRS = 6  # closed-loop checks after the first: each repair is one more run of the three
@@ -355,7 +413,7 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
     return evidence
 
 
-def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict) -> tuple[dict, list[str]]:
+def _repair(setup: Setup, designed: Design, evidence: dict, margin: float, h: dict) -> tuple[Design, list[str]]:
     """One round of repairs from what the closed loop measured; returns the new design and
     what changed (one line each; none: no rule applies, so no repair can help).
 
@@ -376,7 +434,7 @@ def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict
       reference itself asks for every one of the decisions, the dwell doubles.
     - Estimator off or a run that diverged: no rule.
     """
-    new = dict(designed)
+    new = {}  # the attributes of the design that change
     changes = []
     failures = evidence["failures"]
     runs = evidence["strategies"].values()
@@ -391,7 +449,7 @@ def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict
             if sup is not None:
                 measured = np.maximum(measured, sup)
         needed = (1 + margin) * np.maximum(np.max(np.abs(h[mode]), axis=0), measured)
-        K = np.asarray(designed[f"{mode}_K"], dtype=float)
+        K = np.asarray(designed.K(mode), dtype=float)
         if mode == "mode1":
             masses = masses or mass_matrices_along_reference(setup, h["t"])
             target, rho = _mode1_gains(setup, masses, needed)
@@ -418,37 +476,76 @@ def _repair(setup: Setup, designed: dict, evidence: dict, margin: float, h: dict
         spurious = {"mode1": [], "mode2": []}
         for d in decisions:
             k = int(np.clip(np.searchsorted(h["t"], d["t_s"]), 0, len(h["t"]) - 1))
-            if d["left"] == "mode1" and not index1[k] > designed["t_max"]:
+            if d["left"] == "mode1" and not index1[k] > designed.t_max:
                 spurious["mode1"].append(d["index"])
-            elif d["left"] == "mode2" and not index2[k] < designed["a_min"]:
+            elif d["left"] == "mode2" and not index2[k] < designed.a_min:
                 spurious["mode2"].append(d["index"])
         if spurious["mode1"]:
-            new["t_max"] = max(designed["t_max"], (1 + margin) * max(spurious["mode1"]))
-            changes.append(f"T_max {designed['t_max']:.4g} -> {new['t_max']:.4g}: {len(spurious['mode1'])} switch(es) "
+            new["t_max"] = max(designed.t_max, (1 + margin) * max(spurious["mode1"]))
+            changes.append(f"T_max {designed.t_max:.4g} -> {new['t_max']:.4g}: {len(spurious['mode1'])} switch(es) "
                            "to Mode 2 on the closed loop's Mode-1 index alone (below T_max along the reference)")
         if spurious["mode2"]:
-            new["a_min"] = min(designed["a_min"], min(spurious["mode2"]) / (1 + margin))
-            changes.append(f"A_min {designed['a_min']:.4g} -> {new['a_min']:.4g}: {len(spurious['mode2'])} switch(es) "
+            new["a_min"] = min(designed.a_min, min(spurious["mode2"]) / (1 + margin))
+            changes.append(f"A_min {designed.a_min:.4g} -> {new['a_min']:.4g}: {len(spurious['mode2'])} switch(es) "
                            "to Mode 1 on the closed loop's Mode-2 index alone (above A_min along the reference)")
         if not spurious["mode1"] and not spurious["mode2"]:
-            new["dwell_s"] = 2 * designed["dwell_s"]
-            changes.append(f"dwell {designed['dwell_s']:.4g} -> {new['dwell_s']:.4g} s: the reference itself asks for "
+            new["dwell_s"] = 2 * designed.dwell_s
+            changes.append(f"dwell {designed.dwell_s:.4g} -> {new['dwell_s']:.4g} s: the reference itself asks for "
                            "the toggling decisions")
-    return new, changes
+    return replace(designed, **new), changes
 
 
-def guarantee(verification: dict) -> str:
-    """What a verified design rests on, in one paragraph (:func:`verified_design`'s output)."""
-    ev, d = verification["evidence"], verification["design"]
-    repairs = len(verification["rounds"]) - 1
+@dataclass(frozen=True)
+class VerifiedDesign:
+    """A design checked by closed-loop runs (:func:`verified_design`).
+
+    Attributes
+    ----------
+    verified
+        Whether the last check passed.
+    stopped
+        ``"passed"``, ``"max_repairs"``, ``"no_rule"`` (a failure no repair rule covers) or
+        ``"no_data"`` (no sample after the reaching phase).
+    design
+        The last design checked: a design only if ``verified``.
+    proposed
+        The first design checked.
+    rounds
+        Per check: its ``failures`` and the ``changes`` made after it.
+    evidence
+        The last check (:func:`closed_loop_check`).
+    guarantee
+        What the verified design rests on (:func:`guarantee`), ``None`` when not verified.
+    """
+
+    verified: bool
+    stopped: str
+    design: Design
+    proposed: Design
+    rounds: list[dict]
+    evidence: dict
+    guarantee: str | None = None
+
+    def to_json(self) -> dict:
+        """The verification as a JSON-ready dict: a key per attribute, the designs as
+        :meth:`Design.to_json`."""
+        return {"verified": self.verified, "stopped": self.stopped, "design": self.design.to_json(),
+                "proposed": self.proposed.to_json(), "rounds": copy.deepcopy(self.rounds),
+                "evidence": copy.deepcopy(self.evidence), "guarantee": self.guarantee}
+
+
+def guarantee(verification: VerifiedDesign) -> str:
+    """What a verified design rests on, in one paragraph."""
+    ev, d = verification.evidence, verification.design
+    repairs = len(verification.rounds) - 1
     horizon = (f"{ev['horizon_s']:g} s (the scenario's horizon)" if ev["full_horizon"] else
                f"{ev['horizon_s']:g} s (a check horizon shorter than the scenario's)")
-    first = verification["proposed"]
-    coupling = ("Mode 1 raised for the joints' coupling" if first["mode1_sliding_guaranteed"] else
+    first = verification.proposed
+    coupling = ("Mode 1 raised for the joints' coupling" if first.mode1_sliding_guaranteed else
                 f"in Mode 1 without a guarantee from the model: the joints' switching couples more than it acts, "
-                f"spectral radius {first['mode1_coupling']:.3g} >= 1, so Mode-1 sliding rests on the closed-loop "
+                f"spectral radius {first.mode1_coupling:.3g} >= 1, so Mode-1 sliding rests on the closed-loop "
                 "check alone")
-    built = f"K = (1 + {d['margin']:g}) sup|h| along perfect tracking of the reference ({coupling})"
+    built = f"K = (1 + {d.margin:g}) sup|h| along perfect tracking of the reference ({coupling})"
     if repairs:
         built += f", then {repairs} repair round(s) from what the closed loop measured"
     return (f"{built}. Verified: sliding kept after {ev['reaching_s']:g} s on every joint and mode, "
@@ -459,7 +556,7 @@ def guarantee(verification: dict) -> str:
 
 
 def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | None = None,
-                    max_repairs: int | None = None, start: dict | None = None) -> dict:
+                    max_repairs: int | None = None, start: Design | None = None) -> VerifiedDesign:
     """:func:`design`, checked by closed-loop runs and repaired until it passes, or refused.
 
     The proposal runs as Sw, Dec and Cen (:func:`closed_loop_check`); what fails is repaired
@@ -482,16 +579,13 @@ def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | Non
 
     Returns
     -------
-    dict
-        JSON-ready: ``verified`` (bool), ``design`` (the last design: verified only if
-        ``verified``), ``stopped`` (``"passed"``, ``"max_repairs"``, ``"no_rule"``: a
-        failure no repair rule covers, or ``"no_data"``: no sample after the reaching phase), ``proposed`` (the first design checked), ``rounds``
-        (per check: its ``failures`` and the ``changes`` made after it), ``evidence`` (the last
-        check) and ``guarantee`` (text, or ``None`` when not verified).
+    VerifiedDesign
+        Whether it was verified, why it stopped, the last design and the first, the rounds, the
+        last check and the guarantee (:meth:`VerifiedDesign.to_json`: JSON-ready).
     """
     margin = check_margin(margin)
     max_repairs = MAX_REPAIRS if max_repairs is None else max_repairs
-    proposed = design(setup, margin=margin) if start is None else dict(start)
+    proposed = design(setup, margin=margin) if start is None else start
     h = perturbation_along_reference(setup)
     current, rounds = proposed, []
     while True:
@@ -511,8 +605,6 @@ def verified_design(setup: Setup, *, margin: float = 0.3, horizon_s: float | Non
         if not changes:
             stopped = "no_rule"
             break
-    out = {"verified": evidence["passed"], "stopped": stopped, "design": current, "proposed": proposed,
-           "rounds": rounds, "evidence": evidence, "guarantee": None}
-    if out["verified"]:
-        out["guarantee"] = guarantee(out)
-    return out
+    out = VerifiedDesign(verified=evidence["passed"], stopped=stopped, design=current, proposed=proposed,
+                         rounds=rounds, evidence=evidence)
+    return replace(out, guarantee=guarantee(out)) if out.verified else out

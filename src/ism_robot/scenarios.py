@@ -60,7 +60,7 @@ def with_designed_gains(scenario: Scenario, *, margin: float = 0.3) -> Scenario:
     from .setup import build
 
     d = design(build(scenario), margin=margin)
-    return config.from_dict({"mode1": {"K": d["mode1_K"]}, "mode2": {"K": d["mode2_K"]}}, base=scenario)
+    return config.from_dict({"mode1": {"K": d.mode1_K}, "mode2": {"K": d.mode2_K}}, base=scenario)
 
 
 def paper() -> Scenario:
