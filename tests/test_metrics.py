@@ -91,3 +91,35 @@ def test_sigma_is_judged_against_the_band_after_the_reaching_phase():
     m = summarize(r)
     assert m.sigma_band_ratio["mode1"] == pytest.approx([0.0, 2.5, 0.0])
     assert m.sigma_band_ratio["mode2"] is None
+
+
+@pytest.mark.parametrize("strategy", ["sw", "dec"])
+def test_the_streamed_reaching_phase_equals_the_numpy_oracle_and_the_batched_run_has_it(strategy):
+    # Sw switches at 0.06 s, in the reaching phase (0.3 s): both modes' bands within it.
+    from ism_robot import build, simulate
+    from ism_robot.engine.batched import run_batch
+
+    from .oracle.metrics import reaching_phase
+
+    setup = build(Scenario(horizon_s=0.5))
+    result = simulate(setup, strategy)
+    m = summarize(result)
+    phase, from_t0 = reaching_phase(result, setup.scenario.checks.reaching_s)
+    assert m.reaching_phase.duration_s == phase["duration_s"]
+    assert m.reaching_phase.peak_band_ratio == phase["peak_band_ratio"]
+    assert m.sigma_band_ratio_from_t0 == from_t0
+    assert max(phase["peak_band_ratio"]) > 1 and max(phase["duration_s"]) > 0  # a phase to find
+    batched = run_batch([setup], strategy, threads=1)["metrics"][0]
+    assert batched.reaching_phase == m.reaching_phase and batched.sigma_band_ratio_from_t0 == from_t0
+
+
+def test_an_excursion_begun_in_the_reaching_phase_is_followed_to_its_end():
+    flag = np.ones(400, dtype=int)
+    r = make_result(flag, np.zeros((400, 3)), reaching_s=0.2)
+    r.facts["sliding_band"] = [[1.0] * 3, [1.0] * 3]
+    r.series["Sigma"][150:260, 0] = 3.0  # begins in the phase (0.2 s), ends at 0.26 s
+    r.series["Sigma"][300:310, 1] = 3.0  # after the phase only: sliding lost, not reaching
+    m = summarize(r)
+    assert m.reaching_phase.duration_s == [pytest.approx(0.26), 0.0, 0.0]
+    assert m.reaching_phase.peak_band_ratio == [3.0, 0.0, 0.0]
+    assert m.sigma_band_ratio["mode1"] == [3.0, 3.0, 0.0]

@@ -87,28 +87,33 @@ def test_the_json_and_the_record_share_nothing(full):
     assert back == read == full
 
 
-def test_a_metrics_only_run_has_none_for_what_needs_the_series():
+def test_a_metrics_only_run_has_its_reaching_phase_and_none_for_the_band():
     from ism_robot.engine.batched import run_batch
 
     m = run_batch([build(Scenario(horizon_s=0.05))], "cen", threads=1)["metrics"][0]
-    assert m.reaching_phase is None and m.sigma_band_ratio_from_t0 is None and m.sliding_band is None
+    assert m.sliding_band is None  # (a full result's only)
+    assert isinstance(m.reaching_phase, ReachingPhase) and len(m.reaching_phase.duration_s) == 3
+    assert m.sigma_band_ratio_from_t0["mode1"] is None and len(m.sigma_band_ratio_from_t0["mode2"]) == 3
     assert set(m.band_noise) == {"mode1", "mode2"}
     assert m.controller_us_per_step == {"mode1": None, "mode2": None}
     j = m.to_json()
-    assert list(j) == KEYS and j["reaching_phase"] is None
+    assert list(j) == KEYS
     assert Metrics.from_json(json.loads(strict_json(j))) == m
 
 
 def test_the_row_is_flat_with_a_column_per_joint_and_mode():
     m = metrics_with(sigma_band_ratio={"mode1": [0.5, 2.0, 0.9], "mode2": None}, switch_times_s=[0.1, 5.0])
     row = m.to_row()
-    assert len(row) == 9 * 3 + 3 + 4 * 3 + 2 * 2 + 1 + 2 * 2 * 3 + 1
+    assert len(row) == 9 * 3 + 3 + 4 * 3 + 2 * 2 + 1 + 2 * 2 * 3 + 2 * 3 + 1
     assert all(not isinstance(v, (list, dict)) for v in row.values())
     assert {f"{key}_j{j}" for key in JOINT_METRICS for j in (1, 2, 3)} <= set(row)
     assert row["h_cen_hat_rms_j3"] == 1.1 and row["peak_abs_tau_j1"] == 3000.0 and row["n_switches"] == 2
     assert row["sigma_band_ratio_mode1_j2"] == 2.0 and row["sigma_band_ratio_mode2_j2"] is None
     assert row["estimator_rel_error_raw_mode2"] == 0.6 and row["estimator_rel_error_reaching"] == 0.3
     assert json.loads(row["switch_times_s"]) == [0.1, 5.0]
+    assert row["reaching_duration_s_j1"] is None  # made up without a reaching phase
+    phased = replace(m, reaching_phase=ReachingPhase(duration_s=[0.1, 0.2, 0.0], peak_band_ratio=[30.0, 2.0, 0.5]))
+    assert phased.to_row()["reaching_duration_s_j2"] == 0.2 and phased.to_row()["reaching_peak_band_ratio_j1"] == 30.0
     for left_out in ("estimator_rel_error_per_joint", "controller_us_per_step", "reaching_phase", "sliding_band"):
         assert not any(key.startswith(left_out) for key in row), left_out
 

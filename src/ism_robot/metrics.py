@@ -19,11 +19,13 @@ All metrics are computed from a :class:`~ism_robot.results.Result` only.
 - ``sigma_band_ratio``: per mode, max |Sigma_j| after the reaching phase over the discrete
   sliding band (:func:`ism_robot.analysis.band.sliding_band`); above 1, sliding was lost.
   ``sigma_band_ratio_from_t0`` is the same from t0, and ``reaching_phase`` reports the phase
-  itself, per joint (:func:`reaching_phase`): its duration (the end of the last excursion beyond
-  the band before ``checks.reaching_s``) and its peak |Sigma| / band; ``band_noise`` is the part
-  of each mode's band that allows for the measurement noise
-  (:func:`ism_robot.analysis.band.noise_allowance`). These three need the run's full series:
-  a metrics-only (batched) run reports them as ``None``.
+  itself, per joint (:class:`ReachingPhase`): its duration (the end of the last excursion beyond
+  the band that starts before ``checks.reaching_s``) and its peak |Sigma| / band, both
+  accumulated sample by sample as the rest, so a metrics-only (batched) run and a campaign's
+  row (``reaching_duration_s_j<joint>``, ``reaching_peak_band_ratio_j<joint>``) have them too;
+  ``band_noise`` is the part of each mode's band that allows for the measurement noise
+  (:func:`ism_robot.analysis.band.noise_allowance`), and ``sliding_band`` the band itself (a
+  full result's only).
   ``sup_abs_filtered_h``: per mode, max |F[h_j]| after the reaching phase (against K).
 - :func:`whole_run_estimates` (not in :func:`summarize`): the RMS over the whole run of each
   loop's estimate, the h columns of Table II read from a run with both ISM loops running
@@ -223,9 +225,10 @@ class Metrics:
         ``<joint metric>_j<joint>`` (joints from 1), ``n_switches``, ``mode1_share``, ``wall_s``,
         ``<per-joint metric>_j<joint>``, ``estimator_rel_error[_raw]_<mode>``,
         ``estimator_rel_error_reaching``, ``sigma_band_ratio_<mode>_j<joint>`` and
-        ``sup_abs_filtered_h_<mode>_j<joint>`` (``None`` for a mode not used) and
-        ``switch_times_s`` (as JSON text). The per-joint estimator errors, the controller
-        timing and what is judged from t0 are not in it."""
+        ``sup_abs_filtered_h_<mode>_j<joint>`` (``None`` for a mode not used),
+        ``reaching_duration_s_j<joint>`` and ``reaching_peak_band_ratio_j<joint>`` (the reaching
+        phase; ``None`` without a band) and ``switch_times_s`` (as JSON text). The per-joint
+        estimator errors, the controller timing and the band ratios from t0 are not in it."""
         row = {}
         for j, joint in enumerate(self.joints, start=1):
             for key, value in asdict(joint).items():
@@ -246,6 +249,10 @@ class Metrics:
             for mode, values in per_mode.items():
                 for j, value in enumerate(values or [None] * len(self.joints), start=1):
                     row[f"{key}_{mode}_j{j}"] = value
+        for key in ("duration_s", "peak_band_ratio"):  # the reaching phase, its own figure
+            values = getattr(self.reaching_phase, key) if self.reaching_phase is not None else [None] * len(self.joints)
+            for j, value in enumerate(values, start=1):
+                row[f"reaching_{key}_j{j}"] = value
         row["switch_times_s"] = json.dumps(self.switch_times_s)
         return row
 
@@ -256,7 +263,9 @@ def _ratio(num, den):
 
 def from_accumulators(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray, *, dt: float,
                       mu: tuple[float, float], controller_us_per_step: dict[str, float | None], wall_s: float,
-                      switch_times_s: list[float] | None = None, **judged_from_t0) -> Metrics:
+                      switch_times_s: list[float] | None = None, band_known: bool = True,
+                      sliding_band: dict[str, list[float]] | None = None,
+                      band_noise: dict[str, list[float]] | None = None) -> Metrics:
     """The metrics of one run from its streaming accumulators (:mod:`ism_robot.kernels.accumulate`).
 
     Parameters
@@ -270,9 +279,11 @@ def from_accumulators(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray
     switch_times_s
         The switch instants as the strategy recorded them (``None``: the accumulated ones, at
         most ``cap``, with the accumulated count).
-    judged_from_t0
-        ``sigma_band_ratio_from_t0``, ``reaching_phase``, ``sliding_band``, ``band_noise``
-        (:class:`Metrics`; what is not given is ``None``).
+    band_known
+        Whether the accumulators were given the run's sliding band (an older file has none):
+        if not, ``sigma_band_ratio_from_t0`` and ``reaching_phase`` are ``None``.
+    sliding_band, band_noise
+        As :class:`Metrics` has them (not accumulated).
     """
     A = accumulate
     n = sums.shape[1]
@@ -327,8 +338,22 @@ def from_accumulators(sums: np.ndarray, counts: np.ndarray, switches: np.ndarray
         sup_abs_filtered_h=sup_filtered,
         controller_us_per_step=controller_us_per_step,
         wall_s=wall_s,
-        **judged_from_t0,
+        sigma_band_ratio_from_t0={label: (sums[A.BAND_RATIO_T0_M1 + m].tolist() if counts[A.C_M1 + m] else None)
+                                  for m, label in enumerate(MODES)} if band_known else None,
+        reaching_phase=_reaching_phase(sums, counts, dt) if band_known else None,
+        sliding_band=sliding_band,
+        band_noise=band_noise,
     )
+
+
+def _reaching_phase(sums: np.ndarray, counts: np.ndarray, dt: float) -> ReachingPhase:
+    """The reaching phase from the accumulators: per joint, the end of the last excursion of
+    |Sigma_j| beyond the band that starts before ``checks.reaching_s`` (0: sliding from t0), and
+    max |Sigma_j| / band over the phase (``None`` for a run with no sample in it)."""
+    A = accumulate
+    head = counts[A.C_TOTAL] - counts[A.C_SLIDING_M1] - counts[A.C_SLIDING_M2]
+    return ReachingPhase(duration_s=[float(k * dt) for k in sums[A.REACH_END]],
+                         peak_band_ratio=[float(r) if head else None for r in sums[A.REACH_PEAK]])
 
 
 def segments(mode_flag: np.ndarray) -> list[tuple[int, int, int]]:
@@ -406,48 +431,6 @@ def late_from(t: np.ndarray) -> int:
     return int(np.searchsorted(t, t[0] + 0.01 - 1e-12))
 
 
-def band_ratio_series(result: Result) -> np.ndarray:
-    """|Sigma_j| over the band of the sample's mode, per sample and joint (shape (N, n))."""
-    band = np.asarray(result.facts["sliding_band"], dtype=float)
-    active = np.where(result["mode_flag"][:, None] == 1, band[0], band[1])
-    return np.abs(result["Sigma"]) / active
-
-
-def reaching_phase(result: Result, reaching_s: float) -> tuple[ReachingPhase, dict]:
-    """The reaching phase of a run as its own figure, per joint, and sliding judged from t0.
-
-    Returns
-    -------
-    phase : ReachingPhase
-        Per joint, the time at which the last excursion of |Sigma_j| beyond the band that starts
-        before ``reaching_s`` ends (0 if there is none: sliding from t0), and max |Sigma_j| /
-        band over ``[t0, reaching_s)``.
-    from_t0 : dict
-        Per mode, max |Sigma_j| / band over all of its samples (``None`` for a mode never used).
-        The band is the active mode's at each sample.
-    """
-    ratio = band_ratio_series(result)
-    dt, flag = result.sample_time, result["mode_flag"]
-    k_reach = min(reaching_samples(reaching_s, dt), ratio.shape[0])
-    head = ratio[:k_reach]
-    phase = ReachingPhase(duration_s=[], peak_band_ratio=[])
-    for j in range(ratio.shape[1]):
-        outside = np.flatnonzero(ratio[:, j] > 1.0)
-        before = outside[outside < k_reach]
-        if before.size == 0:
-            phase.duration_s.append(0.0)
-        else:
-            # The excursion that contains the last outside sample before reaching_s, to its end.
-            k = int(before[-1])
-            while k + 1 < ratio.shape[0] and ratio[k + 1, j] > 1.0:
-                k += 1
-            phase.duration_s.append(float((k + 1) * dt))
-        phase.peak_band_ratio.append(float(head[:, j].max()) if head.shape[0] else None)
-    from_t0 = {mode: (ratio[flag == f].max(axis=0).tolist() if (flag == f).any() else None)
-               for f, mode in ((1, "mode1"), (-1, "mode2"))}
-    return phase, from_t0
-
-
 def per_mode(rows) -> dict | None:
     """Rows (2, n), one per mode (a result's ``sliding_band``, ``sliding_band_noise``), as
     ``{"mode1": [...], "mode2": [...]}``; ``None`` for ``None``."""
@@ -486,13 +469,12 @@ def summarize(result: Result) -> Metrics:
         for f, label in ((1, "mode1"), (-1, "mode2"))
     }
     band = result.facts.get("sliding_band")
-    phase, from_t0 = reaching_phase(result, reaching_s) if band is not None else (None, None)  # (older files: none)
     return from_accumulators(
         sums[0], counts[0], switches[0], dt=dt, mu=mu, controller_us_per_step=timing,
         wall_s=float(result.facts.get("wall_s", float("nan"))),
         # The switch instants as the strategy recorded them (the same as the flag's changes).
         switch_times_s=result.facts.get("switch_times_s"),
-        sigma_band_ratio_from_t0=from_t0, reaching_phase=phase, sliding_band=per_mode(band),
+        band_known=band is not None, sliding_band=per_mode(band),  # (older files: no band)
         band_noise=per_mode(result.facts.get("sliding_band_noise")))
 
 

@@ -24,15 +24,21 @@ SUMS_AXIS = Blocks(
     "err_m1", "err_m2", "ref_m1", "ref_m2", "errraw_m1", "errraw_m2", "refraw_m1", "refraw_m2",
     "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", ("filter", FILTER_STATES),
     "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching",
+    "band_ratio_t0_m1", "band_ratio_t0_m2", "reach_peak", "reach_end", "reach_open",
 )
 (E2, TAU2, TAU2_LATE, F2_M1, F2_M2, RAW2_M1, RAW2_M2, HAT2_M1, HAT2_M2,
  ERR_M1, ERR_M2, REF_M1, REF_M2, ERRRAW_M1, ERRRAW_M2, REFRAW_M1, REFRAW_M2,
  PEAK_TAU, MAX_SIGMA, TV_TAU, OVER_LIMIT, LAST_TAU, FILTER,
- BAND_RATIO_M1, BAND_RATIO_M2, MAX_FILTERED_M1, MAX_FILTERED_M2, ERR_REACHING, REF_REACHING) = SUMS_AXIS(
+ BAND_RATIO_M1, BAND_RATIO_M2, MAX_FILTERED_M1, MAX_FILTERED_M2, ERR_REACHING, REF_REACHING,
+ BAND_RATIO_T0_M1, BAND_RATIO_T0_M2, REACH_PEAK, REACH_END, REACH_OPEN) = SUMS_AXIS(
     "e2", "tau2", "tau2_late", "f2_m1", "f2_m2", "raw2_m1", "raw2_m2", "hat2_m1", "hat2_m2",
     "err_m1", "err_m2", "ref_m1", "ref_m2", "errraw_m1", "errraw_m2", "refraw_m1", "refraw_m2",
     "peak_tau", "max_sigma", "tv_tau", "over_limit", "last_tau", "filter",
-    "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching")
+    "band_ratio_m1", "band_ratio_m2", "max_filtered_m1", "max_filtered_m2", "err_reaching", "ref_reaching",
+    "band_ratio_t0_m1", "band_ratio_t0_m2", "reach_peak", "reach_end", "reach_open")
+# The reaching phase (:func:`ism_robot.metrics.from_accumulators`): max |Sigma| / band from t0 per
+# mode, and over the reaching phase; the samples up to the end of the last excursion beyond the
+# band that starts in it (``reach_end``), and whether that excursion is still going on (``reach_open``).
 FIELDS = SUMS_AXIS.size
 # Per-run counters, ``counts`` (B, COUNTERS).
 COUNTS_AXIS = Blocks("counts", "total", "late", "m1", "m2", "settled_m1", "settled_m2", "segment", "mode",
@@ -148,12 +154,27 @@ def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau
             if s_ > sums[MAX_SIGMA, j]:
                 sums[MAX_SIGMA, j] = s_
             sums[TV_TAU, j] += abs(tj - sums[LAST_TAU, j])
+        r = abs(Sigma[j]) / bounds[B_BAND_M1 + m, j]
+        if r > sums[BAND_RATIO_T0_M1 + m, j]:
+            sums[BAND_RATIO_T0_M1 + m, j] = r
         if sliding:
-            r = abs(Sigma[j]) / bounds[B_BAND_M1 + m, j]
             if r > sums[BAND_RATIO_M1 + m, j]:
                 sums[BAND_RATIO_M1 + m, j] = r
             if abs(fj) > sums[MAX_FILTERED_M1 + m, j]:
                 sums[MAX_FILTERED_M1 + m, j] = abs(fj)
+            if sums[REACH_OPEN, j] != 0.0:  # an excursion begun in the reaching phase, to its end
+                if r > 1.0:
+                    sums[REACH_END, j] = k + 1
+                else:
+                    sums[REACH_OPEN, j] = 0.0
+        else:
+            if r > sums[REACH_PEAK, j]:
+                sums[REACH_PEAK, j] = r
+            if r > 1.0:
+                sums[REACH_END, j] = k + 1
+                sums[REACH_OPEN, j] = 1.0
+            else:
+                sums[REACH_OPEN, j] = 0.0
         if a >= bounds[B_LIMIT, j] * (1 - 1e-12):
             sums[OVER_LIMIT, j] += 1.0
         sums[LAST_TAU, j] = tj
