@@ -585,3 +585,30 @@ def test_a_reaching_phase_beyond_any_run_does_not_overflow(tmp_path):
                "--no-progress")
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert leftovers(tmp_path) == ["r.npz", "s.toml"]
+
+
+@pytest.mark.parametrize("case", ["long-out", "long-config", "long-import", "loop-out", "loop-sweep", "loop-report",
+                                  "dangling-figures"])
+def test_a_path_no_file_can_be_at_is_one_line_before_any_work(tmp_path, case):
+    # The review: a name over 255 characters, a loop of links or a link to nothing ended in an
+    # OSError traceback (reproduce only after 35 s of runs).
+    (tmp_path / "loopc").symlink_to(tmp_path / "loopd")
+    (tmp_path / "loopd").symlink_to(tmp_path / "loopc")
+    (tmp_path / "dang").symlink_to(tmp_path / "nothing")
+    long = str(tmp_path / ("x" * 300))
+    loop = str(tmp_path / "loopc")
+    argv, said = {
+        "long-out": (["run", "--strategy", "dec", "--out", long + ".npz"], "--out"),
+        "long-config": (["compare", "--config", long + ".toml"], "--config"),
+        "long-import": (["run", "--strategy", "sw", "--out", str(tmp_path / "o.npz"), "--import", long + ".py"],
+                        "--import"),
+        "loop-out": (["run", "--strategy", "dec", "--out", loop], "Too many levels of symbolic links"),
+        "loop-sweep": (["sweep", str(tmp_path / "c.toml"), "--out", loop], "Too many levels of symbolic links"),
+        "loop-report": (["reproduce", "--out", loop], "Too many levels of symbolic links"),
+        "dangling-figures": (["figures", "--out", str(tmp_path / "dang")], "is a symbolic link to nothing"),
+    }[case]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    proc = subprocess.run([EXE, *argv], capture_output=True, text=True, timeout=120)
+    assert_refused(proc, said)
+    assert "File name too long" in proc.stderr or not case.startswith("long")
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import IO, Iterator
 
-from .errors import InputError
+from .errors import InputError, shown
 
 
 @contextlib.contextmanager
@@ -74,6 +74,22 @@ def atomic_path(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterat
 
 # What the file system, not the program, refuses: disk full, quota, file size limit, read-only, permissions.
 _WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
+def usable_name(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a :class:`~pathlib.Path`, or an ``InputError`` for a name no file can be at: a
+    name too long for the file system, a loop of symbolic links, a link to nothing. (A missing
+    file is left to the caller, who says whether it must exist.)"""
+    path = Path(path)
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        if os.path.islink(path):
+            raise InputError(f"{what} {shown(str(path))} is a symbolic link to nothing") from None
+    except OSError as exc:
+        if exc.errno in (errno.ENAMETOOLONG, errno.ELOOP):
+            raise InputError(f"{what} {shown(str(path))}: {exc.strerror}") from None
+    return path
 
 
 def check_writable_file(path: str | os.PathLike) -> Path:

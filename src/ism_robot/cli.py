@@ -1145,6 +1145,25 @@ def _say_compiling_once():
     return say
 
 
+PATH_OPTIONS = ("out", "config", "json", "run", "runs", "campaign", "imports", "html", "screenshot", "video",
+                "package_dir", "robot")
+"""The arguments that name files or folders (``dest`` names), checked by :func:`_refuse_unusable_paths`."""
+
+
+def _refuse_unusable_paths(args) -> None:
+    """Refuse, before any work, a path argument no file can be at (a name too long, a loop of
+    links, a link to nothing: :func:`~ism_robot._io.usable_name`), which would otherwise end in an
+    ``OSError`` deep in the command (or after its runs)."""
+    from ._io import usable_name
+
+    for key in PATH_OPTIONS:
+        value = getattr(args, key, None)
+        for path in (value if isinstance(value, list) else [value]):
+            if isinstance(path, str) and path:
+                usable_name(path, {"run": "run", "campaign": "campaign", "imports": "--import"}.get(
+                    key, "--" + key.replace("_", "-")))
+
+
 def _refuse_empty_values(args) -> None:
     """Refuse an option given as an empty string (``--robot ''``), which would otherwise read as
     not given at all (the paper's robot) and run something the user did not ask for."""
@@ -1164,6 +1183,7 @@ def _main(argv: list[str]) -> int:
             return cmd_bench(argv[1:])
         args = parser.parse_args(argv)
         _refuse_empty_values(args)
+        _refuse_unusable_paths(args)
         if not getattr(args, "no_progress", False):  # --no-progress: the results alone, even on a first run
             compiling.add_listener(say_compiling)
             listening = True
