@@ -227,7 +227,7 @@ def test_a_massless_link_is_refused(tmp_path):
 
 def test_a_negative_link_mass_is_refused(tmp_path):
     scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<mass value="2.0"/>', '<mass value="-2.0"/>'))
-    _refused_robot(tmp_path, scenario, "joint3", "mass -2")
+    _refused_robot(tmp_path, scenario, "<mass value> of link 'link3' ('-2.0')", "non-negative")
 
 
 def test_robot_data_of_the_wrong_type_is_named(tmp_path):
@@ -267,9 +267,24 @@ def test_a_negative_or_nan_urdf_friction_is_refused_by_joint(tmp_path, attribute
                    "non-negative")
 
 
+@pytest.mark.parametrize("value", ["nan", "1e300", "-1", "heavy"])
+def test_a_link_mass_that_is_not_a_number_of_kg_is_refused_by_link(tmp_path, value):
+    # The review: urdfdom reads mass="nan" as no inertial at all, and the run went on with a massless link.
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<mass value="22.0"/>', f'<mass value="{value}"/>'))
+    _refused_robot(tmp_path, scenario, "robot.urdf", f"<mass value> of link 'link2' ('{value}')", "at most 1e+09")
+
+
+@pytest.mark.parametrize("axis", ["0 0 0", "0 nan 1", "1 0"])
+def test_a_joint_axis_that_is_zero_or_not_three_numbers_is_refused_by_joint(tmp_path, axis):
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<axis xyz="0 -1 0"/>', f'<axis xyz="{axis}"/>', 1))
+    _refused_robot(tmp_path, scenario, "robot.urdf", f"<axis xyz> of joint 'joint1' ('{axis}')", "not all zero")
+
+
 def test_urdfdoms_own_error_lines_become_our_one_line(tmp_path):
-    # An axis urdfdom cannot read: it prints "Error: ..." lines in C++ before Pinocchio raises.
-    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<axis xyz="0 -1 0"/>', '<axis xyz="0 one 0"/>', 1))
+    # A joint origin urdfdom cannot read (our own check reads axes, not origins): it prints
+    # "Error: ..." lines in C++ before Pinocchio raises.
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('<origin xyz="0 0 0" rpy="0 0 0"/>',
+                                                                   '<origin xyz="0 one 0" rpy="0 0 0"/>', 1))
     assert "one 0" in (tmp_path / "robot.urdf").read_text()
     _refused_robot(tmp_path, scenario, "robot.urdf", "does not parse", "(urdfdom)")
 

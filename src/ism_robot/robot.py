@@ -279,9 +279,10 @@ def native_stderr():
 
 def _check_urdf_xml(urdf: Path) -> None:
     """Refuse mimic joints (Pinocchio's model ignores ``<mimic>``, so the joint would move freely),
-    and a ``<dynamics>`` damping or friction or a ``<limit>`` effort that is not a finite,
+    a ``<dynamics>`` damping or friction or a ``<limit>`` effort that is not a finite,
     non-negative number (a run would take it as given, or Pinocchio refuse it without the joint's
-    name), naming the joint."""
+    name), an ``<axis>`` that is zero or not finite, naming the joint, and a link ``<mass>`` that
+    is not a finite number from 0 to :data:`MAX_LINK_MASS_KG`, naming the link."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -301,6 +302,15 @@ def _check_urdf_xml(urdf: Path) -> None:
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"URDF {urdf}: <{tag} {attribute}> of joint '{joint.get('name')}' ({text!r}) must be "
                                  "a finite, non-negative number")
+        axis = joint.find("axis")
+        if axis is not None and axis.get("xyz") is not None:
+            try:
+                xyz = [float(x) for x in axis.get("xyz").split()]
+            except ValueError:
+                xyz = []
+            if len(xyz) != 3 or not all(math.isfinite(x) for x in xyz) or not any(xyz):
+                raise InputError(f"URDF {urdf}: <axis xyz> of joint '{joint.get('name')}' ({axis.get('xyz')!r}) must "
+                                 "be three finite numbers, not all zero")
         mimic = joint.find("mimic")
         if mimic is not None:
             raise InputError(
@@ -308,6 +318,23 @@ def _check_urdf_xml(urdf: Path) -> None:
                 "not supported (the model would let the mimicking joint move freely): make it fixed or an "
                 "independent joint"
             )
+    for link in root.iter("link"):
+        mass = link.find("inertial/mass")
+        text = None if mass is None else mass.get("value")
+        if text is None:
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        # urdfdom reads a mass that is not a number as no inertial at all (a massless link), silently.
+        if not (math.isfinite(value) and 0 <= value <= MAX_LINK_MASS_KG):
+            raise InputError(f"URDF {urdf}: <mass value> of link '{link.get('name')}' ({text!r}) must be a finite, "
+                             f"non-negative number of kg, at most {MAX_LINK_MASS_KG:g}")
+
+
+MAX_LINK_MASS_KG = 1e9
+"""The largest link mass taken (kg): beyond it B(q) holds numbers whose sums lose the small terms."""
 
 
 def _check_inertia(model: pin.Model, source: Path) -> None:
@@ -328,9 +355,10 @@ def _check_inertia(model: pin.Model, source: Path) -> None:
         except np.linalg.LinAlgError:
             ok = False
         if not ok:
-            raise InputError(f"{source}: the mass matrix B(q) is singular or not positive definite at "
-                             f"q = {np.round(q, 3).tolist()}: a link without mass and inertia (and no armature) "
-                             "leaves its joint's acceleration undefined")
+            raise InputError(f"{source}: the mass matrix B(q) is singular, not positive definite or ill-conditioned "
+                             f"(condition number at least 1e12) at q = {np.round(q, 3).tolist()}: a link without mass "
+                             "and inertia (and no armature) leaves its joint's acceleration undefined, and masses or "
+                             "inertias of very different scales make it lose precision")
 
 
 # What a refused joint is, by parts of its Pinocchio name.
