@@ -1184,6 +1184,9 @@ def _main(argv: list[str]) -> int:
         args = parser.parse_args(argv)
         _refuse_empty_values(args)
         _refuse_unusable_paths(args)
+        from .kernels._cache import check_configured_folders
+
+        check_configured_folders()  # before a run compiles everything again without a word
         if not getattr(args, "no_progress", False):  # --no-progress: the results alone, even on a first run
             compiling.add_listener(say_compiling)
             listening = True

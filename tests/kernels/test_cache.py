@@ -219,3 +219,19 @@ def test_processes_creating_the_key_at_once_all_read_the_same_whole_key(tmp_path
     keys = {out.strip() for out, _ in results}
     assert len(keys) == 1 and len(keys.pop()) == 64
     assert sorted(p.name for p in gen.iterdir() if p.name.startswith(_cache.KEY_NAME)) == [_cache.KEY_NAME]
+
+
+@pytest.mark.parametrize("variable", ["ISM_ROBOT_CACHE_DIR", "NUMBA_CACHE_DIR"])
+def test_a_cache_folder_configured_as_a_file_is_refused_naming_the_variable(tmp_path, variable):
+    # The review: it ran, compiling everything again (NUMBA_CACHE_DIR), or fell back to another
+    # folder with notes about other cache keys (ISM_ROBOT_CACHE_DIR), never naming the variable.
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    env = {**os.environ, "ISM_ROBOT_CACHE_DIR": str(tmp_path / "gen"), "NUMBA_CACHE_DIR": str(tmp_path / "nb"),
+           variable: str(afile)}
+    proc = subprocess.run([shutil.which("ism-robot"), "run", "--strategy", "sw", "--horizon", "0.01", "--out",
+                           str(tmp_path / "o.npz")], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"ism-robot: error: {variable}={afile} cannot be the cache folder: a file, not a folder"]
+    assert not (tmp_path / "o.npz").exists()

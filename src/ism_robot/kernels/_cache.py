@@ -106,12 +106,29 @@ def check_private(folder: Path, info: os.stat_result, *, uid: int | None = None)
                              f"private ({exc.strerror or exc}): refused") from exc
 
 
+def check_configured_folders() -> None:
+    """Refuse a cache folder the user configured (``ISM_ROBOT_CACHE_DIR``, ``NUMBA_CACHE_DIR``)
+    that is a file: numba would silently cache nothing (every run compiling again) and say why
+    nowhere.
+
+    Raises
+    ------
+    InputError
+        Naming the variable and its value.
+    """
+    for variable in ("ISM_ROBOT_CACHE_DIR", "NUMBA_CACHE_DIR"):
+        value = os.environ.get(variable)
+        if value and os.path.exists(value) and not os.path.isdir(value):
+            raise InputError(f"{variable}={value} cannot be the cache folder: a file, not a folder")
+
+
 def generated_folder() -> Path:
     """Where generated modules (and the signing key) live, checked private (:func:`private_folder`).
 
-    ``$ISM_ROBOT_CACHE_DIR``; else ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``ism_robot/generated``;
-    else, if that cannot be created, ``ism_robot-UID/generated`` in the temporary folder, which
-    must then be this user's too (another user may have created it first).
+    ``$ISM_ROBOT_CACHE_DIR`` (refused, never replaced, if it cannot be a folder); else
+    ``$XDG_CACHE_HOME`` or ``~/.cache``, under ``ism_robot/generated``; else, if that cannot be
+    created, ``ism_robot-UID/generated`` in the temporary folder, which must then be this user's
+    too (another user may have created it first).
 
     Raises
     ------
@@ -127,8 +144,11 @@ def generated_folder() -> Path:
     for folder, root, follow in candidates:
         try:
             folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-        except OSError:  # cannot be made here: the next candidate
-            continue
+        except OSError as exc:
+            if configured:  # the user's own choice: said, not replaced by another folder (the review)
+                what = "a file, not a folder" if folder.is_file() else (exc.strerror or str(exc))
+                raise InputError(f"ISM_ROBOT_CACHE_DIR={configured} cannot be the cache folder: {what}") from exc
+            continue  # cannot be made here: the next candidate
         return private_folder(folder, root=root, follow_root=follow)
     raise InputError(f"no folder for the generated code can be created (tried {', '.join(str(c[0]) for c in candidates)})")
 
