@@ -179,6 +179,16 @@ def test_live_server_binds_loopback_and_stops_cleanly_on_ctrl_c(run_file):
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
 
 
+def test_live_server_is_terminated_by_sigterm_with_exit_143_and_stops_its_server(run_file):
+    # The review: SIGTERM exited 0, as the Ctrl-C that ends a replay does; every other command exits 143.
+    with _live(run_file) as (proc, url, pid):
+        assert _get(url)[0] == 200
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 143
+        time.sleep(0.2)
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+
+
 def test_live_server_serves_only_with_its_token_and_its_own_host_names(run_file):
     with _live(run_file) as (proc, url, pid):
         base, token = re.match(r"(http://127\.0\.0\.1:\d+)/([^/]+)/$", url).groups()

@@ -824,11 +824,16 @@ def serve_live(result: Result, options: ReplayOptions | None = None, *, on_url=p
         on_url(f"meshcat server pid {server.pid}; Ctrl-C to stop")
         on_url(LEGEND)
         deadline = None if stop_after is None else time.monotonic() + stop_after
-        previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill stops as cleanly as Ctrl-C
+        # A kill stops as cleanly as Ctrl-C; a caller's own SIGTERM handler (the CLI's: exit 143)
+        # is kept, and what it raises goes on to it once the server is stopped.
+        own = signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None)
+        previous = signal.signal(signal.SIGTERM, _interrupt) if own else None
         try:
             play(vis, scene, result, stop=lambda: deadline is not None and time.monotonic() >= deadline,
                  readout=readout)
-        except KeyboardInterrupt:
-            pass
+        except KeyboardInterrupt as exc:
+            if type(exc) is not KeyboardInterrupt:  # the caller's termination, not the Ctrl-C that ends the replay
+                raise
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            if own:
+                signal.signal(signal.SIGTERM, previous)
