@@ -664,3 +664,21 @@ def test_every_command_that_may_compile_takes_no_progress():
     assert quiet >= {"compare", "reproduce", "readings", "run", "replay", "figures", "sweep", "design", "fit", "tune"}
     assert parser.parse_args(["design", "--no-progress"]).no_progress
     assert parser.parse_args(["replay", "r.npz", "--no-progress"]).no_progress
+
+
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_once_the_result_file_is_in_place_finds_the_run_done(tmp_path, number):
+    # The review: run summarised its result after saving it (0.5-0.9 s), and a Ctrl-C then gave
+    # exit 130 beside a whole file. (SIGINT's default disposition in the child: see above.)
+    out = tmp_path / "r.npz"
+    proc = subprocess.Popen([EXE, "run", "--strategy", "sw", "--horizon", "4", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 300
+    while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(number)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert stdout.rstrip().endswith(f"wrote {out}") and "interrupted" not in stderr and "terminated" not in stderr
+    assert Result.load(out).n_samples == 80000

@@ -221,18 +221,22 @@ def cmd_run(args) -> int:
         except InputError as refused:  # the samples before it do not make a valid result (too short a horizon, say)
             raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were not kept ({refused})") from exc
         raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
-    result.save(out, compress=args.compress)
+    # Everything judged before the file is in place: after it only printing is left, so a Ctrl-C
+    # that finds the file written finds the command done (the review: 0.5-0.9 s of summary after
+    # the save, in which a signal gave exit 130 beside a whole file).
     summary = summarize(result)
+    judged = judge(summary, result.scenario)
+    hint = design_hint(args, scenario) if judged.failed else None
+    result.save(out, compress=args.compress)
+    _output_in_place()
     times = ", ".join(f"{t:.4f}" for t in summary.switch_times_s[:10])
     more = f", ... ({summary.n_switches} in all)" if summary.n_switches > 10 else ""
     shown = label(result.strategy)  # as compare and the figures call it
     print(f"{shown}: {result.n_samples} samples, wall {summary.wall_s:.2f} s, "
           f"{summary.n_switches} switch(es) at [{times or 'none'}{more}] s")
-    judged = judge(summary, result.scenario)
     for warning in warning_lines(judged, result.scenario, label=shown):
         print(f"warning: {warning}")
-    hint = design_hint(args, scenario)
-    if judged.failed and hint:  # a run too short to be judged failed nothing
+    if hint:  # (only if a check failed: a run too short to be judged failed nothing)
         print(hint)
     print(f"wrote {out}")
     return 0
@@ -1046,14 +1050,24 @@ def main(argv: list[str] | None = None) -> int:
             # Not silent: the table or the summary a command prints is its output.
             print("ism-robot: note: stdout is closed (>&-); what this command prints there is discarded",
                   file=sys.stderr)
-        previous = signal.getsignal(signal.SIGTERM)
+        previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
         if threading.current_thread() is threading.main_thread():  # (signals reach only the main thread)
             signal.signal(signal.SIGTERM, _terminate)
         try:
             return _main(sys.argv[1:] if argv is None else list(argv))
         finally:
             if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGTERM, previous)
+                for number, handler in previous.items():  # (SIGINT: after _output_in_place)
+                    signal.signal(number, handler)
+
+
+def _output_in_place() -> None:
+    """The command's result file is in place: a Ctrl-C or SIGTERM from now on finds the command
+    done and is not taken (the review: exit 130 beside a whole file). :func:`main` puts the
+    handlers back."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _terminate(signum, frame):
