@@ -8,7 +8,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import tomllib
 from pathlib import Path
 from typing import IO, Iterator
@@ -63,13 +65,54 @@ def atomic_path(path: str | os.PathLike, *, keep_suffix: bool = False) -> Iterat
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a result is an ordinary file
-        os.replace(tmp, target)
+        _replace(tmp, target)
     except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
             raise InputError(f"could not write {target}: {exc.strerror or exc}; nothing was written") from exc
         raise
+
+
+_final = {"output": False, "placed": False}
+_HELD = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def final_output() -> Iterator[None]:
+    """The file written inside is the command's last word: once it is in place, a Ctrl-C or
+    SIGTERM finds the command done and is ignored (the rest is printing), never exit 130 beside a
+    whole file. The signals are held over the rename itself, so none falls between the file's
+    arrival and their being ignored; the caller puts the handlers back (``ism_robot.cli.main``)."""
+    _final["output"] = True
+    try:
+        yield
+    finally:
+        _final["output"] = False
+
+
+def final_output_placed(forget: bool = False) -> bool:
+    """Whether a :func:`final_output` file was put in place (since the last ``forget=True``)."""
+    placed = _final["placed"]
+    if forget:
+        _final["placed"] = False
+    return placed
+
+
+def _replace(tmp: str, target: Path) -> None:
+    """``os.replace``; inside :func:`final_output` (main thread), with SIGINT and SIGTERM held
+    over it and ignored once it is done."""
+    if not _final["output"] or threading.current_thread() is not threading.main_thread():
+        os.replace(tmp, target)
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    try:
+        os.replace(tmp, target)
+        for number in _HELD:
+            signal.signal(number, signal.SIG_IGN)
+        _final["placed"] = True
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)  # a held signal, now ignored, is dropped
 
 
 # What the file system, not the program, refuses: disk full, quota, file size limit, read-only, permissions.

@@ -20,7 +20,8 @@ from pathlib import Path
 from . import config as config_mod
 from . import fit
 from ._io import _WRITE_ERRNOS as WRITE_ERRNOS
-from ._io import atomic_files, atomic_open, check_writable_file, check_writable_folder, strict_json
+from ._io import (atomic_files, atomic_open, check_writable_file, check_writable_folder, final_output,
+                  final_output_placed, strict_json)
 from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
 from .errors import ComponentError, InputError, SimulationError, shown
@@ -227,8 +228,8 @@ def cmd_run(args) -> int:
     summary = summarize(result)
     judged = judge(summary, result.scenario)
     hint = design_hint(args, scenario) if judged.failed else None
-    result.save(out, compress=args.compress)
-    _output_in_place()
+    with final_output():
+        result.save(out, compress=args.compress)
     times = ", ".join(f"{t:.4f}" for t in summary.switch_times_s[:10])
     more = f", ... ({summary.n_switches} in all)" if summary.n_switches > 10 else ""
     shown = label(result.strategy)  # as compare and the figures call it
@@ -1053,21 +1054,17 @@ def main(argv: list[str] | None = None) -> int:
         previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
         if threading.current_thread() is threading.main_thread():  # (signals reach only the main thread)
             signal.signal(signal.SIGTERM, _terminate)
+        final_output_placed(forget=True)
         try:
             return _main(sys.argv[1:] if argv is None else list(argv))
         finally:
-            if threading.current_thread() is threading.main_thread():
-                for number, handler in previous.items():  # (SIGINT: after _output_in_place)
+            # Put back for a caller in this process; the console script whose result is in place
+            # keeps ignoring them to its exit (its interpreter's shutdown takes a tenth of a second).
+            if threading.current_thread() is threading.main_thread() and not (
+                    argv is None and final_output_placed()):
+                for number, handler in previous.items():
                     signal.signal(number, handler)
 
-
-def _output_in_place() -> None:
-    """The command's result file is in place: a Ctrl-C or SIGTERM from now on finds the command
-    done and is not taken (the review: exit 130 beside a whole file). :func:`main` puts the
-    handlers back."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _terminate(signum, frame):
