@@ -1,4 +1,4 @@
-"""Command line of ism_robot: compare, readings, reproduce, run, replay, figures, sweep, bench, design, scenario, strategies.
+"""Command line of ism_robot: the commands below, each with its own `--help`.
 
 Exit codes: 0 success, 1 a simulation that diverged or a design that no closed-loop check
 passed, 2 bad input (the message names the culprit; nothing is written), 130 interrupted
