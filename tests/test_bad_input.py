@@ -627,3 +627,21 @@ def test_a_path_no_file_can_be_at_is_one_line_before_any_work(tmp_path, case):
     assert_refused(proc, said)
     assert "File name too long" in proc.stderr or not case.startswith("long")
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("table, culprit", [
+    ("[mode1]\nkp = 1e300\nkd = 1e300\n", "'mode1.kp' must be at most 1e+12 in magnitude"),
+    ("[noise]\nq_std = 1e308\n", "'noise.q_std' must be at most 1e+12 in magnitude"),
+    ("[initial]\nq = [1e308, 0.0, 0.0]\n", "'initial.q' must be at most 1e+12 in magnitude"),
+])
+def test_a_finite_but_absurd_scenario_value_is_named_not_blamed_on_a_component(tmp_path, table, culprit):
+    # The review: exit 1, "Mode 1's nominal law 'pd_nominal' failed ... returned -inf".
+    config_file = tmp_path / "s.toml"
+    config_file.write_text(table)
+    out = tmp_path / "o.npz"
+    assert_refused(cli("run", "--strategy", "sw", "--config", str(config_file), "--out", str(out)), culprit)
+    assert leftovers(tmp_path) == ["s.toml"]
+
+
+def test_an_absurd_design_margin_is_named(tmp_path):
+    assert_refused(cli("design", "--margin", "1e300"), "--margin", "from 0 to 100")

@@ -346,6 +346,13 @@ MAX_REFERENCE_HORIZONS = 10  # a sequence at most this many horizons long (plus 
 MAX_SUBSTEPS = 1000  # plant.substeps: integration steps per sample
 MAX_STEPS = 2**31  # samples x substeps of one run: ~2.4 h at the compiled engine's ~0.25 M a second
 MAX_SEED = 2**64 - 1  # numpy's seed sequences take any integer, our results' files this range
+MAX_MAGNITUDE = 1e12
+"""The largest magnitude of a value the loop multiplies (:data:`_IN_PRODUCTS`: gains, noise, the
+initial state and the reference's positions and speeds): beyond it products in the loop overflow
+to inf, and a built-in component was blamed for a value that is the scenario's (the review:
+kp = kd = 1e300, q_std = 1e308). (Times and the payload have bounds of their own, with reasons.)"""
+_IN_PRODUCTS = {"kp", "kd", "ki", "K", "m", "q_std", "dq_std", "q", "dq", "q_start", "q_end", "waypoints",
+                "cruise_speed", "t_max", "a_min", "boundary_width", "rate_limit_nm_per_s"}
 
 
 def _check_value(name: str, key: str, value) -> None:
@@ -355,6 +362,8 @@ def _check_value(name: str, key: str, value) -> None:
         numbers = tuple(x for row in numbers for x in row)
     if any(isinstance(x, float) and not math.isfinite(x) for x in numbers):
         raise InputError(f"scenario key '{key}' must be finite, got {value!r}")
+    if name in _IN_PRODUCTS and any(isinstance(x, float) and abs(x) > MAX_MAGNITUDE for x in numbers):
+        raise InputError(f"scenario key '{key}' must be at most {MAX_MAGNITUDE:g} in magnitude, got {value!r}")
     if name in _POSITIVE and not value > 0:
         raise InputError(f"scenario key '{key}' must be positive, got {value!r}")
     if name in _NON_NEGATIVE and not value >= 0:

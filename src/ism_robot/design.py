@@ -35,12 +35,19 @@ from .setup import Setup, build
 from .simulate import simulate
 
 
+MAX_MARGIN = 100.0
+"""The largest design margin taken: K at most 101 sup|h| (beyond, the switching term's chattering,
+K T a sample, swamps what it rejects, and at 1e300 the torques overflow)."""
+
+
 def check_margin(margin) -> float:
-    """The design margin: a finite number >= 0 (K = (1 + margin) sup|h|)."""
+    """The design margin: a finite number from 0 to :data:`MAX_MARGIN` (K = (1 + margin) sup|h|)."""
     import math
 
-    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin) or margin < 0:
-        raise InputError(f"margin (--margin) must be a finite number >= 0 (K = (1 + margin) sup|h|), got {margin!r}")
+    if (isinstance(margin, bool) or not isinstance(margin, (int, float)) or not math.isfinite(margin)
+            or not 0 <= margin <= MAX_MARGIN):
+        raise InputError(f"margin (--margin) must be a finite number from 0 to {MAX_MARGIN:g} "
+                         f"(K = (1 + margin) sup|h|), got {margin!r}")
     return float(margin)
 
 
