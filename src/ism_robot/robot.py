@@ -291,14 +291,10 @@ def _check_urdf_xml(urdf: Path) -> None:
         raise InputError(f"URDF {urdf} does not parse: {exc}") from exc
     for joint in root.iter("joint"):
         for tag, attribute in (("dynamics", "damping"), ("dynamics", "friction"), ("limit", "effort")):
-            element = joint.find(tag)
-            text = None if element is None else element.get(attribute)
-            if text is None:
+            read = _number(joint.find(tag), attribute)
+            if read is None:
                 continue
-            try:
-                value = float(text)
-            except ValueError:
-                value = math.nan
+            text, value = read
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"URDF {urdf}: <{tag} {attribute}> of joint '{joint.get('name')}' ({text!r}) must be "
                                  "a finite, non-negative number")
@@ -319,18 +315,25 @@ def _check_urdf_xml(urdf: Path) -> None:
                 "independent joint"
             )
     for link in root.iter("link"):
-        mass = link.find("inertial/mass")
-        text = None if mass is None else mass.get("value")
-        if text is None:
+        read = _number(link.find("inertial/mass"), "value")
+        if read is None:
             continue
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
+        text, value = read
         # urdfdom reads a mass that is not a number as no inertial at all (a massless link), silently.
         if not (math.isfinite(value) and 0 <= value <= MAX_LINK_MASS_KG):
             raise InputError(f"URDF {urdf}: <mass value> of link '{link.get('name')}' ({text!r}) must be a finite, "
                              f"non-negative number of kg, at most {MAX_LINK_MASS_KG:g}")
+
+
+def _number(element, attribute: str) -> tuple[str, float] | None:
+    """An XML attribute's text and its value (NaN if it is not a number); ``None`` if absent."""
+    text = None if element is None else element.get(attribute)
+    if text is None:
+        return None
+    try:
+        return text, float(text)
+    except ValueError:
+        return text, math.nan
 
 
 MAX_LINK_MASS_KG = 1e9
