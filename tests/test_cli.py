@@ -521,17 +521,18 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
 
 
 def test_a_diverged_run_whose_samples_make_no_valid_result_says_so_in_its_one_line(tmp_path):
-    # Diverges after 1 sample: a 0.05-ms result is no valid scenario (mu_s at most 100 horizons),
-    # so the partial file cannot be written; the divergence is still what is reported, exit 1.
+    # Diverges after 5 samples (an initial speed of 1e12 rad/s; 1e300 is now refused as input): a
+    # 0.25-ms result with mu_s = 50 ms is no valid scenario (mu_s at most 100 horizons), so the
+    # partial file cannot be written; the divergence is still what is reported, exit 1.
     config_file = tmp_path / "div.toml"
-    config_file.write_text("horizon_s = 0.02\n[initial]\nq = [1e300, 0.0, 0.0]\n")
+    config_file.write_text("horizon_s = 0.02\n[initial]\ndq = [1e12, 0.0, 0.0]\n[mode1]\nmu_s = 0.05\n")
     proc = cli("run", "--strategy", "sw", "--config", str(config_file), "--out", str(tmp_path / "r.npz"),
                "--no-progress")
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("ism-robot: simulation failed: strategy 'sw': the state is not "
-                                                   "finite at t = 0.0001 s"), proc.stderr
-    assert "the 1 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]
+                                                   "finite at t = 0.0003 s"), proc.stderr
+    assert "the 5 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["div.toml"]
 
 

@@ -10,6 +10,7 @@ import pinocchio as pin
 import pytest
 
 from ism_robot import load_robot
+from ism_robot.errors import InputError
 from ism_robot.kernels import _cache, dynamics
 from ism_robot.kernels.chain import CONTINUOUS, REVOLUTE, compile_model
 from ism_robot.kernels.dynamics import (
@@ -323,9 +324,19 @@ def test_generated_modules_are_written_once_atomically_where_configured(tmp_path
     assert np.all(np.isfinite(out))
 
 
-def test_an_unusable_cache_folder_falls_back_to_the_temporary_one(tmp_path, monkeypatch):
+def test_an_unusable_default_cache_folder_falls_back_to_the_temporary_one(tmp_path, monkeypatch):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    monkeypatch.delenv("ISM_ROBOT_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker / "cache"))
+    folder = dynamics.cache_folder()
+    assert folder.is_dir() and blocker not in folder.parents
+
+
+def test_an_unusable_configured_cache_folder_is_refused_naming_the_variable(tmp_path, monkeypatch):
+    # The user's own choice is not replaced by another folder without a word (the review).
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
     monkeypatch.setenv("ISM_ROBOT_CACHE_DIR", str(blocker / "cache"))
-    folder = dynamics.cache_folder()
-    assert folder.is_dir() and blocker not in folder.parents
+    with pytest.raises(InputError, match=r"ISM_ROBOT_CACHE_DIR=.*not_a_folder/cache cannot be the cache folder"):
+        dynamics.cache_folder()
