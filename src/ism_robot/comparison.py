@@ -149,8 +149,7 @@ def _joints(values, spec: str = ".2g") -> str:
 
 def sliding_lines(metrics: Metrics) -> list[str]:
     """Sliding judged from t0: the reaching phase as its own figure, the band from t0 per mode,
-    and the band beside its noise allowance (nothing for a metrics-only run, which has no
-    series to judge them on)."""
+    and the band beside its noise allowance (the band only for a full result's metrics)."""
     phase, band, noise = metrics.reaching_phase, metrics.sliding_band, metrics.band_noise
     lines = []
     if phase is not None:

@@ -104,7 +104,7 @@ campaign's table)."""
 
 @dataclass(frozen=True)
 class ReachingPhase:
-    """The reaching phase of a run, per joint (:func:`reaching_phase`).
+    """The reaching phase of a run, per joint (accumulated sample by sample: :func:`from_accumulators`).
 
     Attributes
     ----------
@@ -165,8 +165,8 @@ class Metrics:
         Wall-clock time of the run, s (a batched run's: its share of the batch's; NaN for an
         older file that does not have it).
     sigma_band_ratio_from_t0
-        Per mode, ``sigma_band_ratio`` over all of the mode's samples from t0; ``None`` for a
-        metrics-only run (it needs the full series) or an older file without its band.
+        Per mode, ``sigma_band_ratio`` over all of the mode's samples from t0; ``None`` for an
+        older file without its band.
     reaching_phase
         The reaching phase (:class:`ReachingPhase`); ``None`` likewise.
     sliding_band

@@ -109,8 +109,8 @@ def run_batch(setups, strategy: str, *, threads: int | None = None, chunk: int |
     -------
     dict
         ``"metrics"``: one :class:`~ism_robot.metrics.Metrics` per scenario (as
-        :func:`ism_robot.metrics.summarize`, without controller timing and what is judged from
-        t0); ``"wall_s"``; with ``full``, ``"series"``: one dict of arrays per scenario (the keys
+        :func:`ism_robot.metrics.summarize`, without controller timing and the band itself);
+        ``"wall_s"``; with ``full``, ``"series"``: one dict of arrays per scenario (the keys
         of the reference engine's output).
     """
     setups = list(setups)

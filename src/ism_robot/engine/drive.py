@@ -65,8 +65,7 @@ def summaries(setups, accumulators, wall_each: float, time_constants: np.ndarray
     :func:`ism_robot.metrics.summarize`, without controller timing); ``time_constants`` (B, 2)
     are the filters' (:attr:`~.plan.Batch.time_constants`)."""
     sums, counts, switches = accumulators
-    # Judged from t0 and the reaching phase need the full series (ism_robot.metrics.reaching_phase):
-    # they and the band are None here.
+    # The band itself is a full result's fact: None here (what is judged against it is accumulated).
     return [from_accumulators(sums[b], counts[b], switches[b], dt=setup.dt, mu=tuple(time_constants[b]),
                               controller_us_per_step={"mode1": None, "mode2": None}, wall_s=wall_each,
                               band_noise=per_mode(noise_allowance(setup)))

@@ -98,7 +98,7 @@ def run(setup, strategy, *, sensor, observers=(), chunk: int = CHUNK) -> dict:
 
 def run_metrics(setup, strategy_name: str, *, observers=(), chunk: int = CHUNK) -> Metrics:
     """A metrics-only compiled run: the metrics of :func:`ism_robot.metrics.summarize` without
-    keeping any time series (without the controller timing and what is judged from t0).
+    keeping any time series (without the controller timing and the band itself).
 
     Raises
     ------

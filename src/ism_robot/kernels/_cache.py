@@ -146,8 +146,9 @@ def generated_folder() -> Path:
             folder.mkdir(mode=0o700, parents=True, exist_ok=True)
         except OSError as exc:
             if configured:  # the user's own choice: said, not replaced by another folder (the review)
-                what = "a file, not a folder" if folder.is_file() else (exc.strerror or str(exc))
-                raise InputError(f"ISM_ROBOT_CACHE_DIR={configured} cannot be the cache folder: {what}") from exc
+                check_configured_folders()  # a file in its place
+                raise InputError(f"ISM_ROBOT_CACHE_DIR={configured} cannot be the cache folder: "
+                                 f"{exc.strerror or exc}") from exc
             continue  # cannot be made here: the next candidate
         return private_folder(folder, root=root, follow_root=follow)
     raise InputError(f"no folder for the generated code can be created (tried {', '.join(str(c[0]) for c in candidates)})")
