@@ -12,11 +12,16 @@ from tests.oracle import profiles as oracle
 @st.composite
 def tvps(draw, n=3):
     q_start = np.array(draw(st.lists(st.floats(-3, 3), min_size=n, max_size=n)))
-    step = np.array(draw(st.lists(st.one_of(st.just(0.0), st.floats(-2, 2)), min_size=n, max_size=n)))
+    # A move of none or of at least a micro-radian: for a subnormal one (5e-324, drawn by CI once)
+    # the speed below rounds onto the bound of its range, which the profile rightly refuses.
+    step = np.array(draw(st.lists(st.one_of(st.just(0.0), st.floats(1e-6, 2), st.floats(-2, -1e-6)),
+                                  min_size=n, max_size=n)))
     t_start = draw(st.floats(0, 1))
     duration = np.array(draw(st.lists(st.floats(0.1, 5), min_size=n, max_size=n)))
     # cruise speed in (|dq| / T, 2 |dq| / T]: a fraction of the way from the lower end
-    fraction = np.array(draw(st.lists(st.floats(0.01, 1.0), min_size=n, max_size=n)))
+    # (at most 0.99: q_end - q_start differs from step in its last bits, so 2 |step| / T can lie
+    # just beyond the profile's own bound 2 |q_end - q_start| / T)
+    fraction = np.array(draw(st.lists(st.floats(0.01, 0.99), min_size=n, max_size=n)))
     speed = np.abs(step) / duration * (1 + fraction)
     return TrapezoidalProfile(q_start=q_start, q_end=q_start + step, t_end=t_start + duration, cruise_speed=speed,
                               t_start=t_start)
