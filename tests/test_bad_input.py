@@ -546,6 +546,8 @@ TRACEBACKS = {
     "seed_2_to_64": (lambda f: ["run", "--strategy", "sw", "--horizon", "0.01", "--seed", str(2**64),
                                 "--out", str(f / "r.npz")], "'seed' must be at most 2**64 - 1"),
     "substeps_1e9": (_scenario_file("horizon_s = 0.01\n[plant]\nsubsteps = 1000000000\n"), "'plant.substeps'"),
+    "k_of_two_joints": (_scenario_file("horizon_s = 0.01\n[mode1]\nK = [1.0, 2.0]\n"),
+                        "s.toml: scenario key 'mode1.K' has 2 entries; the robot has 3 joints"),
     "toml_3000_deep": (_deep_toml, "nests its arrays or tables too deeply"),
     "config_a_fifo": (_fifo, "is not a regular file"),
     "config_a_folder": (_folder, "is a folder, not a file"),

@@ -770,6 +770,21 @@ def test_summary_has_a_facet_per_swept_parameter_and_marks_lost_sliding(tmp_path
         "switches [–]", "e_RMS, worst joint [rad]"]
 
 
+def test_the_summary_marks_failed_what_the_table_judged_inadmissible_not_only_lost_sliding():
+    """A run that kept sliding and never toggled but whose estimator was off (or that was not
+    judged) is failed in the summary: the table's own verdict, not a second judgement."""
+    from ism_robot.campaign import summary_metrics
+
+    table = pd.DataFrame({
+        "e_rms_j1": [1e-3, 1e-3, 1e-3], "tau_rms_j1": [10.0, 10.0, 10.0],
+        "sigma_band_ratio_mode1_j1": [0.5, 0.5, 2.0], "toggles": [0, 0, 0], "diverged": [False, False, False],
+        "estimator_rel_error_mode1": [0.05, 0.6, 0.05], "admissible": [True, False, False],
+    })
+    assert list(summary_metrics(table)["failed"]) == [False, True, True]
+    with pytest.raises(InputError, match="no 'admissible' column"):
+        summary_metrics(table.drop(columns="admissible"))
+
+
 def test_a_run_that_fails_in_a_campaign_is_named_with_its_values(tmp_path):
     plugin = Path(__file__).resolve().parent / "data" / "failing_law.py"
     path = tmp_path / "c.toml"

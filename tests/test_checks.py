@@ -93,6 +93,37 @@ def test_band_rows_are_in_each_modes_units():
     assert np.all(band[0] > 10 * band[1])  # Mode 1 is motor side (x Kr), K in the hundreds
 
 
+def test_each_law_brings_its_own_band_and_a_bad_hook_is_named():
+    """The band of a run is its loops' laws' own (ReachingLaw.sliding_band) over the sampled
+    reach: a boundary layer widens it to the layer plus the noise, a sign law keeps the reach; a
+    plug-in's hook that gives no band per joint stops before the run, naming the law."""
+    import dataclasses
+
+    from ism_robot.analysis.band import noise_allowance
+    from ism_robot.analysis.laws import strategy_band
+    from ism_robot.control import CompiledLaw, make
+    from ism_robot.errors import ComponentError
+    from ism_robot.kernels import pieces
+
+    setup = build(Scenario().replace(horizon_s=0.02))
+    reach, noise = setup.sliding_band, noise_allowance(setup)
+    np.testing.assert_array_equal(strategy_band(setup, make("sw", setup)), reach)
+    widths = np.array([[setup.scenario.mode1.boundary_width], [setup.scenario.mode2.boundary_width]])
+    np.testing.assert_array_equal(strategy_band(setup, make("sw_bl", setup)), np.maximum(reach, widths + noise))
+    dec = make("dec_bl", setup)  # Dec runs Mode 1 only: Mode 2's row keeps the reach
+    np.testing.assert_array_equal(strategy_band(setup, dec)[1], reach[1])
+
+    class OneNumberBand(CompiledLaw):
+        def sliding_band(self, reach, noise):
+            return 1.0
+
+    cen = make("cen", setup)
+    cen.ism = dataclasses.replace(cen.ism, law=OneNumberBand(pieces.sign_law, np.asarray(setup.scenario.mode2.K)))
+    with pytest.raises(ComponentError, match=r"Mode 2's reaching law 'sign_law': its sliding_band must give one "
+                                             r"finite positive value per joint, shape \(3,\); got "):
+        strategy_band(setup, cen)
+
+
 def test_run_and_compare_warn_through_the_console_script(tmp_path):
     from .test_cli import cli
 

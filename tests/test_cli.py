@@ -78,8 +78,10 @@ def test_compare_runs_an_arm_of_continuous_prismatic_and_revolute_joints_compile
     assert proc.stdout.startswith("Scenario 'mixed_joints_move': horizon 0.2 s")
     # Each of Sw, Dec, Cen ran in the compiled loop, which does not time the controller.
     assert proc.stdout.count("controller time per step [us]:   not measured by the fast engine") == 3
+    assert "joint(s) 2, 4 prismatic: e in m, tau in N, h_cen in m/s^2" in proc.stdout  # the lift and the telescope
     report = json.loads(out.read_text())
     assert report["engine"] == "fast" and set(report["strategies"]) == {"Sw", "Dec", "Cen"}
+    assert report["prismatic_joints"] == [2, 4]
     for entry in report["strategies"].values():
         assert len(entry["joints"]) == 5 and all(0 < joint["e_rms"] < 0.05 for joint in entry["joints"])
     run = tmp_path / "mixed.npz"

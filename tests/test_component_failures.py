@@ -100,6 +100,27 @@ def test_a_filter_that_returns_nan_stops_the_run_and_the_batch(plugin):
         run_batch([short, short], "sw")
 
 
+def test_the_f_of_h_of_a_result_stops_at_a_filter_that_returns_nan(plugin, setup):
+    """F[h] of a full result (figures, design) calls the filter as the streaming metrics do: a NaN
+    is a failure there too, not a series that goes on as NaN."""
+    from ism_robot.metrics import filtered_true_h
+
+    result = simulate(setup, "dec")
+    result.scenario["mode1"]["filter"] = "nan"  # the run's F[h] through the NaN filter
+    with pytest.raises(ComponentError, match=re.escape("Mode 1's equivalent-control filter 'nan_filter' failed at "
+                                                       "t = 0.00245 s (sample 49, joint 1): it returned nan")):
+        filtered_true_h(result)
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_rule_that_decides_neither_switch_nor_stay_stops_the_run(plugin, setup, engine):
+    """A rule returns 1.0 to switch, 0.0 to stay; 7.0 was taken as a switch at every decision."""
+    with pytest.raises(ComponentError, match=re.escape(
+            "strategy 'sw_seven_rule': the switching rule 'seven_rule' failed at t = 0.01 s (sample 200): it returned 7 "
+            "as its decision, not 1.0 (switch) or 0.0 (stay) (called with 1, ")):
+        simulate(setup, "sw_seven_rule", engine=engine)
+
+
 @pytest.mark.parametrize("engine", ["fast", "reference"])
 def test_a_failing_index_stops_the_run_at_its_evaluation_with_its_error(plugin, setup, engine):
     with pytest.raises(ComponentError) as caught:
@@ -172,11 +193,27 @@ def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path,
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
-def test_a_composition_without_controller_model_exits_2_through_the_console_script(tmp_path):
-    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_no_model", "--horizon", "0.02", "--out", "o.npz",
-                cwd=tmp_path)
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+@pytest.mark.parametrize("strategy, message", [
+    ("sw_no_model", "strategy 'sw_no_model' runs Mode 2 (the centralized loop's inverse dynamics) but gives no "
+                    "controller model: its compile_into must call Program.set_controller(model)"),
+    ("sw_six_joint_model", "the controller model has 6 joints; the robot has 3"),
+    ("cen_short_friction", "strategy 'cen_short_friction': its viscous friction has 2 entries; the robot has 3 joints"),
+    ("sw_shortk", "Mode 1's reaching law 'failing_law': K has 2 entries; the robot has 3 joints"),
+    ("cen_nan_friction", "strategy 'cen_nan_friction': its viscous friction must be non-negative and finite on "
+                         "every joint, got [101, nan, 2.468]"),
+    ("dec_no_inertia", "strategy 'dec_no_inertia': its torque per v, -B-bar / Kr (from its nominal inertia) must be "
+                       "nonzero and finite on every joint, got [-0, -0, -0]"),
+])
+def test_a_composition_that_cannot_run_exits_2_before_the_run_on_either_engine(tmp_path, strategy, message, engine):
+    """Refused before the first sample, one line, nothing written: on the compiled engines and
+    when the reference engine steps the strategy (a 6-joint model for the 3-joint arm reached a
+    segfault)."""
+    proc = _cli("run", "--import", str(PLUGIN), "--strategy", strategy, "--engine", engine, "--horizon", "0.02",
+                "--out", "o.npz", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
-    assert "no controller model" in proc.stderr and "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    assert lines == [f"ism-robot: error: {message}"], proc.stderr
     assert not (tmp_path / "o.npz").exists()
 
 
@@ -188,6 +225,28 @@ def test_a_composition_without_controller_model_exits_2_through_the_console_scri
 def test_a_component_that_cannot_run_is_refused_before_the_run_naming_it(plugin, setup, strategy, message):
     with pytest.raises(InputError, match=re.escape(message)):
         simulate(setup, strategy, engine="fast")
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_law_band_hook_is_checked_before_the_run_and_cannot_change_another_runs_band(plugin, engine):
+    """The hook gets copies (one that scales its argument in place changed every later run's
+    band, the setup's being shared); one that exits is one line, exit 1, before any sample."""
+    setup = build(Scenario().replace(horizon_s=0.02))
+    before = setup.sliding_band.copy()
+    simulate(setup, "sw_mutating_band", engine=engine)
+    np.testing.assert_array_equal(setup.sliding_band, before)
+    np.testing.assert_array_equal(simulate(setup, "sw", engine=engine).facts["sliding_band"], before)
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_band_hook_that_exits_is_one_line_before_the_run(tmp_path, engine):
+    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_exiting_band", "--engine", engine, "--horizon", "60",
+                "--out", "o.npz", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    assert lines == ["ism-robot: run stopped: Mode 1's reaching law 'sign_law': its sliding_band raised SystemExit: "
+                     "leaving / now"], proc.stderr
+    assert not (tmp_path / "o.npz").exists()
 
 
 def test_a_bad_component_exits_2_with_one_line_through_the_console_script(tmp_path):
@@ -243,11 +302,17 @@ BROKEN = Path(__file__).resolve().parent / "data" / "broken_plugins.py"
      "ism-robot: error: scenario key 'mode1.law': the law 'exploding' could not be made: its factory "
      "exploding_factory raised RuntimeError: factory exploded"),
     (["--strategy", "sw", "--config", "LAW=number"], 2,
-     "ism-robot: error: scenario key 'mode1.law': the law 'number''s factory returned 42 (int), not a component "
+     "ism-robot: error: scenario key 'mode1.law': the factory of the law 'number' returned 42 (int), not a component "
      "(an object with its compiled 'function')"),
     (["--strategy", "broken_from_setup"], 2,
      "ism-robot: error: strategy 'broken_from_setup' (broken_plugins.BrokenFromSetup) could not be built: its "
      "from_setup raised ValueError: my strategy is broken"),
+    (["--strategy", "exiting_from_setup"], 2,
+     "ism-robot: error: strategy 'exiting_from_setup' (broken_plugins.ExitingFromSetup) could not be built: its "
+     "from_setup raised SystemExit: 0"),
+    (["--strategy", "exiting_compute"], 1,
+     "ism-robot: run stopped: strategy 'exiting_compute': its compute failed at t = 0.00505 s (sample 101): "
+     "SystemExit: 0"),
     (["--strategy", "two_torques"], 1,
      "ism-robot: run stopped: strategy 'two_torques': its compute returned a torque of shape (2,) at t = 0 s "
      "(sample 0); the robot has 3 joints"),
@@ -270,3 +335,18 @@ def test_a_plugins_own_python_error_is_one_line_naming_it(tmp_path, options, cod
     lines = [x for x in proc.stderr.splitlines() if not x.startswith(("ism-robot: compiling", "ism-robot: warning"))]
     assert lines == [line], proc.stderr
     assert list(out.iterdir()) == []
+
+
+def test_a_controller_model_that_is_not_one_coordinate_per_joint_is_refused_in_one_line():
+    import pinocchio as pin
+
+    from ism_robot.errors import shown
+    from ism_robot.kernels.program import Program
+
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "base")
+    with pytest.raises(InputError) as caught:
+        Program(6).set_controller(model)
+    assert str(caught.value) == ("the controller model must be a Pinocchio model with one coordinate per joint "
+                                 "(nq = nv), got a Model with nq = 7, nv = 6")
+    assert shown("first\nsecond\n") == "first / second"  # every message of a value is one line

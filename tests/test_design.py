@@ -33,15 +33,20 @@ def test_mode2_bound_is_the_paper_formula(short_setup):
 
 
 def test_bounds_agree_with_the_simulated_perturbation_while_tracking(short_scenario):
-    """During the cruise the loops track closely, so the filtered true h of a run is the bound's h.
-    With the generic settings: the closed forms leave the noise out, and with the paper fit's 47 %
+    """During the cruise the loops track closely, so the filtered true h of a run is the bound's h,
+    with and without Mode 1's gravity feed-forward. With the generic settings: the closed forms leave the noise out, and with the paper fit's 47 %
     friction error Cen's joint 1, still 0.02 rad off at 1.2 s, feels it at its own velocity."""
     from ism_robot import config
     from ism_robot.scenarios import GENERIC_SETTINGS
 
     setup = build(config.from_dict({"horizon_s": 2.0, **GENERIC_SETTINGS}, base=short_scenario))
     along = perturbation_along_reference(setup, samples=2001)
-    for name, mode in (("cen", "mode2"), ("dec", "mode1")):
+    # Mode 1 with the gravity feed-forward: its torque holds g_hat, so h_dec is the rest.
+    feedforward = build(setup.scenario.replace(**{"mode1.gravity_feedforward": True}))
+    along_feedforward = perturbation_along_reference(feedforward, samples=2001)
+    assert np.max(np.abs(along_feedforward["mode1"])) < 0.5 * np.max(np.abs(along["mode1"]))
+    for name, mode, setup, along in (("cen", "mode2", setup, along), ("dec", "mode1", setup, along),
+                                     ("dec", "mode1", feedforward, along_feedforward)):
         r = simulate(setup, name)
         filtered = filtered_true_h(r)
         for t in (1.2, 1.8):
@@ -213,3 +218,11 @@ def test_a_design_is_written_rounded_to_what_people_read():
     assert scenario.mode1.K == (0.3, 762.123, 1366.0) and scenario.mode1.mu_s == 0.3
     assert scenario.switching.t_max == 34.1235 and scenario.switching.dwell_s == 0.0338488 and DESIGN_DIGITS == 6
     assert "0.30000000000000004" not in config.dumps(scenario)
+
+
+def test_a_repair_line_shows_a_change_with_the_digits_it_takes():
+    from ism_robot.design import _arrow
+
+    assert _arrow(1000.0, 1300.0) == "1000 -> 1300"
+    assert _arrow(28.4101, 28.4103) == "28.4101 -> 28.4103"  # not "28.41 -> 28.41"
+    assert _arrow(0.5, 0.5) == "0.5 -> 0.5"

@@ -1,4 +1,4 @@
-"""The plant's pieces: noise stream, payload picked up mid-run, Levant's differentiator."""
+"""The plant's pieces: one hold interval, noise stream, payload picked up mid-run, Levant's differentiator."""
 
 import numpy as np
 import pytest
@@ -46,3 +46,46 @@ def test_unknown_velocity_source_is_named():
 
     with pytest.raises(InputError, match="sensor.velocity"):
         config.from_dict({"sensor": {"velocity": "guess"}})
+
+
+def _oracle_interval(model, q, dq, tau, viscous, coulomb, vs, dt, substeps):
+    """The hold interval in plain numpy and Pinocchio: substeps of dq += h ddq, q += h dq."""
+    import pinocchio as pin
+
+    data, h, first = model.createData(), dt / substeps, None
+    q, dq = q.copy(), dq.copy()
+    for _ in range(substeps):
+        ddq = pin.aba(model, data, q, dq, tau - viscous * dq - coulomb * np.tanh(dq / vs)).copy()
+        first = ddq if first is None else first
+        dq = dq + h * ddq
+        q = q + h * dq
+    return q, dq, first
+
+
+@pytest.mark.parametrize("substeps", [1, 5])
+def test_one_hold_interval_of_the_plant_is_the_oracle_in_both_engines(substeps):
+    """The reference engine's plant (Pinocchio's aba in the substep loop's Python source) and the
+    compiled loop (the generated ABA) step one interval of the stiff Coulomb plant with a payload
+    as the oracle does."""
+    scenario = config.from_dict({"plant": {"coulomb_friction": True, "substeps": substeps},
+                                 "mismatch": {"payload_kg": 2.0}})
+    setup = build(scenario)
+    plant, rng = setup.new_plant(), np.random.default_rng(3)
+    q, dq, tau = rng.uniform(-1, 1, 3), rng.uniform(-0.01, 0.01, 3), rng.uniform(-200, 200, 3)
+    want_q, want_dq, want_ddq = _oracle_interval(plant.model, q, dq, tau, plant.viscous, plant.coulomb,
+                                                 plant.coulomb_velocity, plant.dt, substeps)
+    state = PlantState(q.copy(), dq.copy())
+    ddq = plant.step(state, tau)
+    for got, want in ((state.q, want_q), (state.dq, want_dq), (ddq, want_ddq)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    # The compiled loop with the generated articulated-body algorithm, as the driver calls it.
+    from ism_robot.control import make
+    from ism_robot.engine import plan
+    from ism_robot.kernels import pieces
+
+    model = plan.batch([setup], [make("dec", setup)]).plant
+    q_c, dq_c, ddq_c, net, fric, substep = q.copy(), dq.copy(), *(np.empty(3) for _ in range(4))
+    pieces.hold_interval(pieces.forward_dynamics, model, q_c, dq_c, tau, plant.viscous, plant.coulomb,
+                         plant.coulomb_velocity, substeps, plant.dt, net, fric, ddq_c, substep)
+    for got, want in ((q_c, want_q), (dq_c, want_dq), (ddq_c, want_ddq)):
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)

@@ -70,3 +70,21 @@ def test_the_design_evaluates_the_plugin_index_along_the_reference(plugin):
     data = setup.controller_model.createData()
     np.testing.assert_allclose(index1, [ref(data, h["mode1"][k], q[k]) for k in range(7)], rtol=1e-12)
     np.testing.assert_allclose(index2, np.sqrt(np.mean(h["mode2"] ** 2, axis=1)), rtol=1e-12)
+
+
+def test_design_takes_the_plugin_through_the_console_script_and_the_designed_sw_does_not_toggle(tmp_path):
+    """With the paper's T_max (set for its RMS index) the peak index toggles; ``design --import``
+    sets the thresholds from this index and verifies them, and the designed scenario keeps it."""
+    import tomllib
+
+    from tests.test_cli import cli
+
+    plugin, config = str(examples.FOLDER / "plugin_index.py"), str(examples.FOLDER / "peak_index.toml")
+    out = tmp_path / "designed.toml"
+    proc = cli("design", "--import", plugin, "--config", config, "--out", str(out), "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    designed = tomllib.loads(out.read_text())
+    assert designed["switching"]["mode1_index"] == "peak_minus_gravity"
+    proc = cli("compare", "--import", plugin, "--config", str(out), "--horizon", "6", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert "Sw: 2 switch(es)" in proc.stdout and "toggled" not in proc.stdout + proc.stderr, proc.stdout

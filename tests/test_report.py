@@ -33,6 +33,18 @@ def test_every_setting_has_a_source_and_fitted_ones_say_so():
     assert changed["seed"]["source"] == "this scenario"
 
 
+def test_a_run_without_a_reaching_phase_has_a_row_saying_so():
+    """checks.reaching_s = 0: no sample in the reaching phase, so no peak (it crashed the table)."""
+    from ism_robot import config, simulate
+    from ism_robot.metrics import summarize
+    from ism_robot.report import _strategy_rows
+
+    metrics = summarize(simulate(build(config.from_dict({"horizon_s": 0.05, "checks": {"reaching_s": 0.0}})), "dec"))
+    assert metrics.reaching_phase.peak_band_ratio == [None, None, None]
+    (row,) = _strategy_rows({"strategies": {"Dec": metrics.to_json() | {"checks": {"warnings": []}}}})
+    assert row[5] == "none (sliding judged from t0)"
+
+
 def test_report_folder_holds_the_page_its_markdown_twin_and_the_numbers(report_dir):
     names = {p.name for p in report_dir.iterdir()}
     assert {"report.html", "report.md", "report.json", "replay.html", "images"} <= names

@@ -378,7 +378,7 @@ def parse(table: dict, *, folder: Path | None = None, check: bool = True) -> Cam
 
 
 def _samples(scenario: Scenario) -> int:
-    return int(round(scenario.horizon_s / scenario.sample_time_s))
+    return config_mod.sample_count(scenario.horizon_s, scenario.sample_time_s)
 
 
 def _duration(samples: float) -> str:
@@ -841,16 +841,15 @@ def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
         e_RMS and tau_RMS (after 10 ms, or over the run when no run has a sample after 10 ms) of
         the worst joint, max |Sigma| over the sliding band of the worst joint and mode, the
         estimator error of the worst mode in %, the number of switches and the Mode-1 share in %;
-        ``failed``: per run, sliding lost (a band ratio above 1) or the rule toggled, as
-        :func:`ism_robot.checks.inadmissible` judges them, or the run diverged.
+        ``failed``: per run, not admissible (the table's ``admissible``, from
+        :func:`ism_robot.checks.inadmissible`: not judged, sliding lost, the rule toggled, an
+        estimator off) or diverged.
 
     Raises
     ------
     InputError
         For a metric not in :data:`SUMMARY_METRICS`, or none.
     """
-    import pandas as pd
-
     from .checks import ESTIMATOR_LIMIT
 
     unknown = [m for m in metrics if m not in SUMMARY_METRICS]
@@ -864,7 +863,6 @@ def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
     band = _worst(table, _joint_columns(table, "sigma_band_ratio_mode1") + _joint_columns(table, "sigma_band_ratio_mode2"))
     estimator = 100 * _worst(table, [c for c in ("estimator_rel_error_mode1", "estimator_rel_error_mode2")
                                      if c in table.columns])
-    toggles = pd.to_numeric(table["toggles"], errors="coerce").fillna(0) if "toggles" in table.columns else 0
     rows = {
         "e_rms": ("e_rms", "e_RMS, worst joint [rad]", _worst(table, _joint_columns(table, "e_rms")), "log", None),
         "tau_rms": ("tau_rms", tau_label, tau, "linear", None),
@@ -877,8 +875,9 @@ def summary_metrics(table, metrics=SUMMARY_METRICS) -> dict:
         "mode1_share": ("mode1_share", "Mode 1 share [%]",
                         100 * _worst(table, ["mode1_share"] if "mode1_share" in table else []), "linear", None),
     }
-    diverged = table["diverged"].fillna(False).astype(bool) if "diverged" in table.columns else False
-    return {"rows": [rows[m] for m in metrics], "failed": ((band > 1.0) | (toggles > 0) | diverged).to_numpy()}
+    if "admissible" not in table.columns:
+        raise InputError("the campaign table has no 'admissible' column, the runs' verdicts: sweep it again")
+    return {"rows": [rows[m] for m in metrics], "failed": ~table["admissible"].fillna(False).astype(bool).to_numpy()}
 
 
 def build_summary_figure(table, campaign: Campaign, metrics=SUMMARY_METRICS, *, style=None):
@@ -886,7 +885,7 @@ def build_summary_figure(table, campaign: Campaign, metrics=SUMMARY_METRICS, *, 
     swept parameter, a row per metric of ``metrics`` (:func:`summary_metrics`).
 
     Passes and fails apart: a strategy's line is the mean of its runs that passed; a failed run
-    (sliding lost, rule toggled) is a red x, in every column. Non-numeric parameter values are
+    (not admissible, or diverged) is a red x, in every column. Non-numeric parameter values are
     placed in order as categories. Returns the :class:`matplotlib.figure.Figure` (not drawn to a file).
     """
     from .comparison import label

@@ -13,26 +13,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .analysis.model import index_period_samples, reaching_samples
-from .config import ChecksConfig
-from .kernels import accumulate
-from .metrics import MODES, Metrics, late_from
+from .analysis.model import index_period_samples
+from .metrics import MODES, Metrics, metric_rows, reaching_of
 
 MODE_NAMES = {"mode1": "Mode 1", "mode2": "Mode 2"}
 ESTIMATOR_LIMIT = 0.25  # relative error of h_hat against F[h] while sliding beyond which it is broken
 
 
 def run_bounds(setup, limit: np.ndarray, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What the streaming metrics need to judge one run: ``starts`` (2,) and ``bounds`` (3, n)
-    (layouts in :mod:`ism_robot.kernels.accumulate`), from the torque limits and the sliding band
-    of the laws the run's strategy runs (:func:`ism_robot.analysis.laws.strategy_band`)."""
-    starts = np.empty(2, dtype=np.int64)
-    starts[accumulate.S_LATE] = late_from(np.arange(min(setup.n_steps, int(np.ceil(0.02 / setup.dt)) + 2)) * setup.dt)
-    starts[accumulate.S_SLIDING] = reaching_samples(setup.scenario.checks.reaching_s, setup.dt)
-    bounds = np.empty((accumulate.NBOUNDS, setup.robot.nv))
-    bounds[accumulate.B_LIMIT] = limit
-    bounds[accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = band
-    return starts, bounds
+    """What the streaming metrics need to judge one run of ``setup``
+    (:func:`ism_robot.metrics.metric_rows`), from the torque limits and the sliding band of the
+    laws the run's strategy runs (:func:`ism_robot.analysis.laws.strategy_band`)."""
+    return metric_rows(setup.n_steps, setup.dt, setup.scenario.checks.reaching_s, limit, band, setup.robot.nv)
 
 
 def toggles(switch_times: list[float], dwell_s: float, dt: float, index_period_s: float = 0.0) -> int:
@@ -128,11 +120,6 @@ class Judgement:
                 "warnings": warning_lines(self, scenario, label=label), "failed": self.failed}
 
 
-def reaching_of(scenario: dict) -> float:
-    """``checks.reaching_s`` of a scenario dict (an older file without it: the default)."""
-    return float(scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s))
-
-
 def judge(metrics: Metrics, scenario: dict) -> Judgement:
     """The checks of one run from its metrics and its scenario (as stored in the result).
 
@@ -209,21 +196,28 @@ def no_data_text(finding: Finding) -> str:
             f"checks.reaching_s = {finding.bound:g} s), so sliding, K and the estimators were not judged")
 
 
+INADMISSIBLE = ("no_data", "sliding", "toggling", "estimator")
+"""The checks whose failure makes a run inadmissible (:func:`inadmissible`): a finding of the gain
+check alone does not (K <= sup|F[h]| with sliding kept is a margin, not a loss)."""
+
+
 def inadmissible(judged: Judgement) -> list[str]:
-    """Why a run cannot stand for the paper's scheme (empty if it can), from its checks
-    (:func:`judge`): nothing judged (no sample after the reaching phase), sliding lost after it,
-    the rule toggling, or an estimator more than :data:`ESTIMATOR_LIMIT` off the filtered true h
-    while sliding."""
+    """Why a run cannot stand for the paper's scheme (empty if it can): its findings of the
+    :data:`INADMISSIBLE` checks (:func:`judge`), that is nothing judged (no sample after the
+    reaching phase), sliding lost after it, the rule toggling, or an estimator more than
+    :data:`ESTIMATOR_LIMIT` off the filtered true h while sliding."""
     reasons = []
-    if all(kept is None for kept in judged.sliding_kept.values()):
-        reasons.append("not judged: no sample after the reaching phase")
-    for mode, kept in judged.sliding_kept.items():
-        if kept is not None and not all(kept):
-            reasons.append(f"sliding lost in {mode} on joint(s) {[j + 1 for j, k in enumerate(kept) if not k]}")
-    if judged.toggles:
-        reasons.append(f"the rule toggled {judged.toggles} time(s)")
-    for f in judged.of("estimator"):
-        reasons.append(f"{f.mode} estimator {100 * f.value:.0f} % off")
+    for check in INADMISSIBLE:
+        found = judged.of(check)
+        if check == "no_data" and found:
+            reasons.append("not judged: no sample after the reaching phase")
+        elif check == "sliding":
+            for mode in dict.fromkeys(f.mode for f in found):
+                reasons.append(f"sliding lost in {mode} on joint(s) {[f.joint for f in found if f.mode == mode]}")
+        elif check == "toggling":
+            reasons += [f"the rule toggled {f.value} time(s)" for f in found]
+        elif check == "estimator":
+            reasons += [f"{f.mode} estimator {100 * f.value:.0f} % off" for f in found]
     return reasons
 
 

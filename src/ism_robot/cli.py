@@ -112,6 +112,17 @@ def _base_scenario(args) -> Scenario:
     return Scenario()
 
 
+def _from_config_file(args, exc: InputError) -> str:
+    """The error's text, prefixed by the ``--config`` file where it is about a value of the
+    scenario that the file's own reading could not judge (``exc.scenario_key``: a per-joint list
+    that does not fit the robot, found when the robot is loaded)."""
+    text = str(exc)
+    path = getattr(args, "config", None)
+    if isinstance(path, str) and getattr(exc, "scenario_key", None) and not text.startswith(path):
+        return f"{path}: {text}"
+    return text
+
+
 def _scenario_from_args(args) -> Scenario:
     scenario = _base_scenario(args)
     changes = {}
@@ -594,7 +605,7 @@ def cmd_design(args) -> int:
     Exit 0 with the verified design (written with --out, its evidence in the file's header);
     exit 1 when no verified design was found (which check failed, joint and mode, is printed;
     nothing is written)."""
-    from .design import apply_design, check_margin, verified_design
+    from .design import apply_design, check_margin, verified_design, with_margin
 
     check_margin(args.margin)  # before the robot is loaded
     if args.config or args.scenario:
@@ -644,8 +655,8 @@ def cmd_design(args) -> int:
     sup = proposed.sup_abs_h
     margin = args.margin
     print(f"\nsup|h| along perfect tracking: mode1 {show(sup['mode1'])}, mode2 {show(sup['mode2'])}")
-    print(f"(1 + {margin:g}) sup|h|: mode1 {show([(1 + margin) * x for x in sup['mode1']])}, "
-          f"mode2 {show([(1 + margin) * x for x in sup['mode2']])}")
+    print(f"(1 + {margin:g}) sup|h|: mode1 {show(with_margin(sup['mode1'], margin).tolist())}, "
+          f"mode2 {show(with_margin(sup['mode2'], margin).tolist())}")
     print("  (what 'ism-robot scenario --check-gains' suggests: the existence condition alone, along perfect "
           "tracking; the design's K is above it where the joints' coupling (Mode 1) or the closed loop needs more)")
     print(f"Mode-1 coupling of the joints' switching (spectral radius, < 1 guarantees sliding): "
@@ -668,12 +679,12 @@ def cmd_design(args) -> int:
             print(f"    {failure['text']}")
         for change in r["changes"]:
             print(f"  repair: {change}")
-    for shown, run in evidence["strategies"].items():
+    for name, run in evidence["strategies"].items():
         if "diverged" in run:
             continue
         ratios = "; ".join(f"{m} [" + ", ".join(f"{x:.2g}" for x in r) + "]"
                            for m, r in run["sigma_band_ratio"].items() if r is not None)
-        print(f"  {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
+        print(f"  {name}: {run['switches']} switch(es), {run['toggles']} toggle(s), Mode 1 share "
               f"{100 * run['mode1_share']:.1f} %; max |Sigma| / band after {evidence['reaching_s']:g} s: "
               f"{ratios or 'none judged (no sample after it)'}")
     if not result.verified:
@@ -697,8 +708,8 @@ def cmd_design(args) -> int:
     if out is not None:
         header = [f"# designed by ism-robot design (margin {margin:g}); {result.guarantee}"]
         header += [f"# repair: {change}" for r in result.rounds for change in r["changes"]]
-        for shown, run in evidence["strategies"].items():
-            header.append(f"# closed loop {shown}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
+        for name, run in evidence["strategies"].items():
+            header.append(f"# closed loop {name}: {run['switches']} switch(es), {run['toggles']} toggle(s), max |Sigma| "
                           f"/ band " + ", ".join(f"{m} {max(r):.3g}" for m, r in run["sigma_band_ratio"].items()
                                                  if r is not None))
         with atomic_open(out, "w") as handle:
@@ -789,7 +800,8 @@ def cmd_tune(args) -> int:
     if args.start == "design":
         from .design import apply_design, verified_design
 
-        print("ism-robot tune: starting from the verified design (ism-robot design) ...", file=sys.stderr, flush=True)
+        print("ism-robot tune: looking for a verified design to start from (ism-robot design) ...", file=sys.stderr,
+              flush=True)
         designed = verified_design(build(scenario))
         if designed.verified:
             scenario = apply_design(scenario, designed.design)
@@ -878,6 +890,7 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
                    help="fast: the loop compiled with numba (default; a strategy it does not implement runs on the "
                         "reference engine, and says so); reference: Python + Pinocchio, step by step, and it measures "
                         "the controller's time per step")
+    _add_import_option(p)  # a scenario may name a plug-in's components
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -892,7 +905,6 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="the paper's comparison: Sw, Dec, Cen and Table II side by side")
     _add_scenario_options(p)
     p.add_argument("--strategies", default="sw,dec,cen", help="comma-separated registry names (default sw,dec,cen)")
-    _add_import_option(p)
     p.add_argument("--json", metavar="PATH", help="also write the numbers as JSON")
     p.set_defaults(func=cmd_compare)
 
@@ -918,7 +930,6 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="one run, saved as a result file (.npz)")
     _add_scenario_options(p)
     p.add_argument("--strategy", required=True, help="registry name (ism-robot strategies lists them)")
-    _add_import_option(p)
     p.add_argument("--out", required=True, metavar="PATH.npz", help="result file to write")
     p.add_argument("--compress", action="store_true",
                    help="deflate the file: about a third smaller, about ten times slower to write")
@@ -929,6 +940,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE.toml", help="scenario file to start from")
     p.add_argument("--check-gains", action="store_true", help="sup|h| along the reference against K, per mode")
     p.add_argument("--margin", type=float, default=0.3, help="margin of the suggested K (default 0.3)")
+    _add_import_option(p)
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("replay", help="watch a saved run in the browser (meshcat), or write a screenshot or video of it")
@@ -964,7 +976,6 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--joints", metavar="J,...", help="only these joints, numbered from 1 (e.g. 1,3)")
     p.add_argument("--style", choices=["screen", "paper"], default="screen",
                    help="screen (default) or paper: a two-column paper's text width, print-sized fonts, 300 dpi")
-    _add_import_option(p)
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("sweep", help="a campaign over scenario parameters: one Parquet table, resumable")
@@ -993,6 +1004,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=float, default=0.3, help="K = (1 + margin) sup|h| (default 0.3)")
     p.add_argument("--out", metavar="FILE.toml", help="write the designed scenario")
     p.add_argument("--no-progress", action="store_true", help="no progress output (a first run's compile note)")
+    _add_import_option(p)
     p.set_defaults(func=_design_command)
 
     def add_budget(p, generations: int, population: int) -> None:
@@ -1189,6 +1201,7 @@ def _main(argv: list[str]) -> int:
     sys.stdout = _WatchedStream(given_stdout)
     say_compiling = _say_compiling_once()
     listening = False
+    args = None
     try:
         if argv[:1] == ["bench"]:
             return cmd_bench(argv[1:])
@@ -1208,7 +1221,7 @@ def _main(argv: list[str]) -> int:
         sys.stdout.flush()  # a closed pipe shows up here, where it is handled, not at exit
         return code
     except InputError as exc:
-        print(f"ism-robot: error: {exc}", file=sys.stderr)
+        print(f"ism-robot: error: {_from_config_file(args, exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         print(f"ism-robot: simulation failed: {exc}", file=sys.stderr)

@@ -17,6 +17,7 @@ from .checks import assess
 from .config import Scenario
 from .metrics import WHOLE_RUN_ESTIMATES, Metrics, summarize, whole_run_estimates
 from .results import Result, library_versions
+from .robot import prismatic_joints
 from .setup import build
 from .simulate import Observer, simulate
 
@@ -70,6 +71,9 @@ def format_comparison(report: dict) -> str:
             ref = theirs[j] if theirs and j < len(theirs) else {}
             cells = " ".join(_pair(getattr(row, keys[k]), ref.get(k), spec) for k, spec in specs.items())
             lines.append(f"{label if j == 0 else '':8}{j + 1:>5}  {cells}")
+    if report.get("prismatic_joints"):
+        lines.append(f"joint(s) {', '.join(map(str, report['prismatic_joints']))} prismatic: e in m, tau in N, "
+                     "h_cen in m/s^2 (the headers' units are the revolute joints')")
     if report.get("h_columns"):
         lines.append(f"h columns: {report['h_columns']} (switching.estimators = \"both\"); the paper's Table II does "
                      "not say which samples its h columns are over")
@@ -228,6 +232,9 @@ def run_comparison(
     whole_run = scenario.switching.estimators == "both"
     if whole_run:
         report["h_columns"] = WHOLE_RUN_ESTIMATES
+    sliding = prismatic_joints(setup.robot.model)
+    if sliding:
+        report["prismatic_joints"] = sliding
     for name, label in labels(strategies).items():
         results[label] = simulate(setup, name, observers=observers, engine=engine)
         metrics = summarize(results[label])

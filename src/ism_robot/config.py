@@ -355,6 +355,11 @@ _IN_PRODUCTS = {"kp", "kd", "ki", "K", "m", "q_std", "dq_std", "q", "dq", "q_sta
                 "cruise_speed", "t_max", "a_min", "boundary_width", "rate_limit_nm_per_s"}
 
 
+def sample_count(horizon_s: float, sample_time_s: float) -> int:
+    """The number of samples N = round(horizon / T) of a run (t_k = k T, k = 0 .. N - 1)."""
+    return int(round(horizon_s / sample_time_s))
+
+
 def _check_value(name: str, key: str, value) -> None:
     """Raise ``InputError`` if the value of one scenario key is out of its range."""
     numbers = value if isinstance(value, tuple) else (value,)

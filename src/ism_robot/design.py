@@ -30,7 +30,7 @@ from . import checks, config, paper
 from .analysis.laws import switching_indices_along_reference
 from .analysis.model import mass_matrices_along_reference, mode1_coupling, perturbation_along_reference
 from .errors import InputError, SimulationError
-from .metrics import summarize
+from .metrics import SETTLE_MU, summarize
 from .setup import Setup, build
 from .simulate import simulate
 
@@ -51,6 +51,11 @@ def check_margin(margin) -> float:
     return float(margin)
 
 
+def with_margin(sup_abs_h, margin: float) -> np.ndarray:
+    """(1 + margin) sup|h|: the existence condition K > sup|h| with the design's margin, per joint."""
+    return (1 + margin) * np.asarray(sup_abs_h, dtype=float)
+
+
 def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list[float]]]:
     """sup|h| per joint and mode along the reference, the configured K, and (1 + margin) sup|h|.
 
@@ -69,7 +74,7 @@ def gain_check(setup: Setup, *, margin: float = 0.3) -> dict[str, dict[str, list
         out[mode] = {
             "sup_abs_h": sup.tolist(),
             "K": K.tolist(),
-            "K_suggested": ((1 + margin) * sup).tolist(),
+            "K_suggested": with_margin(sup, margin).tolist(),
             "ok": (K > sup).tolist(),
         }
     return out
@@ -84,8 +89,9 @@ def _mode1_pd(setup: Setup, masses: list[np.ndarray]) -> tuple[float, float]:
     pole, 5 rad/s in the paper). ``masses``: B(q) along the reference.
     """
     cfg = setup.scenario.mode1
-    nominal = np.diag(setup.nominal_inertia)
-    lam = max(float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(B, nominal))))) for B in masses)
+    # The eigenvalues of B^-1 B-bar: those of the coupling Kr B^-1 B-bar Kr^-1, a similar matrix.
+    lam = max(float(np.max(np.abs(np.linalg.eigvals(mode1_coupling(B, setup.robot.gear_ratio, setup.nominal_inertia)))))
+              for B in masses)
     kd = min(cfg.kd, 1.0 / (setup.dt * lam))
     return cfg.kp * kd / cfg.kd, kd
 
@@ -115,7 +121,7 @@ def _mode1_gains(setup: Setup, masses: list[np.ndarray], needed: np.ndarray) -> 
     return np.linalg.solve(np.eye(n) - R, needed / D), rho
 
 
-SETTLED = float(np.exp(-5.0))  # share of a restart transient left when the rule may first decide
+SETTLED = float(np.exp(-SETTLE_MU))  # share of a restart transient left when the rule may first decide
 ARTEFACT_SHARE = 0.1  # Mode 1's restart artefact may be at most this share of T_max at that time
 
 
@@ -261,8 +267,8 @@ def design(setup: Setup, *, margin: float = 0.3) -> Design:
     kp1, kd1 = _mode1_pd(setup, masses)
     sup1, sup2 = np.max(np.abs(h["mode1"]), axis=0), np.max(np.abs(h["mode2"]), axis=0)
     floor = 1e-3  # a joint the motion never disturbs still needs a positive gain
-    K2 = np.maximum((1 + margin) * sup2, floor)
-    K1, rho = _mode1_gains(setup, masses, np.maximum((1 + margin) * sup1, floor))
+    K2 = np.maximum(with_margin(sup2, margin), floor)
+    K1, rho = _mode1_gains(setup, masses, np.maximum(with_margin(sup1, margin), floor))
     blends = setup.reference.blend_time
     min_blend = float(np.min(blends[blends > 0])) if np.any(blends > 0) else setup.scenario.horizon_s
     mu = float(np.sqrt(20 * setup.dt * min_blend / 20))
@@ -420,6 +426,15 @@ def closed_loop_check(scenario, *, horizon_s: float | None = None,
     return evidence
 
 
+def _arrow(old: float, new: float) -> str:
+    """``"old -> new"`` with 4 significant digits, more where 4 would show a change as none."""
+    for digits in (4, 6, 10, 17):
+        a, b = f"{old:.{digits}g}", f"{new:.{digits}g}"
+        if a != b or old == new:
+            break
+    return f"{a} -> {b}"
+
+
 def _repair(setup: Setup, designed: Design, evidence: dict, margin: float, h: dict) -> tuple[Design, list[str]]:
     """One round of repairs from what the closed loop measured; returns the new design and
     what changed (one line each; none: no rule applies, so no repair can help).
@@ -455,7 +470,7 @@ def _repair(setup: Setup, designed: Design, evidence: dict, margin: float, h: di
             sup = run.get("sup_abs_filtered_h", {}).get(mode)
             if sup is not None:
                 measured = np.maximum(measured, sup)
-        needed = (1 + margin) * np.maximum(np.max(np.abs(h[mode]), axis=0), measured)
+        needed = with_margin(np.maximum(np.max(np.abs(h[mode]), axis=0), measured), margin)
         K = np.asarray(designed.K(mode), dtype=float)
         if mode == "mode1":
             masses = masses or mass_matrices_along_reference(setup, h["t"])
@@ -473,7 +488,7 @@ def _repair(setup: Setup, designed: Design, evidence: dict, margin: float, h: di
         K_new[failing] = np.maximum(K_new[failing], step[failing] * K[failing])
         new[f"{mode}_K"] = K_new.tolist()
         name = {"mode1": "Mode 1", "mode2": "Mode 2"}[mode]
-        raised = [f"joint {j + 1} {K[j]:.4g} -> {K_new[j]:.4g}" for j in range(len(K)) if K_new[j] != K[j]]
+        raised = [f"joint {j + 1} {_arrow(K[j], K_new[j])}" for j in range(len(K)) if K_new[j] != K[j]]
         changes.append(f"{name} K raised to (1 + {margin:g}) x the larger of sup|h| along the reference and sup|F[h]| "
                        f"of the runs{' through the coupling' if mode == 'mode1' and rho < 1 else ''}, failing "
                        f"joints by max |Sigma| / band at least (x {1 + margin:g} to x 2): " + ", ".join(raised))
@@ -489,15 +504,15 @@ def _repair(setup: Setup, designed: Design, evidence: dict, margin: float, h: di
                 spurious["mode2"].append(d["index"])
         if spurious["mode1"]:
             new["t_max"] = max(designed.t_max, (1 + margin) * max(spurious["mode1"]))
-            changes.append(f"T_max {designed.t_max:.4g} -> {new['t_max']:.4g}: {len(spurious['mode1'])} switch(es) "
+            changes.append(f"T_max {_arrow(designed.t_max, new['t_max'])}: {len(spurious['mode1'])} switch(es) "
                            "to Mode 2 on the closed loop's Mode-1 index alone (below T_max along the reference)")
         if spurious["mode2"]:
             new["a_min"] = min(designed.a_min, min(spurious["mode2"]) / (1 + margin))
-            changes.append(f"A_min {designed.a_min:.4g} -> {new['a_min']:.4g}: {len(spurious['mode2'])} switch(es) "
+            changes.append(f"A_min {_arrow(designed.a_min, new['a_min'])}: {len(spurious['mode2'])} switch(es) "
                            "to Mode 1 on the closed loop's Mode-2 index alone (above A_min along the reference)")
         if not spurious["mode1"] and not spurious["mode2"]:
             new["dwell_s"] = 2 * designed.dwell_s
-            changes.append(f"dwell {designed.dwell_s:.4g} -> {new['dwell_s']:.4g} s: the reference itself asks for "
+            changes.append(f"dwell {_arrow(designed.dwell_s, new['dwell_s'])} s: the reference itself asks for "
                            "the toggling decisions")
     return replace(designed, **new), changes
 

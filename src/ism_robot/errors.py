@@ -34,4 +34,6 @@ class SimulationError(RuntimeError):
 def shown(value, limit: int = 80) -> str:
     """``repr(value)`` cut to fit a one-line message: a message names a value, it does not echo a file."""
     text = value if isinstance(value, str) else repr(value)
+    if "\n" in text or "\r" in text:  # a message is one line: a multi-line text's lines joined
+        text = " / ".join(line.strip() for line in text.splitlines() if line.strip())
     return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text):,} characters)"

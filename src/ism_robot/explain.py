@@ -14,9 +14,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
-from .analysis.model import mode1_torque_gain, perturbation_along_reference, reaching_samples
+from .analysis.band import sigma_noise_std
+from .analysis.model import mode1_gravity, mode1_torque_gain, perturbation_along_reference, reaching_samples
 from .fit import entries, metric_keys
 from .metrics import Metrics
 
@@ -94,11 +94,7 @@ def gravity_share(setup, q: np.ndarray) -> np.ndarray:
     """RMS over the samples ``q`` of Kr B-bar^-1 g(q), shape (n,): the static part of h_dec that
     holding the arm against the controller model's gravity takes (motor side, rad/s^2). Pass the
     samples the h_dec column is taken over (a switched run's Mode-1 samples)."""
-    model = setup.controller_model
-    data = model.createData()
-    rows = q[:: max(1, len(q) // 2000)]
-    g = np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in rows])
-    return np.sqrt(np.mean((mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia) * g) ** 2, axis=0))
+    return np.sqrt(np.mean(mode1_gravity(setup, q[:: max(1, len(q) // 2000)]) ** 2, axis=0))
 
 
 def along_reference(setup) -> dict:
@@ -109,10 +105,8 @@ def along_reference(setup) -> dict:
 
 def tracking_torque(setup, along: dict) -> np.ndarray:
     """RMS of the plant's inverse dynamics along the reference, shape (n,): the torque any
-    controller that tracks must supply, on average (N m). ``along``: :func:`along_reference`;
-    h_dec there is Kr B-bar^-1 tau_ID."""
-    torque = along["mode1"] / mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)
-    return np.sqrt(np.mean(torque ** 2, axis=0))
+    controller that tracks must supply, on average (N m). ``along``: :func:`along_reference`."""
+    return np.sqrt(np.mean(along["tau_id"] ** 2, axis=0))
 
 
 def h_dec_along_reference(setup, along: dict, mode1: np.ndarray | None = None) -> np.ndarray:
@@ -120,13 +114,7 @@ def h_dec_along_reference(setup, along: dict, mode1: np.ndarray | None = None) -
     Kr B-bar^-1 g_hat(q_ref) where Mode 1 feeds the controller model's gravity forward (rad/s^2),
     over the instants of ``along`` where ``mode1`` (bool, one per instant) holds: the samples
     the h_dec column is taken over (all if ``None``). ``along``: :func:`along_reference`."""
-    h = along["mode1"]
-    if setup.scenario.mode1.gravity_feedforward:
-        model = setup.controller_model
-        data = model.createData()
-        q, _, _ = setup.reference.sample(along["t"])
-        g = np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q])
-        h = h - mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia) * g
+    h = along["mode1"]  # with the gravity feed-forward, less Kr B-bar^-1 g_hat already
     if mode1 is not None:
         h = h[mode1]
     return np.sqrt(np.mean(h ** 2, axis=0)) if len(h) else np.full(h.shape[1], np.nan)
@@ -224,7 +212,7 @@ def closed_loop_error_bound(setup, result) -> tuple[np.ndarray, np.ndarray] | No
         cfg, scale = (s.mode1, setup.robot.gear_ratio) if f == 1 else (s.mode2, np.ones(n))
         hits = limited[a:b] if f == 1 else np.repeat(limited[a:b].any(axis=1, keepdims=True), n, axis=1)
         ha, hb = pd_noise_gains(cfg.kp, cfg.kd, cfg.m)
-        noise0 = NOISE_IC_SIGMAS * math.hypot(cfg.m * s.noise.q_std, s.noise.dq_std)
+        noise0 = NOISE_IC_SIGMAS * float(sigma_noise_std(cfg.m, s.noise))
         for j in range(n):
             hit = np.flatnonzero(hits[:, j])
             start = a if hit.size == 0 else a + int(hit[-1]) + 1

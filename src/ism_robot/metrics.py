@@ -53,7 +53,7 @@ from .config import from_dict as scenario_from_dict
 from .control.ism import filter_from_config
 from .kernels import accumulate, failures
 from .kernels import layout as L
-from .kernels.pieces import FILTER_SIGNATURE, call_filter, compiled_address, record_filter_failure
+from .kernels.pieces import FILTER_SIGNATURE, compiled_address
 from .kernels.program import slot_values
 from .results import Result
 
@@ -368,6 +368,9 @@ def segments(mode_flag: np.ndarray) -> list[tuple[int, int, int]]:
 
 @numba.njit(cache=True)
 def _filter_segments(h, flag, filters, parameters, dt, out, fail):
+    """F[h] of a whole run into ``out`` (T, n): each sample through the filter of its mode
+    (:func:`~ism_robot.kernels.accumulate.filtered_sample`), restarted at each segment start as
+    the streaming metrics restart it; stops at a failure (recorded in ``fail``)."""
     state = np.zeros((L.FILTER_STATES, h.shape[1]))
     for k in range(h.shape[0]):
         if k == 0 or flag[k] != flag[k - 1]:
@@ -375,10 +378,8 @@ def _filter_segments(h, flag, filters, parameters, dt, out, fail):
         m = 0 if flag[k] == 1 else 1
         block = parameters[m * L.FILTER_SLOTS:(m + 1) * L.FILTER_SLOTS]
         for j in range(h.shape[1]):
-            ok, out[k, j] = call_filter(filters[m], h[k, j], block, state[:, j], dt)
+            ok, out[k, j] = accumulate.filtered_sample(k, m, j, filters, block, h[k, j], state[:, j], dt, fail)
             if not ok:
-                record_filter_failure(fail, L.C_FILTER + m, j, h[k, j], dt, block, state[:, j])
-                fail[L.F_SAMPLE] = k
                 return out
     return out
 
@@ -426,9 +427,34 @@ def settle_samples(time_constant_s: float, dt: float) -> int:
     return int(np.ceil(SETTLE_MU * time_constant_s / dt))
 
 
-def late_from(t: np.ndarray) -> int:
-    """First sample of ``tau_rms_after_10ms``: 10 ms after t0."""
-    return int(np.searchsorted(t, t[0] + 0.01 - 1e-12))
+LATE_FROM_S = 0.01
+"""``tau_rms_after_10ms`` counts the samples from this long after t0 on, s."""
+
+
+def late_from(n_samples: int, dt: float) -> int:
+    """First sample of ``tau_rms_after_10ms`` in a run of ``n_samples`` at ``dt`` (t_k = k dt):
+    the first at or after t0 + :data:`LATE_FROM_S` (``n_samples`` if none is), counted as the
+    first after the reaching phase is (:func:`~ism_robot.analysis.model.reaching_samples`)."""
+    return min(n_samples, reaching_samples(LATE_FROM_S, dt))
+
+
+def reaching_of(scenario: dict) -> float:
+    """``checks.reaching_s`` of a scenario dict (an older file without it: the default)."""
+    return float(scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s))
+
+
+def metric_rows(n_samples: int, dt: float, reaching_s: float, limit, band, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """What the streaming metrics (:func:`ism_robot.kernels.accumulate.fold`) need to judge a run
+    of ``n_samples``: ``starts`` (2,), the first sample of ``tau_rms_after_10ms`` and the first
+    after the reaching phase (``reaching_s``), and ``bounds`` (3, n), the torque ``limit`` and each
+    mode's sliding ``band`` (broadcast; inf: none), in :mod:`~ism_robot.kernels.accumulate`'s layouts."""
+    starts = np.empty(2, dtype=np.int64)
+    starts[accumulate.S_LATE] = late_from(n_samples, dt)
+    starts[accumulate.S_SLIDING] = reaching_samples(reaching_s, dt)
+    bounds = np.empty((accumulate.NBOUNDS, n))
+    bounds[accumulate.B_LIMIT] = limit
+    bounds[accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = band
+    return starts, bounds
 
 
 def per_mode(rows) -> dict | None:
@@ -444,18 +470,13 @@ def summarize(result: Result) -> Metrics:
     mu = filters.time_constants
     n = result["q"].shape[1]
     sums, counts, switches = accumulate.new_state(1, n, max_switches=max(1, result.n_samples))
-    bounds = np.full((1, accumulate.NBOUNDS, n), np.inf)
-    bounds[0, accumulate.B_LIMIT] = result.facts.get("torque_limit", [np.inf] * n)
-    bounds[0, accumulate.B_BAND_M1:accumulate.B_BAND_M2 + 1] = result.facts.get("sliding_band", np.inf)
-    starts = np.empty((1, 2), dtype=np.int64)
-    starts[0, accumulate.S_LATE] = late_from(result["t"])
-    reaching_s = result.scenario.get("checks", {}).get("reaching_s", ChecksConfig().reaching_s)  # older files
-    starts[0, accumulate.S_SLIDING] = reaching_samples(reaching_s, dt)
+    starts, bounds = metric_rows(result.n_samples, dt, reaching_of(result.scenario),
+                                 result.facts.get("torque_limit", np.inf), result.facts.get("sliding_band", np.inf), n)
     fail = np.zeros((1, L.NFAIL))
     (accumulate.update_run or accumulate.update)(
-        0, dt, starts, filters.addresses, filters.parameters[None],
+        0, dt, starts[None], filters.addresses, filters.parameters[None],
         np.array([[settle_samples(mu[0], dt), settle_samples(mu[1], dt)]]),
-        bounds,
+        bounds[None],
         *(np.ascontiguousarray(result[k][:, None], dtype=np.int8 if k == "mode_flag" else float)
           for k in ("e", "tau", "h_true", "h_hat", "Sigma", "mode_flag")),
         sums, counts, switches, fail,

@@ -36,7 +36,6 @@ FAILED_CHECK_PENALTY = 1.0  # per failed check: above any admissible candidate's
 MAX_GENERATIONS = 10_000  # a search's budget beyond these would run for days: never a plausible request
 MAX_POPULATION = 1_000
 DIVERGED_COST = 1e3  # a candidate whose run left the finite numbers
-FAILING = ("no_data", "sliding", "toggling", "estimator")  # the checks that make a run inadmissible
 
 
 def excess(finding) -> float:
@@ -263,10 +262,11 @@ def run_candidates(scenarios: Sequence[Scenario], strategies: Sequence[str], *,
 
 def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str], float]:
     """Why each run of a candidate cannot stand (:func:`ism_robot.checks.inadmissible`), one
-    string per failing run, prefixed by its label, and their penalty: per failed check of
-    :data:`FAILING` (each joint and mode that loses sliding counts) :data:`FAILED_CHECK_PENALTY`
-    times 1 + squash(its :func:`excess`), so that fewer and smaller failures cost less."""
-    from .checks import inadmissible, judge
+    string per failing run, prefixed by its label, and their penalty: per finding of the checks
+    :data:`ism_robot.checks.INADMISSIBLE` (each joint and mode that loses sliding counts)
+    :data:`FAILED_CHECK_PENALTY` times 1 + squash(its :func:`excess`), so that fewer and smaller
+    failures cost less."""
+    from .checks import INADMISSIBLE, inadmissible, judge
 
     table = config_mod.to_dict(scenario)
     out, penalty = [], 0.0
@@ -275,7 +275,7 @@ def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str]
         reasons = inadmissible(judged)
         if reasons:
             out.append(f"{label}: " + "; ".join(reasons))
-        penalty += sum(FAILED_CHECK_PENALTY * (1.0 + squash(excess(f))) for f in judged.of(*FAILING))
+        penalty += sum(FAILED_CHECK_PENALTY * (1.0 + squash(excess(f))) for f in judged.of(*INADMISSIBLE))
     return out, penalty
 
 

@@ -83,19 +83,20 @@ class Plant:
             self.data_before = self.model_before.createData()
         self.dt = float(dt)
         self.substeps = int(substeps)
-        self.viscous = robot.viscous_friction
-        self.coulomb = robot.coulomb_friction
+        self.viscous = np.ascontiguousarray(robot.viscous_friction, dtype=float)
+        self.coulomb = np.ascontiguousarray(robot.coulomb_friction, dtype=float)
         self.coulomb_velocity = float(coulomb_velocity)
 
-    def acceleration(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, t: float = 0.0) -> np.ndarray:
-        """ddq of the true dynamics at time ``t``, shape (n,)."""
-        friction = friction_torque(dq, self.viscous, self.coulomb, self.coulomb_velocity)
+    def _model_at(self, t: float) -> tuple[pin.Model, pin.Data]:
+        """The plant's model and its data at time ``t`` (before the payload is picked up, or after)."""
         if t < self.payload_from_s:
-            return pin.aba(self.model_before, self.data_before, q, dq, tau - friction).copy()
-        return pin.aba(self.model, self.data, q, dq, tau - friction).copy()
+            return self.model_before, self.data_before
+        return self.model, self.data
 
     def step(self, state: PlantState, tau: np.ndarray, t: float = 0.0) -> np.ndarray:
-        """Advance ``state`` by one sample interval from time ``t`` under the held torque ``tau``.
+        """Advance ``state`` by one sample interval from time ``t`` under the held torque ``tau``:
+        the compiled engines' substep loop (:func:`~ism_robot.kernels.pieces.hold_interval`, its
+        Python source) with Pinocchio's ``aba`` as the dynamics.
 
         Returns
         -------
@@ -103,15 +104,22 @@ class Plant:
             The acceleration at the start of the interval, shape (n,) (the plant's true ddq at
             the sample instant, which defines the true perturbation h).
         """
-        h = self.dt / self.substeps
-        first = None
         state.q, state.dq = np.array(state.q, dtype=float), np.array(state.dq, dtype=float)
-        for _ in range(self.substeps):
-            ddq = self.acceleration(state.q, state.dq, tau, t)
-            if first is None:
-                first = ddq
-            pieces.semi_implicit_euler(state.q, state.dq, ddq, h)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        n = state.q.shape[0]
+        net, fric, first, substep = (np.empty(n) for _ in range(4))
+        pieces.hold_interval.py_func(_pinocchio_aba, self._model_at(t), state.q, state.dq, tau, self.viscous,
+                                     self.coulomb, self.coulomb_velocity, self.substeps, self.dt, net, fric, first,
+                                     substep)
         return first
+
+
+def _pinocchio_aba(model: tuple[pin.Model, pin.Data], q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
+                   out: np.ndarray) -> None:
+    """Pinocchio's articulated-body algorithm into ``out``: the reference engine's dynamics, apart
+    from the compiled engines' generated one (the ``accelerate`` of
+    :func:`~ism_robot.kernels.pieces.hold_interval`)."""
+    out[:] = pin.aba(model[0], model[1], q, dq, tau)
 
 
 class Sensor:

@@ -172,9 +172,13 @@ def _strategy_rows(report: dict) -> list[list[str]]:
         raw = ", ".join(f"{m} {'-' if v is None else f'{100 * v:.0f} %'}"
                         for m, v in metrics.estimator_rel_error_raw.items())
         phase = metrics.reaching_phase
-        reaching = "-" if phase is None else (
-            "ends " + ", ".join(f"{x:.3g}" for x in phase.duration_s) + " s; peak "
-            + ", ".join(f"{x:.3g}" for x in phase.peak_band_ratio))
+        if phase is None:
+            reaching = "-"
+        elif all(x is None for x in phase.peak_band_ratio):  # checks.reaching_s = 0: judged from t0
+            reaching = "none (sliding judged from t0)"
+        else:
+            reaching = ("ends " + ", ".join(f"{x:.3g}" for x in phase.duration_s) + " s; peak "
+                        + ", ".join("-" if x is None else f"{x:.3g}" for x in phase.peak_band_ratio))
         warnings = " / ".join(entry["checks"]["warnings"]) or "none"
         switches = ", ".join(f"{t:.3f}" for t in metrics.switch_times_s) or "none"
         rows.append([label, switches, f"{100 * metrics.mode1_share:.1f} %", est, raw, reaching, band, warnings])

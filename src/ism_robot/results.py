@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ._io import atomic_open, regular_file
+from .config import sample_count
 from .errors import InputError, shown
 
 FORMAT_VERSION = 1
@@ -496,7 +497,7 @@ def _expected_size(where: str, meta: dict) -> tuple[int, int]:
     try:
         horizon, dt = float(scenario["horizon_s"]), float(scenario["sample_time_s"])
         n_joints = len(scenario["initial"]["q"])
-        n_samples = int(round(horizon / dt))
+        n_samples = sample_count(horizon, dt)
     except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError) as exc:
         raise InputError(f"{where}: metadata's scenario lacks horizon_s, sample_time_s or "
                          f"initial.q ({type(exc).__name__}: {exc})") from exc

@@ -207,6 +207,12 @@ def _is_prismatic(model: pin.Model, index: int) -> bool:
     return JOINT_KINDS.get(model.joints[index + 1].shortname()) == PRISMATIC
 
 
+def prismatic_joints(model: pin.Model) -> list[int]:
+    """The joints that slide, numbered from 1 as the tables number them (their coordinates are in
+    m, their torques in N)."""
+    return [v + 1 for v in range(model.nv) if _is_prismatic(model, v)]
+
+
 def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
     if key not in data:
         return None

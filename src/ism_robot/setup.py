@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from . import config
 from .analysis.band import sliding_band
-from .config import Scenario
+from .config import Scenario, sample_count
 from .errors import InputError
 from .plant import Plant, Sensor, with_mass_scale
 from .reference import SegmentedProfile, TrapezoidalProfile
@@ -68,7 +68,9 @@ class Setup:
 
     @functools.cached_property
     def sliding_band(self) -> np.ndarray:
-        """The discrete sliding band per mode and joint, shape (2, n) (:func:`ism_robot.analysis.band.sliding_band`).
+        """The discrete sliding band of a sampled discontinuous law per mode and joint, shape (2, n)
+        (:func:`ism_robot.analysis.band.sliding_band`; a run's band is its laws' own over it,
+        :func:`ism_robot.analysis.laws.strategy_band`).
 
         It does not depend on the seed, so setups that differ only by it (a seed sweep) share
         one evaluation (sup|h| along the reference costs about 0.1 s)."""
@@ -80,7 +82,9 @@ class Setup:
             band = _BANDS[key] = sliding_band(self)
             while len(_BANDS) > _MAX_BANDS:
                 _BANDS.pop(next(iter(_BANDS)))
-        return band.copy()
+        band = band.copy()
+        band.setflags(write=False)  # shared by every run of this setup: nothing may write into it
+        return band
 
     def new_plant(self) -> Plant:
         """A fresh plant (the true robot, with the scenario's payload)."""
@@ -107,7 +111,9 @@ class Setup:
 
 def _check_length(key: str, value: Sequence[float], n: int) -> None:
     if len(value) != n:
-        raise InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
+        error = InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
+        error.scenario_key = key  # the scenario's own value: the CLI names the file it came from
+        raise error
 
 
 def build(scenario: Scenario) -> Setup:
@@ -173,7 +179,7 @@ def build(scenario: Scenario) -> Setup:
         controller_coulomb_friction=mismatch.friction_scale * robot.coulomb_friction,
         nominal_inertia=mean_inertia_diagonal(controller_model),
         dt=dt,
-        n_steps=int(round(scenario.horizon_s / dt)),
+        n_steps=sample_count(scenario.horizon_s, dt),
     )
 
 

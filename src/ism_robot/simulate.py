@@ -61,10 +61,11 @@ def result_bytes(setup: "Setup") -> int:
     return setup.n_steps * ((13 * n + 6 + both) * 8 + 1)
 
 
-def run_facts(setup: "Setup", ctrl, *, engine: str, mode_flag: np.ndarray) -> dict:
+def run_facts(setup: "Setup", ctrl, *, engine: str, mode_flag: np.ndarray, band: np.ndarray | None = None) -> dict:
     """The facts of a run of ``ctrl`` on ``setup`` that are not time series (every result has
     them, :data:`~ism_robot.results.REQUIRED_FACTS`): the engine that ran, the switch instants
-    (from ``mode_flag``), the robot, its joints, the model quantities the metrics and figures read."""
+    (from ``mode_flag``), the robot, its joints, the model quantities the metrics and figures read
+    (``band``: the run's sliding band, :func:`~ism_robot.analysis.laws.strategy_band`, if known)."""
     t = np.arange(len(mode_flag)) * setup.dt
     return {
         "engine": engine,
@@ -75,7 +76,7 @@ def run_facts(setup: "Setup", ctrl, *, engine: str, mode_flag: np.ndarray) -> di
         "nominal_inertia": setup.nominal_inertia.tolist(),
         "gear_ratio": setup.robot.gear_ratio.tolist(),
         "torque_limit": setup.robot.torque_limit.tolist(),
-        "sliding_band": strategy_band(setup, ctrl).tolist(),
+        "sliding_band": (strategy_band(setup, ctrl) if band is None else band).tolist(),
         "sliding_band_noise": noise_allowance(setup).tolist(),
     }
 
@@ -182,6 +183,7 @@ def simulate(
     scenario = setup.scenario
     check_memory(setup, 1, max_memory)
     ctrl = make(strategy, setup)
+    band = strategy_band(setup, ctrl)  # its laws' own hooks, checked before the run on either engine
     rng = np.random.default_rng(np.random.SeedSequence(scenario.seed))
     sensor = setup.new_sensor(rng)
     N = setup.n_steps
@@ -220,7 +222,7 @@ def simulate(
         tool = setup.robot.tool_position(out["q"])
     series = dict(out)
     series.update(t=t, e=out["q_ref"] - out["q"], de=out["dq_ref"] - out["dq"], tool_xz=tool[:, [0, 2]])
-    facts = {"wall_s": wall, **run_facts(setup, ctrl, engine=engine, mode_flag=out["mode_flag"])}
+    facts = {"wall_s": wall, **run_facts(setup, ctrl, engine=engine, mode_flag=out["mode_flag"], band=band)}
     if note:
         facts["engine_note"] = note
     return Result(

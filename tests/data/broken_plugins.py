@@ -31,6 +31,29 @@ class BrokenFromSetup(SwitchedISM):
 
 
 @register
+class ExitingFromSetup(SwitchedISM):
+    """A switched scheme whose from_setup exits the process, status 0 (it ended the command silently)."""
+
+    name = "exiting_from_setup"
+
+    @classmethod
+    def from_setup(cls, setup):
+        raise SystemExit(0)
+
+
+@register
+class ExitingCompute(DecentralizedISM):
+    """A Python compute that exits the process, status 0, after 5 ms."""
+
+    name = "exiting_compute"
+
+    def compute(self, state, t, q, dq, q_ref, dq_ref, ddq_ref=None):
+        if t > 0.005:
+            raise SystemExit(0)
+        return super().compute(state, t, q, dq, q_ref, dq_ref, ddq_ref=ddq_ref)
+
+
+@register
 class TwoTorques(DecentralizedISM):
     """A Python compute returning two torques for three joints."""
 

@@ -1,5 +1,6 @@
 """Plug-ins that fail, for the tests of failures: components that raise, return NaN, write past
-their state or do not fit their signature, and a composition without a controller model.
+their state or do not fit their signature, and compositions that cannot run: without a
+controller model, with another robot's, with a friction model of the wrong size.
 
 The main one is a reaching law that fails: the sign law divided by (100 - w), w counting the
 loop's samples, so its 100th sample after a (re)start divides by zero (ZeroDivisionError under
@@ -11,9 +12,11 @@ import dataclasses
 import numba
 import numpy as np
 
-from ism_robot.control import (CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw, CompiledNominal,
-                               CompiledRule, DecentralizedISM, SwitchedISM, register, register_actuator, register_filter,
-                               register_nominal)
+from ism_robot.kernels import pieces
+
+from ism_robot.control import (CentralizedISM, CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw,
+                               CompiledNominal, CompiledRule, DecentralizedISM, SwitchedISM, register, register_actuator,
+                               register_filter, register_nominal)
 
 FAILING_SAMPLE = 100
 
@@ -91,6 +94,12 @@ def python_law(Sigma, K, a, b, w, dt):
 
 
 @numba.njit
+def seven_rule(mode, index, elapsed, parameters):
+    """Returns 7.0 as its decision from 10 ms after t0 on: neither switch (1.0) nor stay (0.0)."""
+    return (7.0 if elapsed >= 0.0099 else 0.0), parameters[0]
+
+
+@numba.njit
 def failing_rule(mode, index, elapsed, parameters):
     """Never switches; divides by zero at its first evaluation 10 ms after t0 (sample 200)."""
     if elapsed >= 0.0099:
@@ -133,6 +142,8 @@ _switched("sw_shortk", "The switched scheme whose Mode-1 K has two entries for t
           _mode1_law(failing_law, K=np.array([1.0, 2.0])))
 _switched("sw_failing_rule", "The switched scheme whose rule fails.",
           _block(rule=CompiledRule(failing_rule, (1.0,), ("unused",))))
+_switched("sw_seven_rule", "The switched scheme whose rule decides 7.0.",
+          _block(rule=CompiledRule(seven_rule, (1.0,), ("unused",))))
 _switched("sw_failing_index", "The switched scheme whose Mode-1 index fails.",
           _block(mode1_index=CompiledIndex(failing_index)))
 _decentralized("dec_failing", "The decentralized loop with the failing law.",
@@ -154,6 +165,72 @@ class CentralizedWithoutModel(SwitchedISM):
         super().compile_into(program)
         program.set_controller(None)
 
+
+@register
+class CentralizedWithAnotherRobotsModel(SwitchedISM):
+    """An incomplete composition: Mode 2's controller model is a 6-joint arm for a 3-joint robot
+    (the driver would read and write past its arrays: a segfault, or wrong numbers)."""
+
+    name = "sw_six_joint_model"
+
+    def compile_into(self, program):
+        import pinocchio as pin
+
+        super().compile_into(program)
+        program.set_controller(pin.buildSampleModelManipulator())
+
+
+def _centralized_with_friction(name: str, doc: str, viscous_of):
+    """Register Mode 2 ``name`` whose controller model's viscous friction is ``viscous_of(the setup's)``."""
+
+    def from_setup(cls, setup):
+        cen = CentralizedISM.from_setup(setup)
+        return cls(cen.ism, model=cen.model, viscous_friction=viscous_of(np.array(cen.viscous_friction, dtype=float)),
+                   coulomb_friction=cen.coulomb_friction, coulomb_velocity=cen.coulomb_velocity)
+
+    return register(type(f"Centralized_{name}", (CentralizedISM,),
+                         {"name": name, "__doc__": doc, "from_setup": classmethod(from_setup)}))
+
+
+_centralized_with_friction("cen_short_friction", "Mode 2 whose friction model has two values for three joints.",
+                           lambda viscous: viscous[:2])
+_centralized_with_friction("cen_nan_friction", "Mode 2 whose friction model is NaN on joint 2.",
+                           lambda viscous: np.where(np.arange(viscous.size) == 1, np.nan, viscous))
+
+
+@register
+class DecentralizedWithoutInertia(DecentralizedISM):
+    """Mode 1 whose nominal inertia is zero: its torque per v would be zero, the loop open."""
+
+    name = "dec_no_inertia"
+
+    @classmethod
+    def from_setup(cls, setup):
+        dec = DecentralizedISM.from_setup(setup)
+        return cls(dec.ism, gear_ratio=dec.gear_ratio, nominal_inertia=np.zeros_like(dec.nominal_inertia))
+
+
+class _MutatingBandLaw(CompiledLaw):
+    """The sign law whose band hook scales what it is given in place (and returns it)."""
+
+    def sliding_band(self, reach, noise):
+        reach *= 1e-9
+        return reach
+
+
+class _ExitingBandLaw(CompiledLaw):
+    """The sign law whose band hook exits the process (status 0) over two lines of text."""
+
+    def sliding_band(self, reach, noise):
+        raise SystemExit("leaving\nnow")
+
+
+_switched("sw_mutating_band", "The switched scheme whose Mode-1 law's band hook writes into its argument.",
+          lambda sw, setup: setattr(sw.dec, "ism", dataclasses.replace(
+              sw.dec.ism, law=_MutatingBandLaw(pieces.sign_law, np.asarray(sw.dec.ism.law.K, dtype=float)))))
+_switched("sw_exiting_band", "The switched scheme whose Mode-1 law's band hook calls sys.exit.",
+          lambda sw, setup: setattr(sw.dec, "ism", dataclasses.replace(
+              sw.dec.ism, law=_ExitingBandLaw(pieces.sign_law, np.asarray(sw.dec.ism.law.K, dtype=float)))))
 
 register_filter("failing", lambda cfg, dt: CompiledFilter(dividing_filter, (), cfg.mu_s, dt))
 register_filter("nan", lambda cfg, dt: CompiledFilter(nan_filter, (cfg.mu_s,), cfg.mu_s, dt))

@@ -2,6 +2,7 @@
 
 import numba
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -51,3 +52,18 @@ def test_a_borrowed_array_is_the_same_memory():
     total = _write_rows_through_borrowed(array)
     np.testing.assert_array_equal(array, 10.0 * np.arange(3)[:, None] + np.arange(4))
     assert total == array.sum()
+
+
+def test_a_component_of_the_wrong_return_type_is_named_in_plain_words():
+    """numba's typing error, its highlighting codes and its temporaries' names left out."""
+    from ism_robot.errors import InputError
+    from ism_robot.kernels import pieces
+
+    @numba.njit
+    def one_value_law(Sigma, K, a, b, w, dt):
+        return -K * Sigma
+
+    with pytest.raises(InputError) as caught:
+        pieces.law_address(one_value_law)
+    assert str(caught.value).endswith("-> UniTuple(float64 x 2): No conversion from float64 to UniTuple(float64 x 2)")
+    assert "\x1b" not in str(caught.value) and "$" not in str(caught.value)

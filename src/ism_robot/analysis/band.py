@@ -36,7 +36,13 @@ def sigma_noise(cfg: IsmConfig, noise: NoiseConfig, scale) -> np.ndarray | float
     scale
         The mode's error scale: Kr (shape (n,)) in Mode 1, 1 in Mode 2.
     """
-    return NOISE_SIGMAS * scale * np.hypot(cfg.m * noise.q_std, noise.dq_std)
+    return NOISE_SIGMAS * sigma_noise_std(cfg.m, noise, scale)
+
+
+def sigma_noise_std(m: float, noise: NoiseConfig, scale=1.0) -> np.ndarray | float:
+    """The standard deviation of sigma = scale (m e + de) under the sensor's white noise on q
+    and dq (``noise.q_std``, ``noise.dq_std``)."""
+    return scale * np.hypot(m * noise.q_std, noise.dq_std)
 
 
 def noise_allowance(setup: Setup) -> np.ndarray:
@@ -58,7 +64,10 @@ def sliding_band(setup: Setup) -> np.ndarray:
     dominates the others' and h, within two where it does so only barely (Table I's K_2,
     K_3 = 500 against sup|h| of about 400). The band is those two steps, 2 r_j, plus the
     measurement noise of sigma (:func:`sigma_noise`); a Sigma beyond it is drifting, not
-    sliding.
+    sliding. This is the band of a sampled discontinuous law, whatever the scenario names: a law
+    that is continuous near Sigma = 0 widens it through its own hook
+    (:meth:`~ism_robot.control.ism.ReachingLaw.sliding_band`, applied for the laws a run's
+    strategy runs by :func:`~ism_robot.analysis.laws.strategy_band`).
 
     Parameters
     ----------
@@ -87,10 +96,6 @@ def sliding_band(setup: Setup) -> np.ndarray:
         reach2 = np.maximum(reach2, np.abs(M2) @ K2)
     band = np.empty((2, setup.robot.nv))
     allowance = noise_allowance(setup)
-    rows = ((s.mode1, reach1, h["mode1"]), (s.mode2, reach2, h["mode2"]))
-    for row, (cfg, reach, h_mode) in enumerate(rows):
-        noise = allowance[row]
-        band[row] = 2 * setup.dt * (reach + np.max(np.abs(h_mode), axis=0)) + noise
-        if cfg.law == "boundary_layer":  # a continuous law inside the layer: |Sigma| settles in it
-            band[row] = np.maximum(band[row], cfg.boundary_width + noise)
+    for row, (reach, h_mode) in enumerate(((reach1, h["mode1"]), (reach2, h["mode2"]))):
+        band[row] = 2 * setup.dt * (reach + np.max(np.abs(h_mode), axis=0)) + allowance[row]
     return band

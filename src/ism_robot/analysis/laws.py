@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..control.base import MODE_CEN, MODE_DEC
-from ..control.ism import BoundaryLayerLaw
+from ..control.ism import law_band
 from ..control.switched import index_from_config
 from ..kernels import pieces
 from ..kernels.dynamics import for_model
@@ -33,21 +33,27 @@ def mode_loops(strategy: Strategy) -> dict[int, IntegralSlidingMode]:
 
 
 def strategy_band(setup: Setup, strategy: Strategy) -> np.ndarray:
-    """:func:`~ism_robot.analysis.band.sliding_band` for the laws the strategy actually runs:
-    inside a boundary layer |Sigma| settles within the layer plus the noise, whatever the sign
-    law's reach.
+    """The sliding band of the laws the strategy actually runs: each loop's law's own band
+    (:meth:`~ism_robot.control.ism.ReachingLaw.sliding_band`, checked by
+    :func:`~ism_robot.control.ism.law_band`) over the sampled reach of
+    :func:`~ism_robot.analysis.band.sliding_band`; a mode the strategy does not run keeps the reach.
 
     Returns
     -------
     numpy.ndarray
         Shape (2, n), as the scenario's band (``setup.sliding_band``).
     """
-    band = setup.sliding_band.copy()
+    reach = setup.sliding_band
+    band = reach.copy()
     noise = noise_allowance(setup)
     for row, ism in mode_loops(strategy).items():
-        if isinstance(ism.law, BoundaryLayerLaw):
-            band[row] = np.maximum(band[row], ism.law.width + noise[row])
+        band[row] = law_band(ism.law, reach[row], noise[row], what=f"Mode {row + 1}'s reaching law {_name(ism.law)}")
     return band
+
+
+def _name(law) -> str:
+    function = getattr(law, "function", None)
+    return repr(getattr(function, "__name__", type(law).__name__))
 
 
 def switching_indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,9 @@ Along perfect tracking (q = q_ref, dq = dq_ref, ddq = ddq_ref) the perturbations
 modes have closed forms:
 
 - Mode 1: h_dec = Kr ddq_ref + Kr B-bar^-1 ((B - B-bar) ddq_ref + n) = Kr B-bar^-1 tau_ID, with
-  tau_ID = B ddq_ref + n the plant's inverse dynamics (friction included);
+  tau_ID = B ddq_ref + n the plant's inverse dynamics (friction included); with the gravity
+  feed-forward (``mode1.gravity_feedforward``) the torque holds g_hat(q) and
+  h_dec = Kr B-bar^-1 (tau_ID - g_hat) (:func:`mode1_gravity`);
 - Mode 2: h_cen = B_hat^-1 (tau_ID - n_hat), the controller model against the plant; with
   B_hat = B (the paper's assumption) it is the paper's ddq_ref - B^-1 (n_hat - n).
 """
@@ -73,7 +75,8 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
     Returns
     -------
     dict
-        ``"t"`` (samples,), ``"mode1"`` and ``"mode2"`` (samples, n).
+        ``"t"`` (samples,), ``"mode1"`` and ``"mode2"`` (samples, n), and ``"tau_id"``
+        (samples, n): the plant's inverse dynamics tau_ID, the torque perfect tracking takes.
     """
     plant = setup.new_plant()
     ctrl_model = setup.controller_model
@@ -82,7 +85,9 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
     t = np.linspace(0.0, setup.scenario.horizon_s, samples)
     q, dq, ddq = setup.reference.sample(t)
     torque_to_h = mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia)
-    h1, h2 = np.empty_like(q), np.empty_like(q)
+    feedforward = setup.scenario.mode1.gravity_feedforward
+    g_hat = controller_gravity(setup, q) if feedforward else None
+    h1, h2, torque = np.empty_like(q), np.empty_like(q), np.empty_like(q)
     zero = np.zeros(setup.robot.nv)
     for k in range(samples):
         tau_id = pin.rnea(plant.model, plant.data, q[k], dq[k], ddq[k]) + friction_torque(
@@ -92,9 +97,24 @@ def perturbation_along_reference(setup: Setup, *, samples: int = 4000) -> dict[s
             dq[k], setup.controller_viscous_friction, setup.controller_coulomb_friction, vs
         )
         B_hat = mass_matrix(ctrl_model, ctrl_data, q[k])
-        h1[k] = torque_to_h * tau_id
+        h1[k] = torque_to_h * (tau_id - g_hat[k]) if feedforward else torque_to_h * tau_id
         h2[k] = np.linalg.solve(B_hat, tau_id - n_hat)
-    return {"t": t, "mode1": h1, "mode2": h2}
+        torque[k] = tau_id
+    return {"t": t, "mode1": h1, "mode2": h2, "tau_id": torque}
+
+
+def controller_gravity(setup: Setup, q: np.ndarray) -> np.ndarray:
+    """g_hat(q) of the controller's model at each row of ``q``, shape (len(q), n), N m."""
+    model = setup.controller_model
+    data = model.createData()
+    return np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q]).reshape(len(q), setup.robot.nv)
+
+
+def mode1_gravity(setup: Setup, q: np.ndarray) -> np.ndarray:
+    """Kr B-bar^-1 g_hat(q) at each row of ``q``, shape (len(q), n): the controller model's
+    gravity in Mode 1's coordinates (motor side, rad/s^2), what its gravity feed-forward takes
+    off h_dec."""
+    return mode1_torque_gain(setup.robot.gear_ratio, setup.nominal_inertia) * controller_gravity(setup, q)
 
 
 def index_period_samples(index_period_s: float, dt: float) -> int:

@@ -188,12 +188,12 @@ class Registry(dict):
                 made = found(*args, **kwargs)
             except InputError:
                 raise
-            except Exception as exc:  # whatever the plug-in raises
+            except (Exception, SystemExit) as exc:  # whatever the plug-in raises (or an exit)
                 raise InputError(f"scenario key '{key}': the {kind} '{name}' could not be made: its factory "
                                  f"{getattr(found, '__qualname__', found)!s:.80} raised {type(exc).__name__}: "
                                  f"{shown(str(exc))}") from exc
             if not hasattr(made, "function"):
-                raise InputError(f"scenario key '{key}': the {kind} '{name}''s factory returned {shown(made)} "
+                raise InputError(f"scenario key '{key}': the factory of the {kind} '{name}' returned {shown(made)} "
                                  f"({type(made).__name__}), not a component (an object with its compiled 'function')")
             return made
 

@@ -15,6 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
+from ..errors import InputError
 from ..kernels import failures
 from ..kernels import layout as L
 from ..kernels.driver import control_sample
@@ -62,6 +63,27 @@ class CompiledStrategy(Strategy):
                                  anti_windup=self.actuator.anti_windup)
         program.check_complete(f"strategy '{self.name}'")
         return program
+
+    def prepare(self, n: int) -> None:
+        """Build and check what :meth:`compute` runs, for a robot of ``n`` joints, before a run
+        steps it (the reference engine): a composition that cannot run is refused before the
+        first sample, as the compiled engines refuse it, and what compiles (the controller
+        model's generated dynamics, on a first run) does so outside the run's wall time.
+
+        Raises
+        ------
+        InputError
+            If a part does not fit the robot's joints, or the program is incomplete
+            (:meth:`~ism_robot.kernels.program.Program.check_complete`).
+        """
+        if runs_compiled(self) is not None:  # its own Python compute: nothing of ours to prepare
+            return
+        program = self.program(n)  # every per-joint part checked against the robot's joints
+        if self.n != n:  # (a part that says so first, if any, is named above)
+            raise InputError(f"strategy '{self.name}' is made for {self.n} joints; the robot has {n}")
+        self.__dict__["_program"] = program
+        program.controller  # noqa: B018 (generated, or loaded, now)
+        self._addresses  # noqa: B018
 
     @cached_property
     def _program(self) -> Program:

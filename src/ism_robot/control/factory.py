@@ -42,7 +42,7 @@ def make(name: str, setup: Setup) -> Strategy:
         strategy = cls.from_setup(setup)
     except (InputError, ComponentError):
         raise
-    except Exception as exc:  # a plug-in strategy's own code: named in one line, the user's to mend
+    except (Exception, SystemExit) as exc:  # a plug-in strategy's own code (or exit): named in one line
         raise InputError(f"strategy '{name}' ({cls.__module__}.{cls.__qualname__}) could not be built: its "
                          f"from_setup raised {type(exc).__name__}: {shown(str(exc))}") from exc
     if scenario.actuator.name == "saturation":

@@ -30,7 +30,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ComponentError, InputError, shown
 from ..kernels import failures, layout, pieces
 from ..kernels.program import slot_values
 from .base import Registry, component_parameters
@@ -93,8 +93,44 @@ class IntegralManifold:
     m: float = 1.0
 
 
+class ReachingLaw:
+    """What every reaching law brings beside its compiled function: its own analysis hook."""
+
+    def sliding_band(self, reach: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """The band |Sigma| stays in while this law slides, per joint, in the mode's Sigma units.
+
+        ``reach`` is the band of a sampled discontinuous law, two samples' reach plus the noise
+        allowance (:func:`ism_robot.analysis.band.sliding_band`); ``noise`` that allowance. A
+        discontinuous law keeps ``reach`` (this default); a law that is continuous near
+        Sigma = 0 overrides it (:class:`BoundaryLayerLaw`). A plug-in law may too: subclass
+        :class:`CompiledLaw`."""
+        return reach
+
+
+def law_band(law, reach: np.ndarray, noise: np.ndarray, *, what: str) -> np.ndarray:
+    """``law.sliding_band(reach, noise)`` (the default's ``reach`` for a law without the hook),
+    checked: one finite positive value per joint.
+
+    Raises
+    ------
+    ComponentError
+        If the hook raises or returns anything else (``what`` names the law).
+    """
+    hook = getattr(law, "sliding_band", None)
+    if hook is None:
+        return np.array(reach, dtype=float)
+    try:  # copies: a hook that writes into its arguments changes no other run's band
+        band = np.asarray(hook(np.array(reach, dtype=float), np.array(noise, dtype=float)), dtype=float)
+    except (Exception, SystemExit) as exc:  # a plug-in's own error (or exit): one line naming it
+        raise ComponentError(f"{what}: its sliding_band raised {type(exc).__name__}: {shown(str(exc))}") from exc
+    if band.shape != np.shape(reach) or not np.all(np.isfinite(band)) or not np.all(band > 0):
+        raise ComponentError(f"{what}: its sliding_band must give one finite positive value per joint, shape "
+                             f"{np.shape(reach)}; got {shown(band)}")
+    return band
+
+
 @dataclass(frozen=True)
-class SignLaw:
+class SignLaw(ReachingLaw):
     """Discontinuous law u_ISM = -K sgn(Sigma), eq. (20) (:func:`~ism_robot.kernels.pieces.sign_law`)."""
 
     K: np.ndarray
@@ -107,7 +143,7 @@ class SignLaw:
 
 
 @dataclass(frozen=True)
-class BoundaryLayerLaw:
+class BoundaryLayerLaw(ReachingLaw):
     """Saturated sign: u_ISM = -K sat(Sigma / width), continuous inside a boundary layer
     (:func:`~ism_robot.kernels.pieces.boundary_layer_law`).
 
@@ -122,9 +158,14 @@ class BoundaryLayerLaw:
     def parameters(self) -> tuple[np.ndarray, np.ndarray]:
         return np.full(np.shape(self.K), float(self.width)), np.zeros(np.shape(self.K))
 
+    def sliding_band(self, reach: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """Inside the layer the law is continuous: |Sigma| settles within the layer's width
+        plus the noise, whatever a sign law's reach."""
+        return np.maximum(reach, self.width + noise)
+
 
 @dataclass(frozen=True)
-class SuperTwistingLaw:
+class SuperTwistingLaw(ReachingLaw):
     """Super-twisting (second-order) law: u_ISM = -alpha |Sigma|^(1/2) sgn(Sigma) + w,
     dw/dt = -beta sgn(Sigma) (Levant; :func:`~ism_robot.kernels.pieces.super_twisting_law`).
     u_ISM is continuous; w integrates the switching.
@@ -153,7 +194,7 @@ class SuperTwistingLaw:
 
 
 @dataclass(frozen=True)
-class CompiledLaw:
+class CompiledLaw(ReachingLaw):
     """A reaching law brought as a compiled function: the plug-in point for a new law.
 
     Parameters

@@ -11,12 +11,14 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..analysis.model import mode1_torque_gain
+from ..errors import InputError, shown
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
@@ -93,8 +95,10 @@ class DecentralizedISM(IsmModeStrategy):
         self.gear_ratio = np.asarray(gear_ratio, dtype=float)
         self.nominal_inertia = np.asarray(nominal_inertia, dtype=float)
         self.gravity_model = gravity_model
-        # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal.
-        self.torque_per_v = -1.0 / mode1_torque_gain(self.gear_ratio, self.nominal_inertia)
+        # tau = Kr tau_m = -Kr (Kr^-1 B-bar Kr^-1) v = -(B-bar / Kr) v, all diagonal. (A zero or
+        # non-finite inertia or gear gives no torque: compile_mode_into refuses it by name.)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.torque_per_v = -1.0 / mode1_torque_gain(self.gear_ratio, self.nominal_inertia)
 
     @classmethod
     def from_setup(cls, setup: "Setup") -> "DecentralizedISM":
@@ -113,8 +117,9 @@ class DecentralizedISM(IsmModeStrategy):
 
     def compile_mode_into(self, program) -> None:
         super().compile_mode_into(program)
-        program.PJ[L.J_GEAR] = self.gear_ratio
-        program.PJ[L.J_TORQUE_PER_V] = self.torque_per_v
+        program.set_joints(L.J_GEAR, self.gear_ratio, f"strategy '{self.name}': its gear ratio", sign="positive")
+        program.set_joints(L.J_TORQUE_PER_V, self.torque_per_v, f"strategy '{self.name}': its torque per v, "
+                           "-B-bar / Kr (from its nominal inertia)", sign="nonzero")
         if self.gravity_model is not None:
             program.P[L.P_GRAVITY_FEEDFORWARD] = 1.0
             program.set_controller(self.gravity_model)
@@ -172,7 +177,13 @@ class CentralizedISM(IsmModeStrategy):
 
     def compile_mode_into(self, program) -> None:
         super().compile_mode_into(program)
-        program.PJ[L.J_FV_HAT] = self.viscous_friction
-        program.PJ[L.J_FS_HAT] = self.coulomb_friction
-        program.P[L.P_VS] = self.coulomb_velocity
+        program.set_joints(L.J_FV_HAT, self.viscous_friction, f"strategy '{self.name}': its viscous friction",
+                           sign="non-negative")
+        program.set_joints(L.J_FS_HAT, self.coulomb_friction, f"strategy '{self.name}': its Coulomb friction",
+                           sign="non-negative")
+        velocity = self.coulomb_velocity
+        if not (isinstance(velocity, (int, float, np.floating)) and math.isfinite(velocity) and velocity > 0):
+            raise InputError(f"strategy '{self.name}': its Coulomb smoothing velocity must be a positive finite "
+                             f"number, got {shown(velocity)}")
+        program.P[L.P_VS] = velocity
         program.set_controller(self.model)

@@ -17,7 +17,7 @@ from ..checks import run_bounds
 from ..control.compiled import runs_compiled
 from ..kernels import layout as L
 from ..kernels.dynamics import for_model
-from ..kernels.program import NotCompiled
+from ..kernels.program import NotCompiled, Program
 from ..metrics import settle_samples
 
 FastPathUnavailable = NotCompiled  # the name the engines' callers catch

@@ -72,6 +72,9 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
     mode_flag = np.empty(N, dtype=np.int8)
     controller_ns = np.empty(N, dtype=np.int64)
 
+    prepare = getattr(ctrl, "prepare", None)
+    if prepare is not None:  # a compiled strategy: refused (or compiled) before the first sample
+        prepare(n)
     state = PlantState(q=np.array(scenario.initial.q, dtype=float), dq=np.array(scenario.initial.dq, dtype=float))
     cstate = ctrl.new_state()
     info = cstate.info
@@ -102,7 +105,7 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
             raise
         except (SimulationError, KeyboardInterrupt):
             raise
-        except Exception as exc:  # a strategy's own Python compute: named in one line
+        except (Exception, SystemExit) as exc:  # a strategy's own Python compute (or exit): named in one line
             failure = ComponentError(f"strategy '{ctrl.name}': its compute failed at t = {t[k]:.6g} s (sample {k}): "
                                      f"{type(exc).__name__}: {shown(str(exc))}")
             failure.time_s = float(t[k])

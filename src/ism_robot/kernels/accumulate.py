@@ -68,6 +68,22 @@ def new_state(batch: int, n: int, max_switches: int = 256):
 
 
 @numba.njit(cache=True, inline="always")
+def filtered_sample(k, m, j, filters, parameters, h, state, dt, fail):
+    """F[h] of joint ``j`` at sample ``k``: the true h through mode ``m + 1``'s equivalent-control
+    filter (address ``filters[m]``, its ``parameters``; ``state`` its joint's state, zeroed by the
+    caller at each segment start). Returns ``(ok, value)``; a filter that raises or returns a
+    value that is not finite is recorded in ``fail`` with the sample, and ``ok`` is False. The
+    streaming metrics (:func:`fold`) and a full result's F[h] (:func:`ism_robot.metrics.filtered_true_h`)
+    both call it."""
+    ok, value = call_filter(filters[m], h, parameters, state, dt)
+    if failed(ok, value, fail):
+        record_filter_failure(fail, C_FILTER + m, j, h, dt, parameters, state)
+        fail[F_SAMPLE] = k
+        return False, value
+    return True, value
+
+
+@numba.njit(cache=True, inline="always")
 def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau, h_true, h_hat, Sigma, sums, counts,
          switches, fail):
     """Fold sample ``k`` of one run into its accumulators (the batched engine calls this per
@@ -125,11 +141,8 @@ def fold(k, dt, starts, filters, filter_parameters, settle, bounds, mode, e, tau
     for j in range(n):
         tj, hj, hh = tau[j], h_true[j], h_hat[j]
         # F[h]: the estimator's filter on the true h, restarted with each segment.
-        state = sums[FILTER:FILTER + FILTER_STATES, j]
-        ok, fj = call_filter(filters[m], hj, parameters, state, dt)
-        if failed(ok, fj, fail):
-            record_filter_failure(fail, C_FILTER + m, j, hj, dt, parameters, state)
-            fail[F_SAMPLE] = k
+        ok, fj = filtered_sample(k, m, j, filters, parameters, hj, sums[FILTER:FILTER + FILTER_STATES, j], dt, fail)
+        if not ok:
             return
         sums[E2, j] += e[j] * e[j]
         sums[TAU2, j] += tj * tj

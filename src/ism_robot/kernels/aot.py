@@ -8,8 +8,10 @@ and every composition (the robot's dynamics and the components are called by add
 can be compiled once, with the package: the wheel's build hook (``hatch_build.py``) calls
 :func:`build`, which compiles it with ``numba.pycc`` into the extension module ``_aot_driver``
 beside this file, for the build machine's CPU, with a fingerprint of what it was compiled from.
-The metrics of a saved run (:func:`.accumulate.update`, which ``compare`` folds each run's
-series through) and the reference's sampling (:mod:`.profiles`) go with it.
+The controller stepped from Python (:func:`.driver.control_sample`, what the reference engine
+runs sample by sample), the metrics of a saved run (:func:`.accumulate.update`, which
+``compare`` folds each run's series through) and the reference's sampling (:mod:`.profiles`)
+go with it.
 
 :func:`load` takes it only if that fingerprint is this installation's: the same kernel sources
 (a hash of this folder's ``.py`` files), numba, llvmlite, NumPy, Python and the CPU model (a
@@ -35,6 +37,7 @@ from pathlib import Path
 MODULE = "_aot_driver"
 FOLDER = Path(__file__).resolve().parent
 EXPORTS = {"run_chunk_single": ("driver", "_run_chunk", "DRIVER_SIGNATURE"),
+           "control_sample": ("driver", "_control_sample", "CONTROL_SIGNATURE"),
            "update": ("accumulate", "update", "UPDATE_SIGNATURE"),
            "trapezoid": ("profiles", "_trapezoid", "TRAPEZOID_SIGNATURE")}
 """What is compiled ahead of time: name -> (module of this package, function, its signature)."""

@@ -27,7 +27,7 @@ import numpy as np
 from numba import types
 
 from . import accumulate, aot
-from .dynamics import MODEL, call_dynamics
+from .dynamics import MODEL
 from .layout import (
     ACTUATOR_SLOTS, ACTUATOR_STATES, C_ACTUATOR, C_FILTER, C_INDEX, C_LAW, C_NOMINAL, C_RULE, FILTER_SLOTS,
     FILTER_STATES, F_COMPONENT, F_SAMPLE, INDEX_ROWS, ISM_H_HAT, ISM_SIGMA, ISM_SIGMA_INTEGRAL, ISM_V,
@@ -42,8 +42,9 @@ from .layout import (
 )
 from .pieces import (
     ADDRESSES, CompiledOnFirstCall, actuate, add_gravity, anti_windup, borrow, centralized_applied_v,
-    centralized_torque, controller_gravity, decentralized_applied_v, decentralized_torque, finite_state, friction, ism_start, ism_step,
-    mode_errors, semi_implicit_euler, smoothed_index, switching_index, switching_rule, true_perturbation,
+    centralized_torque, controller_gravity, decentralized_applied_v, decentralized_torque, finite_state,
+    forward_dynamics, friction, hold_interval, ism_start, ism_step, mode_errors, smoothed_index, switching_index,
+    switching_rule, true_perturbation,
 )
 
 _F1, _F2, _F3, _F4 = (types.Array(types.float64, d, "C") for d in (1, 2, 3, 4))
@@ -97,13 +98,7 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
         return mode, np.nan, np.nan
     phi = x[X_PHI + r]
     tau = wk[W_TAU]
-    if mode == 1:
-        decentralized_torque(pj[J_TORQUE_PER_V], ism[ISM_V], tau)
-        if p[P_GRAVITY_FEEDFORWARD] != 0.0:
-            add_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV], tau)
-    else:
-        centralized_torque(ctrl, qm, dqm, ism[ISM_V], pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], wk[W_MINUS_V], wk[W_FRIC],
-                           tau)
+    mode_torque(mode, p, pj, qm, dqm, ism[ISM_V], wk, ctrl, tau)
     p_sw, threshold = np.nan, np.nan
     if fixed == 0:
         if s[S_TO_INDEX] == 0.0:
@@ -134,10 +129,7 @@ def control(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
         return mode, np.nan, np.nan
     if changed and p[P_ANTI_WINDUP] != 0.0:
         applied_v = wk[W_APPLIED_V]
-        if mode == 1:
-            decentralized_applied_v(pj[J_TORQUE_PER_V], wk[W_COMMANDED], tau, ism[ISM_V], applied_v)
-        else:
-            centralized_applied_v(ctrl, qm, dqm, tau, wk[W_FRIC], wk[W_NET], applied_v)
+        applied_control(mode, pj, qm, dqm, wk[W_COMMANDED], tau, ism[ISM_V], wk, ctrl, applied_v)
         anti_windup(ism[ISM_V], applied_v, p[P_DT], phi, ism[ISM_V])
     if both and not inactive_loop(3 - mode, restart, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, components, fail):
         fail[F_SAMPLE] = k
@@ -187,36 +179,47 @@ def inactive_loop(mode, start, p, pj, x, qm, dqm, q_ref, dq_ref, wk, ctrl, compo
         return False
     applied_v = wk[W_APPLIED_V]
     if mode == 1:
-        own = wk[W_OTHER_TAU]
-        decentralized_torque(pj[J_TORQUE_PER_V], other[ISM_V], own)
-        if p[P_GRAVITY_FEEDFORWARD] != 0.0:
-            add_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV], own)
-        decentralized_applied_v(pj[J_TORQUE_PER_V], own, wk[W_TAU], other[ISM_V], applied_v)
-    else:
+        mode_torque(1, p, pj, qm, dqm, other[ISM_V], wk, ctrl, wk[W_OTHER_TAU])
+    else:  # the friction model that the centralized torque would have left, without its RNEA
         friction(pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], dqm, wk[W_FRIC])
-        centralized_applied_v(ctrl, qm, dqm, wk[W_TAU], wk[W_FRIC], wk[W_NET], applied_v)
+    applied_control(mode, pj, qm, dqm, wk[W_OTHER_TAU], wk[W_TAU], other[ISM_V], wk, ctrl, applied_v)
     anti_windup(other[ISM_V], applied_v, p[P_DT], x[X_PHI + mode - 1], other[ISM_V])
     return True
 
 
 @numba.njit(cache=True, inline="always")
+def mode_torque(mode, p, pj, qm, dqm, v, wk, ctrl, tau):
+    """Mode ``mode``'s torque for its control ``v``, into ``tau``: Mode 1 -B-bar Kr^-1 v (plus the
+    controller model's g_hat(q) with ``P_GRAVITY_FEEDFORWARD``), Mode 2 the inverse dynamics of
+    the controller's model with its friction model (left in ``wk[W_FRIC]``)."""
+    if mode == 1:
+        decentralized_torque(pj[J_TORQUE_PER_V], v, tau)
+        if p[P_GRAVITY_FEEDFORWARD] != 0.0:
+            add_gravity(ctrl, qm, wk[W_ZERO], wk[W_GRAV], tau)
+    else:
+        centralized_torque(ctrl, qm, dqm, v, pj[J_FV_HAT], pj[J_FS_HAT], p[P_VS], wk[W_MINUS_V], wk[W_FRIC], tau)
+
+
+@numba.njit(cache=True, inline="always")
+def applied_control(mode, pj, qm, dqm, own, applied, v, wk, ctrl, out):
+    """The control that the ``applied`` torque realises in Mode ``mode``'s coordinates, into
+    ``out``: Mode 1 from the difference to its ``own`` torque for ``v``, Mode 2 by one
+    articulated-body call of the controller's model (its friction model at dqm in ``wk[W_FRIC]``)."""
+    if mode == 1:
+        decentralized_applied_v(pj[J_TORQUE_PER_V], own, applied, v, out)
+    else:
+        centralized_applied_v(ctrl, qm, dqm, applied, wk[W_FRIC], wk[W_NET], out)
+
+
+@numba.njit(cache=True, inline="always")
 def plant_interval(t, p, pj, x, wk, plant, plant_before):
-    """The plant over the hold interval from ``t`` with ``wk[W_TAU]`` held: ``substeps``
-    semi-implicit Euler steps of the true dynamics with friction (the articulated-body algorithm
-    on the plant's chain: ``plant_before`` until the payload is picked up at
-    ``p[P_PAYLOAD_FROM]``); ``wk[W_DDQ]`` is the acceleration at the sample."""
-    aba, _, parameters = plant_before if t < p[P_PAYLOAD_FROM] else plant
-    substeps = int(p[P_SUBSTEPS])
-    h = p[P_DT] / substeps
-    q, dq, tau, net, fric, ddq = x[X_Q], x[X_DQ], wk[W_TAU], wk[W_NET], wk[W_FRIC], wk[W_DDQ]
-    for sub in range(substeps):
-        friction(pj[J_FV], pj[J_FS], p[P_VS], dq, fric)
-        for j in range(q.shape[0]):
-            net[j] = tau[j] - fric[j]
-        # The first substep's acceleration is the sample's: keep it in W_DDQ, step with a copy.
-        target = ddq if sub == 0 else wk[W_DDQ_SUBSTEP]
-        call_dynamics(aba, parameters, q, dq, net, target)
-        semi_implicit_euler(q, dq, target, h)
+    """The plant over the hold interval from ``t`` with ``wk[W_TAU]`` held
+    (:func:`~.pieces.hold_interval` with the articulated-body algorithm on the plant's chain:
+    ``plant_before`` until the payload is picked up at ``p[P_PAYLOAD_FROM]``); ``wk[W_DDQ]`` is
+    the acceleration at the sample."""
+    model = plant_before if t < p[P_PAYLOAD_FROM] else plant
+    hold_interval(forward_dynamics, model, x[X_Q], x[X_DQ], wk[W_TAU], pj[J_FV], pj[J_FS], p[P_VS],
+                  int(p[P_SUBSTEPS]), p[P_DT], wk[W_NET], wk[W_FRIC], wk[W_DDQ], wk[W_DDQ_SUBSTEP])
 
 
 @numba.njit(cache=True, inline="always")
@@ -350,6 +353,7 @@ def _control_sample(k, p, pj, s, x, q_ref, dq_ref, wk, ctrl, components, fail):
                    borrow_model(ctrl), borrow(components), borrow(fail))
 
 
-control_sample = CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)
-""":func:`control` for one scenario, callable from Python (the strategy objects' ``compute``)
-with any reaching law, compiled once."""
+control_sample = aot.load("control_sample") or CompiledOnFirstCall(_control_sample, CONTROL_SIGNATURE)
+""":func:`control` for one scenario, callable from Python (the strategy objects' ``compute``,
+which the reference engine steps) with any component, compiled with the package (else once, on
+first use: 13 s here, which a first reference-engine run would wait)."""

@@ -61,9 +61,11 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         function = checked(function, SIGNATURES[code])
     args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
     returned = row[L.F_RETURNED]
+    given = "" if args is None else f" (called with {_shown(args)})"
     if not np.isfinite(returned):  # from what it was given: a diverging run shows in huge arguments
-        given = "" if args is None else f" (called with {_shown(args)})"
         error = f"it returned {returned}, not a finite number{given}"
+    elif code == L.C_RULE and returned not in (0.0, 1.0):  # (a rule that raised records 0)
+        error = f"it returned {returned:g} as its decision, not 1.0 (switch) or 0.0 (stay){given}"
     elif args is None:
         error = (f"it raised in the compiled run (its arguments are recorded for at most "
                  f"{L.A_INDEX_GRAVITY} joints, so its own message cannot be shown)")

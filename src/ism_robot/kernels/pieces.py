@@ -32,6 +32,7 @@ ism_robot compiles and writes nothing.
 from __future__ import annotations
 
 import math
+import re
 
 import numba
 import numpy as np
@@ -146,9 +147,11 @@ def compiled_address(function, signature, *, what: str = "the component") -> int
         function.compile(signature)
         dispatcher = checked(function, signature)
     except Exception as exc:  # numba's TypingError, TypeError for a wrong arity, ...
-        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))  # numba's terminal highlighting
+        lines = [line.strip() for line in text.splitlines() if line.strip()]
         detail = next((line for line in lines if "No conversion" in line or "Signature mismatch" in line),
                       lines[0] if lines else type(exc).__name__)
+        detail = re.sub(r" for '\$[\w.]+', defined at \w+", "", detail)  # numba's name of its temporary
         raise InputError(f"{what} '{name}' does not compile for its signature {signature}: {detail}") from exc
     return address_of(dispatcher, signature)
 
@@ -478,6 +481,10 @@ def switching_rule(address, mode, index, elapsed, parameters, fail):
     Returns ``(ok, switch, threshold)``."""
     ok, switch, threshold = call_rule(address, float(mode), index, elapsed, parameters)
     ok = not failed(ok, switch, fail)
+    if ok and switch != 0.0 and switch != 1.0:  # its decision is 1.0 or 0.0: anything else is no decision
+        if fail[F_COMPONENT] == 0.0:
+            fail[F_RETURNED] = switch
+        ok = False
     if ok and math.isnan(threshold):  # the threshold may be infinite (none), never NaN
         ok = not failed(True, threshold, fail)
     if not ok and fail[F_COMPONENT] == 0.0:
@@ -564,13 +571,28 @@ def decentralized_torque(torque_per_v, v, tau):
 
 
 @numba.njit(cache=True, inline="always")
+def forward_dynamics(model, q, dq, tau, out):
+    """ddq of the model (:data:`~.dynamics.MODEL`) under ``tau``, by its articulated-body
+    algorithm, into ``out`` (the compiled plant's ``accelerate`` of :func:`hold_interval`)."""
+    aba, _, parameters = model
+    call_dynamics(aba, parameters, q, dq, tau, out)
+
+
+@numba.njit(cache=True, inline="always")
+def inverse_dynamics(model, q, dq, ddq, out):
+    """B(q) ddq + C(q, dq) dq + g(q) of the model (:data:`~.dynamics.MODEL`), by its recursive
+    Newton-Euler algorithm, into ``out``."""
+    _, rnea, parameters = model
+    call_dynamics(rnea, parameters, q, dq, ddq, out)
+
+
+@numba.njit(cache=True, inline="always")
 def centralized_torque(model, qm, dqm, v, viscous, coulomb, velocity, minus_v, fric, tau):
     """Mode 2: tau = B(q)(-v) + C(q, dq) dq + g(q) + friction model, one RNEA of the controller's
     model (:data:`~.dynamics.MODEL`), into ``tau``. ``minus_v``, ``fric`` (n,) are scratch."""
     for j in range(v.shape[0]):
         minus_v[j] = -v[j]
-    _, rnea, parameters = model
-    call_dynamics(rnea, parameters, qm, dqm, minus_v, tau)
+    inverse_dynamics(model, qm, dqm, minus_v, tau)
     friction(viscous, coulomb, velocity, dqm, fric)
     for j in range(v.shape[0]):
         tau[j] = tau[j] + fric[j]
@@ -602,8 +624,7 @@ def rms_minus_gravity_index(h_hat, gravity, parameters):
 def controller_gravity(model, q, zero, out):
     """g_hat(q) of the controller's model (:data:`~.dynamics.MODEL`), one RNEA at zero velocity
     and acceleration, into ``out``; ``zero`` (n,) must be zeros."""
-    _, rnea, parameters = model
-    call_dynamics(rnea, parameters, q, zero, zero, out)
+    inverse_dynamics(model, q, zero, zero, out)
     return out
 
 
@@ -684,8 +705,7 @@ def centralized_applied_v(model, qm, dqm, applied, fric, net, out):
     ``fric`` the friction model at dqm (as :func:`centralized_torque` left it), ``net`` (n,) scratch."""
     for j in range(qm.shape[0]):
         net[j] = applied[j] - fric[j]
-    aba, _, parameters = model
-    call_dynamics(aba, parameters, qm, dqm, net, out)
+    forward_dynamics(model, qm, dqm, net, out)
     for j in range(qm.shape[0]):
         out[j] = -out[j]
 
@@ -696,6 +716,29 @@ def semi_implicit_euler(q, dq, ddq, h):
     for j in range(q.shape[0]):
         dq[j] = dq[j] + h * ddq[j]
         q[j] = q[j] + h * dq[j]
+
+
+@numba.njit(cache=True, inline="always")
+def hold_interval(accelerate, model, q, dq, tau, viscous, coulomb, velocity, substeps, dt, net, fric, ddq,
+                  ddq_substep):
+    """The plant over one hold interval ``dt`` with ``tau`` held (ZOH): ``substeps`` semi-implicit
+    Euler steps of B(q) ddq + n(q, dq) + friction = tau, ``q``, ``dq`` advanced in place.
+
+    ``accelerate(model, q, dq, tau_net, out)`` writes the model's ddq under the net torque: the
+    generated articulated-body algorithm in the compiled engines (:func:`forward_dynamics`),
+    Pinocchio's ``aba`` in the reference engine, which runs this function's Python source
+    (``hold_interval.py_func``), so the substep loop is written once and the dynamics stay
+    independent. ``ddq`` receives the first substep's acceleration (the sample's, which defines the
+    true h); ``net``, ``fric``, ``ddq_substep`` (n,) are scratch."""
+    h = dt / substeps
+    for sub in range(substeps):
+        friction(viscous, coulomb, velocity, dq, fric)
+        for j in range(q.shape[0]):
+            net[j] = tau[j] - fric[j]
+        # The first substep's acceleration is the sample's: keep it in ddq, step with a copy.
+        target = ddq if sub == 0 else ddq_substep
+        accelerate(model, q, dq, net, target)
+        semi_implicit_euler(q, dq, target, h)
 
 
 @numba.njit(cache=True, inline="always")

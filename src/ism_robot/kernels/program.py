@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, shown
 from . import layout as L
 from .dynamics import for_model, no_dynamics
 from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, NOMINAL_SIGNATURE,
@@ -160,8 +160,35 @@ class Program:
         return table
 
     def set_controller(self, model) -> None:
-        """The Pinocchio model Mode 2 and the gravity index evaluate."""
+        """The Pinocchio model Mode 2 and the gravity index evaluate (``None``: none).
+
+        Raises
+        ------
+        InputError
+            If it is not a Pinocchio model of the robot's number of joints (the driver would read
+            and write past its arrays).
+        """
+        if model is not None:
+            nv, nq = getattr(model, "nv", None), getattr(model, "nq", None)
+            if not isinstance(nv, int) or nq != nv:
+                got = (f"a {type(model).__name__} with nq = {nq}, nv = {nv}" if isinstance(nv, int)
+                       else f"{shown(model)} ({type(model).__name__})")
+                raise InputError(f"the controller model must be a Pinocchio model with one coordinate per joint "
+                                 f"(nq = nv), got {got}")
+            if nv != self.n:
+                raise InputError(f"the controller model has {nv} joints; the robot has {self.n}")
         self.controller_model, self._controller = model, None
+
+    def set_joints(self, row: int, values, what: str, *, sign: str) -> None:
+        """One finite value per joint into the per-joint row ``row`` (:mod:`~.layout`, ``PJ``; a
+        scalar is taken for every joint), of the ``sign`` the loop needs: ``"positive"``,
+        ``"non-negative"`` or ``"nonzero"``; an InputError naming ``what`` otherwise."""
+        values = _joint_values(values, self.n, what)
+        allowed = {"positive": values > 0, "non-negative": values >= 0, "nonzero": values != 0}[sign]
+        if not np.all(np.isfinite(values) & allowed):
+            raise InputError(f"{what} must be {sign} and finite on every joint, "
+                             f"got {shown('[' + ', '.join(f'{v:.4g}' for v in values) + ']')}")
+        self.PJ[row] = values
 
     def needs_controller(self) -> str | None:
         """What of the program evaluates the controller model (Mode 2's inverse dynamics; an index

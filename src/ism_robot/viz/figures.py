@@ -823,8 +823,8 @@ def campaign_summary(measured: Mapping, parameters: Mapping[str, Sequence], stra
 
     Each dot is a run (colour: strategy); each line is the strategy's mean over the runs that
     passed their checks at that value (the other parameters vary among them); a run that failed
-    (sliding lost after the reaching phase, or the rule toggled) is a red x of its own, in
-    every column, and is in no mean.
+    (not admissible: sliding lost after the reaching phase, the rule toggled, an estimator off
+    or nothing judged; or diverged) is a red x of its own, in every column, and is in no mean.
 
     Parameters
     ----------
@@ -905,7 +905,8 @@ def campaign_summary(measured: Mapping, parameters: Mapping[str, Sequence], stra
         handles = [Line2D([], [], color=colours[s], marker="o", lw=1.4, label=s) for s in names]
         handles.append(Line2D([], [], color="0.4", lw=1.4, label="line: mean of the runs that passed"))
         handles.append(Line2D([], [], color="red", marker="x", lw=0, markersize=7,
-                              label=f"failed: sliding lost or rule toggled ({int(failed.sum())} run(s))"))
+                              label=f"failed: sliding lost, rule toggled, estimator off, not judged or diverged "
+                                    f"({int(failed.sum())} run(s))"))
         handles.append(Line2D([], [], color="0.35", ls="--", lw=1, label="sliding band (1) / estimator limit"))
         fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), max(2, len(parameters) + 1)))
         if title:
