@@ -5,11 +5,13 @@ actuator and with Mode 1's gravity feed-forward; the incoming loop is not restar
 the default ("active") runs one loop and logs no extra series; a bad value is refused by name."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from ism_robot import Result, Scenario, build, simulate
 from ism_robot.engine.batched import run_batch
 from ism_robot.errors import InputError
+from ism_robot.plant import friction_torque
 from tests import oracle
 from tests.engine.test_fast import assert_equals_oracle
 
@@ -99,3 +101,35 @@ def test_the_inactive_decentralized_loop_estimates_its_own_perturbation():
         y = y + alpha * (h[k] - y)
     error = np.sqrt(np.mean((run["h_hat_dec"][idle] - filtered[idle]) ** 2, axis=0))
     assert np.all(error < 0.10 * np.sqrt(np.mean(filtered[idle] ** 2, axis=0))), error
+
+
+def test_the_inactive_centralized_loop_estimates_its_own_perturbation():
+    """While Mode 1 is active, Mode 2's loop runs on the applied torque: its estimate follows its
+    own h = ddq_ref - ddq - v, v = -B-hat^-1 (tau - n-hat - f-hat) the control the applied torque
+    realises (Pinocchio's articulated-body algorithm on the controller's model here), through its
+    filter (numpy), within the sign law's ripple through the filter, K T / mu RMS per joint (the
+    error is about half of it). Noise off, so that the logged true state is the measured one the
+    loop evaluates its model at; without the friction model in v the error is 1.4 to 2.4 times
+    the bound."""
+    setup = build(Scenario().replace(**{"switching.estimators": "both", "noise.q_std": 0.0, "noise.dq_std": 0.0}))
+    run = simulate(setup, "sw")
+    flag = run["mode_flag"]
+    back = int(np.flatnonzero(np.diff(flag))[-1]) + 1
+    assert flag[back] == 1 and flag[-1] == 1  # the paper's scenario: back in Mode 1 before its rest
+    idle = (flag == 1) & (run["t"] > run["t"][back] + 0.5)  # Mode 1 active, the inactive loop settled
+    assert idle.sum() > 5000
+    model, cfg = setup.controller_model, setup.scenario.mode2
+    data = model.createData()
+    v = np.empty_like(run["tau"])
+    for k, (q, dq, tau) in enumerate(zip(run["q"], run["dq"], run["tau"])):
+        fric = friction_torque(dq, setup.controller_viscous_friction, setup.controller_coulomb_friction,
+                               setup.scenario.plant.coulomb_velocity)
+        v[k] = -pin.aba(model, data, q, dq, tau - fric)
+    h = run["ddq_ref"] - run["ddq"] - v
+    alpha = -np.expm1(-setup.dt / cfg.mu_s)
+    filtered, y = np.empty_like(h), np.zeros(h.shape[1])
+    for k in range(h.shape[0]):  # the filter's output at a sample, then its step (eq. (21), held input)
+        filtered[k] = y
+        y = y + alpha * (h[k] - y)
+    error = np.sqrt(np.mean((run["h_hat_cen"][idle] - filtered[idle]) ** 2, axis=0))
+    assert np.all(error < np.asarray(cfg.K) * setup.dt / cfg.mu_s), error
