@@ -43,7 +43,9 @@ def motor_lag(cfg, limit, dt: float) -> CompiledActuator:
     if len(cfg.parameters) != 1 or not cfg.parameters[0] > 0:
         raise InputError("scenario key 'actuator.parameters': the motor_lag actuator takes one positive number, the "
                          f"current loop's bandwidth in Hz; got {list(cfg.parameters)}")
-    return CompiledActuator(motor_lag_actuator, (lag_gain(cfg.parameters[0], dt),), limit, cfg.anti_windup)
+    # It clips at the robot's limits, so each joint must have one (needs_torque_limit).
+    return CompiledActuator(motor_lag_actuator, (lag_gain(cfg.parameters[0], dt),), limit, cfg.anti_windup,
+                            needs_torque_limit=True)
 
 
 register_actuator("motor_lag", motor_lag)

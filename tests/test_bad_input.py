@@ -257,6 +257,17 @@ def test_a_urdf_effort_of_zero_with_saturation_is_refused_by_joint(tmp_path):
     _refused_robot(tmp_path, scenario, "[actuator] name = \"saturation\"", "'joint3'", "no torque limit")
 
 
+def test_a_plugin_actuator_that_applies_the_limits_is_refused_by_joint_too(tmp_path):
+    """The check is the actuator's declaration (needs_torque_limit), not its name."""
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace('effort="39"', 'effort="0"'))
+    scenario.write_text(scenario.read_text() + "[actuator]\nname = \"motor_lag\"\nparameters = [200.0]\n")
+    out = tmp_path / "r.npz"
+    plugin = Path(__file__).resolve().parents[1] / "examples" / "plugin_actuator.py"
+    assert_refused(cli("run", "--import", str(plugin), "--strategy", "sw", "--config", str(scenario), "--out", str(out)),
+                   "[actuator] name = \"motor_lag\" applies the torque limits", "'joint3'", "no torque limit")
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("value", ["-4.6565", "nan"])
 @pytest.mark.parametrize("attribute", ["damping", "friction"])
 def test_a_negative_or_nan_urdf_friction_is_refused_by_joint(tmp_path, attribute, value):

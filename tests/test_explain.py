@@ -9,6 +9,7 @@ import pytest
 from ism_robot import Scenario, build, explain, paper, simulate, summarize
 from ism_robot.comparison import format_comparison, run_comparison
 from ism_robot.comparison import label as comparison_label
+from tests import examples
 
 
 @pytest.fixture(scope="module")
@@ -160,18 +161,43 @@ def test_pd_free_response_and_noise_gains_match_their_definitions():
         assert gain ** 2 == pytest.approx(np.trapezoid(np.abs(G) ** 2, w) / (2 * np.pi), rel=2e-3)
 
 
-@pytest.mark.parametrize("actuator", ["none", "saturation"])
-def test_the_closed_loop_bound_is_above_every_joints_e_rms_of_every_strategy(actuator):
-    setup = build(Scenario(horizon_s=1.0).replace(**{"actuator.name": actuator}))
+@pytest.mark.parametrize("actuator, rate_limit", [("none", 0.0), ("saturation", 0.0), ("saturation", 2e5)])
+def test_the_closed_loop_bound_is_above_every_joints_e_rms_of_every_strategy(actuator, rate_limit):
+    """With a rate limit the samples it limited count as the run's own error too (counting only
+    those at the torque limit, the bound read 0.0011 rad for Cen's joint 2 against e_RMS 0.010)."""
+    setup = build(Scenario(horizon_s=1.0).replace(**{"actuator.name": actuator,
+                                                    "actuator.rate_limit_nm_per_s": rate_limit}))
     for name in ("sw", "dec", "cen"):
         result = simulate(setup, name, engine="fast")
         bound, own = explain.closed_loop_error_bound(setup, result)
         ours = column(summarize(result), "e_rms")
-        assert np.all(ours <= bound) and np.all(own <= ours * (1 + 1e-12)), (name, ours, bound)
+        assert np.all(ours <= bound * (1 + 1e-12)) and np.all(own <= ours * (1 + 1e-12)), (name, ours, bound)
         if actuator == "none":
             assert np.all(own == 0)
     assert explain.closed_loop_error_bound(build(Scenario(horizon_s=1.0).replace(**{"mode1.nominal": "pid"})),
                                            result) is None  # another loop: no such bound
+
+
+def test_no_closed_loop_bound_is_claimed_where_the_actuator_cannot_tell_or_the_integral_winds_up():
+    """A plug-in actuator that cannot say where it changed the torque, and a saturation without
+    the anti-windup that limited a torque, get no bound (the latter's read below Sw's e_RMS)."""
+    with examples.imported("plugin_actuator"):
+        setup = build(Scenario(horizon_s=0.2).replace(actuator={"name": "motor_lag", "parameters": [200.0]}))
+        assert explain.closed_loop_error_bound(setup, simulate(setup, "sw", engine="fast")) is None
+    for changes in ({"actuator.name": "saturation", "actuator.anti_windup": False},):
+        setup = build(Scenario(horizon_s=0.2).replace(**changes))
+        assert explain.closed_loop_error_bound(setup, simulate(setup, "sw", engine="fast")) is None, changes
+
+
+def test_the_saturation_says_where_it_may_have_changed_the_torque():
+    from ism_robot.control import SaturatingActuator
+    limit = np.array([10.0, 5.0])
+    applied = np.array([[1.0, 5.0], [3.0, 4.0], [3.5, -5.0], [-10.0, -4.5]])
+    np.testing.assert_array_equal(SaturatingActuator(limit).changed(applied, 0.1),
+                                  [[False, True], [False, False], [False, True], [True, False]])
+    # 20 N m/s over 0.1 s: a step of 2 N m is the whole rate limit's (from 0 before t0).
+    np.testing.assert_array_equal(SaturatingActuator(limit, rate_limit=20.0).changed(applied, 0.1),
+                                  [[False, True], [True, False], [False, True], [True, False]])
 
 
 @pytest.mark.parametrize("name", ["saturated", "gravity_compensated_fitted"])

@@ -17,6 +17,7 @@ import numpy as np
 
 from .analysis.band import sigma_noise_std
 from .analysis.model import mode1_gravity, mode1_torque_gain, perturbation_along_reference, reaching_samples
+from .control.actuators import actuator_from_config
 from .fit import entries, metric_keys
 from .metrics import Metrics
 
@@ -194,19 +195,22 @@ def closed_loop_error_bound(setup, result) -> tuple[np.ndarray, np.ndarray] | No
     an input the identity does not hold (Mode 1: that joint's; Mode 2: every joint's, through
     B^-1): the samples of a segment up to its last limited one count with the run's own error,
     and the bound starts after it. ``None`` where the loop is not that: a nominal law other than
-    the PD, a velocity other than the measured one, an actuator other than none or saturation.
+    the PD, a velocity other than the measured one, an actuator that cannot tell where it changed
+    the controller's torque (its ``changed`` hook, :mod:`ism_robot.control.actuators`), or
+    one that changed it without the anti-windup.
     """
     s = setup.scenario
-    if (s.mode1.nominal, s.mode2.nominal) != ("pd", "pd") or s.sensor.velocity != "measured" \
-            or s.actuator.name not in ("none", "saturation"):
+    if (s.mode1.nominal, s.mode2.nominal) != ("pd", "pd") or s.sensor.velocity != "measured":
         return None
-    from .metrics import segments
-
     dt = result.sample_time
     e, de, Sigma, flag, tau = result["e"], result["de"], result["Sigma"], result["mode_flag"], result["tau"]
+    changed = getattr(actuator_from_config(s.actuator, setup.robot.torque_limit, dt), "changed", None)
+    limited = None if changed is None else changed(tau, dt)
+    if limited is None or (limited.any() and not s.actuator.anti_windup):
+        return None  # (without the anti-windup the lost torque winds the integral up: not this bound)
+    from .metrics import segments
+
     n = e.shape[1]
-    limit = np.asarray(setup.robot.torque_limit, dtype=float)
-    limited = np.abs(tau) >= limit * (1 - 1e-12) if s.actuator.name == "saturation" else np.zeros(tau.shape, bool)
     energy, own = np.zeros(n), np.zeros(n)
     for a, b, f in segments(flag):
         cfg, scale = (s.mode1, setup.robot.gear_ratio) if f == 1 else (s.mode2, np.ones(n))

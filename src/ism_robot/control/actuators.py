@@ -14,7 +14,12 @@ perturbation and its integral winds up.
 
 Each actuator holds parameters; its arithmetic is one compiled function of
 :data:`ism_robot.kernels.pieces.ACTUATOR_SIGNATURE`, and a plug-in (:class:`CompiledActuator`,
-registered with :func:`register_actuator`) runs exactly as the built-ins do.
+registered with :func:`register_actuator`) runs exactly as the built-ins do. Beside it an
+actuator declares what the analysis needs of it: ``needs_torque_limit`` (it applies the robot's
+limits, so each must be finite) and ``changed(applied, dt)``, where in a run's applied torque it
+may have changed the controller's (the samples where the anti-windup fed the integral another
+control, which the closed-loop error bound of :mod:`ism_robot.explain` must count apart);
+``None`` where it cannot tell, and then no bound is claimed.
 """
 
 from __future__ import annotations
@@ -41,9 +46,14 @@ class IdealActuator:
     limit: np.ndarray
     anti_windup: bool = True
     function = staticmethod(pieces.ideal_actuator)
+    needs_torque_limit = False
 
     def parameters(self) -> tuple[float, ...]:
         return ()
+
+    def changed(self, applied: np.ndarray, dt: float) -> np.ndarray:
+        """Nowhere: the joint receives the controller's torque (shape of ``applied``, all False)."""
+        return np.zeros(np.shape(applied), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -65,9 +75,22 @@ class SaturatingActuator:
     rate_limit: float = 0.0
     anti_windup: bool = True
     function = staticmethod(pieces.saturating_actuator)
+    needs_torque_limit = True
 
     def parameters(self) -> tuple[float, ...]:
         return (np.inf if self.rate_limit == 0.0 else float(self.rate_limit),)
+
+    def changed(self, applied: np.ndarray, dt: float) -> np.ndarray:
+        """Where the applied torque (N, n) is at a limit, or moved by the whole rate limit's step
+        from the previous sample's (zero before t0, as the actuator's state starts): the samples
+        where it may have clipped the controller's torque (a torque that only touches a bound
+        counts too, which is on the safe side)."""
+        applied = np.asarray(applied, dtype=float)
+        at_limit = np.abs(applied) >= np.asarray(self.limit, dtype=float) * (1 - 1e-12)
+        if self.rate_limit == 0.0:
+            return at_limit
+        step = np.abs(np.diff(applied, axis=0, prepend=np.zeros((1, applied.shape[1]))))
+        return at_limit | (step >= self.rate_limit * dt * (1 - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -88,15 +111,26 @@ class CompiledActuator:
         The robot's torque limits, N m (n,), passed to it joint by joint.
     anti_windup
         Feed the ISM integral the applied control.
+    needs_torque_limit
+        It applies the robot's limits: a robot without a finite limit on every joint is refused.
+
+    A plug-in that can tell where it changed the controller's torque from the applied one
+    subclasses this and defines ``changed(applied, dt)`` as :class:`SaturatingActuator` does;
+    without it, no closed-loop error bound is claimed for its runs.
     """
 
     function: object
     values: tuple
     limit: np.ndarray
     anti_windup: bool = True
+    needs_torque_limit: bool = False
 
     def parameters(self) -> tuple[float, ...]:
         return component_parameters("actuator", self.function, self.values)
+
+    def changed(self, applied: np.ndarray, dt: float) -> None:
+        """Unknown for a compiled function alone (see the class)."""
+        return None
 
 
 ACTUATORS = Registry("actuator", {

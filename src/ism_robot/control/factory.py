@@ -45,12 +45,12 @@ def make(name: str, setup: Setup) -> Strategy:
     except (Exception, SystemExit) as exc:  # a plug-in strategy's own code (or exit): named in one line
         raise InputError(f"strategy '{name}' ({cls.__module__}.{cls.__qualname__}) could not be built: its "
                          f"from_setup raised {type(exc).__name__}: {shown(str(exc))}") from exc
-    if scenario.actuator.name == "saturation":
+    if getattr(actuator, "needs_torque_limit", False):
         robot = setup.robot
         unlimited = [j for j, limit in enumerate(robot.torque_limit) if not np.isfinite(limit)]
         if unlimited:
             names = [robot.model.names[i] for i in range(1, robot.model.njoints)]
-            raise InputError(f"[actuator] name = \"saturation\", but joint(s) "
+            raise InputError(f"[actuator] name = \"{scenario.actuator.name}\" applies the torque limits, but joint(s) "
                              f"{', '.join(repr(names[j]) for j in unlimited)} of {robot.urdf_path} have no torque limit "
                              "(URDF effort 0 or missing): give 'torque_limit' in the robot data file, or another "
                              "actuator")
