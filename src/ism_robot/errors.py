@@ -31,6 +31,12 @@ class SimulationError(RuntimeError):
     time_s: float | None = None
 
 
+def counted(n: int, noun: str, plural: str | None = None) -> str:
+    """``n`` and the noun agreeing with it: ``counted(1, "joint")`` is "1 joint", ``counted(3,
+    "entry", "entries")`` is "3 entries"."""
+    return f"{n} {noun if n == 1 else (plural or noun + 's')}"
+
+
 def shown(value, limit: int = 80) -> str:
     """``repr(value)`` cut to fit a one-line message: a message names a value, it does not echo a file."""
     text = value if isinstance(value, str) else repr(value)

@@ -30,7 +30,7 @@ import numpy as np
 from . import config as config_mod
 from . import fit
 from .config import Scenario
-from .errors import ComponentError, InputError, SimulationError, shown
+from .errors import ComponentError, InputError, SimulationError, counted, shown
 
 FAILED_CHECK_PENALTY = 1.0  # per failed check: above any admissible candidate's (squashed) cost
 MAX_GENERATIONS = 10_000  # a search's budget beyond these would run for days: never a plausible request
@@ -222,7 +222,7 @@ def candidate_scenario(base: Scenario, values: dict) -> Scenario:
             mode, j = found[1], int(found[2])
             K = gains.setdefault(mode, list(getattr(scenario, mode).K))
             if j >= len(K):
-                raise InputError(f"search parameter '{key}': the robot has {len(K)} joints")
+                raise InputError(f"search parameter '{key}': the robot has {counted(len(K), 'joint')}")
             K[j] *= value
     return config_mod.from_dict({mode: {"K": K} for mode, K in gains.items()}, base=scenario) if gains else scenario
 

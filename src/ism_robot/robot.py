@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._io import read_toml, regular_file
-from .errors import InputError
+from .errors import InputError, counted
 from .kernels.chain import CONTINUOUS, JOINT_KINDS, PRISMATIC, joint_axis
 
 DEFAULT_ROBOT = "smart3s2"
@@ -219,10 +219,11 @@ def _vector(data: dict, key: str, n: int, source: Path) -> np.ndarray | None:
     raw = data[key]
     items = raw if isinstance(raw, list) else [raw]
     if not isinstance(raw, list) or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in items):
-        raise InputError(f"{source}: '{key}' must be an array of {n} numbers (one per joint), got {raw!r}")
+        raise InputError(f"{source}: '{key}' must be an array of {counted(n, 'number')} (one per joint), got {raw!r}")
     value = np.asarray(raw, dtype=float)
     if value.shape != (n,):
-        raise InputError(f"{source}: '{key}' must have {n} entries (one per joint), got shape {value.shape}")
+        raise InputError(f"{source}: '{key}' must have {counted(n, 'entry', 'entries')} (one per joint), "
+                         f"got shape {value.shape}")
     if not np.all(np.isfinite(value)):
         raise InputError(f"{source}: '{key}' must be finite")
     return value

@@ -20,7 +20,7 @@ import pinocchio as pin
 from . import config
 from .analysis.band import sliding_band
 from .config import Scenario, sample_count
-from .errors import InputError
+from .errors import InputError, counted
 from .plant import Plant, Sensor, with_mass_scale
 from .reference import SegmentedProfile, TrapezoidalProfile
 from .robot import Robot, available_robots, load_robot, mean_inertia_diagonal
@@ -111,7 +111,8 @@ class Setup:
 
 def _check_length(key: str, value: Sequence[float], n: int) -> None:
     if len(value) != n:
-        error = InputError(f"scenario key '{key}' has {len(value)} entries; the robot has {n} joints")
+        error = InputError(f"scenario key '{key}' has {counted(len(value), 'entry', 'entries')}; "
+                           f"the robot has {counted(n, 'joint')}")
         error.scenario_key = key  # the scenario's own value: the CLI names the file it came from
         raise error
 

@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, counted
 from ..kernels import failures
 from ..kernels import layout as L
 from ..kernels.driver import control_sample
@@ -80,7 +80,7 @@ class CompiledStrategy(Strategy):
             return
         program = self.program(n)  # every per-joint part checked against the robot's joints
         if self.n != n:  # (a part that says so first, if any, is named above)
-            raise InputError(f"strategy '{self.name}' is made for {self.n} joints; the robot has {n}")
+            raise InputError(f"strategy '{self.name}' is made for {counted(self.n, 'joint')}; the robot has {n}")
         self.__dict__["_program"] = program
         program.controller  # noqa: B018 (generated, or loaded, now)
         self._addresses  # noqa: B018

@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..analysis.model import mode1_torque_gain
-from ..errors import InputError, shown
+from ..errors import InputError, counted, shown
 from ..kernels import layout as L
 from .base import MODE_CEN, MODE_DEC, register
 from .compiled import CompiledStrategy
@@ -33,10 +33,9 @@ def ism_from_config(cfg: "IsmConfig", dt: float, n: int, *, mode_key: str = "a m
     """An ISM loop from one mode's configuration (``mode_key``, ``"mode1"`` or ``"mode2"``, names
     it in messages); checks that K has one entry per joint and that the law, filter and nominal
     law are registered."""
-    from ..errors import InputError
-
     if len(cfg.K) != n:
-        raise InputError(f"scenario key 'K' of {mode_key} has {len(cfg.K)} entries; the robot has {n} joints")
+        raise InputError(f"scenario key 'K' of {mode_key} has {counted(len(cfg.K), 'entry', 'entries')}; "
+                         f"the robot has {counted(n, 'joint')}")
     LAWS.factory(cfg.law, key=f"{mode_key}.law")
     nominal = NOMINALS.factory(cfg.nominal, key=f"{mode_key}.nominal")(cfg)
     return IntegralSlidingMode.from_gains(kp=cfg.kp, kd=cfg.kd, K=cfg.K, m=cfg.m, mu=cfg.mu_s, dt=dt, law=cfg.law,

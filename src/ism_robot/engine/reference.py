@@ -20,7 +20,7 @@ from ..kernels import pieces
 from ..kernels.failures import state_not_finite
 from ..kernels.layout import BOTH_LOOPS_SERIES
 from ..plant import PlantState
-from ..errors import ComponentError, SimulationError, shown
+from ..errors import ComponentError, SimulationError, counted, shown
 
 if TYPE_CHECKING:
     from ..control.base import Strategy
@@ -112,7 +112,8 @@ def run(setup: Setup, ctrl: Strategy, sensor: Sensor, t: np.ndarray, references,
             raise failure from exc
         if np.shape(tau) != (n,):
             failure = ComponentError(f"strategy '{ctrl.name}': its compute returned a torque of shape "
-                                     f"{np.shape(tau)} at t = {t[k]:.6g} s (sample {k}); the robot has {n} joints")
+                                     f"{np.shape(tau)} at t = {t[k]:.6g} s (sample {k}); "
+                                     f"the robot has {counted(n, 'joint')}")
             failure.time_s = float(t[k])
             raise failure
         controller_ns[k] = clock() - c0

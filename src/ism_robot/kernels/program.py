@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, shown
+from ..errors import InputError, counted, shown
 from . import layout as L
 from .dynamics import for_model, no_dynamics
 from .pieces import (ACTUATOR_SIGNATURE, FILTER_SIGNATURE, INDEX_SIGNATURE, LAW_SIGNATURE, NOMINAL_SIGNATURE,
@@ -176,7 +176,7 @@ class Program:
                 raise InputError(f"the controller model must be a Pinocchio model with one coordinate per joint "
                                  f"(nq = nv), got {got}")
             if nv != self.n:
-                raise InputError(f"the controller model has {nv} joints; the robot has {self.n}")
+                raise InputError(f"the controller model has {counted(nv, 'joint')}; the robot has {self.n}")
         self.controller_model, self._controller = model, None
 
     def set_joints(self, row: int, values, what: str, *, sign: str) -> None:
@@ -287,7 +287,7 @@ def _joint_values(values, n: int, what: str) -> np.ndarray:
     """One number per joint (a scalar is taken for every joint); an InputError naming ``what``."""
     array = _values(values, what) if np.ndim(values) else _values([values] * n, what)
     if array.shape != (n,):
-        raise InputError(f"{what} has {array.size} entries; the robot has {n} joints")
+        raise InputError(f"{what} has {counted(array.size, 'entry', 'entries')}; the robot has {counted(n, 'joint')}")
     return array
 
 
