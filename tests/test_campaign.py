@@ -14,6 +14,7 @@ import pytest
 
 from ism_robot import InputError
 from ism_robot.campaign import FINGERPRINT_COLUMN, LOCK_NAME, load, parse, sweep
+from tests.test_cli import said
 
 re_chunk = re.compile(r"chunk-\d{5}\.parquet")
 CAMPAIGN = """
@@ -441,7 +442,6 @@ def _silent_listener():
 
 def _half_handshake_listener():
     """A port that answers like a scheduler's first 8 bytes (a length of 100), then says nothing more."""
-    import socket
     import struct
     import threading
 
@@ -835,7 +835,7 @@ def test_a_diverged_run_of_a_campaign_is_a_marked_row_and_the_others_of_its_chun
     proc = _cli("sweep", str(path), "--out", str(out), "--no-progress")
     assert proc.returncode == 1, proc.stderr
     assert "Traceback" not in proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = said(proc)
     assert lines[0].startswith("diverged: run 1 (dec) at t = 0.00045 s: campaign run 1 (values {'mode1.kd': "
                                "1000000000.0}): strategy 'dec': the state is not finite at t = 0.00045 s"), lines
     assert "of the batch" not in proc.stderr

@@ -23,6 +23,12 @@ def cli(*args, cwd=None):
     return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+def said(proc) -> list[str]:
+    """The non-blank lines of a command's stderr but the note of a first run's compile, which
+    whichever test first runs a robot or a component prints (its order is the scheduler's)."""
+    return [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+
+
 def test_compare_prints_table_ii_beside_the_paper_and_writes_json(tmp_path):
     out = tmp_path / "cmp.json"
     proc = cli("compare", "--horizon", "0.2", "--json", str(out))
@@ -506,7 +512,7 @@ def test_a_diverged_run_names_the_sample_time_and_keeps_the_samples_before_it(tm
     proc = cli("run", "--strategy", "dec", "--config", str(config_file), "--out", str(out), "--no-progress",
                "--engine", engine)
     assert proc.returncode == 1, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = said(proc)
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     partial = tmp_path / "r.partial.npz"
     assert "the state is not finite at t = 0.00045 s" in lines[0]
@@ -531,7 +537,7 @@ def test_a_diverged_run_whose_samples_make_no_valid_result_says_so_in_its_one_li
     proc = cli("run", "--strategy", "sw", "--config", str(config_file), "--out", str(tmp_path / "r.npz"),
                "--no-progress")
     assert proc.returncode == 1, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = said(proc)
     assert len(lines) == 1 and lines[0].startswith("ism-robot: simulation failed: strategy 'sw': the state is not "
                                                    "finite at t = 0.0003 s"), proc.stderr
     assert "the 5 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]

@@ -2,8 +2,6 @@
 composition is refused before any run; nothing reaches a segfault."""
 
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +12,9 @@ from ism_robot.control import base
 from ism_robot.control import make
 from ism_robot.engine.batched import run_batch
 from ism_robot.errors import ComponentError, InputError
+from tests.test_cli import cli, said
 
 PLUGIN = Path(__file__).resolve().parent / "data" / "failing_law.py"
-EXE = shutil.which("ism-robot")
 MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 100, joint 1): "
            "ZeroDivisionError: division by zero")
 
@@ -171,11 +169,6 @@ def test_a_switched_program_without_a_controller_model_is_refused_before_the_run
         make("sw_no_model", setup).compute(make("sw_no_model", setup).new_state(), 0.0, *([np.zeros(3)] * 4))
 
 
-def _cli(*args, cwd):
-    assert EXE, "the ism-robot console script is not installed"
-    return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
-
-
 RULE_MESSAGE = ("strategy 'sw_failing_rule': the switching rule 'failing_rule' failed at t = 0.01 s (sample 200): "
                 "ZeroDivisionError: division by zero")
 
@@ -185,9 +178,9 @@ RULE_MESSAGE = ("strategy 'sw_failing_rule': the switching rule 'failing_rule' f
     (["compare", "--strategies", "sw,sw_failing", "--json", "out.json"], f"strategy 'sw_failing': {MESSAGE}"),
     (["run", "--strategy", "sw_failing_rule", "--out", "out.npz"], RULE_MESSAGE)])
 def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path, command, message):
-    proc = _cli(*command, "--import", str(PLUGIN), "--horizon", "0.02", cwd=tmp_path)
+    proc = cli(*command, "--import", str(PLUGIN), "--horizon", "0.02", cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    lines = said(proc)
     assert lines == [f"ism-robot: run stopped: {message}"], proc.stderr
     assert "Traceback" not in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == []
@@ -197,9 +190,9 @@ def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path,
 @pytest.mark.parametrize("strategy, message", [
     ("sw_no_model", "strategy 'sw_no_model' runs Mode 2 (the centralized loop's inverse dynamics) but gives no "
                     "controller model: its compile_into must call Program.set_controller(model)"),
-    ("sw_six_joint_model", "the controller model has 6 joints; the robot has 3"),
+    ("sw_six_joint_model", "strategy 'sw_six_joint_model': the controller model has 6 joints; the robot has 3"),
     ("cen_short_friction", "strategy 'cen_short_friction': its viscous friction has 2 entries; the robot has 3 joints"),
-    ("sw_shortk", "Mode 1's reaching law 'failing_law': K has 2 entries; the robot has 3 joints"),
+    ("sw_shortk", "strategy 'sw_shortk': Mode 1's reaching law 'failing_law': K has 2 entries; the robot has 3 joints"),
     ("cen_nan_friction", "strategy 'cen_nan_friction': its viscous friction must be non-negative and finite on "
                          "every joint, got [101, nan, 2.468]"),
     ("dec_no_inertia", "strategy 'dec_no_inertia': its torque per v, -B-bar / Kr (from its nominal inertia) must be "
@@ -209,12 +202,22 @@ def test_a_composition_that_cannot_run_exits_2_before_the_run_on_either_engine(t
     """Refused before the first sample, one line, nothing written: on the compiled engines and
     when the reference engine steps the strategy (a 6-joint model for the 3-joint arm reached a
     segfault)."""
-    proc = _cli("run", "--import", str(PLUGIN), "--strategy", strategy, "--engine", engine, "--horizon", "0.02",
+    proc = cli("run", "--import", str(PLUGIN), "--strategy", strategy, "--engine", engine, "--horizon", "0.02",
                 "--out", "o.npz", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    lines = said(proc)
     assert lines == [f"ism-robot: error: {message}"], proc.stderr
     assert not (tmp_path / "o.npz").exists()
+
+
+def test_compare_names_the_one_of_its_strategies_that_cannot_run(tmp_path):
+    proc = cli("compare", "--import", str(PLUGIN), "--strategies", "sw,sw_six_joint_model,dec", "--horizon", "0.02",
+                "--no-progress", "--json", "c.json", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = said(proc)
+    assert lines == ["ism-robot: error: strategy 'sw_six_joint_model': the controller model has 6 joints; the robot "
+                     "has 3"], proc.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("strategy, message", [
@@ -240,20 +243,21 @@ def test_a_law_band_hook_is_checked_before_the_run_and_cannot_change_another_run
 
 @pytest.mark.parametrize("engine", ["fast", "reference"])
 def test_a_band_hook_that_exits_is_one_line_before_the_run(tmp_path, engine):
-    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_exiting_band", "--engine", engine, "--horizon", "60",
+    proc = cli("run", "--import", str(PLUGIN), "--strategy", "sw_exiting_band", "--engine", engine, "--horizon", "60",
                 "--out", "o.npz", cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.strip() and not line.startswith("ism-robot: compiling")]
+    lines = said(proc)
     assert lines == ["ism-robot: run stopped: Mode 1's reaching law 'sign_law': its sliding_band raised SystemExit: "
                      "leaving / now"], proc.stderr
     assert not (tmp_path / "o.npz").exists()
 
 
 def test_a_bad_component_exits_2_with_one_line_through_the_console_script(tmp_path):
-    proc = _cli("run", "--import", str(PLUGIN), "--strategy", "sw_fourarg", "--horizon", "0.02", "--out", "o.npz",
+    proc = cli("run", "--import", str(PLUGIN), "--strategy", "sw_fourarg", "--horizon", "0.02", "--out", "o.npz",
                 cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.count("\n") == 1 and "does not compile for its signature" in proc.stderr, proc.stderr
+    lines = said(proc)
+    assert len(lines) == 1 and "does not compile for its signature" in lines[0], proc.stderr
     assert not (tmp_path / "o.npz").exists()
 
 
@@ -286,9 +290,9 @@ def test_a_failing_index_filter_actuator_or_nominal_law_through_the_console_scri
                        "nan_filter": '[mode1]\nfilter = "nan"\n'}.get(kind, '[mode2]\nfilter = "failing"\n'))
     out = tmp_path_factory.mktemp("out")
     args = [str(config) if a == "FILTER_CONFIG" else a for a in options]
-    proc = _cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)
+    proc = cli("run", "--import", str(PLUGIN), *args, "--horizon", "0.02", "--out", "out.npz", cwd=out)
     assert proc.returncode == 1, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = said(proc)
     assert len(lines) == 1 and lines[0].startswith(f"ism-robot: run stopped: {message}"), proc.stderr
     assert lines[0] == f"ism-robot: run stopped: {message}" or message.endswith("(called with "), proc.stderr
     assert list(out.iterdir()) == []
@@ -330,9 +334,9 @@ def test_a_plugins_own_python_error_is_one_line_naming_it(tmp_path, options, cod
         args.append(a)
     out = tmp_path / "out"
     out.mkdir()
-    proc = _cli("run", "--import", str(BROKEN), *args, "--horizon", "0.01", "--out", "r.npz", "--no-progress", cwd=out)
+    proc = cli("run", "--import", str(BROKEN), *args, "--horizon", "0.01", "--out", "r.npz", "--no-progress", cwd=out)
     assert proc.returncode == code, proc.stderr
-    lines = [x for x in proc.stderr.splitlines() if not x.startswith(("ism-robot: compiling", "ism-robot: warning"))]
+    lines = [x for x in said(proc) if not x.startswith("ism-robot: warning")]
     assert lines == [line], proc.stderr
     assert list(out.iterdir()) == []
 

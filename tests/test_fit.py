@@ -1,6 +1,5 @@
 """Table II entry by entry: marks, the distance, and the ranking of a campaign."""
 
-import math
 
 import pytest
 

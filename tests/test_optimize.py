@@ -1,6 +1,5 @@
 """The optimizer of fit and tune: its search, its costs and penalties, and both commands (tiny budgets)."""
 
-import math
 
 import numpy as np
 import pytest

@@ -57,11 +57,17 @@ class CompiledStrategy(Strategy):
         """The strategy as the compiled driver runs it (a fresh copy each call), for ``n`` joints
         (the robot's; by default the strategy's own)."""
         program = Program(self.n if n is None else n)
-        self.compile_into(program)
-        if self.actuator is not None:
-            program.set_actuator(self.actuator.function, self.actuator.parameters(), self.actuator.limit,
-                                 anti_windup=self.actuator.anti_windup)
-        program.check_complete(f"strategy '{self.name}'")
+        where = f"strategy '{self.name}'"
+        try:
+            self.compile_into(program)
+            if self.actuator is not None:
+                program.set_actuator(self.actuator.function, self.actuator.parameters(), self.actuator.limit,
+                                     anti_windup=self.actuator.anti_windup)
+            program.check_complete(where)
+        except InputError as exc:  # named by its strategy, which compare's several runs need
+            if str(exc).startswith(where):
+                raise
+            raise InputError(f"{where}: {exc}") from exc
         return program
 
     def prepare(self, n: int) -> None:
