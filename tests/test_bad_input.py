@@ -230,6 +230,18 @@ def test_a_negative_link_mass_is_refused(tmp_path):
     _refused_robot(tmp_path, scenario, "<mass value> of link 'link3' ('-2.0')", "non-negative")
 
 
+@pytest.mark.parametrize("old, new, needles", [
+    ('iyy="0.247277155"', 'iyy="nan"', ("<inertia iyy> of link 'link3' ('nan')", "finite number")),  # urdfdom: none
+    ('iyy="0.247277155"', 'iyy="-1.0"', ("<inertia> of link 'link3'", "not positive semi-definite", "-1 kg m^2")),
+    ('ixy="0"', 'ixy="100"', ("<inertia> of link 'link3'", "not positive semi-definite")),  # it was taken
+])
+def test_a_link_inertia_that_no_body_has_is_refused_naming_the_link(tmp_path, old, new, needles):
+    """Before, the first ran another robot silently and the second ended in Pinocchio's traceback."""
+    bad = LINK3_INERTIAL.replace(old, new, 1)
+    scenario = _robot_copy(tmp_path, urdf_edit=lambda t: t.replace(LINK3_INERTIAL, bad))
+    _refused_robot(tmp_path, scenario, "robot.urdf", *needles)
+
+
 def test_robot_data_of_the_wrong_type_is_named(tmp_path):
     scenario = _robot_copy(tmp_path, data_text=lambda d: re.sub(r"gear_ratio = .*", 'gear_ratio = "abc"', d))
     _refused_robot(tmp_path, scenario, "robot.toml", "gear_ratio", "'abc'")

@@ -289,7 +289,8 @@ def _check_urdf_xml(urdf: Path) -> None:
     a ``<dynamics>`` damping or friction or a ``<limit>`` effort that is not a finite,
     non-negative number (a run would take it as given, or Pinocchio refuse it without the joint's
     name), an ``<axis>`` that is zero or not finite, naming the joint, and a link ``<mass>`` that
-    is not a finite number from 0 to :data:`MAX_LINK_MASS_KG`, naming the link."""
+    is not a finite number from 0 to :data:`MAX_LINK_MASS_KG` or an ``<inertia>`` that is not a
+    finite positive semi-definite matrix, naming the link."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -330,6 +331,33 @@ def _check_urdf_xml(urdf: Path) -> None:
         if not (math.isfinite(value) and 0 <= value <= MAX_LINK_MASS_KG):
             raise InputError(f"URDF {urdf}: <mass value> of link '{link.get('name')}' ({text!r}) must be a finite, "
                              f"non-negative number of kg, at most {MAX_LINK_MASS_KG:g}")
+        _check_link_inertia(urdf, link)
+
+
+_INERTIA_ATTRIBUTES = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _check_link_inertia(urdf: Path, link) -> None:
+    """A link's ``<inertia>``: six finite numbers (urdfdom reads one that is not as no inertial at
+    all, silently; Pinocchio refuses a negative one without the link's name) forming a positive
+    semi-definite matrix (an indefinite one has no body, yet can give a B(q) that looks fine)."""
+    element = link.find("inertial/inertia")
+    if element is None:
+        return
+    values = {}
+    for attribute in _INERTIA_ATTRIBUTES:
+        read = _number(element, attribute)
+        text, value = read if read is not None else ("(missing)", math.nan)
+        if not math.isfinite(value):
+            raise InputError(f"URDF {urdf}: <inertia {attribute}> of link '{link.get('name')}' ({text!r}) must be a "
+                             "finite number of kg m^2")
+        values[attribute] = value
+    v = values
+    tensor = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+    smallest = float(np.linalg.eigvalsh(tensor)[0])
+    if smallest < -1e-12 * max(1.0, float(np.max(np.abs(tensor)))):
+        raise InputError(f"URDF {urdf}: <inertia> of link '{link.get('name')}' is not positive semi-definite (its "
+                         f"smallest principal moment is {smallest:.4g} kg m^2): no body has it")
 
 
 def _number(element, attribute: str) -> tuple[str, float] | None:
