@@ -226,3 +226,26 @@ def test_a_repair_line_shows_a_change_with_the_digits_it_takes():
     assert _arrow(1000.0, 1300.0) == "1000 -> 1300"
     assert _arrow(28.4101, 28.4103) == "28.4101 -> 28.4103"  # not "28.41 -> 28.41"
     assert _arrow(0.5, 0.5) == "0.5 -> 0.5"
+
+
+@pytest.mark.parametrize("command", ["design", "tune"])
+@pytest.mark.parametrize("index, message", [
+    ("failing", "Mode 1's switching index 'failing_index' failed along the reference at t = 0 s: "
+                "ZeroDivisionError: division by zero"),
+    ("nan", "Mode 1's switching index 'nan_index' failed along the reference at t = 0 s: it returned nan, not a "
+            "finite number"),
+])
+def test_a_plugin_index_that_fails_along_the_reference_stops_design_and_tune_by_name(tmp_path, command, index,
+                                                                                     message):
+    """The designer evaluates the index along the reference from Python: a failing one was a
+    traceback there, and one that returned NaN was blamed on switching.t_max."""
+    from tests.test_cli import cli, said
+    from tests.test_component_failures import PLUGIN
+
+    config_file = tmp_path / "index.toml"
+    config_file.write_text(f'[switching]\nmode1_index = "{index}"\n')
+    proc = cli(command, "--import", str(PLUGIN), "--config", str(config_file), "--out", "d.toml", "--no-progress",
+               cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert said(proc)[-1] == f"ism-robot: run stopped: {message}", proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "d.toml").exists()

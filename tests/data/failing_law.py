@@ -16,7 +16,7 @@ from ism_robot.kernels import pieces
 
 from ism_robot.control import (CentralizedISM, CompiledActuator, CompiledFilter, CompiledIndex, CompiledLaw,
                                CompiledNominal, CompiledRule, DecentralizedISM, SwitchedISM, register, register_actuator,
-                               register_filter, register_nominal)
+                               register_filter, register_index, register_nominal)
 
 FAILING_SAMPLE = 100
 
@@ -111,6 +111,12 @@ def failing_rule(mode, index, elapsed, parameters):
 def failing_index(h_hat, gravity, parameters):
     """Divides by zero at its first evaluation."""
     return 1.0 / (h_hat[0] - h_hat[0])
+
+
+@numba.njit
+def nan_index(h_hat, gravity, parameters):
+    """Returns NaN at every evaluation."""
+    return np.nan
 
 
 @numba.njit
@@ -233,6 +239,8 @@ _switched("sw_exiting_band", "The switched scheme whose Mode-1 law's band hook c
               sw.dec.ism, law=_ExitingBandLaw(pieces.sign_law, np.asarray(sw.dec.ism.law.K, dtype=float)))))
 
 register_filter("failing", lambda cfg, dt: CompiledFilter(dividing_filter, (), cfg.mu_s, dt))
+register_index("failing", lambda setup, mode: CompiledIndex(failing_index))
+register_index("nan", lambda setup, mode: CompiledIndex(nan_index))
 register_filter("nan", lambda cfg, dt: CompiledFilter(nan_filter, (cfg.mu_s,), cfg.mu_s, dt))
 
 

@@ -83,7 +83,10 @@ def switching_indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray
         model = for_model(setup.controller_model).arguments() if index.gravity else None
         zero, gravity = np.zeros(n), np.zeros(n)
         values = np.ascontiguousarray(h[key], dtype=float)
-        indices.append(np.array([
-            index.evaluate(values[k], pieces.controller_gravity(model, np.ascontiguousarray(q[k]), zero, gravity)
-                           if model is not None else zero) for k in range(q.shape[0])]))
+        along = np.empty(q.shape[0])
+        for k in range(q.shape[0]):
+            g = pieces.controller_gravity(model, np.ascontiguousarray(q[k]), zero, gravity) if model is not None else zero
+            along[k] = index.evaluate(values[k], g, what=f"Mode {mode}'s switching index",
+                                      where=f" along the reference at t = {h['t'][k]:.6g} s")
+        indices.append(along)
     return indices[0], indices[1]

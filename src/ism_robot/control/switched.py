@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..analysis.model import index_period_samples, mode1_torque_gain
-from ..errors import InputError
+from ..errors import ComponentError, InputError, shown
 from ..kernels import layout as L
 from ..kernels import pieces
 from ..kernels.program import index_rows
@@ -123,14 +123,32 @@ class CompiledIndex:
         if self.gravity and program.controller_model is None:
             program.set_controller(self.model)
 
-    def evaluate(self, h_hat: np.ndarray, gravity: np.ndarray) -> float:
+    def evaluate(self, h_hat: np.ndarray, gravity: np.ndarray, *, what: str = "the switching index",
+                 where: str = "") -> float:
         """The index of one sample, from Python (the analysis of :mod:`ism_robot.analysis`
-        evaluates it along the reference): the same compiled function the run calls."""
+        evaluates it along the reference): the same compiled function the run calls.
+
+        Raises
+        ------
+        InputError
+            If it is not compiled, or does not compile for its signature (``what`` and its name
+            said), as before a run.
+        ComponentError
+            If it raises or returns a value that is not finite (named likewise, then ``where``:
+            " along the reference at t = 0.5 s").
+        """
         name = getattr(self.function, "__name__", self.function)
-        rows = index_rows(self.rows, np.shape(h_hat)[0], f"the switching index '{name}'")
+        rows = index_rows(self.rows, np.shape(h_hat)[0], f"{what} '{name}'")
+        pieces.compiled_address(self.function, pieces.INDEX_SIGNATURE, what=what)  # refused as a run refuses it
         function = pieces.checked(self.function, pieces.INDEX_SIGNATURE)  # the build the driver runs
-        return float(function(np.ascontiguousarray(h_hat, dtype=float), np.ascontiguousarray(gravity, dtype=float),
-                              rows))
+        try:
+            value = float(function(np.ascontiguousarray(h_hat, dtype=float),
+                                   np.ascontiguousarray(gravity, dtype=float), rows))
+        except Exception as exc:  # its own error (numba's ZeroDivisionError, IndexError, ...)
+            raise ComponentError(f"{what} '{name}' failed{where}: {type(exc).__name__}: {shown(str(exc))}") from exc
+        if not np.isfinite(value):
+            raise ComponentError(f"{what} '{name}' failed{where}: it returned {value}, not a finite number")
+        return value
 
 
 def rms_index(setup: "Setup", mode: int) -> CompiledIndex:
