@@ -23,20 +23,14 @@ MESSAGE = ("Mode 1's reaching law 'failing_law' failed at t = 0.005 s (sample 10
 def plugin():
     import sys
 
-    from ism_robot.control import ACTUATORS, FILTERS, NOMINALS
+    from tests.examples import REGISTRIES
 
-    registry, filters, actuators, nominals, module = (dict(base._REGISTRY), dict(FILTERS), dict(ACTUATORS),
-                                                      dict(NOMINALS), sys.modules.get("failing_law"))
+    saved, module = [dict(registry) for registry in REGISTRIES], sys.modules.get("failing_law")
     base.import_strategy_modules([str(PLUGIN)])
     yield
-    base._REGISTRY.clear()  # what the plug-in registered does not reach the other tests
-    base._REGISTRY.update(registry)
-    FILTERS.clear()
-    FILTERS.update(filters)
-    ACTUATORS.clear()
-    ACTUATORS.update(actuators)
-    NOMINALS.clear()
-    NOMINALS.update(nominals)
+    for registry, before in zip(REGISTRIES, saved):  # what the plug-in registered reaches no other test
+        registry.clear()
+        registry.update(before)
     if module is None:
         sys.modules.pop("failing_law", None)
 

@@ -6,7 +6,9 @@ import pytest
 
 from ism_robot import InputError, Scenario, config, fit, optimize, paper
 from ism_robot.cli import main
+from ism_robot.errors import ComponentError, SimulationError
 
+from .test_component_failures import plugin  # noqa: F401 (the fixture)
 from .test_fit import as_joints
 
 
@@ -136,3 +138,20 @@ def test_bad_search_arguments_exit_2_naming_the_culprit(argv, culprit, tmp_path,
     err = capsys.readouterr().err
     assert culprit in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_a_search_whose_every_candidate_diverges_says_so():
+    """A diverged candidate is never the outcome (it was, and fit then failed on its missing cost detail)."""
+    base = Scenario(horizon_s=0.02).replace(**{"initial.dq": [1e12, 0.0, 0.0], "mode1.mu_s": 0.05})
+    search = optimize.Search((optimize.Parameter("mode1.K_scale", 0.5, 4.0, log=True),), ("sw",), generations=0,
+                             population=2, threads=1)
+    with pytest.raises(SimulationError, match="every candidate of the search diverged"):
+        optimize.minimize(base, search, lambda metrics, scenario: (0.0, {}))
+
+
+def test_a_failing_component_stops_the_search_by_name(plugin):
+    """Not scored as a diverged candidate (fit then went on with every candidate at the diverged cost)."""
+    search = optimize.Search((optimize.Parameter("mode1.K_scale", 0.5, 4.0, log=True),), ("sw_failing",),
+                             generations=0, population=2, threads=1)
+    with pytest.raises(ComponentError, match="Mode 1's reaching law 'failing_law' failed at t = 0.005 s"):
+        optimize.minimize(Scenario(horizon_s=0.02), search, lambda metrics, scenario: (0.0, {}))

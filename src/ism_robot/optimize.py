@@ -9,7 +9,9 @@ candidates are scenarios, run together on the batched engine (one
 rule, an estimator off, a run not judged; more the further it is beyond its bound,
 :func:`failed_checks`), above the admissible candidates' costs, which are squashed into [0, 1)
 (:func:`squash`), so admissibility acts as a constraint and the failures still guide the search
-towards it; a candidate whose run diverges costs :data:`DIVERGED_COST`.
+towards it; a candidate whose run diverges costs :data:`DIVERGED_COST` (and is never the
+outcome), while a component that fails (a plug-in that raises) stops the search by name, as it
+stops a run.
 
 - :func:`fit_table_ii`: the paper's unpublished settings (noise, friction mismatch, mu, dwell,
   index window) on any reading of the paper (a base scenario), fitted to 20 of Table II's 30
@@ -30,7 +32,7 @@ import numpy as np
 from . import config as config_mod
 from . import fit
 from .config import Scenario
-from .errors import ComponentError, InputError, SimulationError, counted, shown
+from .errors import InputError, SimulationError, counted, shown
 
 FAILED_CHECK_PENALTY = 1.0  # per failed check: above any admissible candidate's (squashed) cost
 MAX_GENERATIONS = 10_000  # a search's budget beyond these would run for days: never a plausible request
@@ -247,7 +249,7 @@ def run_candidates(scenarios: Sequence[Scenario], strategies: Sequence[str], *,
             while members:
                 try:
                     metrics = run_batch([setups[i] for i in members], name, threads=threads)["metrics"]
-                except (SimulationError, ComponentError) as exc:
+                except SimulationError as exc:  # that candidate diverged; a failing component stops the search
                     b = getattr(exc, "scenario", None)
                     failed = members if b is None or b >= len(members) else [members[b]]
                     for i in failed:
@@ -310,10 +312,10 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
         metrics = run_candidates(scenarios, search.strategies, threads=search.threads)
         costs = np.empty(len(values))
         for i, (v, s, m) in enumerate(zip(values, scenarios, metrics)):
-            if m is None:
-                costs[i], detail = DIVERGED_COST, {"diverged": True}
-            else:
-                costs[i], detail = cost(m, s)
+            if m is None:  # (never the best: the outcome is a candidate that ran)
+                costs[i] = DIVERGED_COST
+                continue
+            costs[i], detail = cost(m, s)
             if costs[i] < best["cost"]:
                 best.update(cost=float(costs[i]), values=v, scenario=s, metrics=m, detail=detail)
         evaluations += len(values)
