@@ -308,6 +308,9 @@ BROKEN = Path(__file__).resolve().parent / "data" / "broken_plugins.py"
     (["--strategy", "exiting_from_setup"], 2,
      "ism-robot: error: strategy 'exiting_from_setup' (broken_plugins.ExitingFromSetup) could not be built: its "
      "from_setup raised SystemExit: 0"),
+    (["--strategy", "none_from_setup"], 2,
+     "ism-robot: error: strategy 'none_from_setup' (broken_plugins.NoneFromSetup) could not be built: its "
+     "from_setup returned None (NoneType), not a strategy"),
     (["--strategy", "exiting_compute"], 1,
      "ism-robot: run stopped: strategy 'exiting_compute': its compute failed at t = 0.00505 s (sample 101): "
      "SystemExit: 0"),

@@ -42,6 +42,17 @@ class ExitingFromSetup(SwitchedISM):
 
 
 @register
+class NoneFromSetup(SwitchedISM):
+    """Its from_setup forgets to return the strategy."""
+
+    name = "none_from_setup"
+
+    @classmethod
+    def from_setup(cls, setup):
+        SwitchedISM.from_setup(setup)
+
+
+@register
 class ExitingCompute(DecentralizedISM):
     """A Python compute that exits the process, status 0, after 5 ms."""
 

@@ -45,6 +45,9 @@ def make(name: str, setup: Setup) -> Strategy:
     except (Exception, SystemExit) as exc:  # a plug-in strategy's own code (or exit): named in one line
         raise InputError(f"strategy '{name}' ({cls.__module__}.{cls.__qualname__}) could not be built: its "
                          f"from_setup raised {type(exc).__name__}: {shown(str(exc))}") from exc
+    if not isinstance(strategy, Strategy):
+        raise InputError(f"strategy '{name}' ({cls.__module__}.{cls.__qualname__}) could not be built: its "
+                         f"from_setup returned {shown(repr(strategy))} ({type(strategy).__name__}), not a strategy")
     if getattr(actuator, "needs_torque_limit", False):
         robot = setup.robot
         unlimited = [j for j, limit in enumerate(robot.torque_limit) if not np.isfinite(limit)]
