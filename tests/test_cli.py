@@ -540,7 +540,8 @@ def test_a_diverged_run_whose_samples_make_no_valid_result_says_so_in_its_one_li
     lines = said(proc)
     assert len(lines) == 1 and lines[0].startswith("ism-robot: simulation failed: strategy 'sw': the state is not "
                                                    "finite at t = 0.0003 s"), proc.stderr
-    assert "the 5 samples before it were not kept (result not saved to" in lines[0] and "mode1.mu_s" in lines[0]
+    assert ("the 5 samples before it were not kept: as a run of 0.00025 s they are not a valid result (result not "
+            "saved to") in lines[0] and "mode1.mu_s" in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["div.toml"]
 
 

@@ -231,7 +231,9 @@ def cmd_run(args) -> int:
         try:
             kept = partial.save(out.with_name(f"{out.stem}.partial.npz"), compress=args.compress)
         except InputError as refused:  # the samples before it do not make a valid result (too short a horizon, say)
-            raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were not kept ({refused})") from exc
+            horizon = partial.scenario["horizon_s"]
+            raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were not kept: as a run of "
+                            f"{horizon:.3g} s they are not a valid result ({refused})") from exc
         raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
     # Everything judged before the file is in place: after it only printing is left, so a Ctrl-C
     # that finds the file written finds the command done (the review: 0.5-0.9 s of summary after
