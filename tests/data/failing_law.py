@@ -146,6 +146,8 @@ _switched("sw_fourarg", "The switched scheme with a Mode-1 law of four arguments
 _switched("sw_pylaw", "The switched scheme with a Mode-1 law that is not compiled.", _mode1_law(python_law))
 _switched("sw_shortk", "The switched scheme whose Mode-1 K has two entries for three joints.",
           _mode1_law(failing_law, K=np.array([1.0, 2.0])))
+_switched("sw_nank", "The switched scheme whose Mode-1 K is not a number on joint 2.",
+          _mode1_law(failing_law, K=np.array([1.0, np.nan, 2.0])))
 _switched("sw_failing_rule", "The switched scheme whose rule fails.",
           _block(rule=CompiledRule(failing_rule, (1.0,), ("unused",))))
 _switched("sw_seven_rule", "The switched scheme whose rule decides 7.0.",

@@ -105,7 +105,8 @@ class Program:
         equivalent-control filter with the filter's parameters (at most :data:`~.layout.FILTER_SLOTS`)."""
         r = mode - 1
         law_name = _named(L.C_LAW + r, law)
-        K, a, b = (_joint_values(x, self.n, f"{law_name}: {key}") for x, key in ((K, "K"), (a, "a"), (b, "b")))
+        K, a, b = (_signed_joint_values(x, self.n, f"{law_name}: {key}", "finite")
+                   for x, key in ((K, "K"), (a, "a"), (b, "b")))
         self.P[L.P_NOMINAL + r * L.NOMINAL_SLOTS:L.P_NOMINAL + (r + 1) * L.NOMINAL_SLOTS] = slot_values(
             nominal_parameters, L.NOMINAL_SLOTS, _named(L.C_NOMINAL + r, nominal))
         self.nominals[r] = nominal
@@ -183,12 +184,7 @@ class Program:
         """One finite value per joint into the per-joint row ``row`` (:mod:`~.layout`, ``PJ``; a
         scalar is taken for every joint), of the ``sign`` the loop needs: ``"positive"``,
         ``"non-negative"`` or ``"nonzero"``; an InputError naming ``what`` otherwise."""
-        values = _joint_values(values, self.n, what)
-        allowed = {"positive": values > 0, "non-negative": values >= 0, "nonzero": values != 0}[sign]
-        if not np.all(np.isfinite(values) & allowed):
-            raise InputError(f"{what} must be {sign} and finite on every joint, "
-                             f"got {shown('[' + ', '.join(f'{v:.4g}' for v in values) + ']')}")
-        self.PJ[row] = values
+        self.PJ[row] = _signed_joint_values(values, self.n, what, sign)
 
     def needs_controller(self) -> str | None:
         """What of the program evaluates the controller model (Mode 2's inverse dynamics; an index
@@ -289,6 +285,19 @@ def _joint_values(values, n: int, what: str) -> np.ndarray:
     if array.shape != (n,):
         raise InputError(f"{what} has {counted(array.size, 'entry', 'entries')}; the robot has {counted(n, 'joint')}")
     return array
+
+
+def _signed_joint_values(values, n: int, what: str, sign: str) -> np.ndarray:
+    """:func:`_joint_values`, each finite and of ``sign``: ``"finite"`` (any), ``"positive"``,
+    ``"non-negative"`` or ``"nonzero"``; an InputError naming ``what`` otherwise (a NaN gain ran
+    to its first sample, where the law returned NaN)."""
+    values = _joint_values(values, n, what)
+    allowed = {"finite": True, "positive": values > 0, "non-negative": values >= 0, "nonzero": values != 0}[sign]
+    if not np.all(np.isfinite(values) & allowed):
+        kind = "finite" if sign == "finite" else f"{sign} and finite"
+        raise InputError(f"{what} must be {kind} on every joint, "
+                         f"got {shown('[' + ', '.join(f'{v:.4g}' for v in values) + ']')}")
+    return values
 
 
 def new_state(batch: int, n: int) -> dict:
