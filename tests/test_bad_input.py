@@ -670,3 +670,20 @@ def test_a_finite_but_absurd_scenario_value_is_named_not_blamed_on_a_component(t
 
 def test_an_absurd_design_margin_is_named(tmp_path):
     assert_refused(cli("design", "--margin", "1e300"), "--margin", "from 0 to 100")
+
+
+def test_no_memory_limit_admits_a_run_the_machine_cannot_hold(monkeypatch):
+    """A --max-memory above what the machine has let a 20-GB run start on a 23-GB machine, where
+    the kernel killed it (exit 137, no word) after 66 s: it is refused before it starts."""
+    from ism_robot import InputError, Scenario, build
+    import importlib
+
+    simulate_mod = importlib.import_module("ism_robot.simulate")  # the module; the package's name is the function
+
+    setup = build(Scenario().replace(horizon_s=1.0))
+    need = simulate_mod.result_bytes(setup)
+    monkeypatch.setattr(simulate_mod, "available_memory", lambda: int(need * 1.1))  # the peak does not fit
+    with pytest.raises(InputError, match=r"more than this machine has available .* whatever --max-memory says"):
+        simulate_mod.check_memory(setup, limit_bytes=2**60)
+    monkeypatch.setattr(simulate_mod, "available_memory", lambda: int(need * 2))
+    simulate_mod.check_memory(setup, limit_bytes=2**60)  # it fits

@@ -42,11 +42,31 @@ def memory_limit() -> int:
     """The memory the full logs may take: the set limit, else 4 GiB or half the available memory if less."""
     if _memory_limit_override is not None:
         return _memory_limit_override
+    available = available_memory()
+    return DEFAULT_MEMORY_LIMIT if available is None else min(DEFAULT_MEMORY_LIMIT, available // 2)
+
+
+def available_memory() -> int | None:
+    """The memory this machine can give a new allocation now, bytes: Linux's MemAvailable (free
+    memory plus what the page cache would give back), else the free pages; ``None`` where the
+    system reports neither."""
     try:
-        available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        with open("/proc/meminfo", encoding="ascii") as info:
+            for line in info:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):  # not every system reports it
-        return DEFAULT_MEMORY_LIMIT
-    return min(DEFAULT_MEMORY_LIMIT, available // 2) if available > 0 else DEFAULT_MEMORY_LIMIT
+        return None
+    return free if free > 0 else None
+
+
+PEAK_PER_RESULT = 1.25
+"""A full-log run's peak over :func:`result_bytes` (its arrays while the result is assembled;
+1.16 measured for the 10-s paper run by ``python -m benchmarks``), with room."""
 
 
 def result_bytes(setup: "Setup") -> int:
@@ -105,6 +125,16 @@ def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) 
     """Refuse, before anything runs, ``runs`` full logs that would take more than the limit."""
     limit = memory_limit() if limit_bytes is None else limit_bytes
     need = runs * result_bytes(setup)
+    available = available_memory()
+    if available is not None and need * PEAK_PER_RESULT > available:  # no limit gives what the machine has not
+        what = f"{runs} runs of" if runs > 1 else "the run of"
+        raise InputError(
+            f"the full logs of {what} {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / "
+            f"sample_time_s {setup.dt:g}) would take about {need / 2**30:.3g} GB ({need * PEAK_PER_RESULT / 2**30:.3g} "
+            f"GB at its peak), more than this machine has available ({available / 2**30:.3g} GB), whatever "
+            "--max-memory says (the kernel would kill the run): shorten the horizon or lengthen the sample time "
+            "(a sweep keeps summaries only)"
+        )
     if need > limit:
         what = f"{runs} runs of" if runs > 1 else "the run of"
         raise InputError(
