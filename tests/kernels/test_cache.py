@@ -187,6 +187,7 @@ def test_a_damaged_generated_module_is_written_again_with_a_note_and_no_pyc_is_r
 
 def test_a_file_signed_under_another_key_of_the_users_is_said_so_and_rebuilt(tmp_path, monkeypatch, capsys):
     # The same numba cache beside another ISM_ROBOT_CACHE_DIR (another key): not damage.
+    monkeypatch.setattr(_cache, "_NOTED", set())  # what this process noted before is no part of the test
     payload = b"numba's bytes"
     signed = _cache.sign(payload)
     assert _cache.verified(signed) == (payload, "ok")
@@ -199,9 +200,15 @@ def test_a_file_signed_under_another_key_of_the_users_is_said_so_and_rebuilt(tmp
     assert _cache.verified(_cache.EARLIER_MAGICS[0] + b"x" * 40) == (None, "other format")
     _cache._note("/cache/a.nbi", "other key")
     _cache._note("/cache/b.nbi", "other format")  # an earlier version's file: written again, no note
+    _cache._note("/cache/c.nbi", "other key")  # once a process: changing XDG_CACHE_HOME gave 8 lines a run
+    _cache._note("/cache/d.nbi", "damaged")
+    key = _cache.generated_folder() / _cache.KEY_NAME
     assert capsys.readouterr().err.splitlines() == [
-        "ism-robot: note: cache entry /cache/a.nbi was signed with another cache key of yours (ISM_ROBOT_CACHE_DIR "
-        "changed beside the same numba cache); not loaded, compiling it again"]
+        f"ism-robot: note: cache entry /cache/a.nbi was signed with another cache key of yours (the key is {key}, "
+        "under ISM_ROBOT_CACHE_DIR, else XDG_CACHE_HOME or HOME, one of which changed beside the same numba cache); "
+        "not loaded, compiling it again, and any other entry signed so, without a further note",
+        "ism-robot: note: cache entry /cache/d.nbi failed its integrity check (damaged, or not written by "
+        "ism_robot); not loaded, compiling it again"]
 
 
 KEY_PROBE = "from ism_robot.kernels import _cache; print(_cache.signing_key().hex())"

@@ -276,14 +276,21 @@ _NOTED: set[str] = set()
 
 
 def _note(path: str, why: str) -> None:
-    """One line for a cache file that is not loaded and why, once a file; none for a file of an
-    older format, which is simply written again."""
+    """One line for a cache file that is not loaded and why, once a file (a file signed with
+    another key of the user's: once a process, the others alike); none for a file of an older
+    format, which is simply written again."""
     if path in _NOTED or why == "other format":  # (numba reads an index twice when it rebuilds its entry)
         return
-    _NOTED.add(path)
-    said = ("was signed with another cache key of yours (ISM_ROBOT_CACHE_DIR changed beside the same numba cache)"
-            if why == "other key" else "failed its integrity check (damaged, or not written by ism_robot)")
-    print(f"ism-robot: note: cache entry {path} {said}; not loaded, compiling it again", file=sys.stderr)
+    if why == "other key" and "other key" in _NOTED:
+        return
+    _NOTED.update((path, why))
+    if why == "other key":
+        said = (f"was signed with another cache key of yours (the key is {generated_folder() / KEY_NAME}, under "
+                "ISM_ROBOT_CACHE_DIR, else XDG_CACHE_HOME or HOME, one of which changed beside the same numba "
+                "cache); not loaded, compiling it again, and any other entry signed so, without a further note")
+    else:
+        said = "failed its integrity check (damaged, or not written by ism_robot); not loaded, compiling it again"
+    print(f"ism-robot: note: cache entry {path} {said}", file=sys.stderr)
 
 
 def package_stamp(folder: Path = HERE) -> str:
