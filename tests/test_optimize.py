@@ -149,7 +149,8 @@ def test_a_search_whose_every_candidate_diverges_says_so():
         optimize.minimize(base, search, lambda metrics, scenario: (0.0, {}))
 
 
-def test_a_failing_component_stops_the_search_by_name(plugin):
+@pytest.mark.usefixtures("plugin")
+def test_a_failing_component_stops_the_search_by_name():
     """Not scored as a diverged candidate (fit then went on with every candidate at the diverged cost)."""
     search = optimize.Search((optimize.Parameter("mode1.K_scale", 0.5, 4.0, log=True),), ("sw_failing",),
                              generations=0, population=2, threads=1)

@@ -177,7 +177,9 @@ class Registry(dict):
         """
         found = self.get(str(name).lower())
         if found is None:
-            raise InputError(f"scenario key '{key}': unknown {self.kind} '{name}'; available: {', '.join(sorted(self))}")
+            raise InputError(f"scenario key '{key}': unknown {self.kind} '{name}'; available: "
+                             f"{', '.join(sorted(self))} (a plug-in's: load the file that registers it with --import "
+                             "FILE)")
         kind = self.kind
 
         def make(*args, **kwargs):
@@ -308,7 +310,9 @@ def strategy_class(name: str) -> type[Strategy]:
         if key in errors and key not in _REGISTRY:
             raise InputError(errors[key])
         if key not in _REGISTRY:
-            raise InputError(f"unknown strategy '{shown(str(name))}'; available: {', '.join(available())}")
+            raise InputError(f"unknown strategy '{shown(str(name))}'; available: {', '.join(available())} "
+                             "(a plug-in's: load the file that registers it with --import FILE, or install its "
+                             "package)")
     return _REGISTRY[key]
 
 
