@@ -125,3 +125,11 @@ def test_the_plugin_actuator_refuses_a_bad_bandwidth_naming_the_key(motor_lag):
     setup = build(Scenario().replace(horizon_s=0.01, actuator={"name": "motor_lag"}))
     with pytest.raises(InputError, match="'actuator.parameters': the motor_lag actuator takes one positive number"):
         simulate(setup, "dec")
+
+
+@pytest.mark.parametrize("name", ["none", "saturation"])
+def test_a_builtin_actuator_given_a_plugins_parameters_is_refused(name):
+    """They were ignored silently (review)."""
+    setup = build(Scenario().replace(horizon_s=0.01, actuator={"name": name, "parameters": [200.0]}))
+    with pytest.raises(InputError, match=f"'actuator.parameters': the '{name}' actuator takes none"):
+        simulate(setup, "sw")

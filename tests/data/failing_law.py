@@ -161,6 +161,9 @@ _decentralized("dec_nan", "The decentralized loop whose law returns NaN from its
 _decentralized("dec_oob_filter", "The decentralized loop whose filter writes past its state.",
                lambda ism, setup: dataclasses.replace(
                    ism, estimator=CompiledFilter(out_of_bounds_filter, (), 0.01, setup.dt)))
+_decentralized("dec_negative_mu", "The decentralized loop whose filter declares a negative time constant.",
+               lambda ism, setup: dataclasses.replace(
+                   ism, estimator=CompiledFilter(out_of_bounds_filter, (), -1.0, setup.dt)))
 
 
 @register

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..kernels import pieces
 from .base import Registry, component_parameters
 
@@ -133,10 +134,24 @@ class CompiledActuator:
         return None
 
 
-ACTUATORS = Registry("actuator", {
-    "none": lambda cfg, limit, dt: IdealActuator(limit, cfg.anti_windup),
-    "saturation": lambda cfg, limit, dt: SaturatingActuator(limit, cfg.rate_limit_nm_per_s, cfg.anti_windup),
-})
+def _ideal(cfg, limit: np.ndarray, dt: float) -> IdealActuator:
+    _no_own_numbers(cfg)
+    return IdealActuator(limit, cfg.anti_windup)
+
+
+def _saturating(cfg, limit: np.ndarray, dt: float) -> SaturatingActuator:
+    _no_own_numbers(cfg)
+    return SaturatingActuator(limit, cfg.rate_limit_nm_per_s, cfg.anti_windup)
+
+
+def _no_own_numbers(cfg) -> None:
+    """A built-in actuator takes no ``parameters`` (a plug-in's): given, they would be ignored."""
+    if len(cfg.parameters):
+        raise InputError(f"scenario key 'actuator.parameters': the '{cfg.name}' actuator takes none (they are a "
+                         f"plug-in actuator's own numbers), got {list(cfg.parameters)}")
+
+
+ACTUATORS = Registry("actuator", {"none": _ideal, "saturation": _saturating})
 """Actuators by name (the scenario key ``actuator.name``): each ``factory(actuator_config,
 limit, dt)`` builds one from the ``[actuator]`` table, the robot's torque limits (n,) and the
 sample time (a :class:`CompiledActuator` for a plug-in)."""

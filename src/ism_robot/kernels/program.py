@@ -117,7 +117,11 @@ class Program:
         self.P[L.P_FILTER + r * L.FILTER_SLOTS:L.P_FILTER + (r + 1) * L.FILTER_SLOTS] = slot_values(
             estimator_parameters, L.FILTER_SLOTS, _named(L.C_FILTER + r, estimator))
         self.filters[r] = estimator
-        self.time_constants[r] = float(time_constant_s)
+        mu = float(time_constant_s)
+        if not (np.isfinite(mu) and mu >= 0):  # the metrics wait 5 of them for the estimate to settle
+            raise InputError(f"{_named(L.C_FILTER + r, estimator)}: its time constant must be a finite, non-negative "
+                             f"number of seconds, got {mu:g}")
+        self.time_constants[r] = mu
 
     def set_rule(self, function, parameters) -> None:
         """The switching rule and its parameters, in the order the rule reads them (at most
