@@ -156,3 +156,13 @@ def test_a_failing_component_stops_the_search_by_name():
                              generations=0, population=2, threads=1)
     with pytest.raises(ComponentError, match="Mode 1's reaching law 'failing_law' failed at t = 0.005 s"):
         optimize.minimize(Scenario(horizon_s=0.02), search, lambda metrics, scenario: (0.0, {}))
+
+
+@pytest.mark.usefixtures("plugin")
+def test_a_component_refused_in_the_search_is_the_error_a_run_gives():
+    """Not scipy's RuntimeError about its map-like callable, a traceback in fit and tune (review):
+    scipy turns a ValueError, which an InputError is, into its own."""
+    search = optimize.Search((optimize.Parameter("mode1.K_scale", 0.5, 4.0, log=True),), ("sw_pylaw",),
+                             generations=0, population=2, threads=1)
+    with pytest.raises(InputError, match="reaching law 'python_law' is not a compiled function"):
+        optimize.minimize(Scenario(horizon_s=0.02), search, lambda metrics, scenario: (0.0, {}))

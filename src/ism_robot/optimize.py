@@ -281,6 +281,15 @@ def failed_checks(metrics_by_label: dict, scenario: Scenario) -> tuple[list[str]
     return out, penalty
 
 
+class _Carried(Exception):
+    """An error of the cost's runs carried through scipy, which turns a TypeError or ValueError
+    (an InputError is one) into a RuntimeError of its own about the map-like callable."""
+
+    def __init__(self, error: Exception) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
 def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tuple[float, dict]], *,
              echo: Callable[[str], None] | None = None) -> Outcome:
     """Minimize ``cost`` over the search's parameters with differential evolution.
@@ -305,6 +314,12 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
     generation = 0
 
     def evaluate(X: np.ndarray) -> np.ndarray:
+        try:
+            return evaluate_candidates(X)
+        except (TypeError, ValueError) as exc:  # an InputError too: scipy would bury it in its own RuntimeError
+            raise _Carried(exc) from exc
+
+    def evaluate_candidates(X: np.ndarray) -> np.ndarray:
         nonlocal evaluations, generation
         X = np.atleast_2d(np.asarray(X, dtype=float).T)  # scipy passes (D, S)
         values = [{p.key: p.value(x) for p, x in zip(params, row)} for row in X]
@@ -330,9 +345,12 @@ def minimize(base: Scenario, search: Search, cost: Callable[[dict, Scenario], tu
     # a start on a bound (the tuner's dwell starts at its lower bound) can round to just outside.
     start = [min(max(p.coordinate(p.base_value(base)), lo + 1e-9 * (hi - lo)), hi - 1e-9 * (hi - lo))
              for p, (lo, hi) in zip(params, (p.bounds for p in params))]
-    result = differential_evolution(
-        evaluate, [p.bounds for p in params], vectorized=True, updating="deferred", maxiter=search.generations,
-        popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube", x0=start)
+    try:
+        result = differential_evolution(
+            evaluate, [p.bounds for p in params], vectorized=True, updating="deferred", maxiter=search.generations,
+            popsize=search.population, seed=search.seed, polish=False, tol=0.0, init="latinhypercube", x0=start)
+    except _Carried as carried:  # a plug-in refused, a bad value: the error itself, as a run gives it
+        raise carried.error from carried.error.__cause__
     if "values" not in best:
         raise SimulationError("every candidate of the search diverged")
     return Outcome(values=best["values"], scenario=best["scenario"], cost=best["cost"], evaluations=evaluations,
