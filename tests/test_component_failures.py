@@ -156,6 +156,17 @@ def test_the_strategy_stepped_from_python_raises_at_the_failing_sample(plugin, s
         strategy.compute(state, 0.0, q, dq, q, dq)
 
 
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+def test_a_torque_that_diverged_before_the_actuator_is_not_blamed_on_it(plugin, setup, engine):
+    """Mode 2's inverse dynamics of a 1e300 control is NaN: the ideal actuator, given it, was
+    named as the component that failed (second review)."""
+    from ism_robot.errors import SimulationError
+
+    with pytest.raises(SimulationError, match=r"strategy 'sw_huge_mode2': the controller's torque is not finite at "
+                                              r"t = 5e-05 s \(sample 1, joint 1\): it was nan before the actuator"):
+        simulate(setup, "sw_huge_mode2", engine=engine)
+
+
 def test_a_switched_program_without_a_controller_model_is_refused_before_the_run(plugin, setup):
     with pytest.raises(InputError, match=r"strategy 'sw_no_model' runs Mode 2 .* but gives no controller model"):
         simulate(setup, "sw_no_model", engine="fast")

@@ -24,7 +24,7 @@ from ._io import (atomic_files, atomic_open, check_writable_file, check_writable
                   final_output_placed, strict_json)
 from .config import Scenario
 from .control.base import PluginWarning, available, import_strategy_modules, strategy_class
-from .errors import ComponentError, InputError, SimulationError, shown
+from .errors import ComponentError, InputError, SimulationError, counted, shown
 from .kernels import compiling
 from .checks import judge, warning_lines
 from .comparison import format_comparison, label, labels, run_comparison
@@ -217,6 +217,10 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _were(n: int) -> str:
+    return "was" if n == 1 else "were"
+
+
 def cmd_run(args) -> int:
     scenario = _scenario_from_args(args)
     strategy_class(args.strategy)
@@ -232,9 +236,11 @@ def cmd_run(args) -> int:
             kept = partial.save(out.with_name(f"{out.stem}.partial.npz"), compress=args.compress)
         except InputError as refused:  # the samples before it do not make a valid result (too short a horizon, say)
             horizon = partial.scenario["horizon_s"]
-            raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were not kept: as a run of "
+            raise type(exc)(f"{exc}; the {counted(partial.n_samples, 'sample')} before it {_were(partial.n_samples)} "
+                            "not kept: as a run of "
                             f"{horizon:.3g} s they are not a valid result ({refused})") from exc
-        raise type(exc)(f"{exc}; the {partial.n_samples} samples before it were saved to {kept}") from exc
+        raise type(exc)(f"{exc}; the {counted(partial.n_samples, 'sample')} before it {_were(partial.n_samples)} saved "
+                        f"to {kept}") from exc
     # Everything judged before the file is in place: after it only printing is left, so a Ctrl-C
     # that finds the file written finds the command done (the review: 0.5-0.9 s of summary after
     # the save, in which a signal gave exit 130 beside a whole file).

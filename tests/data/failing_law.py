@@ -114,6 +114,12 @@ def failing_index(h_hat, gravity, parameters):
 
 
 @numba.njit
+def huge_law(Sigma, K, a, b, w, dt):
+    """A law whose output no plant takes: the inverse dynamics of Mode 2 make a NaN torque of it."""
+    return -1e300 * (1.0 if Sigma >= 0 else -1.0), w
+
+
+@numba.njit
 def nan_index(h_hat, gravity, parameters):
     """Returns NaN at every evaluation."""
     return np.nan
@@ -154,6 +160,9 @@ _switched("sw_seven_rule", "The switched scheme whose rule decides 7.0.",
           _block(rule=CompiledRule(seven_rule, (1.0,), ("unused",))))
 _switched("sw_failing_index", "The switched scheme whose Mode-1 index fails.",
           _block(mode1_index=CompiledIndex(failing_index)))
+_switched("sw_huge_mode2", "The switched scheme, started in Mode 2, whose Mode-2 law's output is 1e300.",
+          lambda sw, setup: (setattr(sw.cen, "ism", _with_law(sw.cen.ism, huge_law, None)),
+                             setattr(sw, "initial_mode", 2)))
 _decentralized("dec_failing", "The decentralized loop with the failing law.",
                lambda ism, setup: _with_law(ism, failing_law))
 _decentralized("dec_nan", "The decentralized loop whose law returns NaN from its 100th sample.",

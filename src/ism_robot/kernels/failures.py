@@ -61,6 +61,14 @@ def check(fail: np.ndarray, *, dt: float, functions: dict, where: str = "", name
         function = checked(function, SIGNATURES[code])
     args = _arguments(code, row[L.F_ARGS:], n, None if PJ is None else PJ[b])
     returned = row[L.F_RETURNED]
+    if code == L.C_ACTUATOR and args is not None and not np.isfinite(args[0]):
+        # Not the actuator's doing: the controller's torque it was given had already diverged.
+        error = SimulationError(f"{prefix}{scenario}the controller's torque is not finite at t = {k * dt:.6g} s "
+                                f"(sample {k}, joint {joint + 1}): it was {args[0]} before the actuator, the loop "
+                                "having diverged (gains, or a component's output, too large for the plant)")
+        error.scenario = b if rows.shape[0] > 1 else None
+        error.time_s = k * dt
+        raise error
     given = "" if args is None else f" (called with {_shown(args)})"
     if not np.isfinite(returned):  # from what it was given: a diverging run shows in huge arguments
         error = f"it returned {returned}, not a finite number{given}"
