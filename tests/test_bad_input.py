@@ -234,6 +234,8 @@ def test_a_negative_link_mass_is_refused(tmp_path):
     ('iyy="0.247277155"', 'iyy="nan"', ("<inertia iyy> of link 'link3' ('nan')", "finite number")),  # urdfdom: none
     ('iyy="0.247277155"', 'iyy="-1.0"', ("<inertia> of link 'link3'", "not positive semi-definite", "-1 kg m^2")),
     ('ixy="0"', 'ixy="100"', ("<inertia> of link 'link3'", "not positive semi-definite")),  # it was taken
+    ('izz="0.01"', 'izz="-1e-13"', ("<inertia> of link 'link3'", "not positive semi-definite")),  # Pinocchio's traceback
+    ('<mass value="2.0"/>', '', ("the <inertial> of link 'link3' has no <mass value>",)),  # another robot, silently
 ])
 def test_a_link_inertia_that_no_body_has_is_refused_naming_the_link(tmp_path, old, new, needles):
     """Before, the first ran another robot silently and the second ended in Pinocchio's traceback."""

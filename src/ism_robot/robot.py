@@ -323,9 +323,11 @@ def _check_urdf_xml(urdf: Path) -> None:
                 "independent joint"
             )
     for link in root.iter("link"):
-        read = _number(link.find("inertial/mass"), "value")
-        if read is None:
+        if link.find("inertial") is None:
             continue
+        read = _number(link.find("inertial/mass"), "value")
+        if read is None:  # (urdfdom reads the inertial as none at all, silently)
+            raise InputError(f"URDF {urdf}: the <inertial> of link '{link.get('name')}' has no <mass value>")
         text, value = read
         # urdfdom reads a mass that is not a number as no inertial at all (a massless link), silently.
         if not (math.isfinite(value) and 0 <= value <= MAX_LINK_MASS_KG):
@@ -355,7 +357,9 @@ def _check_link_inertia(urdf: Path, link) -> None:
     v = values
     tensor = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
     smallest = float(np.linalg.eigvalsh(tensor)[0])
-    if smallest < -1e-12 * max(1.0, float(np.max(np.abs(tensor)))):
+    if min(v["ixx"], v["iyy"], v["izz"]) < 0:  # (Pinocchio refuses any, without the link's name)
+        smallest = min(smallest, v["ixx"], v["iyy"], v["izz"])
+    if smallest < -1e-12 * max(1.0, float(np.max(np.abs(tensor)))) or min(v["ixx"], v["iyy"], v["izz"]) < 0:
         raise InputError(f"URDF {urdf}: <inertia> of link '{link.get('name')}' is not positive semi-definite (its "
                          f"smallest principal moment is {smallest:.4g} kg m^2): no body has it")
 
