@@ -689,3 +689,11 @@ def test_no_memory_limit_admits_a_run_the_machine_cannot_hold(monkeypatch):
         simulate_mod.check_memory(setup, limit_bytes=2**60)
     monkeypatch.setattr(simulate_mod, "available_memory", lambda: int(need * 2))
     simulate_mod.check_memory(setup, limit_bytes=2**60)  # it fits
+
+
+def test_a_run_whose_result_file_could_not_be_read_back_is_refused_before_it_runs(tmp_path):
+    """It ran (3.6 GB, 6 s), then failed at the save (second review)."""
+    out = tmp_path / "r.npz"
+    proc = cli("run", "--strategy", "sw", "--horizon", "400", "--max-memory", "30", "--out", str(out))
+    assert_refused(proc, "8000000 samples", "a result file holds at most 2 GiB")
+    assert "%" not in proc.stderr and not out.exists()  # no progress bar: refused before the first chunk

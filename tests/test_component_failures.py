@@ -199,7 +199,7 @@ def test_through_the_console_script_one_line_exit_1_and_no_result_file(tmp_path,
     ("cen_short_friction", "strategy 'cen_short_friction': its viscous friction has 2 entries; the robot has 3 joints"),
     ("sw_shortk", "strategy 'sw_shortk': Mode 1's reaching law 'failing_law': K has 2 entries; the robot has 3 joints"),
     ("dec_negative_mu", "strategy 'dec_negative_mu': Mode 1's equivalent-control filter 'out_of_bounds_filter': its "
-                        "time constant must be a finite, non-negative number of seconds, got -1"),  # it was taken
+                        "time constant must be a number of seconds from 0 to 1e+06, got -1.0"),  # it was taken
     ("sw_nank", "strategy 'sw_nank': Mode 1's reaching law 'failing_law': K must be finite on every joint, got "
                 "[1, nan, 2]"),  # it ran to its first sample, where the law returned NaN
     ("cen_nan_friction", "strategy 'cen_nan_friction': its viscous friction must be non-negative and finite on "

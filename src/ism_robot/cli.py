@@ -30,7 +30,7 @@ from .checks import judge, warning_lines
 from .comparison import format_comparison, label, labels, run_comparison
 from .metrics import summarize
 from .setup import build
-from .simulate import EngineFallbackWarning, check_memory, set_memory_limit, simulate
+from .simulate import EngineFallbackWarning, check_memory, check_savable, set_memory_limit, simulate
 
 EXIT_DIVERGED = 1
 EXIT_BAD_INPUT = 2
@@ -225,8 +225,10 @@ def cmd_run(args) -> int:
     scenario = _scenario_from_args(args)
     strategy_class(args.strategy)
     out = _check_output(args.out, ".npz")
+    setup = build(scenario)
+    check_savable(setup)
     try:
-        result = simulate(scenario, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
+        result = simulate(setup, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
                           engine=args.engine, max_memory=_memory_limit(args))
     except SimulationError as exc:
         partial = getattr(exc, "partial", None)

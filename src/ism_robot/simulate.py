@@ -145,6 +145,19 @@ def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) 
         )
 
 
+def check_savable(setup: "Setup") -> None:
+    """Refuse, before it runs, a full-log run whose result file could not be read back
+    (:data:`ism_robot.results.MAX_LOAD_BYTES`): it would run, then fail at the save."""
+    from .results import MAX_LOAD_BYTES
+
+    need = result_bytes(setup)
+    if need > MAX_LOAD_BYTES:
+        raise InputError(
+            f"the result of {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / sample_time_s "
+            f"{setup.dt:g}) would take about {need / 2**30:.3g} GiB; a result file holds at most "
+            f"{MAX_LOAD_BYTES / 2**30:.3g} GiB: shorten the horizon or lengthen the sample time")
+
+
 class Observer(Protocol):
     """Progress and logging hooks, called by :func:`simulate` once per chunk of samples."""
 

@@ -133,3 +133,9 @@ def test_a_builtin_actuator_given_a_plugins_parameters_is_refused(name):
     setup = build(Scenario().replace(horizon_s=0.01, actuator={"name": name, "parameters": [200.0]}))
     with pytest.raises(InputError, match=f"'actuator.parameters': the '{name}' actuator takes none"):
         simulate(setup, "sw")
+
+
+def test_the_ideal_actuator_given_a_rate_limit_is_refused():
+    setup = build(Scenario().replace(horizon_s=0.01, actuator={"name": "none", "rate_limit_nm_per_s": 1000.0}))
+    with pytest.raises(InputError, match="'actuator.rate_limit_nm_per_s': the 'none' actuator limits nothing"):
+        simulate(setup, "sw")

@@ -136,6 +136,9 @@ class CompiledActuator:
 
 def _ideal(cfg, limit: np.ndarray, dt: float) -> IdealActuator:
     _no_own_numbers(cfg)
+    if cfg.rate_limit_nm_per_s:
+        raise InputError("scenario key 'actuator.rate_limit_nm_per_s': the 'none' actuator limits nothing (the "
+                         f"saturation's rate limit), got {cfg.rate_limit_nm_per_s:g}")
     return IdealActuator(limit, cfg.anti_windup)
 
 

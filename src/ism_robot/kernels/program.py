@@ -117,10 +117,12 @@ class Program:
         self.P[L.P_FILTER + r * L.FILTER_SLOTS:L.P_FILTER + (r + 1) * L.FILTER_SLOTS] = slot_values(
             estimator_parameters, L.FILTER_SLOTS, _named(L.C_FILTER + r, estimator))
         self.filters[r] = estimator
-        mu = float(time_constant_s)
-        if not (np.isfinite(mu) and mu >= 0):  # the metrics wait 5 of them for the estimate to settle
-            raise InputError(f"{_named(L.C_FILTER + r, estimator)}: its time constant must be a finite, non-negative "
-                             f"number of seconds, got {mu:g}")
+        given = time_constant_s
+        mu = float(given) if isinstance(given, (int, float, np.floating, np.integer)) and not isinstance(given, bool) \
+            else np.nan
+        if not (np.isfinite(mu) and 0 <= mu <= MAX_TIME_CONSTANT_S):  # the metrics wait 5 of them to judge
+            raise InputError(f"{_named(L.C_FILTER + r, estimator)}: its time constant must be a number of seconds "
+                             f"from 0 to {MAX_TIME_CONSTANT_S:g}, got {shown(repr(given))}")
         self.time_constants[r] = mu
 
     def set_rule(self, function, parameters) -> None:
@@ -230,6 +232,11 @@ class Program:
             self._controller = (no_dynamics() if self.controller_model is None
                                 else for_model(self.controller_model).arguments())
         return self._controller
+
+
+MAX_TIME_CONSTANT_S = 1e6
+"""The largest filter time constant taken (s): far beyond any horizon, and its samples still a
+number the metrics can count (1e300 s overflowed them)."""
 
 
 def _named(code: int, function) -> str:
