@@ -238,3 +238,21 @@ def test_h_dec_along_the_reference_is_a_part_of_the_runs_on_the_moving_joints(fe
     metrics = summarize(simulate(setup, "dec", engine="fast"))
     ratio = explain.h_dec_along_reference(setup, explain.along_reference(setup)) / column(metrics, "h_dec_rms")
     assert np.all(ratio < 1.1) and np.all(ratio > 0), ratio
+
+
+def test_a_closed_loop_bound_that_does_not_hold_for_the_run_is_not_offered():
+    """Its noise term is an expected norm: on the "fast" scenario with saturation, Dec's joint 3
+    (noise-level error, never limited) read 1.9e-6 rad against e_RMS 4.2e-6 (second review)."""
+    from ism_robot import scenarios
+    from ism_robot.setup import build as build_setup
+
+    scenario = scenarios.named("fast").replace(horizon_s=1.0, **{"actuator.name": "saturation"})
+    report = run_comparison(scenario, ("dec",), engine="fast", keep_results=True)
+    setup, results = build_setup(scenario), report.pop("results")
+    raw = explain.closed_loop_error_bound(setup, results["Dec"])[0]
+    ours = np.sqrt(np.mean(results["Dec"]["e"] ** 2, axis=0))
+    assert np.any(raw < ours), (raw, ours)  # the case this test is about
+    bounds = explain._Bounds(setup, report, results)
+    for j in range(3):
+        offered = [c for c in bounds.candidates("Dec", "e_rms", j) if c.kind == "closed_loop_error_bound"]
+        assert (len(offered) == 1) == (raw[j] >= ours[j]), (j, raw[j], ours[j])

@@ -299,7 +299,10 @@ class _Bounds:
         cfg = s.mode1 if label == "Dec" else s.mode2
         out = []
         loop = self.error_bound(label)
-        if loop is not None:
+        ours = float(np.sqrt(np.mean(result["e"][:, j] ** 2)))
+        # Its noise term is the noise's expected norm, not a worst case: where a run's noise-level
+        # error exceeds it (the "fast" scenario's joint 3 by 54 %), it is no bound and is not offered.
+        if loop is not None and loop[0][j] >= ours * (1 - 1e-12):
             bound, own = loop
             out.append(Reason("closed_loop_error_bound", float(bound[j]), UPPER,
                               "upper bound: the nominal PD loop driven by the run's Sigma and the noise"
