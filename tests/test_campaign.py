@@ -14,7 +14,7 @@ import pytest
 
 from ism_robot import InputError
 from ism_robot.campaign import FINGERPRINT_COLUMN, LOCK_NAME, load, parse, sweep
-from tests.test_cli import said
+from tests.test_cli import EXE, said
 
 re_chunk = re.compile(r"chunk-\d{5}\.parquet")
 CAMPAIGN = """
@@ -83,7 +83,7 @@ def test_bad_campaigns_fail_before_any_work_naming_the_culprit(table, culprit):
 def test_bad_campaign_from_the_cli_exits_2_and_writes_nothing(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('[parameters]\n"mismatch.payload" = [1.0]\n')
-    proc = subprocess.run([shutil.which("ism-robot"), "sweep", str(bad), "--out", str(tmp_path / "out")],
+    proc = subprocess.run([EXE, "sweep", str(bad), "--out", str(tmp_path / "out")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "mismatch.payload" in proc.stderr
     assert not (tmp_path / "out").exists()
@@ -133,7 +133,7 @@ def test_dask_cluster_gives_the_same_table(campaign_file, reference_table, tmp_p
 
 def test_killed_campaign_resumes_to_the_same_table(campaign_file, reference_table, tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(campaign_file), "--out", str(out),
+    proc = subprocess.Popen([EXE, "sweep", str(campaign_file), "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list((out / "chunks").glob("chunk-*.parquet"))) < 2:
@@ -153,7 +153,7 @@ def test_sigterm_is_handled_as_ctrl_c_exit_143_and_leaves_whole_chunks_only(camp
     from ism_robot.campaign import check_chunk
 
     out = tmp_path / "terminated"
-    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(campaign_file), "--out", str(out),
+    proc = subprocess.Popen([EXE, "sweep", str(campaign_file), "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list((out / "chunks").glob("chunk-*.parquet"))) < 2:
@@ -274,7 +274,7 @@ def test_two_campaigns_swept_into_one_folder_at_once_never_mix(tmp_path):
     for name, text in texts.items():
         (tmp_path / f"{name}.toml").write_text(text)
     for name in texts:  # started together: either may take the folder first
-        procs[name] = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(tmp_path / f"{name}.toml"), "--out",
+        procs[name] = subprocess.Popen([EXE, "sweep", str(tmp_path / f"{name}.toml"), "--out",
                                         str(out), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                        text=True)
     results = {name: (proc.wait(timeout=300), proc.stderr.read()) for name, proc in procs.items()}
@@ -351,7 +351,7 @@ def test_a_refused_campaign_does_not_run_its_imports(tmp_path, flaw):
 
 
 def _cli(*args, timeout=120):
-    return subprocess.run([shutil.which("ism-robot"), *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([EXE, *args], capture_output=True, text=True, timeout=timeout)
 
 
 def _one_error_line(proc, culprit):
@@ -623,7 +623,7 @@ def test_a_worker_killed_mid_campaign_does_not_change_the_table(tmp_path, cluste
     assert local.returncode == 0, local.stderr
     c = cluster(2)
     out = tmp_path / "dask"
-    proc = subprocess.Popen([shutil.which("ism-robot"), "sweep", str(path), "--out", str(out), "--no-progress",
+    proc = subprocess.Popen([EXE, "sweep", str(path), "--out", str(out), "--no-progress",
                              "--threads", "1", "--scheduler", c.address],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
     chunks = out / "chunks"
@@ -662,7 +662,7 @@ def test_workers_without_ism_robot_are_named_and_leave_no_folder(tmp_path, clust
     path.write_text(SMALL)
     out = tmp_path / "out"
     start = time.monotonic()
-    proc = subprocess.run([shutil.which("ism-robot"), "sweep", str(path), "--out", str(out), "--no-progress",
+    proc = subprocess.run([EXE, "sweep", str(path), "--out", str(out), "--no-progress",
                            "--scheduler", c.address], capture_output=True, text=True, timeout=120, env=_env())
     assert time.monotonic() - start < 30  # an error, not a hang
     _one_error_line(proc, "cannot run ism_robot")

@@ -14,7 +14,8 @@ import pytest
 from ism_robot import Result, Scenario, config
 from ism_robot.cli import BENCH_ELSEWHERE
 
-EXE = shutil.which("ism-robot")
+# The console script of the interpreter running the tests (a venv not on PATH too), else PATH's.
+EXE = shutil.which("ism-robot", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
 ROOT = Path(__file__).resolve().parents[1]
 
 

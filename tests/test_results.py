@@ -8,6 +8,7 @@ import pytest
 
 from ism_robot import InputError, Result, simulate
 from ism_robot.results import BOTH_LOOPS_SERIES, SERIES
+from tests.test_cli import EXE
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +123,6 @@ def test_loading_something_else_is_a_clear_error(tmp_path):
 # --- Damaged and crafted files ----------------------------------------------------------------
 
 import subprocess
-import shutil
 import sys
 
 
@@ -282,7 +282,7 @@ def test_damaged_result_files_are_named(saved, tmp_path, damage):
 def test_replay_and_figures_of_a_damaged_file_exit_2_with_one_line(saved, tmp_path, damage):
     make, problem = DAMAGES[damage]
     path = make(saved, tmp_path / "r.npz")
-    exe = shutil.which("ism-robot")
+    exe = EXE
     for args, output in ((["replay", str(path), "--html", str(tmp_path / "o.html")], tmp_path / "o.html"),
                          (["figures", "--runs", str(path), "--out", str(tmp_path / "figs")], tmp_path / "figs")):
         proc = subprocess.run([exe, *args], capture_output=True, text=True, timeout=120)

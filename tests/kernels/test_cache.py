@@ -4,6 +4,7 @@ pieces invalidates the driver that inlines them."""
 import shutil
 
 from ism_robot.kernels import _cache, driver, pieces
+from tests.test_cli import EXE
 
 
 def test_the_kernels_are_cached_under_the_package_stamp():
@@ -236,7 +237,7 @@ def test_a_cache_folder_configured_as_a_file_is_refused_naming_the_variable(tmp_
     afile.write_text("")
     env = {**os.environ, "ISM_ROBOT_CACHE_DIR": str(tmp_path / "gen"), "NUMBA_CACHE_DIR": str(tmp_path / "nb"),
            variable: str(afile)}
-    proc = subprocess.run([shutil.which("ism-robot"), "run", "--strategy", "sw", "--horizon", "0.01", "--out",
+    proc = subprocess.run([EXE, "run", "--strategy", "sw", "--horizon", "0.01", "--out",
                            str(tmp_path / "o.npz")], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines() == [

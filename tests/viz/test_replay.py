@@ -3,7 +3,6 @@
 import contextlib
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import pytest
 
 from ism_robot import Result, simulate
 from ism_robot.viz.replay import ARM_COLOUR, MODE_COLOURS, ReplayOptions, inline, keyframes, replay_html, write_replay_html
+from tests.test_cli import EXE
 
 ARTIFACTS = Path(os.environ.get("ISM_ROBOT_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
@@ -109,7 +109,7 @@ def test_live_playback_poses_the_arm_and_tells_the_page_each_frame(run_file):
 @contextlib.contextmanager
 def _live(run_file):
     """``ism-robot replay --live`` running: yields its URL (token included) and the server's pid."""
-    proc = subprocess.Popen([shutil.which("ism-robot"), "replay", str(run_file), "--live"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([EXE, "replay", str(run_file), "--live"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         url, pid = None, None
@@ -134,6 +134,7 @@ def _live(run_file):
 def _get(url, host=None):
     """Status and body of a GET (an HTTP error's status too), with an optional Host header."""
     import urllib.error
+    import urllib.request
 
     request = urllib.request.Request(url, headers={"Host": host} if host else {})
     try:
@@ -458,7 +459,7 @@ def _with_robot(run_file, tmp_path, urdf: Path, data: str = "") -> Path:
 
 
 def _cli(*args):
-    return subprocess.run([shutil.which("ism-robot"), *map(str, args)], capture_output=True, text=True, timeout=300)
+    return subprocess.run([EXE, *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
 def test_package_meshes_of_a_urdf_given_by_path(pendulum_run, tmp_path):
@@ -537,7 +538,7 @@ def test_a_browser_failure_is_one_line(run_file, tmp_path):
     fake = tmp_path / "chromium"
     fake.write_text("#!/bin/sh\nexit 3\n")
     fake.chmod(0o755)
-    proc = subprocess.run([shutil.which("ism-robot"), "replay", str(run_file), "--screenshot", str(tmp_path / "s.png")],
+    proc = subprocess.run([EXE, "replay", str(run_file), "--screenshot", str(tmp_path / "s.png")],
                           capture_output=True, text=True, timeout=120, env={**os.environ, "CHROMIUM": str(fake)})
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Chromium" in proc.stderr
