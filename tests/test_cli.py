@@ -421,9 +421,10 @@ def test_ctrl_c_exits_130_with_one_line_and_no_traceback(tmp_path, command):
     # Minutes on the batched engine (about 1e6 scenario-steps/s here): 256 runs of 30 s.
     campaign.write_text('strategies = ["sw"]\nhorizon_s = 30.0\nchunk_runs = 2\n[parameters]\nseed = %s\n' % list(range(256)))
     args, marker = {
-        # The reference engine: minutes for 300 s, about 30 us a step here (the compiled default
-        # could finish before the signal). The marker is a measured rate: the loop runs.
-        "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "300", "--out", str(tmp_path / "r.npz")],
+        # The reference engine: minutes for 200 s, about 30 us a step here (the compiled default
+        # could finish before the signal; 300 s would make a result file too large to be run).
+        # The marker is a measured rate: the loop runs.
+        "run": (["run", "--strategy", "sw", "--engine", "reference", "--horizon", "200", "--out", str(tmp_path / "r.npz")],
                 rb"[0-9][kM]?step/s"),
         "compare": (["compare", "--engine", "reference", "--horizon", "300", "--json", str(tmp_path / "c.json")],
                     rb"[0-9][kM]?step/s"),

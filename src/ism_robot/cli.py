@@ -226,6 +226,7 @@ def cmd_run(args) -> int:
     strategy_class(args.strategy)
     out = _check_output(args.out, ".npz")
     setup = build(scenario)
+    check_memory(setup, limit_bytes=_memory_limit(args))  # the limit first: --max-memory may lift it
     check_savable(setup)
     try:
         result = simulate(setup, args.strategy.lower(), observers=[TqdmProgress(enabled=not args.no_progress)],
