@@ -84,9 +84,9 @@ def switching_indices_along_reference(setup: Setup, h: dict) -> tuple[np.ndarray
         zero, gravity = np.zeros(n), np.zeros(n)
         values = np.ascontiguousarray(h[key], dtype=float)
         along = np.empty(q.shape[0])
+        evaluate = index.evaluator(n, what=f"Mode {mode}'s switching index")
         for k in range(q.shape[0]):
-            g = pieces.controller_gravity(model, np.ascontiguousarray(q[k]), zero, gravity) if model is not None else zero
-            along[k] = index.evaluate(values[k], g, what=f"Mode {mode}'s switching index",
-                                      where=f" along the reference at t = {h['t'][k]:.6g} s")
+            g = zero if model is None else pieces.controller_gravity(model, np.ascontiguousarray(q[k]), zero, gravity)
+            along[k] = evaluate(values[k], g, f" along the reference at t = {h['t'][k]:.6g} s")
         indices.append(along)
     return indices[0], indices[1]

@@ -125,8 +125,13 @@ class CompiledIndex:
 
     def evaluate(self, h_hat: np.ndarray, gravity: np.ndarray, *, what: str = "the switching index",
                  where: str = "") -> float:
-        """The index of one sample, from Python (the analysis of :mod:`ism_robot.analysis`
-        evaluates it along the reference): the same compiled function the run calls.
+        """The index of one sample, from Python (:meth:`evaluator`, for one call)."""
+        return self.evaluator(np.shape(h_hat)[0], what=what)(h_hat, gravity, where)
+
+    def evaluator(self, n: int, *, what: str = "the switching index"):
+        """``evaluate(h_hat, gravity, where="") -> float``: the index of one sample of ``n``
+        joints, from Python (the analysis of :mod:`ism_robot.analysis` evaluates it along the
+        reference), by the same compiled function the run calls, its signature checked once.
 
         Raises
         ------
@@ -134,21 +139,25 @@ class CompiledIndex:
             If it is not compiled, or does not compile for its signature (``what`` and its name
             said), as before a run.
         ComponentError
-            If it raises or returns a value that is not finite (named likewise, then ``where``:
-            " along the reference at t = 0.5 s").
+            From ``evaluate``, if it raises or returns a value that is not finite (named likewise,
+            then ``where``: " along the reference at t = 0.5 s").
         """
         name = getattr(self.function, "__name__", self.function)
-        rows = index_rows(self.rows, np.shape(h_hat)[0], f"{what} '{name}'")
+        rows = index_rows(self.rows, n, f"{what} '{name}'")
         pieces.compiled_address(self.function, pieces.INDEX_SIGNATURE, what=what)  # refused as a run refuses it
         function = pieces.checked(self.function, pieces.INDEX_SIGNATURE)  # the build the driver runs
-        try:
-            value = float(function(np.ascontiguousarray(h_hat, dtype=float),
-                                   np.ascontiguousarray(gravity, dtype=float), rows))
-        except Exception as exc:  # its own error (numba's ZeroDivisionError, IndexError, ...)
-            raise ComponentError(f"{what} '{name}' failed{where}: {type(exc).__name__}: {shown(str(exc))}") from exc
-        if not np.isfinite(value):
-            raise ComponentError(f"{what} '{name}' failed{where}: it returned {value}, not a finite number")
-        return value
+
+        def evaluate(h_hat: np.ndarray, gravity: np.ndarray, where: str = "") -> float:
+            try:
+                value = float(function(np.ascontiguousarray(h_hat, dtype=float),
+                                       np.ascontiguousarray(gravity, dtype=float), rows))
+            except Exception as exc:  # its own error (numba's ZeroDivisionError, IndexError, ...)
+                raise ComponentError(f"{what} '{name}' failed{where}: {type(exc).__name__}: {shown(str(exc))}") from exc
+            if not np.isfinite(value):
+                raise ComponentError(f"{what} '{name}' failed{where}: it returned {value}, not a finite number")
+            return value
+
+        return evaluate
 
 
 def rms_index(setup: "Setup", mode: int) -> CompiledIndex:
