@@ -125,23 +125,20 @@ def check_memory(setup: "Setup", runs: int = 1, limit_bytes: int | None = None) 
     """Refuse, before anything runs, ``runs`` full logs that would take more than the limit."""
     limit = memory_limit() if limit_bytes is None else limit_bytes
     need = runs * result_bytes(setup)
+    what = f"{runs} runs of" if runs > 1 else "the run of"
+    logs = (f"the full logs of {what} {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / "
+            f"sample_time_s {setup.dt:g}) would take about {need / 2**30:.3g} GB")
     available = available_memory()
     if available is not None and need * PEAK_PER_RESULT > available:  # no limit gives what the machine has not
-        what = f"{runs} runs of" if runs > 1 else "the run of"
         raise InputError(
-            f"the full logs of {what} {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / "
-            f"sample_time_s {setup.dt:g}) would take about {need / 2**30:.3g} GB ({need * PEAK_PER_RESULT / 2**30:.3g} "
-            f"GB at its peak), more than this machine has available ({available / 2**30:.3g} GB), whatever "
-            "--max-memory says (the kernel would kill the run): shorten the horizon or lengthen the sample time "
-            "(a sweep keeps summaries only)"
+            f"{logs} ({need * PEAK_PER_RESULT / 2**30:.3g} GB at its peak), more than this machine has available "
+            f"({available / 2**30:.3g} GB), whatever --max-memory says (the kernel would kill the run): shorten the "
+            "horizon or lengthen the sample time (a sweep keeps summaries only)"
         )
     if need > limit:
-        what = f"{runs} runs of" if runs > 1 else "the run of"
         raise InputError(
-            f"the full logs of {what} {setup.n_steps} samples (horizon_s {setup.scenario.horizon_s:g} / "
-            f"sample_time_s {setup.dt:g}) would take about {need / 2**30:.3g} GB, over the limit of "
-            f"{limit / 2**30:.3g} GB: shorten the horizon, lengthen the sample time, or raise the limit with "
-            "--max-memory GB (a sweep keeps summaries only)"
+            f"{logs}, over the limit of {limit / 2**30:.3g} GB: shorten the horizon, lengthen the sample time, or "
+            "raise the limit with --max-memory GB (a sweep keeps summaries only)"
         )
 
 
